@@ -1,0 +1,1 @@
+"""Default parameters and the offline MPC-vs-MPMPC simulator."""

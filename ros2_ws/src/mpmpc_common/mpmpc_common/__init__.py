@@ -1,0 +1,1 @@
+"""Platform geometry, Stewart kinematics, parameter loading and validation."""

@@ -1,0 +1,57 @@
+# mpmpc default parameters: the paper's numbers, with where each comes from.
+# Standard ROS 2 parameter YAML: it feeds every node (--ros-args --params-file)
+# and the offline simulator (mpmpc-sim --params). A file passed with --params
+# may override only some of these keys; unknown keys are refused.
+# Units are SI (m, rad, s) except where the name says deg or mm.
+/**:
+  ros__parameters:
+    timing:
+      sample_time_s: 0.01          # paper II.B: 10 ms sampling of the time series and the loop
+    sea:
+      hs_m: 2.1                    # paper II.A: class-four sea, significant wave height
+      mean_period_s: 5.4           # paper II.A: "T_z = 5.4 s"; the 173/691 constants of eq. 1 are the mean-period (T1) form
+      heading_deg: 165.0           # paper II.A: angle between ship heading and wave direction (180 = head sea)
+      n_harmonics: 256             # harmonics summed in the realisation (random phases, jittered frequencies)
+      omega_min_rad_s: 0.25        # band of the realisation; holds > 99.9 % of the spectrum's area at T1 = 5.4 s
+      omega_max_rad_s: 3.5
+    ship:
+      speed_mps: 0.0               # forward speed for the encounter frequency; the paper's test rig has none
+      rotation_centre_depth_m: 0.4 # ship rotates about a point this far below the platform base centre
+      roll:                        # parametric RAO (AQWA RAOs of FIGURE 1 are not given); about 1.5 deg rms at the defaults
+        natural_period_s: 7.5
+        damping_ratio: 0.12
+        gain: 0.0
+      pitch:                       # about 1.0 deg rms at the defaults
+        natural_period_s: 5.5
+        damping_ratio: 0.35
+        gain: 0.0
+    imu:
+      noise_deg: 0.01              # paper II.B: uniform +-0.01 deg added to roll and pitch
+    predictor:
+      filter_window: 5             # moving-average length (odd, so its (W-1)/2 lag is whole samples)
+      data_window: 50              # paper II.B: N = 50 samples fitted by the AR model
+      max_order: 8                 # BIC searches orders 1..max_order
+      reselect_period_steps: 100   # BIC re-selects the order every this many samples (1 s)
+      covariance_limit: 1.0e+12    # RLS covariance trace bound; above it the window is refitted in batch
+      stale_timeout_s: 0.05        # no IMU sample for this long: the forecast is marked stale
+    controller:
+      mode: mpmpc                  # mpc (reference = current measurement) or mpmpc (reference = AR forecast)
+      prediction_horizon: 10       # paper TABLE 4: N_p = 10
+      control_horizon: 3           # N_c: TABLE 4 is garbled; chosen by measurement (see README)
+      du_weight: 0.5               # paper TABLE 4: weight on the input increments, with y in mm (eq. 10's unit)
+      observer_poles: [0.6, 0.62, 0.64, 0.66]  # discrete poles of the eq. 17 observer (pole placement)
+      valve_limit: 10.0            # |u| bound of the valve command (eq. 10 input units)
+    hdu:
+      numerator: [79.216]                      # paper eq. 10: valve input -> displacement in mm
+      denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
+      delay_steps: 6                           # paper FIGURE 11: 6 samples = 60 ms; also N_d of MPMPC
+    platform:
+      base_radius_m: 0.600         # paper TABLE 5: R_a = 600 mm
+      base_short_side_m: 0.075     # paper TABLE 5: l_a = 75 mm
+      top_radius_m: 0.500          # paper TABLE 5: R_b = 500 mm
+      top_short_side_m: 0.055      # paper TABLE 5: l_b = 55 mm
+      home_leg_length_m: 0.905     # paper TABLE 5: initial HDU length 905 mm
+      leg_min_m: 0.805             # stroke range of the HDUs (+-100 mm about home)
+      leg_max_m: 1.005
+    sim:
+      settle_s: 5.0                # errors are scored after this settling time

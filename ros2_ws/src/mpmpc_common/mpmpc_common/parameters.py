@@ -1,0 +1,240 @@
+"""Parameter schema, ROS 2 YAML loading and validation.
+
+One YAML file (``config/defaults.yaml``) holds the defaults; it is standard
+ROS 2 parameter YAML so the same file feeds the nodes (``--params-file``) and
+the offline simulator. Parameters are flat dotted names (``sea.hs_m``), the way
+ROS 2 flattens nested YAML. Every name has a spec with its type and allowed
+range; anything else in a file is refused with a message naming the parameter.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+DEFAULTS_PATH = Path(str(resources.files('mpmpc_common') / 'config' / 'defaults.yaml'))
+
+
+class ParameterError(ValueError):
+    """A parameter is unknown, of the wrong type or out of its allowed range."""
+
+    def __init__(self, name: str, message: str):
+        super().__init__(f"parameter '{name}': {message}")
+        self.name = name
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Type and allowed range of one parameter.
+
+    ``kind`` is 'float', 'int', 'str', 'bool' or 'float_list'. ``low``/``high``
+    bound numbers (and list elements); ``open_low`` makes the lower bound strict.
+    """
+
+    name: str
+    kind: str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+
+    def range_text(self) -> str:
+        if self.choices:
+            return 'one of ' + ', '.join(self.choices)
+        if self.kind == 'bool':
+            return 'true or false'
+        lo = '(' if self.open_low else '['
+        text = f'{lo}{self.low:g}, {self.high:g}]'
+        if self.kind == 'int':
+            text = 'an integer in ' + text
+        elif self.kind == 'float_list':
+            n = f'{self.length} ' if self.length else ''
+            text = f'a list of {n}numbers, each in {text}'
+        else:
+            text = 'a number in ' + text
+        return text
+
+
+def _f(name, low, high, description, open_low=False):
+    return ParamSpec(name, 'float', description, low, high, open_low)
+
+
+def _i(name, low, high, description):
+    return ParamSpec(name, 'int', description, low, high)
+
+
+SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
+    _f('timing.sample_time_s', 0.0, 0.1, 'loop and sampling period [s]', open_low=True),
+    _f('sea.hs_m', 0.0, 20.0, 'significant wave height [m]', open_low=True),
+    _f('sea.mean_period_s', 1.0, 30.0, 'ITTC mean wave period T1 [s]'),
+    _f('sea.heading_deg', 0.0, 360.0, 'wave heading relative to the bow, 180 = head sea [deg]'),
+    _i('sea.n_harmonics', 8, 20000, 'number of harmonics in the realisation'),
+    _f('sea.omega_min_rad_s', 0.0, 10.0, 'lowest wave frequency [rad/s]', open_low=True),
+    _f('sea.omega_max_rad_s', 0.0, 20.0, 'highest wave frequency [rad/s]', open_low=True),
+    _f('ship.speed_mps', 0.0, 30.0, 'ship forward speed [m/s]'),
+    _f('ship.rotation_centre_depth_m', 0.0, 100.0, 'depth of the ship rotation centre below the base [m]'),
+    _f('ship.roll.natural_period_s', 0.5, 60.0, 'roll natural period [s]'),
+    _f('ship.roll.damping_ratio', 0.0, 2.0, 'roll damping ratio [-]', open_low=True),
+    _f('ship.roll.gain', 0.0, 100.0, 'roll response per unit wave slope [-]'),
+    _f('ship.pitch.natural_period_s', 0.5, 60.0, 'pitch natural period [s]'),
+    _f('ship.pitch.damping_ratio', 0.0, 2.0, 'pitch damping ratio [-]', open_low=True),
+    _f('ship.pitch.gain', 0.0, 100.0, 'pitch response per unit wave slope [-]'),
+    _f('imu.noise_deg', 0.0, 5.0, 'half-width of the uniform IMU noise [deg]'),
+    ParamSpec('predictor.filter_window', 'int', 'moving-average length (odd) [samples]', 1, 51),
+    _i('predictor.data_window', 8, 2000, 'AR data window N [samples]'),
+    _i('predictor.max_order', 1, 40, 'largest AR order BIC may choose'),
+    _i('predictor.reselect_period_steps', 1, 100000, 'BIC order re-selection period [samples]'),
+    _f('predictor.covariance_limit', 1.0, 1e300, 'RLS covariance trace bound [-]'),
+    _f('predictor.stale_timeout_s', 0.0, 10.0, 'IMU silence that marks the forecast stale [s]', open_low=True),
+    ParamSpec('controller.mode', 'str', 'reference handling', choices=('mpc', 'mpmpc')),
+    _i('controller.prediction_horizon', 1, 100, 'MPC prediction horizon N_p [samples]'),
+    _i('controller.control_horizon', 1, 100, 'MPC control horizon N_c [samples]'),
+    _f('controller.du_weight', 0.0, 1e6, 'weight Q on the input increments [-]'),
+    ParamSpec('controller.observer_poles', 'float_list', 'discrete observer poles (distinct)', 0.0, 0.999,
+              length=4),
+    _f('controller.valve_limit', 0.0, 1e3, 'valve command bound [eq. 10 input units]', open_low=True),
+    ParamSpec('hdu.numerator', 'float_list', 'eq. 10 numerator, highest power first', -1e9, 1e9),
+    ParamSpec('hdu.denominator', 'float_list', 'eq. 10 denominator, highest power first', -1e9, 1e9),
+    _i('hdu.delay_steps', 0, 100, 'HDU transport delay = N_d [samples]'),
+    _f('platform.base_radius_m', 0.0, 10.0, 'lower platform joint circle radius [m]', open_low=True),
+    _f('platform.base_short_side_m', 0.0, 10.0, 'lower platform short side [m]'),
+    _f('platform.top_radius_m', 0.0, 10.0, 'upper platform joint circle radius [m]', open_low=True),
+    _f('platform.top_short_side_m', 0.0, 10.0, 'upper platform short side [m]'),
+    _f('platform.home_leg_length_m', 0.0, 20.0, 'leg length at home [m]', open_low=True),
+    _f('platform.leg_min_m', 0.0, 20.0, 'shortest leg length of the stroke [m]', open_low=True),
+    _f('platform.leg_max_m', 0.0, 20.0, 'longest leg length of the stroke [m]', open_low=True),
+    _f('sim.settle_s', 0.0, 1e4, 'settling time excluded from the scores [s]'),
+)}
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Flatten nested mappings into dotted names, as ROS 2 does for YAML."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + '.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+def read_ros_yaml(path: str | Path) -> dict[str, Any]:
+    """Read the ``ros__parameters`` of a ROS 2 parameter file as flat names.
+
+    Parameters of every node section (``/**`` or a node name) are merged, later
+    sections winning, which is how one shared file feeds all nodes.
+    """
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError('--params', f'cannot read {path}: {exc}') from None
+    if not isinstance(doc, Mapping):
+        raise ParameterError('--params', f'{path} is not a ROS 2 parameter file')
+    flat: dict[str, Any] = {}
+    for node, section in doc.items():
+        if not isinstance(section, Mapping) or 'ros__parameters' not in section:
+            raise ParameterError(str(node), f"{path}: expected '<node>: ros__parameters:' sections")
+        params = section['ros__parameters']
+        if not isinstance(params, Mapping):
+            raise ParameterError(str(node), f'{path}: ros__parameters must be a mapping')
+        flat.update(flatten(params))
+    return flat
+
+
+def _check_number(spec: ParamSpec, value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, f'{value!r} is not a number; allowed: {spec.range_text()}')
+    value = float(value)
+    too_low = value <= spec.low if spec.open_low else value < spec.low
+    if not math.isfinite(value) or too_low or value > spec.high:
+        raise ParameterError(name, f'{value:g} is out of range; allowed: {spec.range_text()}')
+    return value
+
+
+def validate_value(spec: ParamSpec, value: Any) -> Any:
+    """Return ``value`` converted to the spec's type, or raise ParameterError."""
+    name = spec.name
+    if spec.kind == 'str':
+        if value not in spec.choices:
+            raise ParameterError(name, f'{value!r} is not allowed; allowed: {spec.range_text()}')
+        return value
+    if spec.kind == 'bool':
+        if not isinstance(value, bool):
+            raise ParameterError(name, f'{value!r} is not allowed; allowed: {spec.range_text()}')
+        return value
+    if spec.kind == 'float_list':
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ParameterError(name, f'{value!r} is not a list; allowed: {spec.range_text()}')
+        if spec.length is not None and len(value) != spec.length:
+            raise ParameterError(name, f'has {len(value)} elements; allowed: {spec.range_text()}')
+        return [_check_number(spec, v, name) for v in value]
+    number = _check_number(spec, value, name)
+    if spec.kind == 'int':
+        if number != int(number) or isinstance(value, float) and not value.is_integer():
+            raise ParameterError(name, f'{value!r} is not an integer; allowed: {spec.range_text()}')
+        return int(number)
+    return number
+
+
+def _check_consistency(p: Mapping[str, Any]) -> None:
+    """Rules that tie several parameters together."""
+    if p['controller.control_horizon'] > p['controller.prediction_horizon']:
+        raise ParameterError('controller.control_horizon',
+                             f"{p['controller.control_horizon']} exceeds controller.prediction_horizon = "
+                             f"{p['controller.prediction_horizon']}; allowed: [1, N_p]")
+    if p['predictor.filter_window'] % 2 == 0:
+        raise ParameterError('predictor.filter_window',
+                             f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
+    # Every BIC candidate needs more equations than unknowns on the common sample.
+    max_order = p['predictor.max_order']
+    if p['predictor.data_window'] < 2 * max_order + 2:
+        raise ParameterError('predictor.data_window',
+                             f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order}; "
+                             f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
+    if p['sea.omega_min_rad_s'] >= p['sea.omega_max_rad_s']:
+        raise ParameterError('sea.omega_min_rad_s', 'must be below sea.omega_max_rad_s')
+    den = p['hdu.denominator']
+    if len(den) < len(p['hdu.numerator']) or den[0] == 0.0:
+        raise ParameterError('hdu.denominator', 'must be proper with a non-zero leading coefficient')
+    if not p['platform.leg_min_m'] < p['platform.home_leg_length_m'] < p['platform.leg_max_m']:
+        raise ParameterError('platform.home_leg_length_m',
+                             'must lie inside (platform.leg_min_m, platform.leg_max_m)')
+    poles = p['controller.observer_poles']
+    if len(set(poles)) != len(poles):
+        raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')
+
+
+def validate(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate a complete flat parameter set; returns the converted copy."""
+    unknown = sorted(set(values) - set(SCHEMA))
+    if unknown:
+        raise ParameterError(unknown[0], 'unknown parameter; known ones are listed in '
+                                         f'{DEFAULTS_PATH.name}')
+    missing = sorted(set(SCHEMA) - set(values))
+    if missing:
+        raise ParameterError(missing[0], 'missing')
+    checked = {name: validate_value(SCHEMA[name], values[name]) for name in SCHEMA}
+    _check_consistency(checked)
+    return checked
+
+
+def load_parameters(path: str | Path | None = None,
+                    overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Defaults, then the keys of ``path`` (a partial file is fine), then ``overrides``.
+
+    Returns the validated flat parameter dictionary; raises ParameterError.
+    """
+    values = read_ros_yaml(DEFAULTS_PATH)
+    if path is not None:
+        values.update(read_ros_yaml(path))
+    if overrides:
+        values.update(overrides)
+    return validate(values)

@@ -1,0 +1,1 @@
+"""Hydraulic drive unit model (identified transfer function plus transport delay)."""

@@ -1,0 +1,1 @@
+"""Ship motion from the ITTC wave spectrum and parametric RAOs, plus IMU noise."""
