@@ -20,11 +20,11 @@
       roll:                        # parametric RAO (AQWA RAOs of FIGURE 1 are not given); about 1.5 deg rms at the defaults
         natural_period_s: 7.5
         damping_ratio: 0.12
-        gain: 0.0
+        gain: 1.013                # roll per unit wave slope; gives 1.5 deg rms over the band at the defaults
       pitch:                       # about 1.0 deg rms at the defaults
         natural_period_s: 5.5
         damping_ratio: 0.35
-        gain: 0.0
+        gain: 0.2193               # pitch per unit wave slope; gives 1.0 deg rms over the band at the defaults
     imu:
       noise_deg: 0.01              # paper II.B: uniform +-0.01 deg added to roll and pitch
     predictor:

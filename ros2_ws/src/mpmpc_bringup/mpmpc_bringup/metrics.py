@@ -1,0 +1,67 @@
+"""Scores of a run, in the shape of ``mpmpc-sim --json`` (mm and degrees: this is an edge)."""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import residual_motion
+from mpmpc_predictor.ar_model import prediction_error_ratio
+
+RESIDUAL_KEYS = ('surge_mm', 'sway_mm', 'heave_mm', 'roll_deg', 'pitch_deg', 'yaw_deg')
+_RESIDUAL_SCALE = np.array([1e3, 1e3, 1e3, *np.degrees([1.0, 1.0, 1.0])])
+
+
+def _deg(x: float) -> float:
+    return float(np.degrees(x))
+
+
+def ship_scores(truth: np.ndarray) -> dict:
+    """rms and max of the true roll and pitch, (n, 2) [rad] -> degrees."""
+    return {'roll_deg_rms': _deg(np.sqrt(np.mean(truth[:, 0] ** 2))),
+            'roll_deg_max': _deg(np.abs(truth[:, 0]).max()),
+            'pitch_deg_rms': _deg(np.sqrt(np.mean(truth[:, 1] ** 2))),
+            'pitch_deg_max': _deg(np.abs(truth[:, 1]).max())}
+
+
+def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndarray, orders: np.ndarray,
+                      first: int, lag_samples: int) -> dict:
+    """Eq. 3 pooled over every forecast made from sample ``first`` on and every horizon step.
+
+    ``forecast[k, j]`` predicts the true attitude at k+1+j; as a forecast of the
+    filtered signal it is compared with ``filtered[k+1+j+lag]`` (the moving
+    average lags the truth by ``lag_samples``).
+    """
+    n, horizon, _ = forecast.shape
+    last = n - horizon - lag_samples
+    ks = np.arange(first, last)
+    ks = ks[np.isfinite(forecast[ks, 0, 0])]
+    steps = ks[:, None] + 1 + np.arange(horizon)[None, :]
+    pred = forecast[ks]                                   # (m, H, 2)
+    scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}}
+    for c, name in enumerate(('roll', 'pitch')):
+        scores['ar_order'][name] = int(np.median(orders[ks, c]))
+        scores['mu_percent_vs_true'][name] = 100 * prediction_error_ratio(pred[..., c], truth[steps, c])
+        scores['mu_percent_vs_filtered'][name] = 100 * prediction_error_ratio(
+            pred[..., c], filtered[steps + lag_samples, c])
+    return scores
+
+
+def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: np.ndarray, truth: np.ndarray,
+                      depth_m: float, first: int) -> dict:
+    """Leg errors (legs minus the IK of the true motion) and the platform's residual motion."""
+    error_mm = (legs[first:] - reference[first:]) * 1e3
+    residual = residual_motion(geometry, legs[first:], truth[first:, 0], truth[first:, 1], depth_m)
+    residual_max = np.abs(residual).max(axis=0) * _RESIDUAL_SCALE
+    return {'leg_error_max_mm': [float(v) for v in np.abs(error_mm).max(axis=0)],
+            'error_max_mm': float(np.abs(error_mm).max()),
+            'error_rms_mm': float(np.sqrt(np.mean(error_mm ** 2))),
+            'residual_max': {k: float(v) for k, v in zip(RESIDUAL_KEYS, residual_max)}}
+
+
+def timing_scores(step_ns: Mapping[str, np.ndarray], simulated_s: float, wall_s: float) -> dict:
+    """Per-stage step-time percentiles [us] and the real-time factor."""
+    return {'realtime_factor': simulated_s / wall_s,
+            'step_us_p50': {s: float(np.percentile(v, 50) / 1e3) for s, v in step_ns.items()},
+            'step_us_p99': {s: float(np.percentile(v, 99) / 1e3) for s, v in step_ns.items()}}

@@ -1,0 +1,118 @@
+"""Offline closed-loop simulation: ship -> IMU -> predictor -> controller -> HDUs.
+
+The loop drives the same step-wise objects the ROS 2 nodes hold, once per
+sample and in the same order, so a lockstep graph run and an offline run of
+the same seed are the same computation.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Mapping
+
+import numpy as np
+
+from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_controller.stabilizer import StabilizerController
+from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_predictor.motion_predictor import MotionPredictor
+from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+
+STAGES = ('predictor', 'controller', 'plant')
+
+
+@dataclass
+class RunLog:
+    """Per-sample record of one run; index k is sample k (t = k * dt).
+
+    Attributes
+    ----------
+    t : (n,) times [s]
+    truth : (n, 2) true roll, pitch [rad]
+    measured : (n, 2) IMU roll, pitch [rad]
+    filtered : (n, 2) moving-average output [rad] (NaN during warm-up)
+    forecast : (n, H, 2) predicted attitude for k+1 ... k+H [rad] (NaN when none)
+    orders : (n, 2) AR orders in use (0 when none)
+    legs : (n, 6) measured leg lengths y(k) [m]
+    reference : (n, 6) legs that hold the platform for the true attitude [m]
+    valve : (n, 6) valve commands u(k)
+    used_forecast : (n,) bool
+    step_ns : dict stage -> (n,) int step times [ns]
+    wall_s : float, wall time of the loop [s]
+    """
+
+    mode: str
+    t: np.ndarray
+    truth: np.ndarray
+    measured: np.ndarray
+    filtered: np.ndarray
+    forecast: np.ndarray
+    orders: np.ndarray
+    legs: np.ndarray
+    reference: np.ndarray
+    valve: np.ndarray
+    used_forecast: np.ndarray
+    step_ns: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def run(params: Mapping, mode: str, duration_s: float, seed: int,
+        progress: Callable[[float], None] | None = None) -> RunLog:
+    """Simulate ``duration_s`` seconds of one controller on the sea of ``seed``.
+
+    The platform starts stabilised and at rest on the ship's attitude at t = 0.
+    ``progress`` (if given) is called with the fraction done, about 100 times.
+    """
+    dt = params['timing.sample_time_s']
+    n = int(round(duration_s / dt))
+    ship_rng, imu_rng = ship_rngs(seed)
+    ship = ShipMotion.from_params(params, ship_rng)
+    imu = Imu.from_params(params, imu_rng)
+    predictor = MotionPredictor.from_params(params)
+    controller = StabilizerController.from_params(params, mode)
+    geometry = controller.geometry
+    depth = params['ship.rotation_centre_depth_m']
+    horizon = controller.horizon
+
+    legs0 = stabilizing_leg_lengths(geometry, *ship.attitude(0.0), depth)
+    plant = HduBank(hdu_from_params(params), geometry.home_leg_length_m, legs0)
+    controller.reset(legs0)
+
+    log = RunLog(mode, np.arange(n) * dt, np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),
+                 np.full((n, horizon, 2), np.nan), np.zeros((n, 2), dtype=int), np.empty((n, 6)),
+                 np.empty((n, 6)), np.empty((n, 6)), np.zeros(n, dtype=bool),
+                 {s: np.empty(n, dtype=np.int64) for s in STAGES})
+    ns_pred, ns_ctrl, ns_plant = (log.step_ns[s] for s in STAGES)
+    clock = time.perf_counter_ns
+    report_every = max(1, n // 100)
+    legs = plant.lengths_m
+    start = clock()
+    for k in range(n):
+        roll, pitch = ship.attitude(k * dt)
+        measured = imu.measure(roll, pitch)
+        t0 = clock()
+        forecast = predictor.update(*measured)
+        t1 = clock()
+        out = controller.step(legs, measured, None if forecast is None else forecast.horizon)
+        t2 = clock()
+        log.legs[k] = legs
+        legs = plant.step(out.valve)
+        t3 = clock()
+        ns_pred[k], ns_ctrl[k], ns_plant[k] = t1 - t0, t2 - t1, t3 - t2
+        log.truth[k] = roll, pitch
+        log.measured[k] = measured
+        log.valve[k] = out.valve
+        log.used_forecast[k] = out.used_forecast
+        if forecast is not None:
+            log.forecast[k] = forecast.horizon
+            log.filtered[k] = forecast.filtered
+            log.orders[k] = forecast.orders
+        if progress is not None and k % report_every == 0:
+            progress(k / n)
+    log.wall_s = (clock() - start) * 1e-9
+    log.reference = stabilizing_leg_lengths(geometry, log.truth[:, 0], log.truth[:, 1], depth)
+    if progress is not None:
+        progress(1.0)
+    return log

@@ -1,0 +1,104 @@
+"""``mpmpc-sim``: the offline MPC-vs-MPMPC comparison on one simulated sea."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Mapping
+
+import numpy as np
+
+from mpmpc_bringup import metrics
+from mpmpc_bringup.offline_sim import RunLog, run
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.parameters import ParameterError, load_parameters
+
+
+def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int) -> dict:
+    """The ``--json`` document of one or two runs on the same sea."""
+    first_log = next(iter(logs.values()))
+    dt = params['timing.sample_time_s']
+    first = int(math.ceil(params['sim.settle_s'] / dt))
+    geometry = PlatformGeometry.from_params(params)
+    depth = params['ship.rotation_centre_depth_m']
+    lag = (params['predictor.filter_window'] - 1) // 2
+    doc = {
+        'scenario': {'hs_m': params['sea.hs_m'], 'period_s': params['sea.mean_period_s'],
+                     'heading_deg': params['sea.heading_deg'], 'duration_s': duration_s, 'seed': seed,
+                     'settle_s': params['sim.settle_s']},
+        'ship': metrics.ship_scores(first_log.truth),
+        'prediction': metrics.prediction_scores(first_log.truth, first_log.filtered, first_log.forecast,
+                                                first_log.orders, first, lag),
+        'controllers': {mode: metrics.controller_scores(geometry, log.legs, log.reference, log.truth, depth, first)
+                        for mode, log in logs.items()},
+    }
+    steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
+    doc['timing'] = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
+    return doc
+
+
+def format_table(doc: dict) -> str:
+    """A short plain-text table of the headline numbers."""
+    ctrl = doc['controllers']
+    modes = list(ctrl)
+    rows = [('max leg error [mm]', 'error_max_mm'), ('rms leg error [mm]', 'error_rms_mm')]
+    lines = [f"{'':28s}" + ''.join(f'{m:>12s}' for m in modes)]
+    lines += [f'{label:28s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
+    for key in metrics.RESIDUAL_KEYS:
+        lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
+    if len(modes) == 2:
+        lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
+    p, s, t = doc['prediction'], doc['ship'], doc['timing']
+    lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
+                 f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
+    lines.append(f"AR order roll {p['ar_order']['roll']}, pitch {p['ar_order']['pitch']}; "
+                 f"eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
+                 f"pitch {p['mu_percent_vs_true']['pitch']:.3f} %")
+    lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
+                 + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items()))
+    return '\n'.join(lines)
+
+
+def _progress_bar(label: str):
+    if not sys.stderr.isatty():
+        return None
+
+    def show(fraction: float) -> None:
+        filled = int(fraction * 30)
+        sys.stderr.write(f"\r{label:6s} [{'#' * filled}{'.' * (30 - filled)}] {fraction * 100:5.1f} %")
+        if fraction >= 1.0:
+            sys.stderr.write('\n')
+        sys.stderr.flush()
+    return show
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='mpmpc-sim', description=__doc__)
+    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
+    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
+    parser.add_argument('--seed', type=int, default=0, help='sea and IMU-noise seed (default 0)')
+    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
+    parser.add_argument('--json', help='write the metrics here')
+    args = parser.parse_args(argv)
+    try:
+        params = load_parameters(args.params)
+    except ParameterError as exc:
+        print(f'mpmpc-sim: {exc}', file=sys.stderr)
+        return 2
+    if not 0 < args.duration <= 1e5 or args.duration <= params['sim.settle_s'] + 1.0:
+        print(f"mpmpc-sim: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
+              f"{params['sim.settle_s'] + 1:g} s (and be at most 1e5 s)", file=sys.stderr)
+        return 2
+    modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
+    logs = {m: run(params, m, args.duration, args.seed, _progress_bar(m)) for m in modes}
+    doc = summarize(params, logs, args.duration, args.seed)
+    print(format_table(doc))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(doc, f, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

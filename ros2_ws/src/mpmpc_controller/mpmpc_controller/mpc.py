@@ -1,0 +1,191 @@
+"""Delay-aware augmented incremental MPC of the HDUs (paper IV.A, eq. 12-19).
+
+The paper's prediction model (eq. 12-14) has no delay; read literally -- a
+delay-free model fed measurements of a plant that answers 60 ms late -- the
+loop is unstable for N_c >= 2 (``tests/test_mpc.py`` shows it). Here the
+delay is part of the model: the state carries the last N_d input increments,
+and the cost is taken over the N_p outputs that the present input can still
+change, y(k+N_d+1) ... y(k+N_d+N_p). That is exactly the split of eq. 25-26:
+the first N_d samples of a reference trajectory are already decided (they
+"cover the delay"), the next N_p are tracked.
+
+Everything runs in the model's millimetres (see ``mpmpc_plant.hdu_model``)
+and is vectorised over the legs: one call advances all six loops.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import control
+import numpy as np
+
+from mpmpc_plant.hdu_model import DiscreteHdu
+
+
+def delay_augmented(model: DiscreteHdu, delay_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Plant plus an input delay line: z = (x_p, u(k-d), ..., u(k-1)).
+
+    Returns
+    -------
+    A : (3+d, 3+d) ndarray
+    B : (3+d, 1) ndarray
+    C : (1, 3+d) ndarray
+    """
+    n, d = model.A.shape[0], delay_steps
+    A = np.zeros((n + d, n + d))
+    B = np.zeros((n + d, 1))
+    C = np.zeros((1, n + d))
+    A[:n, :n] = model.A
+    C[0, :n] = model.C
+    if d == 0:
+        B[:n, 0] = model.B
+    else:
+        A[:n, n] = model.B
+        A[n:n + d - 1, n + 1:] = np.eye(d - 1)
+        B[-1, 0] = 1.0
+    return A, B, C
+
+
+def incremental_augmented(A: np.ndarray, B: np.ndarray,
+                          C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 13: x = (dz(k), y(k)) driven by du(k), which gives the loop integral action."""
+    n = A.shape[0]
+    Aa = np.zeros((n + 1, n + 1))
+    Aa[:n, :n] = A
+    Aa[n, :n] = (C @ A)[0]
+    Aa[n, n] = 1.0
+    Ba = np.vstack([B, C @ B])
+    Ca = np.zeros((1, n + 1))
+    Ca[0, n] = 1.0
+    return Aa, Ba, Ca
+
+
+def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, first: int,
+                        prediction_horizon: int, control_horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 14 for the outputs y(k+first+1) ... y(k+first+N_p).
+
+    Returns
+    -------
+    F : (N_p, n) ndarray
+    Phi : (N_p, N_c) ndarray
+    """
+    n = A.shape[0]
+    last = first + prediction_horizon
+    powers = [np.eye(n)]
+    for _ in range(last):
+        powers.append(A @ powers[-1])
+    markov = [(C @ powers[i] @ B)[0, 0] for i in range(last)]  # C A^i B
+    F = np.vstack([C @ powers[j] for j in range(first + 1, last + 1)])
+    Phi = np.zeros((prediction_horizon, control_horizon))
+    for row, j in enumerate(range(first + 1, last + 1)):
+        for col in range(min(control_horizon, j)):
+            Phi[row, col] = markov[j - 1 - col]
+    return F, Phi
+
+
+def first_move_gain(F: np.ndarray, Phi: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 16-19: du(k) = K_y R - K_mpc x(k), the first row of the unconstrained optimum.
+
+    Returns
+    -------
+    K_y : (N_p,) ndarray
+        Gain on the reference trajectory R.
+    K_mpc : (n,) ndarray
+        State-feedback gain.
+    """
+    H = Phi.T @ Phi + weight * np.eye(Phi.shape[1])
+    K_y = np.linalg.solve(H, Phi.T)[0]
+    return K_y, K_y @ F
+
+
+def observer_gain(A: np.ndarray, C: np.ndarray, poles: Sequence[float]) -> np.ndarray:
+    """Eq. 17's K_ob by pole placement (MATLAB's ``place``): eig(A - K_ob C) = poles."""
+    return np.asarray(control.place(A.T, C.T, list(poles))).T[:, 0]
+
+
+class DelayAwareMpc:
+    """Six (``n_legs``) MPC loops with a Luenberger observer, vectorised over the legs.
+
+    The observer (eq. 17, pole placement) estimates the cylinder part of the
+    incremental state, (dx_p, y), from the measured displacement and the
+    delayed input increment; the delayed increments themselves are the
+    controller's own past moves and enter the state exactly.
+
+    Parameters
+    ----------
+    model : DiscreteHdu
+    prediction_horizon, control_horizon : int
+        N_p and N_c.
+    weight : float
+        Q = weight * I on the input increments (y in mm).
+    observer_poles : sequence of 4 floats
+        Discrete poles of the observer.
+    valve_limit : float
+        Commands are clipped to [-valve_limit, valve_limit].
+    n_legs : int
+    model_delay_steps : int, optional
+        Delay the controller assumes; defaults to the model's. Zero gives the
+        literal (delay-free) reading of the paper, kept for comparison.
+    """
+
+    def __init__(self, model: DiscreteHdu, prediction_horizon: int, control_horizon: int, weight: float,
+                 observer_poles: Sequence[float], valve_limit: float, n_legs: int = 6,
+                 model_delay_steps: int | None = None):
+        d = model.delay_steps if model_delay_steps is None else int(model_delay_steps)
+        self.model = model
+        self.delay_steps = d
+        self.prediction_horizon = prediction_horizon
+        self.valve_limit = float(valve_limit)
+        A, B, C = incremental_augmented(*delay_augmented(model, d))
+        self.A, self.B, self.C = A, B, C
+        F, Phi = prediction_matrices(A, B, C, d, prediction_horizon, control_horizon)
+        self.K_y, self.K_mpc = first_move_gain(F, Phi, weight)
+        # Observer on the cylinder's incremental model (dx_p, y); its input is du(k - d).
+        A4, B4, C4 = incremental_augmented(model.A, model.B[:, None], model.C[None, :])
+        self.K_ob = observer_gain(A4, C4, observer_poles)
+        self._A4t = A4.T.copy()
+        self._B4 = B4[:, 0].copy()
+        self.n_legs = n_legs
+        self.reset(np.zeros(n_legs))
+
+    def reset(self, displacement_mm: np.ndarray) -> None:
+        """Start at rest at ``displacement_mm`` (n_legs,), held by the holding input."""
+        y0 = np.asarray(displacement_mm, dtype=float)
+        self._xhat = np.zeros((self.n_legs, 4))
+        self._xhat[:, 3] = y0
+        self._du_line = np.zeros((self.n_legs, self.delay_steps))
+        self._u = self.model.holding_input(y0)
+
+    @property
+    def last_input(self) -> np.ndarray:
+        """The commands of the last step (n_legs,)."""
+        return self._u.copy()
+
+    def step(self, displacement_mm: np.ndarray, reference_mm: np.ndarray) -> np.ndarray:
+        """One sample of all loops.
+
+        Parameters
+        ----------
+        displacement_mm : (n_legs,) ndarray
+            Measured y(k) [mm].
+        reference_mm : (n_legs, N_p) ndarray
+            Reference for y(k+N_d+1) ... y(k+N_d+N_p) [mm]; traditional MPC
+            repeats r(k) along the horizon.
+
+        Returns
+        -------
+        (n_legs,) ndarray
+            Valve commands u(k), clipped to the valve limit.
+        """
+        state = np.concatenate([self._xhat[:, :3], self._du_line, self._xhat[:, 3:]], axis=1)
+        du = reference_mm @ self.K_y - state @ self.K_mpc
+        u = np.clip(self._u + du, -self.valve_limit, self.valve_limit)
+        du = u - self._u
+        # Eq. 17: the estimate for k+1 from y(k) and the increment reaching the cylinder now.
+        du_in = self._du_line[:, 0] if self.delay_steps else du
+        innovation = displacement_mm - self._xhat[:, 3]
+        self._xhat = self._xhat @ self._A4t + np.outer(du_in, self._B4) + np.outer(innovation, self.K_ob)
+        if self.delay_steps:
+            self._du_line = np.concatenate([self._du_line[:, 1:], du[:, None]], axis=1)
+        self._u = u
+        return u

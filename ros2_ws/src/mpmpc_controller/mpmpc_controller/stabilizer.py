@@ -1,0 +1,124 @@
+"""Stabiliser controller: inverse kinematics of the ship attitude plus six MPC loops.
+
+Traditional MPC (paper IV.A, FIGURE 13): the reference over the whole horizon
+is r(k), the legs that would hold the platform level for the attitude
+measured now. MPMPC (paper IV.B, FIGURE 14, eq. 25-29): the AR forecast of the
+next N_d + N_p attitudes is turned into leg trajectories R_p; the first N_d
+samples cover the HDU delay and samples N_d+1 ... N_d+N_p are the reference.
+Without a usable forecast, MPMPC falls back to the traditional reference.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_controller.mpc import DelayAwareMpc
+from mpmpc_plant.hdu_model import DiscreteHdu, hdu_from_params
+
+MODES = ('mpc', 'mpmpc')
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """One control step.
+
+    Attributes
+    ----------
+    valve : (6,) ndarray
+        Valve commands u(k).
+    reference_m : (6, N_d + N_p) ndarray
+        Leg-length trajectory for k+1 ... k+N_d+N_p [m] (r(k) repeated for
+        traditional MPC), already limited to the stroke.
+    used_forecast : bool
+        False when MPMPC had no usable forecast and ran as traditional MPC.
+    """
+
+    valve: np.ndarray
+    reference_m: np.ndarray
+    used_forecast: bool
+
+
+class StabilizerController:
+    """IK + ``DelayAwareMpc`` for the six legs, in traditional (``mpc``) or ``mpmpc`` mode.
+
+    Parameters
+    ----------
+    geometry : PlatformGeometry
+    model : DiscreteHdu
+        HDU model; its delay is N_d.
+    mode : {'mpc', 'mpmpc'}
+    prediction_horizon, control_horizon : int
+    weight : float
+    observer_poles : sequence of float
+    valve_limit : float
+    rotation_centre_depth_m : float
+    """
+
+    def __init__(self, geometry: PlatformGeometry, model: DiscreteHdu, mode: str, prediction_horizon: int,
+                 control_horizon: int, weight: float, observer_poles, valve_limit: float,
+                 rotation_centre_depth_m: float):
+        if mode not in MODES:
+            raise ValueError(f"controller.mode: {mode!r} is not one of {', '.join(MODES)}")
+        self.geometry = geometry
+        self.mode = mode
+        self.delay_steps = model.delay_steps
+        self.prediction_horizon = prediction_horizon
+        self.horizon = self.delay_steps + prediction_horizon
+        self.depth_m = rotation_centre_depth_m
+        self.mpc = DelayAwareMpc(model, prediction_horizon, control_horizon, weight, observer_poles,
+                                 valve_limit, n_legs=6)
+        self._mm = model.MM_PER_M
+        self._home = geometry.home_leg_length_m
+
+    @classmethod
+    def from_params(cls, params: Mapping, mode: str | None = None) -> 'StabilizerController':
+        """Controller of the parameter set; ``mode`` overrides ``controller.mode``."""
+        return cls(PlatformGeometry.from_params(params), hdu_from_params(params),
+                   mode or params['controller.mode'], params['controller.prediction_horizon'],
+                   params['controller.control_horizon'], params['controller.du_weight'],
+                   params['controller.observer_poles'], params['controller.valve_limit'],
+                   params['ship.rotation_centre_depth_m'])
+
+    def reset(self, leg_lengths_m: np.ndarray) -> None:
+        """Start with the legs at rest at ``leg_lengths_m`` (6,)."""
+        self.mpc.reset((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
+
+    def _legs(self, attitudes: np.ndarray) -> np.ndarray:
+        """(m, 2) roll/pitch [rad] -> (6, m) stroke-limited leg lengths [m]."""
+        legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth_m)
+        return np.clip(legs.T, self.geometry.leg_min_m, self.geometry.leg_max_m)
+
+    def step(self, leg_lengths_m: np.ndarray, measured_attitude: np.ndarray,
+             forecast: np.ndarray | None) -> ControlOutput:
+        """One 10 ms control step for all six legs.
+
+        Parameters
+        ----------
+        leg_lengths_m : (6,) ndarray
+            Measured leg lengths y(k) [m].
+        measured_attitude : (2,) ndarray
+            IMU roll and pitch at k [rad] (traditional MPC's r(k)).
+        forecast : (N_d + N_p, 2) ndarray or None
+            Predicted roll and pitch at k+1 ... k+N_d+N_p [rad]; None (or a
+            non-finite one) makes MPMPC fall back to traditional MPC.
+
+        Returns
+        -------
+        ControlOutput
+        """
+        use_forecast = (self.mode == 'mpmpc' and forecast is not None
+                        and forecast.shape == (self.horizon, 2) and bool(np.isfinite(forecast).all()))
+        if use_forecast:
+            trajectory = self._legs(forecast)
+            reference = trajectory[:, self.delay_steps:]
+        else:
+            current = self._legs(np.asarray(measured_attitude, dtype=float).reshape(1, 2))
+            trajectory = np.repeat(current, self.horizon, axis=1)
+            reference = trajectory[:, :self.prediction_horizon]
+        y_mm = (np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm
+        valve = self.mpc.step(y_mm, (reference - self._home) * self._mm)
+        return ControlOutput(valve, trajectory, use_forecast)
