@@ -137,7 +137,7 @@ class ShipMotion:
         (float, float)
             ``(roll, pitch)`` [rad].
         """
-        roll, pitch = (np.cos(self._freq * t + self._phase) @ self._coef).tolist()
+        roll, pitch = np.dot(np.cos(self._freq * t + self._phase), self._coef).tolist()
         return roll, pitch
 
     def attitude_series(self, t: np.ndarray) -> np.ndarray:
@@ -197,9 +197,6 @@ class ShipMotion:
         for rao, factor in self._raos:
             def density(w: float, rao=rao, factor=factor) -> float:
                 return float(abs(self._rao(rao, factor, w)) ** 2 * ittc_spectrum(w, self._hs_m, self._mean_period_s))
-            # The resonance is the only sharp feature; marking it helps the quadrature.
-            resonance = [w for w in (rao.natural_frequency,) if self._band[0] < w < self._band[1]]
-            variance, _ = integrate.quad(density, *self._band, points=resonance or None,
-                                         limit=200, epsabs=0.0, epsrel=1e-10)
+            variance, _ = integrate.quad(density, *self._band, limit=200, epsabs=0.0, epsrel=1e-10)
             rms.append(math.sqrt(variance))
         return rms[0], rms[1]

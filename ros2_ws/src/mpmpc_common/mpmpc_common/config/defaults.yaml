@@ -12,7 +12,7 @@
       mean_period_s: 5.4           # paper II.A: "T_z = 5.4 s"; the 173/691 constants of eq. 1 are the mean-period (T1) form
       heading_deg: 165.0           # paper II.A: angle between ship heading and wave direction (180 = head sea)
       n_harmonics: 256             # harmonics summed in the realisation (random phases, jittered frequencies)
-      omega_min_rad_s: 0.25        # band of the realisation; holds > 99.9 % of the spectrum's area at T1 = 5.4 s
+      omega_min_rad_s: 0.25        # band of the realisation: 99.5 % of the spectrum area at T1 = 5.4 s, and all the roll/pitch response
       omega_max_rad_s: 3.5
     ship:
       speed_mps: 0.0               # forward speed for the encounter frequency; the paper's test rig has none
