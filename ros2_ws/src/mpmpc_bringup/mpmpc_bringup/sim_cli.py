@@ -77,12 +77,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='mpmpc-sim', description=__doc__)
     parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
     parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
-    parser.add_argument('--seed', type=int, default=0, help='sea and IMU-noise seed (default 0)')
+    parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
     parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
     parser.add_argument('--json', help='write the metrics here')
     args = parser.parse_args(argv)
     try:
-        params = load_parameters(args.params)
+        params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})
     except ParameterError as exc:
         print(f'mpmpc-sim: {exc}', file=sys.stderr)
         return 2
@@ -91,8 +91,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{params['sim.settle_s'] + 1:g} s (and be at most 1e5 s)", file=sys.stderr)
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
-    logs = {m: run(params, m, args.duration, args.seed, _progress_bar(m)) for m in modes}
-    doc = summarize(params, logs, args.duration, args.seed)
+    seed = params['sea.seed']
+    logs = {m: run(params, m, args.duration, seed, _progress_bar(m)) for m in modes}
+    doc = summarize(params, logs, args.duration, seed)
     print(format_table(doc))
     if args.json:
         with open(args.json, 'w') as f:

@@ -71,6 +71,7 @@ def _i(name, low, high, description):
 
 SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('timing.sample_time_s', 0.0, 0.1, 'loop and sampling period [s]', open_low=True),
+    _i('sea.seed', 0, 2**31 - 1, 'seed of the sea (harmonic phases) and of the IMU noise'),
     _f('sea.hs_m', 0.0, 20.0, 'significant wave height [m]', open_low=True),
     _f('sea.mean_period_s', 1.0, 30.0, 'ITTC mean wave period T1 [s]'),
     _f('sea.heading_deg', 0.0, 360.0, 'wave heading relative to the bow, 180 = head sea [deg]'),

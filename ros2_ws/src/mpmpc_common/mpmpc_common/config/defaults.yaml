@@ -8,6 +8,7 @@
     timing:
       sample_time_s: 0.01          # paper II.B: 10 ms sampling of the time series and the loop
     sea:
+      seed: 0                      # seeds the harmonic phases and the IMU noise: same seed, same run
       hs_m: 2.1                    # paper II.A: class-four sea, significant wave height
       mean_period_s: 5.4           # paper II.A: "T_z = 5.4 s"; the 173/691 constants of eq. 1 are the mean-period (T1) form
       heading_deg: 165.0           # paper II.A: angle between ship heading and wave direction (180 = head sea)

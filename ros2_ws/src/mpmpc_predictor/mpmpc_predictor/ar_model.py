@@ -1,0 +1,328 @@
+"""AR model of paper eq. 2: BIC order selection, least-squares fit, sliding-window RLS, forecast.
+
+The model has no constant term: ``X(t) = sum_{i=1..p} phi_i X(t-i)``. A fit of order p on a
+window ``x[0..N-1]`` uses the N - p equations ``t = p .. N-1`` (0-based; the paper's
+``t = p+1 .. N``), which is what statsmodels ``AutoReg(x, lags=p, trend='n')`` solves.
+"""
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from collections.abc import Callable
+
+import numpy as np
+from scipy.linalg.lapack import dgeqrf, dtrcon, dtrtri
+
+# Reciprocal condition number (per row) below which R counts as singular, as lstsq's rcond=None.
+_RCOND_MIN = np.finfo(float).eps
+
+
+@lru_cache(maxsize=None)
+def _lag_index(n: int, order: int, hold_back: int) -> np.ndarray:
+    """Transposed index of the augmented regression ``[x(t-1) .. x(t-order), x(t)]``.
+
+    ``x[index].T`` has one row per t = hold_back .. n-1 and is Fortran-ordered, so LAPACK
+    factorises it in place.
+    """
+    lags = np.r_[1:order + 1, 0]
+    index = np.arange(hold_back, n)[None, :] - lags[:, None]
+    index.flags.writeable = False
+    return index
+
+
+@lru_cache(maxsize=None)
+def _upper_mask(order: int) -> np.ndarray:
+    mask = np.triu(np.ones((order, order)))
+    mask.flags.writeable = False
+    return mask
+
+
+def _augmented_r(x: np.ndarray, order: int, hold_back: int) -> np.ndarray:
+    """R of the QR factorisation of ``[X | y]`` (upper triangle of the result; below it is scratch).
+
+    Column ``order`` holds ``Q^T y``: its entries 0..p-1 give the order-p fit and the squares of
+    the entries p..order sum to the order-p residual sum of squares (nested models share Q).
+    """
+    aug = x[_lag_index(x.shape[0], order, hold_back)].T
+    return dgeqrf(aug, overwrite_a=1)[0]
+
+
+def _batch_fit(x: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """Least-squares fit of eq. 2 and its inverse Gram matrix.
+
+    Returns
+    -------
+    coeffs : np.ndarray, shape (order,)
+        Least-squares solution; the minimum-norm one (as ``np.linalg.lstsq`` and statsmodels)
+        when the regressors are numerically rank deficient.
+    inv_gram : np.ndarray, shape (order, order), or None
+        ``(X^T X)^-1 = R^-1 R^-T``; None when X is numerically rank deficient.
+    """
+    qr = _augmented_r(x, order, order)
+    r = qr[:order, :order]
+    rcond, _ = dtrcon(r)
+    if not rcond > _RCOND_MIN * qr.shape[0]:
+        design = x[_lag_index(x.shape[0], order, order)].T
+        return np.linalg.lstsq(design[:, :order], design[:, order], rcond=None)[0], None
+    r_inv = dtrtri(r)[0] * _upper_mask(order)  # dtrtri leaves the scratch below the diagonal
+    return r_inv @ qr[:order, order], r_inv @ r_inv.T
+
+
+@lru_cache(maxsize=None)
+def _recursion(order: int) -> Callable[[list[float], list[float], int], list[float]]:
+    """Eq. 2 recursion for one order, unrolled over local Python floats.
+
+    The returned ``recursion(coeffs, newest_first, steps)`` takes ``coeffs[i] = phi_{i+1}`` and
+    ``newest_first[i] = X(t-1-i)`` (length p each) and returns X(t) .. X(t+steps-1). For a few
+    coefficients this is about twice as fast as ``sum(map(mul, ...))`` and far faster than
+    per-step numpy calls, which matters at 2 x 18 steps per sample; the source is built once per order.
+    """
+    c = [f'c{i}' for i in range(order)]
+    x = [f'x{i}' for i in range(order)]
+    dot = ' + '.join(f'{ci} * {xi}' for ci, xi in zip(c, x))
+    source = (f'def recursion(coeffs, newest_first, steps):\n'
+              f'    {", ".join(c)}, = coeffs\n'
+              f'    {", ".join(x)}, = newest_first\n'
+              f'    out = []\n'
+              f'    for _ in range(steps):\n'
+              f'        {", ".join(x)}, = {", ".join([dot] + x[:-1])},\n'
+              f'        out.append(x0)\n'
+              f'    return out\n')
+    namespace: dict = {}
+    exec(source, namespace)
+    return namespace['recursion']
+
+
+def select_order_bic(x: np.ndarray, max_order: int) -> int:
+    """AR order in 1..max_order with the smallest BIC, as statsmodels ``ar_select_order``.
+
+    As in ``ar_select_order(x, maxlag=max_order, ic='bic', trend='n')`` every order is fitted
+    on the same N - max_order equations (t = max_order .. N-1) and scored with
+    ``BIC = -2 llf + ln(nobs) (p + 1)``, ``llf = -nobs/2 (ln(2 pi RSS/nobs) + 1)``; ties go to the
+    lower order. statsmodels also scores order 0; a predictor needs p >= 1, so it is left out.
+    One QR of ``[X_max | y]`` gives every nested RSS (see :func:`_augmented_r`).
+
+    Parameters
+    ----------
+    x : np.ndarray, shape (N,)
+        Data window, N >= 2 max_order + 1.
+    max_order : int
+        Largest order considered, >= 1.
+
+    Returns
+    -------
+    int
+        Selected order p.
+    """
+    x = np.asarray(x, dtype=float)
+    if max_order < 1:
+        raise ValueError(f'max_order must be >= 1, got {max_order}')
+    nobs = x.shape[0] - max_order
+    if x.ndim != 1 or nobs < max_order + 1:
+        raise ValueError(f'need a 1-D window of >= {2 * max_order + 1} samples, got shape {x.shape}')
+    column = _augmented_r(x, max_order, max_order)[:max_order + 1, max_order].tolist()
+    log_nobs = math.log(nobs)
+    rss = 0.0
+    best_order, best_bic = 0, math.inf
+    for order in range(max_order, 0, -1):
+        rss += column[order] * column[order]
+        llf = -0.5 * nobs * (math.log(2.0 * math.pi * rss / nobs) + 1.0) if rss > 0.0 else math.inf
+        bic = -2.0 * llf + log_nobs * (order + 1)
+        if bic <= best_bic:  # scanning downwards, so ties go to the lower order
+            best_order, best_bic = order, bic
+    return best_order
+
+
+def fit_ar(x: np.ndarray, order: int) -> np.ndarray:
+    """Batch least-squares coefficients of eq. 2 on the window x.
+
+    Parameters
+    ----------
+    x : np.ndarray, shape (N,)
+        Data window, N >= 2 order.
+    order : int
+        AR order p >= 1.
+
+    Returns
+    -------
+    np.ndarray, shape (order,)
+        phi_1 .. phi_p (equal to statsmodels ``AutoReg(x, order, trend='n').fit().params``).
+    """
+    x = np.asarray(x, dtype=float)
+    if order < 1 or x.ndim != 1 or x.shape[0] < 2 * order:
+        raise ValueError(f'need order >= 1 and a 1-D window of >= 2 order samples, got order {order}, '
+                         f'shape {x.shape}')
+    return _batch_fit(x, order)[0]
+
+
+def ar_forecast(history: np.ndarray, coeffs: np.ndarray, steps: int) -> np.ndarray:
+    """Iterate eq. 2 beyond the end of history.
+
+    Parameters
+    ----------
+    history : np.ndarray, shape (M,)
+        Past samples, oldest first, M >= p.
+    coeffs : np.ndarray, shape (p,)
+        phi_1 .. phi_p.
+    steps : int
+        Number of future samples.
+
+    Returns
+    -------
+    np.ndarray, shape (steps,)
+        Predicted samples 1 .. steps after the last one of history (same unit as history).
+    """
+    history = np.asarray(history, dtype=float)
+    coeffs = np.asarray(coeffs, dtype=float)
+    order = coeffs.shape[0]
+    if history.shape[0] < order:
+        raise ValueError(f'history has {history.shape[0]} samples, order {order} needs at least that many')
+    if order < 1:
+        raise ValueError('need at least one coefficient')
+    newest_first = history[::-1][:order].tolist()
+    return np.array(_recursion(order)(coeffs.tolist(), newest_first, steps), dtype=float)
+
+
+def prediction_error_ratio(predicted: np.ndarray, actual: np.ndarray) -> float:
+    """Prediction error mu of paper eq. 3 on uniformly sampled data.
+
+    ``mu = sum |predicted - actual| / sum |actual|`` (the integrals of eq. 3 with a constant step).
+
+    Parameters
+    ----------
+    predicted, actual : np.ndarray, same shape
+        Predicted and actual values, same unit.
+
+    Returns
+    -------
+    float
+        mu [-] (multiply by 100 for the paper's percentage).
+    """
+    predicted = np.asarray(predicted, dtype=float)
+    actual = np.asarray(actual, dtype=float)
+    if predicted.shape != actual.shape:
+        raise ValueError(f'shape mismatch: predicted {predicted.shape}, actual {actual.shape}')
+    scale = float(np.abs(actual).sum())
+    if not scale > 0.0:
+        raise ValueError('actual is identically zero: eq. 3 is undefined')
+    return float(np.abs(predicted - actual).sum()) / scale
+
+
+class SlidingWindowRls:
+    """Exact least squares of eq. 2 on a sliding N-sample window, maintained recursively.
+
+    Each :meth:`update` appends a sample and drops the oldest one, i.e. adds the regression row of
+    the new sample and removes the row whose target leaves the window. Both rank-one changes are
+    applied together with the Woodbury identity (``U = [phi_in, phi_out]``, ``C = diag(1, -1)``),
+    so the coefficients stay equal to the batch fit of the current window (no forgetting factor).
+    The state is re-initialised from the batch fit, and :attr:`resets` counted, when the
+    covariance trace exceeds ``covariance_limit``, the downdate denominator
+    ``1 - phi_out^T P' phi_out`` (P' = P after the update) is <= 0, or a value is not finite;
+    a rank-deficient window has no finite covariance and is refitted in batch at every sample.
+
+    Parameters
+    ----------
+    window : np.ndarray, shape (N,)
+        Initial data window, oldest first, finite, N >= 2 order.
+    order : int
+        AR order p >= 1.
+    covariance_limit : float
+        Bound on trace(P), P = (X^T X)^-1 [1/unit^2 of the data].
+    """
+
+    def __init__(self, window: np.ndarray, order: int, covariance_limit: float) -> None:
+        window = np.asarray(window, dtype=float)
+        if order < 1 or window.ndim != 1 or window.shape[0] < 2 * order:
+            raise ValueError(f'need order >= 1 and a 1-D window of >= 2 order samples, got order {order}, '
+                             f'shape {window.shape}')
+        if not np.isfinite(window).all():
+            raise ValueError('window contains non-finite samples')
+        if not covariance_limit > 0.0:
+            raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
+        self._order = int(order)
+        self._recursion = _recursion(self._order)
+        self._limit = float(covariance_limit)
+        self._window = window.tolist()
+        self.resets = 0
+        self._refit()
+
+    @property
+    def order(self) -> int:
+        """AR order p."""
+        return self._order
+
+    @property
+    def coeffs(self) -> np.ndarray:
+        """Current phi_1 .. phi_p, shape (p,)."""
+        return np.array(self._coeffs)
+
+    def _refit(self) -> None:
+        coeffs, inv_gram = _batch_fit(np.array(self._window), self._order)
+        self._coeffs = coeffs.tolist()
+        self._state = None
+        if inv_gram is not None:
+            trace = float(inv_gram.trace())
+            if trace <= self._limit:
+                # [P | theta] in one array: a single product with the regressors gives both.
+                self._state = np.column_stack((inv_gram, coeffs))
+                self._trace = trace
+
+    def update(self, x_new: float) -> None:
+        """Slide the window by one sample.
+
+        Parameters
+        ----------
+        x_new : float
+            New (finite) sample, same unit as the window.
+        """
+        x_new = float(x_new)
+        if not math.isfinite(x_new):
+            raise ValueError(f'non-finite sample {x_new}')
+        w = self._window
+        p = self._order
+        w.append(x_new)
+        phi_in = w[-2:-p - 2:-1]   # x(N-1) .. x(N-p): regressors of the new row
+        phi_out = w[p - 1::-1]     # x(p-1) .. x(0): regressors of the leaving row
+        y_out = w[p]
+        del w[0]
+        if self._state is None or not self._slide(phi_in, x_new, phi_out, y_out):
+            self.resets += 1
+            self._refit()
+
+    def _slide(self, phi_in: list[float], y_in: float, phi_out: list[float], y_out: float) -> bool:
+        """Woodbury add/remove of two rows; False (state untouched) if a bound is violated."""
+        p = self._order
+        u_t = np.array((phi_in, phi_out))          # (2, p)
+        proj = u_t @ self._state                   # [U^T P | U^T theta], (2, p + 1)
+        g = proj[:, :p]
+        (s00, s01), (s10, s11) = (g @ u_t.T).tolist()
+        a = 1.0 + s00                              # S = C^-1 + U^T P U
+        d = s11 - 1.0
+        b = 0.5 * (s01 + s10)
+        det = a * d - b * b
+        # a > 0 for P > 0; -det / a is the downdate denominator 1 - phi_out^T P' phi_out.
+        if not (a > 0.0 and det < 0.0 and math.isfinite(det)):
+            return False
+        inv_det = 1.0 / det
+        k_t = np.array(((d * inv_det, -b * inv_det), (-b * inv_det, a * inv_det))) @ g  # K^T = S^-1 U^T P
+        proj[:, p] -= (y_in, y_out)               # -innovations in the theta column
+        trace = self._trace - float(np.vdot(k_t, g))
+        new_state = self._state - k_t.T @ proj     # P - K U^T P | theta + K e
+        coeffs = new_state[:, p].tolist()
+        if not (0.0 < trace <= self._limit and math.isfinite(sum(coeffs))):
+            return False
+        self._state = new_state
+        self._trace = trace
+        self._coeffs = coeffs
+        return True
+
+    def forecast(self, steps: int) -> np.ndarray:
+        """Continue the current window with the current coefficients.
+
+        Returns
+        -------
+        np.ndarray, shape (steps,)
+            Predicted samples 1 .. steps after the newest window sample.
+        """
+        newest_first = self._window[-1:-self._order - 1:-1]
+        return np.array(self._recursion(self._coeffs, newest_first, steps))

@@ -1,0 +1,182 @@
+"""Roll/pitch prediction of paper II.B: moving-average de-noising, then an AR forecast per channel."""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpmpc_predictor.ar_model import SlidingWindowRls, select_order_bic
+from mpmpc_predictor.moving_average import MovingAverageFilter
+
+
+@dataclass(frozen=True)
+class Forecast:
+    """One prediction of the true attitude.
+
+    Attributes
+    ----------
+    step : int
+        Sample index k the forecast was made at (accepted + rejected samples so far, minus 1).
+    current : np.ndarray, shape (2,)
+        [roll, pitch] estimate of the true attitude at k [rad] (filter lag removed).
+    horizon : np.ndarray, shape (H, 2)
+        Predicted true [roll, pitch] at k+1 .. k+H [rad].
+    filtered : np.ndarray, shape (2,)
+        Moving-average output at k [rad] (lags the attitude by (W-1)/2 samples).
+    orders : tuple[int, int]
+        AR orders in use (roll, pitch).
+    """
+
+    step: int
+    current: np.ndarray
+    horizon: np.ndarray
+    filtered: np.ndarray
+    orders: tuple[int, int]
+
+
+class MotionPredictor:
+    """Moving-average filter + BIC/RLS AR model per channel, compensating the filter lag.
+
+    The causal filter output f(k) approximates the attitude s(k - L), L = (W-1)/2, so the AR
+    model forecasts f up to k + L + H and ``s_hat(k + j) = f_hat(k + L + j)`` for j = 0 .. H.
+    A sample with a non-finite roll or pitch is dropped (both channels, so they stay aligned) and
+    counted in :attr:`rejected_samples`; it reaches neither the filter nor the AR models, whose
+    re-selection schedule counts accepted samples only. :meth:`update` returns None for it and
+    during warm-up: the first forecast comes with the (W - 1 + N)-th accepted sample.
+    Each channel's order is re-selected by BIC every ``reselect_period_steps`` accepted samples,
+    which also refits its RLS in batch; pitch runs half a period after roll so the two (rare,
+    slower) re-selections do not fall on the same sample.
+
+    Parameters
+    ----------
+    filter_window : int
+        Moving-average length W [samples], odd.
+    data_window : int
+        AR data window N [samples], >= 2 max_order + 1.
+    max_order : int
+        Largest AR order BIC may choose.
+    horizon : int
+        Prediction horizon H = N_d + N_p [samples].
+    reselect_period_steps : int
+        BIC re-selection period [samples].
+    covariance_limit : float
+        RLS covariance trace bound [1/rad^2].
+    """
+
+    def __init__(self, filter_window: int, data_window: int, max_order: int, horizon: int,
+                 reselect_period_steps: int, covariance_limit: float) -> None:
+        if filter_window < 1 or filter_window % 2 == 0:
+            raise ValueError(f'filter_window must be odd and >= 1, got {filter_window}')
+        if max_order < 1 or data_window < 2 * max_order + 1:
+            raise ValueError(f'need max_order >= 1 and data_window >= 2 max_order + 1, got '
+                             f'max_order {max_order}, data_window {data_window}')
+        if horizon < 1 or reselect_period_steps < 1:
+            raise ValueError(f'horizon and reselect_period_steps must be >= 1, got {horizon}, '
+                             f'{reselect_period_steps}')
+        if not covariance_limit > 0.0:
+            raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
+        self._filter = MovingAverageFilter(filter_window, channels=2)
+        self._lag = (filter_window - 1) // 2
+        self._data_window = int(data_window)
+        self._max_order = int(max_order)
+        self._horizon = int(horizon)
+        self._period = int(reselect_period_steps)
+        self._limit = float(covariance_limit)
+        self._windows: tuple[list[float], list[float]] = ([], [])  # filtered roll, pitch; oldest first
+        self._models: list[SlidingWindowRls] = []
+        self._orders = (0, 0)
+        self._since_selection = [0, self._period - self._period // 2]
+        self._samples = 0
+        self._retired_resets = 0
+        self.rejected_samples = 0
+
+    @classmethod
+    def from_params(cls, params: Mapping) -> MotionPredictor:
+        """Build from the flat parameter dict of ``mpmpc_common.parameters.load_parameters``."""
+        return cls(filter_window=params['predictor.filter_window'],
+                   data_window=params['predictor.data_window'],
+                   max_order=params['predictor.max_order'],
+                   horizon=params['hdu.delay_steps'] + params['controller.prediction_horizon'],
+                   reselect_period_steps=params['predictor.reselect_period_steps'],
+                   covariance_limit=params['predictor.covariance_limit'])
+
+    @property
+    def horizon(self) -> int:
+        """Prediction horizon H [samples]."""
+        return self._horizon
+
+    @property
+    def lag_samples(self) -> int:
+        """Moving-average lag L = (W-1)/2 that the forecast compensates [samples]."""
+        return self._lag
+
+    @property
+    def rls_resets(self) -> int:
+        """RLS re-initialisations forced by the covariance bound or non-finite values."""
+        return self._retired_resets + sum(model.resets for model in self._models)
+
+    def _select(self, channel: int) -> None:
+        window = np.array(self._windows[channel])
+        order = select_order_bic(window, self._max_order)
+        model = SlidingWindowRls(window, order, self._limit)
+        if len(self._models) > channel:
+            self._retired_resets += self._models[channel].resets
+            self._models[channel] = model
+        else:
+            self._models.append(model)
+        orders = list(self._orders)
+        orders[channel] = order
+        self._orders = (orders[0], orders[1])
+
+    def update(self, roll: float, pitch: float) -> Forecast | None:
+        """Process one IMU sample.
+
+        Parameters
+        ----------
+        roll, pitch : float
+            Measured attitude [rad].
+
+        Returns
+        -------
+        Forecast or None
+            None while warming up and for a rejected (non-finite) sample.
+        """
+        self._samples += 1
+        if not (math.isfinite(roll) and math.isfinite(pitch)):
+            self.rejected_samples += 1
+            return None
+        filtered = self._filter.update(np.array((roll, pitch), dtype=float))
+        if filtered is None:
+            return None
+        values = filtered.tolist()
+        n = self._data_window
+        for window, value in zip(self._windows, values):
+            window.append(value)
+            if len(window) > n:
+                del window[0]
+        models = self._models
+        if not models:
+            if len(self._windows[0]) < n:
+                return None
+            self._select(0)
+            self._select(1)
+        else:
+            since = self._since_selection
+            for channel in (0, 1):
+                since[channel] += 1
+                if since[channel] >= self._period:
+                    since[channel] = 0
+                    self._select(channel)
+                else:
+                    models[channel].update(values[channel])
+        lag = self._lag
+        steps = lag + self._horizon
+        # Row 0 is f(k); row i is f_hat(k + i); the true attitude at k + j is row lag + j.
+        trajectory = np.empty((steps + 1, 2))
+        trajectory[0] = filtered
+        trajectory[1:, 0] = models[0].forecast(steps)
+        trajectory[1:, 1] = models[1].forecast(steps)
+        return Forecast(step=self._samples - 1, current=trajectory[lag], horizon=trajectory[lag + 1:],
+                        filtered=filtered, orders=self._orders)

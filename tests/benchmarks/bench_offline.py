@@ -1,0 +1,36 @@
+"""Benchmark of the offline simulator: per-stage step times and the real-time factor.
+
+Run with ``make bench``. Figures are printed, not asserted: timing on a shared
+2-core machine is noisy, so compare ratios within one run.
+"""
+import argparse
+
+import numpy as np
+
+from mpmpc_bringup.offline_sim import STAGES, run
+from mpmpc_common.parameters import load_parameters
+
+GOALS_US = {'predictor': 100.0, 'controller': 200.0}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--duration', type=float, default=200.0)
+    parser.add_argument('--seed', type=int, default=0)
+    args = parser.parse_args()
+    params = load_parameters()
+    print(f'offline simulator, {args.duration:g} s simulated per controller, seed {args.seed}')
+    print(f"{'controller':10s} {'stage':11s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>9s} {'goal p99':>9s}")
+    for mode in ('mpc', 'mpmpc'):
+        log = run(params, mode, args.duration, args.seed)
+        for stage in STAGES:
+            us = log.step_ns[stage] / 1e3
+            goal = GOALS_US.get(stage)
+            print(f'{mode:10s} {stage:11s} {np.percentile(us, 50):8.1f} {np.percentile(us, 99):8.1f} '
+                  f"{us.max():9.1f} {'<= %.0f' % goal if goal else '':>9s}")
+        print(f'{mode:10s} real-time factor {args.duration / log.wall_s:.0f}x (goal >= 100x), '
+              f'loop {log.wall_s:.2f} s wall')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,80 @@
+"""Parameter file: ROS 2 YAML, partial overrides, and refusal of invalid values."""
+import subprocess
+import sys
+import textwrap
+
+import pytest
+import yaml
+
+from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, ParameterError, load_parameters
+
+
+def write(tmp_path, body: str):
+    path = tmp_path / 'params.yaml'
+    path.write_text(textwrap.dedent(body))
+    return path
+
+
+def test_defaults_are_ros2_yaml_and_cover_the_schema():
+    doc = yaml.safe_load(DEFAULTS_PATH.read_text())
+    assert list(doc) == ['/**'] and 'ros__parameters' in doc['/**']
+    params = load_parameters()
+    assert set(params) == set(SCHEMA)
+    # The paper's numbers.
+    assert params['sea.hs_m'] == 2.1 and params['sea.mean_period_s'] == 5.4
+    assert params['controller.prediction_horizon'] == 10 and params['controller.du_weight'] == 0.5
+    assert params['hdu.delay_steps'] == 6 and params['predictor.data_window'] == 50
+
+
+def test_partial_file_overrides_only_its_keys(tmp_path):
+    path = write(tmp_path, """
+        stabilizer_controller:
+          ros__parameters:
+            controller:
+              control_horizon: 2
+            sea: {hs_m: 3.0}
+        """)
+    params = load_parameters(path)
+    assert params['controller.control_horizon'] == 2 and params['sea.hs_m'] == 3.0
+    assert params['sea.mean_period_s'] == load_parameters()['sea.mean_period_s']
+
+
+@pytest.mark.parametrize('body, name, allowed', [
+    ('sea: {hs_m: -1.0}', 'sea.hs_m', '(0, 20]'),
+    ('controller: {control_horizon: 11}', 'controller.control_horizon', '[1, N_p]'),
+    ('predictor: {data_window: 12, max_order: 8}', 'predictor.data_window', '>= 2 * max_order + 2'),
+    ('sea: {wave_height: 2.0}', 'sea.wave_height', 'unknown'),
+    ('sea: {hs_m: high}', 'sea.hs_m', 'not a number'),
+    ('controller: {mode: pid}', 'controller.mode', 'mpc, mpmpc'),
+    ('hdu: {delay_steps: 2.5}', 'hdu.delay_steps', 'integer'),
+    ('predictor: {filter_window: 4}', 'predictor.filter_window', 'odd'),
+])
+def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
+    path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')
+    with pytest.raises(ParameterError) as info:
+        load_parameters(path)
+    assert info.value.name == name
+    assert allowed in str(info.value)
+
+
+@pytest.mark.parametrize('body, name', [
+    ('sea: {hs_m: -1.0}', 'sea.hs_m'),
+    ('controller: {control_horizon: 12}', 'controller.control_horizon'),
+    ('predictor: {data_window: 10}', 'predictor.data_window'),
+    ('foo: 1', 'foo'),
+    ('imu: {noise_deg: "abc"}', 'imu.noise_deg'),
+])
+def test_simulator_exits_2_naming_the_parameter(tmp_path, body, name):
+    path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')
+    proc = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--params', str(path),
+                           '--duration', '10'], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert f"'{name}'" in proc.stderr
+    assert 'allowed' in proc.stderr or 'unknown parameter' in proc.stderr
+    assert 'Traceback' not in proc.stderr
+
+
+def test_unreadable_file_is_a_clear_error(tmp_path):
+    path = write(tmp_path, 'just text, no mapping')
+    with pytest.raises(ParameterError, match='not a ROS 2 parameter file'):
+        load_parameters(path)
