@@ -152,6 +152,20 @@ def test_forward_kinematics_inverts_inverse_kinematics(geom):
         assert np.abs(forward_kinematics(geom, legs, initial_pose=pose + 1e-4) - pose).max() < 1e-9
 
 
+@pytest.mark.parametrize('tol', [1e-4, 1e-6, 1e-9, 1e-12])
+def test_forward_kinematics_meets_its_leg_length_tolerance(geom, tol):
+    # Single poses may stop on a Taylor bound instead of a final evaluation; the bound must hold.
+    rng = np.random.default_rng(10)
+    poses = random_poses(geom, rng, 40)
+    lengths = leg_lengths(geom, poses[:, :3], poses[:, 3:])
+    starts = poses + rng.normal(0.0, 1.0, (40, 1)) * rng.uniform(-0.01, 0.01, (40, 6))
+    for legs, start in zip(lengths, starts):
+        pose = forward_kinematics(geom, legs, initial_pose=start, tol=tol)
+        assert np.abs(leg_lengths(geom, pose[:3], pose[3:]) - legs).max() <= tol + 1e-15
+    batch = forward_kinematics(geom, lengths, initial_pose=starts, tol=tol)
+    assert np.abs(leg_lengths(geom, batch[:, :3], batch[:, 3:]) - lengths).max() <= tol + 1e-15
+
+
 def test_forward_kinematics_keeps_batch_shape(geom):
     rng = np.random.default_rng(5)
     poses = random_poses(geom, rng, 6).reshape(2, 3, 6)

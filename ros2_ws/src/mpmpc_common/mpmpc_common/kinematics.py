@@ -295,7 +295,8 @@ def _solve_pose(const: _Constants, base_t: np.ndarray, lengths: np.ndarray, pose
         dx, dy, dz, dr, dp, dw = dq.tolist()
         s = abs(dr) + abs(dp) + abs(dw)
         b_s = const.top_radius * s
-        if math.sqrt(f_max + target_max) * b_s * s + (math.sqrt(dx * dx + dy * dy + dz * dz) + b_s) ** 2 <= bound:
+        dp_norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if math.sqrt(f_max + target_max) * b_s * s + (dp_norm + b_s) ** 2 <= bound:
             return q
     bad = ~(np.abs(f) <= bound).all(axis=1)
     worst = np.abs(f[bad]).max() / (2.0 * lengths.min())
