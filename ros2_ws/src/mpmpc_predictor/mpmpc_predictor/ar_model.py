@@ -7,13 +7,14 @@ window ``x[0..N-1]`` uses the N - p equations ``t = p .. N-1`` (0-based; the pap
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg.lapack import dgeqrf, dtrcon, dtrtri
 
-# Reciprocal condition number (per row) below which R counts as singular, as lstsq's rcond=None.
+# R counts as singular when its reciprocal condition number is below this times the number of
+# regression rows (the cut-off of np.linalg.lstsq with rcond=None).
 _RCOND_MIN = np.finfo(float).eps
 
 
@@ -235,14 +236,14 @@ class SlidingWindowRls:
         if order < 1 or window.ndim != 1 or window.shape[0] < 2 * order:
             raise ValueError(f'need order >= 1 and a 1-D window of >= 2 order samples, got order {order}, '
                              f'shape {window.shape}')
-        if not np.isfinite(window).all():
+        self._window = window.tolist()
+        if not math.isfinite(sum(self._window)):
             raise ValueError('window contains non-finite samples')
         if not covariance_limit > 0.0:
             raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
         self._order = int(order)
         self._recursion = _recursion(self._order)
         self._limit = float(covariance_limit)
-        self._window = window.tolist()
         self.resets = 0
         self._refit()
 
@@ -264,7 +265,10 @@ class SlidingWindowRls:
             trace = float(inv_gram.trace())
             if trace <= self._limit:
                 # [P | theta] in one array: a single product with the regressors gives both.
-                self._state = np.column_stack((inv_gram, coeffs))
+                state = np.empty((self._order, self._order + 1))
+                state[:, :-1] = inv_gram
+                state[:, -1] = coeffs
+                self._state = state
                 self._trace = trace
 
     def update(self, x_new: float) -> None:

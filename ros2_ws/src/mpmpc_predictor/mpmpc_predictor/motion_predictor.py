@@ -114,7 +114,8 @@ class MotionPredictor:
 
     @property
     def rls_resets(self) -> int:
-        """RLS re-initialisations forced by the covariance bound or non-finite values."""
+        """RLS batch re-initialisations (covariance bound, downdate failure, non-finite value, rank-deficient
+        window); the periodic BIC re-selections are not counted."""
         return self._retired_resets + sum(model.resets for model in self._models)
 
     def _select(self, channel: int) -> None:
