@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'mpmpc-sim = mpmpc_bringup.sim_cli:main',
+            'mpmpc-launch = mpmpc_bringup.launch_cli:main',
         ],
     },
 )

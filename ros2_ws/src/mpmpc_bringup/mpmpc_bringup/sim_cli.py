@@ -15,8 +15,13 @@ from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import ParameterError, load_parameters
 
 
-def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int) -> dict:
-    """The ``--json`` document of one or two runs on the same sea."""
+def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int,
+              timing: dict | None = None) -> dict:
+    """The ``--json`` document of one or two runs on the same sea.
+
+    ``timing`` replaces the section computed from the logs' step times (the
+    graph measures its stages in the nodes).
+    """
     first_log = next(iter(logs.values()))
     dt = params['timing.sample_time_s']
     first = int(math.ceil(params['sim.settle_s'] / dt))
@@ -33,8 +38,10 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
         'controllers': {mode: metrics.controller_scores(geometry, log.legs, log.reference, log.truth, depth, first)
                         for mode, log in logs.items()},
     }
-    steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
-    doc['timing'] = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
+    if timing is None:
+        steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
+        timing = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
+    doc['timing'] = timing
     return doc
 
 
@@ -55,8 +62,9 @@ def format_table(doc: dict) -> str:
     lines.append(f"AR order roll {p['ar_order']['roll']}, pitch {p['ar_order']['pitch']}; "
                  f"eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
                  f"pitch {p['mu_percent_vs_true']['pitch']:.3f} %")
-    lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
-                 + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items()))
+    if t['realtime_factor'] is not None:
+        lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
+                     + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items() if v is not None))
     return '\n'.join(lines)
 
 

@@ -102,6 +102,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('controller.valve_limit', 0.0, 1e3, 'valve command bound [eq. 10 input units]', open_low=True),
     ParamSpec('hdu.numerator', 'float_list', 'eq. 10 numerator, highest power first', -1e9, 1e9),
     ParamSpec('hdu.denominator', 'float_list', 'eq. 10 denominator, highest power first', -1e9, 1e9),
+    _f('hdu.command_timeout_s', 0.0, 10.0, 'command silence after which the HDUs hold (zero input) [s]',
+       open_low=True),
     _i('hdu.delay_steps', 0, 100, 'HDU transport delay = N_d [samples]'),
     _f('platform.base_radius_m', 0.0, 10.0, 'lower platform joint circle radius [m]', open_low=True),
     _f('platform.base_short_side_m', 0.0, 10.0, 'lower platform short side [m]'),

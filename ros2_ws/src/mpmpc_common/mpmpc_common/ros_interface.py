@@ -22,6 +22,7 @@ CLOCK = '/clock'
 IMU = '/imu'                          # sensor_msgs/Imu: measured ship roll/pitch (noisy), stamp = sample time
 SHIP_TRUE_POSE = '/ship/true_pose'    # geometry_msgs/PoseStamped: true base pose in the inertial frame
 FORECAST = '/forecast'                # nav_msgs/Path: predicted ship attitude at k+1..k+H; empty = none
+PREDICTOR_STATE = '/predictor/state'  # diagnostic_msgs/DiagnosticArray per sample: filtered attitude, AR orders
 LEG_REFERENCE = '/stabilizer/leg_reference'  # trajectory_msgs/JointTrajectory: legs for k+1..k+H [m]
 VALVE_COMMAND = '/stabilizer/valve_command'  # sensor_msgs/JointState: effort = valve commands u(k)
 LEG_STATE = '/hdu/leg_state'          # sensor_msgs/JointState: leg lengths [m] and rates [m/s]
@@ -32,6 +33,10 @@ WORLD_FRAME = 'world'                 # inertial frame {g}, z up (REP-103)
 SHIP_FRAME = 'base_link'              # lower platform frame {e}, fixed on the ship
 PLATFORM_FRAME = 'platform'           # upper platform frame {p}
 LEG_NAMES = tuple(f'leg_{i}' for i in range(1, 7))
+
+# Subscribers each topic has in the graph (the monitor included), for the start-up handshake.
+SUBSCRIBERS = {IMU: 3, SHIP_TRUE_POSE: 2, FORECAST: 2, PREDICTOR_STATE: 1, LEG_REFERENCE: 1,
+               VALVE_COMMAND: 2, LEG_STATE: 2, PLATFORM_POSE: 1}
 
 # Every sample matters to the chain (and to lockstep determinism): reliable, a
 # queue that rides out a scheduling hiccup, no replay of old samples on rejoin.

@@ -1,0 +1,139 @@
+"""Start the four-node graph (one process each, or composed in one), run it, stop it.
+
+There is no ``ros2 launch`` in the PyPI wheels, so this is the launcher's
+engine; ``mpmpc-launch`` and the integration tests both use it.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
+
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.node import Node
+
+from mpmpc_bringup.graph_monitor import GraphMonitor
+from mpmpc_bringup.offline_sim import RunLog
+from mpmpc_common.node_runtime import make_executor
+from mpmpc_controller.controller_node import ControllerNode
+from mpmpc_plant.plant_node import PlantNode
+from mpmpc_predictor.predictor_node import PredictorNode
+from mpmpc_ship_sim.ship_sim_node import ShipSimNode
+
+NODES = ((ShipSimNode, 'mpmpc_ship_sim.ship_sim_node'), (PredictorNode, 'mpmpc_predictor.predictor_node'),
+         (ControllerNode, 'mpmpc_controller.controller_node'), (PlantNode, 'mpmpc_plant.plant_node'))
+
+
+class GraphError(RuntimeError):
+    """The graph did not come up, stalled, or a node died."""
+
+
+@dataclass
+class GraphRun:
+    log: RunLog
+    graph: dict
+    node_values: dict
+
+
+def nested(flat: Mapping[str, Any]) -> dict:
+    """Dotted parameter names -> the nested mapping ROS 2 YAML uses."""
+    tree: dict = {}
+    for name, value in flat.items():
+        *parents, leaf = name.split('.')
+        branch = tree
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = value
+    return tree
+
+
+def write_params_file(params: Mapping[str, Any], path: str, use_sim_time: bool) -> None:
+    """The run's complete parameter set as a ROS 2 parameter file for every node."""
+    tree = nested(params)
+    tree['use_sim_time'] = use_sim_time
+    with open(path, 'w') as f:
+        yaml.safe_dump({'/**': {'ros__parameters': tree}}, f, sort_keys=False)
+
+
+def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep: bool, in_process: bool,
+              startup_timeout_s: float = 60.0, stall_timeout_s: float = 10.0,
+              extra_nodes: Callable[[Context], list[Node]] | None = None,
+              extra_subscribers: int = 0) -> GraphRun:
+    """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
+
+    ``extra_nodes`` adds nodes of the launcher's process (a recorder), which
+    subscribe to every topic: ``extra_subscribers`` says how many per topic so
+    the start-up handshake waits for them too.
+    """
+    params = dict(params, **{'controller.mode': mode})
+    n_steps = int(round(duration_s / params['timing.sample_time_s']))
+    with ExitStack() as stack:
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))
+        params_file = os.path.join(tmp, 'params.yaml')
+        write_params_file(params, params_file, lockstep)
+        context = Context()
+        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context)
+        stack.callback(lambda: context.ok() and rclpy.shutdown(context=context))
+        executor = make_executor(context)
+        stack.callback(executor.shutdown)
+        monitor = GraphMonitor(params, mode, n_steps, lockstep, extra_subscribers, context=context)
+        nodes = [monitor] + (extra_nodes(context) if extra_nodes else [])
+        processes: list[subprocess.Popen] = []
+        stack.callback(_stop, processes)
+        if in_process:
+            nodes += [cls(context=context) for cls, _ in NODES]
+        else:
+            for _, module in NODES:
+                processes.append(subprocess.Popen(
+                    [sys.executable, '-m', module, '--ros-args', '--params-file', params_file],
+                    stdin=subprocess.DEVNULL, start_new_session=True))
+        for node in nodes:
+            executor.add_node(node)
+            stack.callback(node.destroy_node)
+
+        def spin_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+            deadline = time.monotonic() + timeout_s
+            while not condition():
+                executor.spin_once(timeout_sec=0.05)
+                dead = [p.args[2] for p in processes if p.poll() is not None]
+                if dead:
+                    raise GraphError(f'node process {dead[0]} exited during the run')
+                if time.monotonic() > deadline:
+                    raise GraphError(what)
+
+        spin_until(monitor.ready, startup_timeout_s, 'the graph did not come up: publishers not all matched')
+        monitor.start()
+        last_step, last_change = -1, time.monotonic()
+        while not monitor.done:
+            executor.spin_once(timeout_sec=0.05)
+            progress = monitor.step if lockstep else len(monitor.imu_stamps)
+            if progress != last_step:
+                last_step, last_change = progress, time.monotonic()
+            elif time.monotonic() - last_change > stall_timeout_s:
+                raise GraphError(f'the chain stalled at sample {progress}')
+            if any(p.poll() is not None for p in processes):
+                raise GraphError('a node process exited during the run')
+        return GraphRun(monitor.run_log(),
+                        monitor.graph_scores('EventsExecutor', 1 if in_process else 1 + len(NODES)),
+                        monitor.node_values)
+
+
+def _stop(processes: list[subprocess.Popen]) -> None:
+    """SIGINT each node process (a clean rclpy shutdown), then kill what lingers."""
+    for p in processes:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGINT)
+    for p in processes:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()

@@ -1,0 +1,93 @@
+"""``mpmpc-launch``: run the ROS 2 graph (ship/IMU, predictor, controller, HDUs) and score it."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from mpmpc_bringup.graph_runner import GraphError, run_graph
+from mpmpc_bringup.offline_sim import STAGES
+from mpmpc_bringup.sim_cli import format_table, summarize
+from mpmpc_common.parameters import ParameterError, load_parameters
+
+NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
+
+
+def graph_timing(runs, simulated_s: float) -> dict:
+    """mpmpc-sim's timing section from the nodes' own step-time reports (their last 1000 steps)."""
+    def stage_values(key):
+        out = {}
+        for stage in STAGES:
+            values = [float(r.node_values.get(NODE_OF_STAGE[stage], {}).get(key, 'nan')) for r in runs]
+            out[stage] = float(np.nanmax(values)) if np.isfinite(values).any() else None
+        return out
+    wall = sum(r.log.wall_s for r in runs)
+    return {'realtime_factor': simulated_s / wall if wall > 0 else None,
+            'step_us_p50': stage_values('step_us_p50'), 'step_us_p99': stage_values('step_us_p99')}
+
+
+def pooled_graph(runs) -> dict:
+    """One ``graph`` section for all runs: worst rate, summed misses, worst latency percentiles."""
+    first = runs[0].graph
+    lat = [r.graph['latency_ms'] for r in runs]
+
+    def worst(key):
+        values = [v[key] for v in lat if v[key] is not None]
+        return max(values) if values else None
+    return {'rate_hz': min(r.graph['rate_hz'] for r in runs),
+            'deadline_misses': sum(r.graph['deadline_misses'] for r in runs),
+            'latency_ms': {k: worst(k) for k in ('p50', 'p99', 'max')},
+            'executor': first['executor'], 'processes': first['processes'], 'clock': first['clock'],
+            'missing_commands': sum(r.graph['missing_commands'] for r in runs)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='mpmpc-launch', description=__doc__)
+    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
+    parser.add_argument('--clock', choices=('realtime', 'lockstep'), default='lockstep')
+    parser.add_argument('--in-process', action='store_true', help='compose all nodes in one executor')
+    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
+    parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
+    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
+    parser.add_argument('--json', help='write the metrics here')
+    args = parser.parse_args(argv)
+    try:
+        params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})
+    except ParameterError as exc:
+        print(f'mpmpc-launch: {exc}', file=sys.stderr)
+        return 2
+    if not params['sim.settle_s'] + 1.0 < args.duration <= 1e5:
+        print(f"mpmpc-launch: --duration must exceed sim.settle_s + 1 = {params['sim.settle_s'] + 1:g} s",
+              file=sys.stderr)
+        return 2
+    modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
+    lockstep = args.clock == 'lockstep'
+    runs = []
+    try:
+        for mode in modes:
+            print(f'mpmpc-launch: {mode}, {args.clock}, {"one process" if args.in_process else "5 processes"}, '
+                  f'{args.duration:g} s', file=sys.stderr)
+            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process))
+    except GraphError as exc:
+        print(f'mpmpc-launch: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('mpmpc-launch: interrupted', file=sys.stderr)
+        return 130
+    logs = {r.log.mode: r.log for r in runs}
+    doc = summarize(params, logs, args.duration, params['sea.seed'], graph_timing(runs, args.duration * len(runs)))
+    doc['graph'] = pooled_graph(runs)
+    print(format_table(doc))
+    g = doc['graph']
+    print(f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz, "
+          f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(doc, f, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""What every mpmpc node shares: a clean ``main``, diagnostics, publisher matching.
+
+A ROS adapter module (it imports rclpy); the algorithms stay in the other modules.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Callable, Iterable
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.parameters import ParameterError
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+class Diagnostics:
+    """Publishes one ``DiagnosticStatus`` per node on ``/diagnostics``, every ``period_s``.
+
+    Faults are latched messages with a level; each report carries them with the
+    node's key values (loop statistics, counters) and how many subscriptions
+    each of its publishers has matched, which the launcher's start-up handshake
+    reads. The timer runs on the steady clock so that reports flow before a
+    simulation clock starts.
+    """
+
+    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], period_s: float = 0.5):
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.DIAGNOSTICS_QOS)
+        self._watched = list(publishers)
+        self._values = values
+        self.level = OK
+        self.message = 'ok'
+        node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def set(self, level: int, message: str) -> None:
+        """Latch the node's present state (shown from the next ``publish``)."""
+        self.level, self.message = level, message
+
+    def publish(self) -> None:
+        """Send a report now (also called when a fault appears)."""
+        status = DiagnosticStatus(level=self.level, name=self._node.get_fully_qualified_name(),
+                                  message=self.message, hardware_id='mpmpc')
+        items = self._values()
+        for pub in self._watched:
+            items[f'matched {pub.topic_name}'] = pub.get_subscription_count()
+        status.values = [KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
+                         for k, v in items.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        self._pub.publish(msg)
+
+
+def step_time_values(step_ns) -> dict:
+    """p50/p99 [us] of a node's recent step times, for its diagnostics."""
+    if not step_ns:
+        return {}
+    us = np.asarray(step_ns, dtype=float) / 1e3
+    return {'step_us_p50': float(np.percentile(us, 50)), 'step_us_p99': float(np.percentile(us, 99))}
+
+
+def make_executor(context: Context | None = None) -> EventsExecutor:
+    """The executor every mpmpc process uses.
+
+    ``EventsExecutor`` gave the lowest chain latency and CPU here;
+    ``MultiThreadedExecutor`` stalled for up to 1.5 s (see README).
+    """
+    return EventsExecutor(context=context)
+
+
+def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int:
+    """Console-script body: init, build the node, spin until Ctrl-C / shutdown.
+
+    An invalid parameter ends the program with a message naming it and exit
+    code 2, without a traceback.
+    """
+    argv = sys.argv if argv is None else argv
+    context = Context()
+    rclpy.init(args=argv, context=context)
+    try:
+        try:
+            node = factory(context=context)
+        except ParameterError as exc:
+            print(f'{factory.__name__}: {exc}', file=sys.stderr)
+            return 2
+        executor = make_executor(context)
+        executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+        return 0
+    finally:
+        if context.ok():
+            rclpy.shutdown(context=context)

@@ -1,0 +1,147 @@
+"""``mpmpc-controller``: inverse kinematics + six MPC loops at 100 Hz.
+
+Step k runs once the IMU sample k and its forecast (same stamp) are both in;
+in lockstep it also waits for the leg state of sample k, in real time it uses
+the latest. If the predictor is silent for longer than
+``predictor.stale_timeout_s``, or its forecast for k is empty, step k runs as
+traditional MPC on the IMU sample and ``/diagnostics`` says so. A non-finite
+IMU sample is replaced by the last good one and counted.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from sensor_msgs.msg import Imu, JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
+from mpmpc_controller.stabilizer import StabilizerController
+
+
+class ControllerNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('stabilizer_controller', **kwargs)
+        p = ri.declare_parameters(self)
+        self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
+        self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
+        self.controller = StabilizerController.from_params(p)
+        self.lockstep = self.get_parameter('use_sim_time').value
+        self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
+        self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
+        self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values)
+        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
+        self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS)
+        self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS)
+        self.imu: dict[int, np.ndarray] = {}          # stamp -> measured roll, pitch
+        self.forecasts: dict[int, np.ndarray | None] = {}
+        self.legs: dict[int, np.ndarray] = {}
+        self.latest_legs: np.ndarray | None = None
+        self.last_good_attitude = np.zeros(2)
+        self.last_forecast_arrival: int | None = None
+        self.done = -1                                 # stamp of the last step run
+        self.steps = self.fallback_steps = self.bad_imu = 0
+        self.step_ns: deque[int] = deque(maxlen=1000)
+
+    # -- inputs ---------------------------------------------------------------
+    def on_imu(self, msg: Imu) -> None:
+        roll, pitch, _ = ri.rpy_from_quaternion(msg.orientation)
+        attitude = np.array([roll, pitch])
+        if not np.isfinite(attitude).all():
+            self.bad_imu += 1
+            attitude = self.last_good_attitude
+        self.last_good_attitude = attitude
+        stamp = ri.stamp_ns(msg.header.stamp)
+        self.imu[stamp] = attitude
+        now = self.get_clock().now().nanoseconds
+        predictor_silent = (self.last_forecast_arrival is None and not self.lockstep) or (
+            self.last_forecast_arrival is not None and now - self.last_forecast_arrival > self.stale_ns)
+        if predictor_silent and stamp not in self.forecasts:
+            self.forecasts[stamp] = None
+            self.diagnostics.set(WARN, 'forecast missing: traditional MPC')
+        self.try_step(stamp)
+
+    def on_forecast(self, msg: Path) -> None:
+        self.last_forecast_arrival = self.get_clock().now().nanoseconds
+        stamp = ri.stamp_ns(msg.header.stamp)
+        if stamp <= self.done:
+            return
+        if msg.poses:
+            horizon = np.array([ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses])
+        else:
+            horizon = None
+        self.forecasts[stamp] = horizon
+        self.try_step(stamp)
+
+    def on_legs(self, msg: JointState) -> None:
+        legs = np.asarray(msg.position, dtype=float)
+        if legs.shape != (6,) or not np.isfinite(legs).all():
+            return
+        if self.latest_legs is None:
+            self.controller.reset(legs)
+        self.latest_legs = legs
+        stamp = ri.stamp_ns(msg.header.stamp)
+        self.legs[stamp] = legs
+        self.try_step(stamp)
+
+    # -- the step -------------------------------------------------------------
+    def try_step(self, stamp: int) -> None:
+        if stamp <= self.done or stamp not in self.imu or stamp not in self.forecasts:
+            return
+        if self.lockstep:
+            if stamp not in self.legs:
+                return
+            legs = self.legs[stamp]
+        elif self.latest_legs is None:
+            return
+        else:
+            legs = self.latest_legs
+        start = time.perf_counter_ns()
+        out = self.controller.step(legs, self.imu[stamp], self.forecasts[stamp])
+        self.step_ns.append(time.perf_counter_ns() - start)
+        self.publish(stamp, out)
+        self.done = stamp
+        self.steps += 1
+        if self.controller.mode == 'mpmpc':
+            if out.used_forecast:
+                self.diagnostics.set(OK, 'MPMPC on the forecast')
+            else:
+                self.fallback_steps += 1
+                self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
+        for book in (self.imu, self.forecasts, self.legs):     # forget what is older than this step
+            for old in [s for s in book if s <= stamp]:
+                del book[old]
+
+    def publish(self, stamp: int, out) -> None:
+        sec, nanosec = divmod(stamp, 1_000_000_000)
+        command = JointState(name=list(ri.LEG_NAMES), effort=out.valve.tolist())
+        command.header.stamp.sec, command.header.stamp.nanosec = sec, nanosec
+        self.command_pub.publish(command)
+        trajectory = JointTrajectory(joint_names=list(ri.LEG_NAMES))
+        trajectory.header.stamp = command.header.stamp
+        for j, column in enumerate(out.reference_m.T.tolist(), start=1):
+            dsec, dnsec = divmod(j * self.dt_ns, 1_000_000_000)
+            trajectory.points.append(JointTrajectoryPoint(
+                positions=column, time_from_start=Duration(sec=dsec, nanosec=dnsec)))
+        self.reference_pub.publish(trajectory)
+
+    def diagnostic_values(self) -> dict:
+        return {'mode': self.controller.mode, 'steps': self.steps,
+                'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
+                **step_time_values(self.step_ns)}
+
+
+def main(argv=None) -> int:
+    return run_node(ControllerNode, argv)
+
+
+
+if __name__ == '__main__':
+    sys.exit(main())

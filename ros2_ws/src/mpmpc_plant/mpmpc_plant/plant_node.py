@@ -1,0 +1,150 @@
+"""``mpmpc-plant``: six delayed HDUs and the upper platform they carry.
+
+The legs start at rest, stabilising the ship's first true pose. Lockstep
+(``use_sim_time``): the command of sample k advances the HDUs to k+1. Real
+time: a 100 Hz wall-clock timer advances them with the latest command; after
+``hdu.command_timeout_s`` without one the valves go to zero and the legs hold.
+A command that arrives later than one sample after its IMU stamp is a missed
+deadline. Commands are clipped to ``controller.valve_limit`` here too.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
+from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
+from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_plant.hdu_plant import HduBank
+
+
+class PlantNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('hdu_plant', **kwargs)
+        p = ri.declare_parameters(self)
+        self.model = hdu_from_params(p)
+        self.geometry = PlatformGeometry.from_params(p)
+        self.depth = p['ship.rotation_centre_depth_m']
+        self.valve_limit = p['controller.valve_limit']
+        self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
+        self.timeout_ns = int(p['hdu.command_timeout_s'] * 1e9)
+        self.lockstep = self.get_parameter('use_sim_time').value
+        self.legs_pub = self.create_publisher(JointState, ri.LEG_STATE, ri.DATA_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, ri.PLATFORM_POSE, ri.DATA_QOS)
+        self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values)
+        self.create_subscription(JointState, ri.VALVE_COMMAND, self.on_command, ri.DATA_QOS)
+        self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS)
+        self.plant: HduBank | None = None
+        self.stamp_ns = 0                       # stamp of the present leg state
+        self.ship_attitude: dict[int, tuple[float, float]] = {}
+        self.residual = np.zeros(6)
+        self.command = np.zeros(6)
+        self.command_arrival_ns: int | None = None
+        self.steps = self.deadline_misses = self.holds = self.clipped = 0
+        self.latency_ns: deque[int] = deque(maxlen=1000)
+        self.step_ns: deque[int] = deque(maxlen=1000)
+        if not self.lockstep:
+            self.create_timer(self.dt_ns / 1e9, self.on_tick)
+
+    def on_ship_pose(self, msg: PoseStamped) -> None:
+        roll, pitch, _ = ri.rpy_from_quaternion(msg.pose.orientation)
+        stamp = ri.stamp_ns(msg.header.stamp)
+        if self.plant is None:
+            legs0 = stabilizing_leg_lengths(self.geometry, roll, pitch, self.depth)
+            self.plant = HduBank(self.model, self.geometry.home_leg_length_m, legs0)
+            self.stamp_ns = stamp
+            self.publish_legs()
+        self.ship_attitude[stamp] = (roll, pitch)
+        self.publish_platform()
+
+    def on_command(self, msg: JointState) -> None:
+        if self.plant is None:
+            return
+        u = np.asarray(msg.effort, dtype=float)
+        if u.shape != (6,) or not np.isfinite(u).all():
+            self.diagnostics.set(WARN, 'malformed valve command ignored')
+            return
+        clipped = np.clip(u, -self.valve_limit, self.valve_limit)
+        self.clipped += int(np.any(clipped != u))
+        stamp = ri.stamp_ns(msg.header.stamp)
+        now = self.get_clock().now().nanoseconds
+        if not self.lockstep:
+            self.latency_ns.append(now - stamp)
+            self.deadline_misses += int(now - stamp > self.dt_ns)
+            self.command, self.command_arrival_ns = clipped, now
+        elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
+            self.advance(clipped, stamp + self.dt_ns)
+
+    def on_tick(self) -> None:
+        if self.plant is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        if self.command_arrival_ns is None or now - self.command_arrival_ns > self.timeout_ns:
+            if self.command_arrival_ns is not None and self.diagnostics.level == OK:
+                self.diagnostics.set(WARN, 'valve commands silent: legs held (zero input)')
+            self.holds += 1
+            u = np.zeros(6)
+        else:
+            if self.diagnostics.level != OK:
+                self.diagnostics.set(OK, 'commands flowing')
+            u = self.command
+        self.advance(u, now)
+
+    def advance(self, u: np.ndarray, stamp_ns: int) -> None:
+        start = time.perf_counter_ns()
+        self.plant.step(u)
+        self.step_ns.append(time.perf_counter_ns() - start)
+        self.steps += 1
+        self.stamp_ns = stamp_ns
+        self.publish_legs()
+        self.publish_platform()
+
+    def publish_legs(self) -> None:
+        msg = JointState(name=list(ri.LEG_NAMES), position=self.plant.lengths_m.tolist(),
+                         velocity=(self.plant.state[:, 1] / self.model.MM_PER_M).tolist())
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp_ns, 1_000_000_000)
+        self.legs_pub.publish(msg)
+
+    def publish_platform(self) -> None:
+        """Pose of the upper platform in {g} for the latest leg state with a known ship pose."""
+        if self.lockstep:
+            attitude = self.ship_attitude.pop(self.stamp_ns, None)
+        else:          # real time: the latest ship pose stands for the present one
+            attitude = self.ship_attitude[max(self.ship_attitude)] if self.ship_attitude else None
+            self.ship_attitude = {}
+        if attitude is None:
+            return
+        self.residual = residual_motion(self.geometry, self.plant.lengths_m, *attitude, self.depth,
+                                        initial_pose=self.residual)
+        x, y, z, roll, pitch, yaw = self.residual.tolist()
+        msg = PoseStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp_ns, 1_000_000_000)
+        msg.header.frame_id = ri.WORLD_FRAME
+        msg.pose.position.x, msg.pose.position.y = x, y
+        msg.pose.position.z = z + self.geometry.home_height_m
+        msg.pose.orientation = ri.quaternion_from_rpy(roll, pitch, yaw)
+        self.pose_pub.publish(msg)
+
+    def diagnostic_values(self) -> dict:
+        lat = np.array(self.latency_ns or [0]) / 1e6
+        return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
+                'hold_steps': self.holds, 'clipped_commands': self.clipped,
+                'latency_ms_p50': float(np.percentile(lat, 50)),
+                'latency_ms_p99': float(np.percentile(lat, 99)), **step_time_values(self.step_ns)}
+
+
+def main(argv=None) -> int:
+    return run_node(PlantNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""``mpmpc-predictor``: moving-average + AR forecast of the ship attitude.
+
+Every IMU sample k is answered by one ``nav_msgs/Path`` stamped like it: the
+predicted attitude at k+1 ... k+N_d+N_p, or no poses when there is no usable
+forecast (warming up, a rejected sample, or a stale IMU). A NaN/inf sample is
+dropped and counted by the predictor and never reaches the AR model. A gap in
+the IMU stream longer than ``predictor.stale_timeout_s`` marks the forecast
+stale and restarts the predictor: a window with a hole in it predicts nothing
+sensible.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+
+import math
+
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
+from mpmpc_predictor.motion_predictor import MotionPredictor
+
+
+class PredictorNode(Node):
+
+    def __init__(self, **kwargs):
+        super().__init__('predictor', **kwargs)
+        p = ri.declare_parameters(self)
+        self.params = p
+        self.dt = p['timing.sample_time_s']
+        self.dt_ns = int(round(self.dt * 1e9))
+        self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
+        self.predictor = MotionPredictor.from_params(p)
+        self.pub = self.create_publisher(Path, ri.FORECAST, ri.DATA_QOS)
+        self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
+        self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values)
+        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
+        self.last_stamp_ns: int | None = None
+        self.last_arrival_ns: int | None = None
+        self.stale = False
+        self.restarts = 0
+        self.forecasts = 0
+        self.step_ns: deque[int] = deque(maxlen=1000)
+        self.create_timer(self.dt, self.check_stale)
+
+    def on_imu(self, msg: Imu) -> None:
+        stamp = ri.stamp_ns(msg.header.stamp)
+        if self.last_stamp_ns is not None and stamp - self.last_stamp_ns > self.stale_ns:
+            self.predictor = MotionPredictor.from_params(self.params)
+            self.restarts += 1
+        self.last_stamp_ns = stamp
+        self.last_arrival_ns = self.get_clock().now().nanoseconds
+        if self.stale:
+            self.stale = False
+            self.diagnostics.set(OK, 'IMU back; predictor restarted')
+        roll, pitch, _ = ri.rpy_from_quaternion(msg.orientation)
+        if not (math.isfinite(msg.orientation.w) and math.isfinite(roll) and math.isfinite(pitch)):
+            roll = pitch = math.nan            # counted and dropped inside the predictor
+        start = time.perf_counter_ns()
+        forecast = self.predictor.update(roll, pitch)
+        self.step_ns.append(time.perf_counter_ns() - start)
+        path = Path()
+        path.header.stamp = msg.header.stamp
+        path.header.frame_id = ri.WORLD_FRAME
+        if forecast is not None:
+            self.forecasts += 1
+            for j, (r, q) in enumerate(forecast.horizon.tolist(), start=1):
+                pose = PoseStamped()
+                pose.header.frame_id = ri.WORLD_FRAME
+                ns = stamp + j * self.dt_ns
+                pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                pose.pose.orientation = ri.quaternion_from_rpy(r, q)
+                path.poses.append(pose)
+        self.pub.publish(path)
+        if forecast is not None:
+            self.publish_state(msg.header.stamp, forecast)
+
+    def publish_state(self, stamp, forecast) -> None:
+        """Filter output and AR orders of this sample, for logs and reports (repr keeps floats exact)."""
+        (fr, fp), (order_r, order_p) = forecast.filtered.tolist(), forecast.orders
+        status = DiagnosticStatus(name='predictor', values=[
+            KeyValue(key='filtered_roll', value=repr(fr)), KeyValue(key='filtered_pitch', value=repr(fp)),
+            KeyValue(key='order_roll', value=str(order_r)), KeyValue(key='order_pitch', value=str(order_p))])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = stamp
+        self.state_pub.publish(msg)
+
+    def check_stale(self) -> None:
+        if self.last_arrival_ns is None or self.stale:
+            return
+        if self.get_clock().now().nanoseconds - self.last_arrival_ns > self.stale_ns:
+            self.stale = True
+            self.diagnostics.set(WARN, 'IMU silent: forecast stale')
+            path = Path()                    # an empty forecast says "none" to the controller
+            path.header.stamp = self.get_clock().now().to_msg()
+            path.header.frame_id = ri.WORLD_FRAME
+            self.pub.publish(path)
+            self.diagnostics.publish()
+
+    def diagnostic_values(self) -> dict:
+        return {'forecasts': self.forecasts, 'rejected_samples': self.predictor.rejected_samples,
+                'rls_resets': self.predictor.rls_resets, 'restarts': self.restarts,
+                'stale': self.stale, **step_time_values(self.step_ns)}
+
+
+def main(argv=None) -> int:
+    return run_node(PredictorNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""``mpmpc-ship-sim``: simulated ship motion and IMU at 100 Hz.
+
+Publishes the measured (noisy) roll and pitch as ``sensor_msgs/Imu`` and the
+true pose of the lower platform in the inertial frame for evaluation.
+Real time: a wall-clock timer. Lockstep (``use_sim_time``): one sample per
+``/clock`` step, sample k at t = k * dt.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu as ImuMsg
+
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.kinematics import base_pose_in_inertial
+from mpmpc_common.node_runtime import Diagnostics, run_node
+from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+
+
+class ShipSimNode(Node):
+    """Ship motion + IMU; sample k is the ship at t = k * dt, whatever the clock."""
+
+    def __init__(self, **kwargs):
+        super().__init__('ship_sim', **kwargs)
+        p = ri.declare_parameters(self)
+        self.dt = p['timing.sample_time_s']
+        self.depth = p['ship.rotation_centre_depth_m']
+        ship_rng, imu_rng = ship_rngs(p['sea.seed'])
+        self.ship = ShipMotion.from_params(p, ship_rng)
+        self.imu = Imu.from_params(p, imu_rng)
+        variance = np.radians(p['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
+        # Yaw is not measured: a huge variance says so (REP-145 style).
+        self.orientation_covariance = [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6]
+        self.imu_pub = self.create_publisher(ImuMsg, ri.IMU, ri.DATA_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
+        self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values)
+        self.step = 0
+        self.lockstep = self.get_parameter('use_sim_time').value
+        if self.lockstep:
+            self.create_subscription(Clock, ri.CLOCK, self.on_clock, ri.CLOCK_QOS)
+        else:
+            self.create_timer(self.dt, self.publish_sample)
+
+    def on_clock(self, msg: Clock) -> None:
+        k = ri.step_from_time(msg.clock, self.dt)
+        if k == self.step:                 # each sample once, in order
+            self.publish_sample(msg.clock)
+
+    def publish_sample(self, stamp=None) -> None:
+        k = self.step
+        roll, pitch = self.ship.attitude(k * self.dt)
+        measured = self.imu.measure(roll, pitch)
+        stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
+        imu = ImuMsg()
+        imu.header.stamp = stamp
+        imu.header.frame_id = ri.SHIP_FRAME
+        imu.orientation = ri.quaternion_from_rpy(*measured)
+        imu.orientation_covariance = self.orientation_covariance
+        imu.angular_velocity_covariance[0] = -1.0      # not provided
+        imu.linear_acceleration_covariance[0] = -1.0   # not provided
+        position, _ = base_pose_in_inertial(roll, pitch, self.depth)
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = ri.WORLD_FRAME
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in position)
+        pose.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+        self.pose_pub.publish(pose)
+        self.imu_pub.publish(imu)
+        self.step = k + 1
+
+    def diagnostic_values(self) -> dict:
+        return {'samples': self.step, 'lockstep': self.lockstep}
+
+
+def main(argv=None) -> int:
+    return run_node(ShipSimNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
