@@ -94,7 +94,9 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
         executor = make_executor(context)
         executor.add_node(node)
         try:
-            executor.spin()
+            # spin_once in a loop: EventsExecutor.spin() fires no timers (rclpy 7.1, checked here).
+            while context.ok():
+                executor.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:

@@ -90,6 +90,7 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec('predictor.filter_window', 'int', 'moving-average length (odd) [samples]', 1, 51),
     _i('predictor.data_window', 8, 2000, 'AR data window N [samples]'),
     _i('predictor.max_order', 1, 40, 'largest AR order BIC may choose'),
+    _i('predictor.lag_spacing', 1, 100, 'AR lag spacing m [samples]'),
     _i('predictor.reselect_period_steps', 1, 100000, 'BIC order re-selection period [samples]'),
     _f('predictor.covariance_limit', 1.0, 1e300, 'RLS covariance trace bound [-]'),
     _f('predictor.stale_timeout_s', 0.0, 10.0, 'IMU silence that marks the forecast stale [s]', open_low=True),
@@ -196,11 +197,13 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
     if p['predictor.filter_window'] % 2 == 0:
         raise ParameterError('predictor.filter_window',
                              f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
-    # Every BIC candidate needs more equations than unknowns on the common sample.
-    max_order = p['predictor.max_order']
+    # Every BIC candidate needs more equations than unknowns on the common sample: the window of
+    # N m samples minus the max_order m held back leaves (N - max_order) m >= max_order + 2 rows.
+    max_order, spacing = p['predictor.max_order'], p['predictor.lag_spacing']
     if p['predictor.data_window'] < 2 * max_order + 2:
         raise ParameterError('predictor.data_window',
-                             f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order}; "
+                             f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order} "
+                             f'at predictor.lag_spacing = {spacing} (it counts samples {spacing} apart); '
                              f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
     if p['sea.omega_min_rad_s'] >= p['sea.omega_max_rad_s']:
         raise ParameterError('sea.omega_min_rad_s', 'must be below sea.omega_max_rad_s')

@@ -1,14 +1,18 @@
 """AR model of paper eq. 2: BIC order selection, least-squares fit, sliding-window RLS, forecast.
 
-The model has no constant term: ``X(t) = sum_{i=1..p} phi_i X(t-i)``. A fit of order p on a
-window ``x[0..N-1]`` uses the N - p equations ``t = p .. N-1`` (0-based; the paper's
-``t = p+1 .. N``), which is what statsmodels ``AutoReg(x, lags=p, trend='n')`` solves.
+The model has no constant term and its lags are multiples of a spacing m >= 1 samples:
+``X(t) = sum_{i=1..p} phi_i X(t - i m)``; m = 1 is the paper's eq. 2 literally. With m > 1 it is
+eq. 2 for the series sampled every m T, fitted on all m interleaved sub-series of the full-rate
+data at once: every full-rate sample is a regression row, so the model still slides one row per
+sample. A fit of order p on a window ``x[0..n-1]`` uses the n - p m equations ``t = p m .. n-1``
+(0-based; the paper's ``t = p+1 .. N`` for m = 1), which is what statsmodels
+``AutoReg(x, lags=[m, 2m, .., pm], trend='n')`` solves.
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from functools import lru_cache
+from operator import mul
 
 import numpy as np
 from scipy.linalg.lapack import dgeqrf, dtrcon, dtrtri
@@ -19,13 +23,13 @@ _RCOND_MIN = np.finfo(float).eps
 
 
 @lru_cache(maxsize=None)
-def _lag_index(n: int, order: int, hold_back: int) -> np.ndarray:
-    """Transposed index of the augmented regression ``[x(t-1) .. x(t-order), x(t)]``.
+def _lag_index(n: int, order: int, hold_back: int, spacing: int) -> np.ndarray:
+    """Transposed index of the augmented regression ``[x(t-m) .. x(t-order m), x(t)]``.
 
     ``x[index].T`` has one row per t = hold_back .. n-1 and is Fortran-ordered, so LAPACK
     factorises it in place.
     """
-    lags = np.r_[1:order + 1, 0]
+    lags = np.r_[spacing * np.arange(1, order + 1), 0]
     index = np.arange(hold_back, n)[None, :] - lags[:, None]
     index.flags.writeable = False
     return index
@@ -38,17 +42,17 @@ def _upper_mask(order: int) -> np.ndarray:
     return mask
 
 
-def _augmented_r(x: np.ndarray, order: int, hold_back: int) -> np.ndarray:
+def _augmented_r(x: np.ndarray, order: int, hold_back: int, spacing: int) -> np.ndarray:
     """R of the QR factorisation of ``[X | y]`` (upper triangle of the result; below it is scratch).
 
     Column ``order`` holds ``Q^T y``: its entries 0..p-1 give the order-p fit and the squares of
     the entries p..order sum to the order-p residual sum of squares (nested models share Q).
     """
-    aug = x[_lag_index(x.shape[0], order, hold_back)].T
+    aug = x[_lag_index(x.shape[0], order, hold_back, spacing)].T
     return dgeqrf(aug, overwrite_a=1)[0]
 
 
-def _batch_fit(x: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray | None]:
+def _batch_fit(x: np.ndarray, order: int, spacing: int) -> tuple[np.ndarray, np.ndarray | None]:
     """Least-squares fit of eq. 2 and its inverse Gram matrix.
 
     Returns
@@ -59,56 +63,51 @@ def _batch_fit(x: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray | None
     inv_gram : np.ndarray, shape (order, order), or None
         ``(X^T X)^-1 = R^-1 R^-T``; None when X is numerically rank deficient.
     """
-    qr = _augmented_r(x, order, order)
+    qr = _augmented_r(x, order, order * spacing, spacing)
     r = qr[:order, :order]
     rcond, _ = dtrcon(r)
     if not rcond > _RCOND_MIN * qr.shape[0]:
-        design = x[_lag_index(x.shape[0], order, order)].T
+        design = x[_lag_index(x.shape[0], order, order * spacing, spacing)].T
         return np.linalg.lstsq(design[:, :order], design[:, order], rcond=None)[0], None
     r_inv = dtrtri(r)[0] * _upper_mask(order)  # dtrtri leaves the scratch below the diagonal
     return r_inv @ qr[:order, order], r_inv @ r_inv.T
 
 
-@lru_cache(maxsize=None)
-def _recursion(order: int) -> Callable[[list[float], list[float], int], list[float]]:
-    """Eq. 2 recursion for one order, unrolled over local Python floats.
+def _iterate(coeffs: list[float], recent: list[float], spacing: int, steps: int) -> list[float]:
+    """Run the recursion of eq. 2 on from the newest samples.
 
-    The returned ``recursion(coeffs, newest_first, steps)`` takes ``coeffs[i] = phi_{i+1}`` and
-    ``newest_first[i] = X(t-1-i)`` (length p each) and returns X(t) .. X(t+steps-1). For a few
-    coefficients this is about twice as fast as ``sum(map(mul, ...))`` and far faster than
-    per-step numpy calls, which matters at 2 x 18 steps per sample; the source is built once per order.
+    ``coeffs[i] = phi_{i+1}``; ``recent`` holds at least the last p m samples, oldest first.
+    Returns X(t) .. X(t+steps-1), t being the sample after the newest one; each value uses the
+    predicted ones in place of samples that are not there yet.
     """
-    c = [f'c{i}' for i in range(order)]
-    x = [f'x{i}' for i in range(order)]
-    dot = ' + '.join(f'{ci} * {xi}' for ci, xi in zip(c, x))
-    source = (f'def recursion(coeffs, newest_first, steps):\n'
-              f'    {", ".join(c)}, = coeffs\n'
-              f'    {", ".join(x)}, = newest_first\n'
-              f'    out = []\n'
-              f'    for _ in range(steps):\n'
-              f'        {", ".join(x)}, = {", ".join([dot] + x[:-1])},\n'
-              f'        out.append(x0)\n'
-              f'    return out\n')
-    namespace: dict = {}
-    exec(source, namespace)
-    return namespace['recursion']
+    span = len(coeffs) * spacing
+    oldest_lag_first = coeffs[::-1]
+    extended = recent[len(recent) - span:]
+    for j in range(steps):
+        # extended[j :: m] up to j + span holds X(t+j-pm) .. X(t+j-m).
+        extended.append(sum(map(mul, oldest_lag_first, extended[j:j + span:spacing])))
+    return extended[span:]
 
 
-def select_order_bic(x: np.ndarray, max_order: int) -> int:
-    """AR order in 1..max_order with the smallest BIC, as statsmodels ``ar_select_order``.
+def select_order_bic(x: np.ndarray, max_order: int, spacing: int = 1) -> int:
+    """AR order in 1..max_order with the smallest BIC, as statsmodels.
 
-    As in ``ar_select_order(x, maxlag=max_order, ic='bic', trend='n')`` every order is fitted
-    on the same N - max_order equations (t = max_order .. N-1) and scored with
-    ``BIC = -2 llf + ln(nobs) (p + 1)``, ``llf = -nobs/2 (ln(2 pi RSS/nobs) + 1)``; ties go to the
-    lower order. statsmodels also scores order 0; a predictor needs p >= 1, so it is left out.
-    One QR of ``[X_max | y]`` gives every nested RSS (see :func:`_augmented_r`).
+    Every order is fitted on the same nobs = n - max_order m equations (t = max_order m .. n-1)
+    and scored with ``BIC = -2 llf + ln(nobs) (p + 1)``, ``llf = -nobs/2 (ln(2 pi RSS/nobs) + 1)``;
+    ties go to the lower order. That is the argmin over p of statsmodels
+    ``AutoReg(x, lags=[m, .., pm], trend='n', hold_back=max_order m).fit().bic``, and for m = 1
+    ``ar_select_order(x, maxlag=max_order, ic='bic', trend='n')``, except that statsmodels also
+    scores order 0, which a predictor cannot use. One QR of ``[X_max | y]`` gives every nested RSS
+    (see :func:`_augmented_r`).
 
     Parameters
     ----------
-    x : np.ndarray, shape (N,)
-        Data window, N >= 2 max_order + 1.
+    x : np.ndarray, shape (n,)
+        Data window, n >= max_order (m + 1) + 1.
     max_order : int
         Largest order considered, >= 1.
+    spacing : int
+        Lag spacing m [samples], >= 1.
 
     Returns
     -------
@@ -116,12 +115,13 @@ def select_order_bic(x: np.ndarray, max_order: int) -> int:
         Selected order p.
     """
     x = np.asarray(x, dtype=float)
-    if max_order < 1:
-        raise ValueError(f'max_order must be >= 1, got {max_order}')
-    nobs = x.shape[0] - max_order
+    if max_order < 1 or spacing < 1:
+        raise ValueError(f'max_order and spacing must be >= 1, got {max_order}, {spacing}')
+    hold_back = max_order * spacing
+    nobs = x.shape[0] - hold_back
     if x.ndim != 1 or nobs < max_order + 1:
-        raise ValueError(f'need a 1-D window of >= {2 * max_order + 1} samples, got shape {x.shape}')
-    column = _augmented_r(x, max_order, max_order)[:max_order + 1, max_order].tolist()
+        raise ValueError(f'need a 1-D window of >= {hold_back + max_order + 1} samples, got shape {x.shape}')
+    column = _augmented_r(x, max_order, hold_back, spacing)[:max_order + 1, max_order].tolist()
     log_nobs = math.log(nobs)
     rss = 0.0
     best_order, best_bic = 0, math.inf
@@ -134,39 +134,49 @@ def select_order_bic(x: np.ndarray, max_order: int) -> int:
     return best_order
 
 
-def fit_ar(x: np.ndarray, order: int) -> np.ndarray:
+def _check_window(window: np.ndarray, order: int, spacing: int) -> None:
+    """At least as many regression rows as coefficients."""
+    if order < 1 or spacing < 1 or window.ndim != 1 or window.shape[0] < order * (spacing + 1):
+        raise ValueError(f'need order, spacing >= 1 and a 1-D window of >= order (spacing + 1) samples, '
+                         f'got order {order}, spacing {spacing}, shape {window.shape}')
+
+
+def fit_ar(x: np.ndarray, order: int, spacing: int = 1) -> np.ndarray:
     """Batch least-squares coefficients of eq. 2 on the window x.
 
     Parameters
     ----------
-    x : np.ndarray, shape (N,)
-        Data window, N >= 2 order.
+    x : np.ndarray, shape (n,)
+        Data window, n >= order (spacing + 1).
     order : int
         AR order p >= 1.
+    spacing : int
+        Lag spacing m [samples], >= 1.
 
     Returns
     -------
     np.ndarray, shape (order,)
-        phi_1 .. phi_p (equal to statsmodels ``AutoReg(x, order, trend='n').fit().params``).
+        phi_1 .. phi_p (equal to statsmodels
+        ``AutoReg(x, lags=[m, .., pm], trend='n').fit().params``).
     """
     x = np.asarray(x, dtype=float)
-    if order < 1 or x.ndim != 1 or x.shape[0] < 2 * order:
-        raise ValueError(f'need order >= 1 and a 1-D window of >= 2 order samples, got order {order}, '
-                         f'shape {x.shape}')
-    return _batch_fit(x, order)[0]
+    _check_window(x, order, spacing)
+    return _batch_fit(x, order, spacing)[0]
 
 
-def ar_forecast(history: np.ndarray, coeffs: np.ndarray, steps: int) -> np.ndarray:
-    """Iterate eq. 2 beyond the end of history.
+def ar_forecast(history: np.ndarray, coeffs: np.ndarray, steps: int, spacing: int = 1) -> np.ndarray:
+    """Iterate eq. 2 beyond the end of history, at the full sample rate.
 
     Parameters
     ----------
     history : np.ndarray, shape (M,)
-        Past samples, oldest first, M >= p.
+        Past samples, oldest first, M >= p m.
     coeffs : np.ndarray, shape (p,)
         phi_1 .. phi_p.
     steps : int
         Number of future samples.
+    spacing : int
+        Lag spacing m [samples], >= 1.
 
     Returns
     -------
@@ -175,13 +185,12 @@ def ar_forecast(history: np.ndarray, coeffs: np.ndarray, steps: int) -> np.ndarr
     """
     history = np.asarray(history, dtype=float)
     coeffs = np.asarray(coeffs, dtype=float)
-    order = coeffs.shape[0]
-    if history.shape[0] < order:
-        raise ValueError(f'history has {history.shape[0]} samples, order {order} needs at least that many')
-    if order < 1:
-        raise ValueError('need at least one coefficient')
-    newest_first = history[::-1][:order].tolist()
-    return np.array(_recursion(order)(coeffs.tolist(), newest_first, steps), dtype=float)
+    span = coeffs.shape[0] * spacing
+    if coeffs.shape[0] < 1 or spacing < 1:
+        raise ValueError(f'need at least one coefficient and spacing >= 1, got {coeffs.shape}, {spacing}')
+    if history.shape[0] < span:
+        raise ValueError(f'history has {history.shape[0]} samples, order x spacing = {span} needed')
+    return np.array(_iterate(coeffs.tolist(), history[-span:].tolist(), spacing, steps), dtype=float)
 
 
 def prediction_error_ratio(predicted: np.ndarray, actual: np.ndarray) -> float:
@@ -210,7 +219,7 @@ def prediction_error_ratio(predicted: np.ndarray, actual: np.ndarray) -> float:
 
 
 class SlidingWindowRls:
-    """Exact least squares of eq. 2 on a sliding N-sample window, maintained recursively.
+    """Exact least squares of eq. 2 on a sliding n-sample window, maintained recursively.
 
     Each :meth:`update` appends a sample and drops the oldest one, i.e. adds the regression row of
     the new sample and removes the row whose target leaves the window. Both rank-one changes are
@@ -223,26 +232,26 @@ class SlidingWindowRls:
 
     Parameters
     ----------
-    window : np.ndarray, shape (N,)
-        Initial data window, oldest first, finite, N >= 2 order.
+    window : np.ndarray, shape (n,)
+        Initial data window, oldest first, finite, n >= order (spacing + 1).
     order : int
         AR order p >= 1.
     covariance_limit : float
         Bound on trace(P), P = (X^T X)^-1 [1/unit^2 of the data].
+    spacing : int
+        Lag spacing m [samples], >= 1.
     """
 
-    def __init__(self, window: np.ndarray, order: int, covariance_limit: float) -> None:
+    def __init__(self, window: np.ndarray, order: int, covariance_limit: float, spacing: int = 1) -> None:
         window = np.asarray(window, dtype=float)
-        if order < 1 or window.ndim != 1 or window.shape[0] < 2 * order:
-            raise ValueError(f'need order >= 1 and a 1-D window of >= 2 order samples, got order {order}, '
-                             f'shape {window.shape}')
+        _check_window(window, order, spacing)
         self._window = window.tolist()
         if not math.isfinite(sum(self._window)):
             raise ValueError('window contains non-finite samples')
         if not covariance_limit > 0.0:
             raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
         self._order = int(order)
-        self._recursion = _recursion(self._order)
+        self._spacing = int(spacing)
         self._limit = float(covariance_limit)
         self.resets = 0
         self._refit()
@@ -253,12 +262,17 @@ class SlidingWindowRls:
         return self._order
 
     @property
+    def spacing(self) -> int:
+        """Lag spacing m [samples]."""
+        return self._spacing
+
+    @property
     def coeffs(self) -> np.ndarray:
         """Current phi_1 .. phi_p, shape (p,)."""
         return np.array(self._coeffs)
 
     def _refit(self) -> None:
-        coeffs, inv_gram = _batch_fit(np.array(self._window), self._order)
+        coeffs, inv_gram = _batch_fit(np.array(self._window), self._order, self._spacing)
         self._coeffs = coeffs.tolist()
         self._state = None
         if inv_gram is not None:
@@ -283,11 +297,12 @@ class SlidingWindowRls:
         if not math.isfinite(x_new):
             raise ValueError(f'non-finite sample {x_new}')
         w = self._window
-        p = self._order
-        w.append(x_new)
-        phi_in = w[-2:-p - 2:-1]   # x(N-1) .. x(N-p): regressors of the new row
-        phi_out = w[p - 1::-1]     # x(p-1) .. x(0): regressors of the leaving row
-        y_out = w[p]
+        m = self._spacing
+        span = self._order * m
+        w.append(x_new)            # now w[n] is the new sample
+        phi_in = w[-1 - m:-2 - span:-m]   # x(n-m) .. x(n-pm): regressors of the new row
+        phi_out = w[span - m::-m]         # x(pm-m) .. x(0): regressors of the leaving row t = pm
+        y_out = w[span]
         del w[0]
         if self._state is None or not self._slide(phi_in, x_new, phi_out, y_out):
             self.resets += 1
@@ -328,5 +343,4 @@ class SlidingWindowRls:
         np.ndarray, shape (steps,)
             Predicted samples 1 .. steps after the newest window sample.
         """
-        newest_first = self._window[-1:-self._order - 1:-1]
-        return np.array(self._recursion(self._coeffs, newest_first, steps))
+        return np.array(_iterate(self._coeffs, self._window, self._spacing, steps))

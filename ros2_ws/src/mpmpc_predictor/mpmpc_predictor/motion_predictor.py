@@ -41,10 +41,14 @@ class MotionPredictor:
 
     The causal filter output f(k) approximates the attitude s(k - L), L = (W-1)/2, so the AR
     model forecasts f up to k + L + H and ``s_hat(k + j) = f_hat(k + L + j)`` for j = 0 .. H.
+    The AR lags are spaced m samples apart (``f(k) = sum phi_i f(k - i m)``, see
+    :mod:`mpmpc_predictor.ar_model`): N counts samples of that m T-spaced series, so the data
+    window holds the last N m filtered samples (N T for the paper's m = 1) and each of its full-rate
+    samples is a regression row. The forecast runs at the full rate.
     A sample with a non-finite roll or pitch is dropped (both channels, so they stay aligned) and
     counted in :attr:`rejected_samples`; it reaches neither the filter nor the AR models, whose
     re-selection schedule counts accepted samples only. :meth:`update` returns None for it and
-    during warm-up: the first forecast comes with the (W - 1 + N)-th accepted sample.
+    during warm-up: the first forecast comes with the (W - 1 + N m)-th accepted sample.
     Each channel's order is re-selected by BIC every ``reselect_period_steps`` accepted samples,
     which also refits its RLS in batch; pitch runs half a period after roll so the two (rare,
     slower) re-selections do not fall on the same sample.
@@ -54,7 +58,7 @@ class MotionPredictor:
     filter_window : int
         Moving-average length W [samples], odd.
     data_window : int
-        AR data window N [samples], >= 2 max_order + 1.
+        AR data window N [samples of the m T-spaced series], >= 2 max_order + 1.
     max_order : int
         Largest AR order BIC may choose.
     horizon : int
@@ -63,10 +67,12 @@ class MotionPredictor:
         BIC re-selection period [samples].
     covariance_limit : float
         RLS covariance trace bound [1/rad^2].
+    lag_spacing : int
+        AR lag spacing m [samples], >= 1 (1: the paper's eq. 2).
     """
 
     def __init__(self, filter_window: int, data_window: int, max_order: int, horizon: int,
-                 reselect_period_steps: int, covariance_limit: float) -> None:
+                 reselect_period_steps: int, covariance_limit: float, lag_spacing: int = 1) -> None:
         if filter_window < 1 or filter_window % 2 == 0:
             raise ValueError(f'filter_window must be odd and >= 1, got {filter_window}')
         if max_order < 1 or data_window < 2 * max_order + 1:
@@ -77,9 +83,12 @@ class MotionPredictor:
                              f'{reselect_period_steps}')
         if not covariance_limit > 0.0:
             raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
+        if lag_spacing < 1:
+            raise ValueError(f'lag_spacing must be >= 1, got {lag_spacing}')
         self._filter = MovingAverageFilter(filter_window, channels=2)
         self._lag = (filter_window - 1) // 2
-        self._data_window = int(data_window)
+        self._spacing = int(lag_spacing)
+        self._window_samples = int(data_window) * self._spacing
         self._max_order = int(max_order)
         self._horizon = int(horizon)
         self._period = int(reselect_period_steps)
@@ -100,12 +109,23 @@ class MotionPredictor:
                    max_order=params['predictor.max_order'],
                    horizon=params['hdu.delay_steps'] + params['controller.prediction_horizon'],
                    reselect_period_steps=params['predictor.reselect_period_steps'],
-                   covariance_limit=params['predictor.covariance_limit'])
+                   covariance_limit=params['predictor.covariance_limit'],
+                   lag_spacing=params['predictor.lag_spacing'])
 
     @property
     def horizon(self) -> int:
         """Prediction horizon H [samples]."""
         return self._horizon
+
+    @property
+    def lag_spacing(self) -> int:
+        """AR lag spacing m [samples]."""
+        return self._spacing
+
+    @property
+    def window_samples(self) -> int:
+        """Filtered samples in each AR data window, N m."""
+        return self._window_samples
 
     @property
     def lag_samples(self) -> int:
@@ -120,8 +140,8 @@ class MotionPredictor:
 
     def _select(self, channel: int) -> None:
         window = np.array(self._windows[channel])
-        order = select_order_bic(window, self._max_order)
-        model = SlidingWindowRls(window, order, self._limit)
+        order = select_order_bic(window, self._max_order, self._spacing)
+        model = SlidingWindowRls(window, order, self._limit, self._spacing)
         if len(self._models) > channel:
             self._retired_resets += self._models[channel].resets
             self._models[channel] = model
@@ -152,7 +172,7 @@ class MotionPredictor:
         if filtered is None:
             return None
         values = filtered.tolist()
-        n = self._data_window
+        n = self._window_samples
         for window, value in zip(self._windows, values):
             window.append(value)
             if len(window) > n:

@@ -32,6 +32,7 @@
       filter_window: 5             # moving-average length (odd, so its (W-1)/2 lag is whole samples)
       data_window: 50              # paper II.B: N = 50 samples fitted by the AR model
       max_order: 8                 # BIC searches orders 1..max_order
+      lag_spacing: 1               # AR lags m, 2m, .., pm samples apart (1: the paper's eq. 2 literally)
       reselect_period_steps: 100   # BIC re-selects the order every this many samples (1 s)
       covariance_limit: 1.0e+12    # RLS covariance trace bound; above it the window is refitted in batch
       stale_timeout_s: 0.05        # no IMU sample for this long: the forecast is marked stale
