@@ -27,6 +27,7 @@ test: venv
 
 bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
+	$(PY) tests/benchmarks/bench_graph.py
 
 clean:
 	rm -rf $(VENV) build install log

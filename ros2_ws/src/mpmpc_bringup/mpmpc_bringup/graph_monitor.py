@@ -7,13 +7,16 @@ only when every message of sample k has arrived here.
 """
 from __future__ import annotations
 
+import struct
 import time
+from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -26,9 +29,24 @@ from mpmpc_common.kinematics import stabilizing_leg_lengths
 NODE_PUBLISHES = {'ship_sim': (ri.IMU, ri.SHIP_TRUE_POSE), 'predictor': (ri.FORECAST, ri.PREDICTOR_STATE),
                   'stabilizer_controller': (ri.VALVE_COMMAND, ri.LEG_REFERENCE),
                   'hdu_plant': (ri.LEG_STATE, ri.PLATFORM_POSE)}
-# Parts of sample k that must be in before the clock moves on (forecast state only with a forecast).
-_IMU, _TRUTH, _FORECAST, _STATE, _COMMAND, _REFERENCE, _LEGS_NEXT, _PLATFORM = (1 << i for i in range(8))
-_COMPLETE = _IMU | _TRUTH | _FORECAST | _COMMAND | _REFERENCE | _LEGS_NEXT | _PLATFORM
+TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
+               ri.PREDICTOR_STATE: DiagnosticArray, ri.VALVE_COMMAND: JointState,
+               ri.LEG_REFERENCE: JointTrajectory, ri.LEG_STATE: JointState, ri.PLATFORM_POSE: PoseStamped}
+# Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:
+# every topic of sample k, with the leg state of k+1 standing for the plant's step.
+_PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
+_LEGS_NEXT = _PART[ri.LEG_STATE]
+_COMPLETE = sum(_PART.values())
+
+
+def header_stamp_ns(data: bytes) -> int:
+    """Header stamp of a serialized message that starts with std_msgs/Header.
+
+    CDR: a 4-byte encapsulation (byte 1 = 1 for little endian), then
+    builtin_interfaces/Time as int32 sec, uint32 nanosec.
+    """
+    sec, nanosec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 class GraphMonitor(Node):
@@ -73,13 +91,9 @@ class GraphMonitor(Node):
         self.started = False
         self.start_wall = self.end_wall = 0.0
         self.clock_pub = self.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS) if lockstep else None
-        subscriptions = ((Imu, ri.IMU, self.on_imu), (PoseStamped, ri.SHIP_TRUE_POSE, self.on_truth),
-                         (Path, ri.FORECAST, self.on_forecast), (DiagnosticArray, ri.PREDICTOR_STATE, self.on_state),
-                         (JointState, ri.VALVE_COMMAND, self.on_command),
-                         (JointTrajectory, ri.LEG_REFERENCE, self.on_reference),
-                         (JointState, ri.LEG_STATE, self.on_legs), (PoseStamped, ri.PLATFORM_POSE, self.on_platform))
-        for msg_type, topic, callback in subscriptions:
-            self.create_subscription(msg_type, topic, callback, ri.DATA_QOS)
+        self.raw: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in TOPIC_TYPES}
+        for topic, msg_type in TOPIC_TYPES.items():
+            self.create_subscription(msg_type, topic, partial(self.on_raw, topic), ri.DATA_QOS, raw=True)
         self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, ri.DIAGNOSTICS_QOS)
 
     # -- start-up -------------------------------------------------------------
@@ -108,99 +122,43 @@ class GraphMonitor(Node):
         self.clock_pub.publish(Clock(clock=ri.time_from_step(k, self.dt)))
 
     # -- filing messages ------------------------------------------------------
-    def sample(self, stamp) -> int | None:
-        """Sample index of a stamp, or None when it is outside the run."""
-        ns = ri.stamp_ns(stamp)
-        k = ri.step_from_time(stamp, self.dt) if self.lockstep else self.index.get(ns)
-        return k if k is not None and 0 <= k < self.n else None
-
-    def complete(self, k: int) -> bool:
-        need = _COMPLETE | (_STATE if np.isfinite(self.forecast[k, 0, 0]) else 0)
-        return self.have[k] & need == need
-
-    def mark(self, k: int, part: int) -> None:
-        self.have[k] |= part
-        if not self.lockstep or k != self.step:
-            return
-        while self.step < self.n and self.complete(self.step):
-            self.step += 1
-            if self.step >= self.n:
-                self.end_wall = time.perf_counter()
-            else:
-                self.publish_clock(self.step)
-
-    def on_imu(self, msg: Imu) -> None:
-        if not self.started:
-            return
-        ns = ri.stamp_ns(msg.header.stamp)
-        if not self.lockstep:
-            if len(self.imu_stamps) >= self.n:
+    # The monitor only watches the chain, so it takes serialized messages and files
+    # them by the header stamp read straight from the CDR bytes (every graph message
+    # starts with std_msgs/Header); decoding waits until the run is over.
+    def on_raw(self, topic: str, data: bytes) -> None:
+        ns = header_stamp_ns(data)
+        part = _PART[topic]
+        if topic == ri.IMU:
+            if not self.started or (not self.lockstep and len(self.imu_stamps) >= self.n):
                 return
-            self.index[ns] = len(self.imu_stamps)
-        k = self.sample(msg.header.stamp)
-        if k is None:
-            return
-        self.imu_stamps.append(ns)
-        self.measured[k] = ri.rpy_from_quaternion(msg.orientation)[:2]
-        if not self.lockstep:
-            self.end_wall = time.perf_counter()
-        self.mark(k, _IMU)
-
-    def on_truth(self, msg: PoseStamped) -> None:
-        k = self.sample(msg.header.stamp)
-        if k is not None:
-            self.truth[k] = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
-            self.mark(k, _TRUTH)
-
-    def on_forecast(self, msg: Path) -> None:
-        k = self.sample(msg.header.stamp)
-        if k is None:
-            return
-        if msg.poses:
-            self.forecast[k] = [ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
-        self.mark(k, _FORECAST)
-
-    def on_state(self, msg: DiagnosticArray) -> None:
-        k = self.sample(msg.header.stamp)
-        if k is None:
-            return
-        values = {kv.key: kv.value for kv in msg.status[0].values}
-        self.filtered[k] = float(values['filtered_roll']), float(values['filtered_pitch'])
-        self.orders[k] = int(values['order_roll']), int(values['order_pitch'])
-        self.mark(k, _STATE)
-
-    def on_command(self, msg: JointState) -> None:
-        k = self.sample(msg.header.stamp)
-        if k is None:
-            return
-        if not self.lockstep:
-            self.latency_ns.append(time.time_ns() - ri.stamp_ns(msg.header.stamp))
-        self.valve[k] = msg.effort
-        self.mark(k, _COMMAND)
-
-    def on_reference(self, msg: JointTrajectory) -> None:
-        k = self.sample(msg.header.stamp)
-        if k is not None:
-            self.mark(k, _REFERENCE)
-
-    def on_legs(self, msg: JointState) -> None:
+            if not self.lockstep:
+                self.index[ns] = len(self.imu_stamps)
+                self.end_wall = time.perf_counter()
+            self.imu_stamps.append(ns)
         if self.lockstep:
-            k = ri.step_from_time(msg.header.stamp, self.dt)
-            if 0 <= k < self.n:
-                self.legs[k] = msg.position
-            if 1 <= k <= self.n:
-                self.mark(k - 1, _LEGS_NEXT)
-        elif self.imu_stamps and len(self.imu_stamps) <= self.n:
-            # Real time: the newest leg state stands for the latest IMU sample.
-            self.legs[len(self.imu_stamps) - 1] = msg.position
-
-    def on_platform(self, msg: PoseStamped) -> None:
-        k = self.sample(msg.header.stamp) if self.lockstep else len(self.imu_stamps) - 1
-        if k is None or not 0 <= k < self.n:
+            k = int(round(ns / self.dt_ns))
+            if topic == ri.LEG_STATE:          # leg state k+1 closes sample k
+                if k < self.n:
+                    self.raw[topic].append((k, data))
+                k, part = k - 1, _LEGS_NEXT
+        elif topic in (ri.LEG_STATE, ri.PLATFORM_POSE):
+            k = len(self.imu_stamps) - 1       # real time: the newest stands for the latest IMU sample
+        else:
+            k = self.index.get(ns, -1)
+        if not 0 <= k < self.n:
             return
-        p, q = msg.pose.position, msg.pose.orientation
-        self.platform[k] = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-        self.mark(k, _PLATFORM)
+        if topic == ri.VALVE_COMMAND and not self.lockstep:
+            self.latency_ns.append(time.time_ns() - ns)
+        if topic != ri.LEG_STATE or not self.lockstep:
+            self.raw[topic].append((k, data))
+        self.have[k] |= part
+        if self.lockstep and k == self.step:
+            while self.step < self.n and self.have[self.step] == _COMPLETE:
+                self.step += 1
+                if self.step >= self.n:
+                    self.end_wall = time.perf_counter()
+                else:
+                    self.publish_clock(self.step)
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -211,8 +169,33 @@ class GraphMonitor(Node):
                                   if key.startswith('matched ')}
 
     # -- results --------------------------------------------------------------
+    def decode(self) -> None:
+        """Deserialize what the run filed into the per-sample arrays."""
+        def each(topic):
+            for k, data in self.raw[topic]:
+                yield k, deserialize_message(data, TOPIC_TYPES[topic])
+        for k, msg in each(ri.IMU):
+            self.measured[k] = ri.rpy_from_quaternion(msg.orientation)[:2]
+        for k, msg in each(ri.SHIP_TRUE_POSE):
+            self.truth[k] = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
+        for k, msg in each(ri.FORECAST):
+            if msg.poses:
+                self.forecast[k] = [ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
+        for k, msg in each(ri.PREDICTOR_STATE):
+            values = {kv.key: kv.value for kv in msg.status[0].values}
+            self.filtered[k] = float(values['filtered_roll']), float(values['filtered_pitch'])
+            self.orders[k] = int(values['order_roll']), int(values['order_pitch'])
+        for k, msg in each(ri.VALVE_COMMAND):
+            self.valve[k] = msg.effort
+        for k, msg in each(ri.LEG_STATE):
+            self.legs[k] = msg.position
+        for k, msg in each(ri.PLATFORM_POSE):
+            p, q = msg.pose.position, msg.pose.orientation
+            self.platform[k] = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+
     def run_log(self) -> RunLog:
         """The record as the offline simulator's ``RunLog`` (samples not received stay NaN)."""
+        self.decode()
         geometry = PlatformGeometry.from_params(self.params)
         reference = stabilizing_leg_lengths(geometry, self.truth[:, 0], self.truth[:, 1],
                                             self.params['ship.rotation_centre_depth_m'])

@@ -4,7 +4,9 @@ A ROS adapter module (it imports rclpy); the algorithms stay in the other module
 """
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from typing import Callable, Iterable
 
 import numpy as np
@@ -15,6 +17,7 @@ from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.parameters import ParameterError
@@ -84,7 +87,11 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
     """
     argv = sys.argv if argv is None else argv
     context = Context()
-    rclpy.init(args=argv, context=context)
+    # Our own handlers: stop between callbacks, never inside one (no KeyboardInterrupt mid-publish).
+    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     try:
         try:
             node = factory(context=context)
@@ -95,9 +102,9 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
         executor.add_node(node)
         try:
             # spin_once in a loop: EventsExecutor.spin() fires no timers (rclpy 7.1, checked here).
-            while context.ok():
+            while context.ok() and not stop.is_set():
                 executor.spin_once(timeout_sec=0.1)
-        except (KeyboardInterrupt, ExternalShutdownException):
+        except ExternalShutdownException:
             pass
         finally:
             executor.shutdown()

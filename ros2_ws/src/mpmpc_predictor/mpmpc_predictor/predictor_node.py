@@ -79,12 +79,17 @@ class PredictorNode(Node):
                 pose.pose.orientation = ri.quaternion_from_rpy(r, q)
                 path.poses.append(pose)
         self.pub.publish(path)
-        if forecast is not None:
-            self.publish_state(msg.header.stamp, forecast)
+        self.publish_state(msg.header.stamp, forecast)
 
     def publish_state(self, stamp, forecast) -> None:
-        """Filter output and AR orders of this sample, for logs and reports (repr keeps floats exact)."""
-        (fr, fp), (order_r, order_p) = forecast.filtered.tolist(), forecast.orders
+        """Filter output and AR orders of this sample, for logs and reports (repr keeps floats exact).
+
+        Sent for every sample, NaN and order 0 while there is no forecast.
+        """
+        if forecast is None:
+            (fr, fp), (order_r, order_p) = (math.nan, math.nan), (0, 0)
+        else:
+            (fr, fp), (order_r, order_p) = forecast.filtered.tolist(), forecast.orders
         status = DiagnosticStatus(name='predictor', values=[
             KeyValue(key='filtered_roll', value=repr(fr)), KeyValue(key='filtered_pitch', value=repr(fp)),
             KeyValue(key='order_roll', value=str(order_r)), KeyValue(key='order_pitch', value=str(order_p))])
