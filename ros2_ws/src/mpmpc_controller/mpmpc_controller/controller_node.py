@@ -9,6 +9,7 @@ IMU sample is replaced by the last good one and counted.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import deque
@@ -52,9 +53,11 @@ class ControllerNode(Node):
 
     # -- inputs ---------------------------------------------------------------
     def on_imu(self, msg: Imu) -> None:
-        roll, pitch, _ = ri.rpy_from_quaternion(msg.orientation)
+        q = msg.orientation
+        roll, pitch, _ = ri.rpy_from_quaternion(q)
         attitude = np.array([roll, pitch])
-        if not np.isfinite(attitude).all():
+        # Every component: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
+        if not all(map(math.isfinite, (q.x, q.y, q.z, q.w, roll, pitch))):
             self.bad_imu += 1
             attitude = self.last_good_attitude
         self.last_good_attitude = attitude

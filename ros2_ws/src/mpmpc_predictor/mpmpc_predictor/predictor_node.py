@@ -10,12 +10,10 @@ sensible.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import deque
-
-import math
-
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
@@ -60,8 +58,10 @@ class PredictorNode(Node):
         if self.stale:
             self.stale = False
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
-        roll, pitch, _ = ri.rpy_from_quaternion(msg.orientation)
-        if not (math.isfinite(msg.orientation.w) and math.isfinite(roll) and math.isfinite(pitch)):
+        q = msg.orientation
+        roll, pitch, _ = ri.rpy_from_quaternion(q)
+        # Every component: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
+        if not all(map(math.isfinite, (q.x, q.y, q.z, q.w, roll, pitch))):
             roll = pitch = math.nan            # counted and dropped inside the predictor
         start = time.perf_counter_ns()
         forecast = self.predictor.update(roll, pitch)

@@ -1,0 +1,69 @@
+"""The offline closed loop: MPMPC beats MPC on the same sea; seeds make runs repeatable."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mpmpc_bringup.offline_sim import run
+from mpmpc_bringup.sim_cli import summarize
+
+DURATION = 30.0
+
+
+@pytest.fixture(scope='module')
+def runs(params):
+    return {mode: run(params, mode, DURATION, seed=3) for mode in ('mpc', 'mpmpc')}
+
+
+def test_both_controllers_see_the_same_sea_and_imu(runs):
+    np.testing.assert_array_equal(runs['mpc'].truth, runs['mpmpc'].truth)
+    np.testing.assert_array_equal(runs['mpc'].measured, runs['mpmpc'].measured)
+
+
+def test_mpmpc_beats_mpc_on_a_short_run(params, runs):
+    doc = summarize(params, runs, DURATION, 3)
+    mpc, mpmpc = doc['controllers']['mpc'], doc['controllers']['mpmpc']
+    assert mpmpc['error_max_mm'] < mpc['error_max_mm'] / 2
+    assert mpmpc['error_rms_mm'] < mpc['error_rms_mm'] / 3
+    for dof in mpc['residual_max']:
+        assert mpmpc['residual_max'][dof] < mpc['residual_max'][dof]
+
+
+def test_traditional_mpc_error_is_the_delay_lag(params, runs):
+    # Traditional MPC tracks r(k) through a 60 ms + loop lag: its error is about the leg speed times
+    # that lag, so it must be at least the 60 ms delay times the rms leg speed (an independent bound).
+    log = runs['mpc']
+    first = int(params['sim.settle_s'] / params['timing.sample_time_s'])
+    speed = np.diff(log.reference[first:], axis=0) / params['timing.sample_time_s']
+    error = log.legs[first:] - log.reference[first:]
+    assert np.sqrt(np.mean(error ** 2)) > 0.06 * np.sqrt(np.mean(speed ** 2))
+
+
+def test_platform_starts_stabilized_and_at_rest(runs):
+    log = runs['mpmpc']
+    np.testing.assert_allclose(log.legs[0], log.reference[0], atol=1e-12)
+
+
+def sim_json(tmp_path, name, *args):
+    out = tmp_path / name
+    subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--controller', 'mpmpc', '--duration', '8',
+                    '--json', str(out), *args], check=True, capture_output=True, timeout=120)
+    doc = json.loads(out.read_text())
+    doc.pop('timing')
+    return doc
+
+
+def test_same_seed_same_numbers_other_seed_other_sea(tmp_path):
+    a = sim_json(tmp_path, 'a.json', '--seed', '5')
+    b = sim_json(tmp_path, 'b.json', '--seed', '5')
+    c = sim_json(tmp_path, 'c.json', '--seed', '6')
+    assert a == b
+    assert a['ship'] != c['ship']
+    assert set(a) >= {'scenario', 'ship', 'prediction', 'controllers'}
+    keys = {'leg_error_max_mm', 'error_max_mm', 'error_rms_mm', 'residual_max'}
+    assert set(a['controllers']['mpmpc']) >= keys
+    assert len(a['controllers']['mpmpc']['leg_error_max_mm']) == 6
+    assert all(math.isfinite(v) for v in a['controllers']['mpmpc']['residual_max'].values())
