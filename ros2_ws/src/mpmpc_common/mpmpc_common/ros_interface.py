@@ -46,13 +46,19 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabil
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
-    """ZYX (yaw-pitch-roll) Euler angles [rad] -> geometry_msgs/Quaternion."""
+def quaternion_xyzw(roll: float, pitch: float, yaw: float = 0.0) -> tuple[float, float, float, float]:
+    """ZYX (yaw-pitch-roll) Euler angles [rad] -> unit quaternion (x, y, z, w)."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return Quaternion(w=cr * cp * cy + sr * sp * sy, x=sr * cp * cy - cr * sp * sy,
-                      y=cr * sp * cy + sr * cp * sy, z=cr * cp * sy - sr * sp * cy)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
+
+
+def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
+    """ZYX (yaw-pitch-roll) Euler angles [rad] -> geometry_msgs/Quaternion."""
+    x, y, z, w = quaternion_xyzw(roll, pitch, yaw)
+    return Quaternion(x=x, y=y, z=z, w=w)
 
 
 def rpy_from_quaternion(q: Quaternion) -> tuple[float, float, float]:

@@ -38,6 +38,9 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values)
+        self.trajectory = JointTrajectory(joint_names=list(ri.LEG_NAMES), points=[
+            JointTrajectoryPoint(time_from_start=Duration(sec=j * self.dt_ns // 10**9, nanosec=j * self.dt_ns % 10**9))
+            for j in range(1, self.controller.horizon + 1)])
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
         self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS)
         self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS)
@@ -127,12 +130,10 @@ class ControllerNode(Node):
         command = JointState(name=list(ri.LEG_NAMES), effort=out.valve.tolist())
         command.header.stamp.sec, command.header.stamp.nanosec = sec, nanosec
         self.command_pub.publish(command)
-        trajectory = JointTrajectory(joint_names=list(ri.LEG_NAMES))
+        trajectory = self.trajectory          # reused: only the stamp and positions change
         trajectory.header.stamp = command.header.stamp
-        for j, column in enumerate(out.reference_m.T.tolist(), start=1):
-            dsec, dnsec = divmod(j * self.dt_ns, 1_000_000_000)
-            trajectory.points.append(JointTrajectoryPoint(
-                positions=column, time_from_start=Duration(sec=dsec, nanosec=dnsec)))
+        for point, column in zip(trajectory.points, out.reference_m.T.tolist()):
+            point.positions = column
         self.reference_pub.publish(trajectory)
 
     def diagnostic_values(self) -> dict:

@@ -22,6 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import quaternion_xyzw
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
@@ -37,6 +38,10 @@ class PredictorNode(Node):
         self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
         self.predictor = MotionPredictor.from_params(p)
         self.pub = self.create_publisher(Path, ri.FORECAST, ri.DATA_QOS)
+        self.forecast_path = Path(poses=[PoseStamped() for _ in range(self.predictor.horizon)])
+        self.forecast_path.header.frame_id = ri.WORLD_FRAME
+        for pose in self.forecast_path.poses:
+            pose.header.frame_id = ri.WORLD_FRAME
         self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values)
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
@@ -66,18 +71,18 @@ class PredictorNode(Node):
         start = time.perf_counter_ns()
         forecast = self.predictor.update(roll, pitch)
         self.step_ns.append(time.perf_counter_ns() - start)
-        path = Path()
-        path.header.stamp = msg.header.stamp
-        path.header.frame_id = ri.WORLD_FRAME
-        if forecast is not None:
+        if forecast is None:
+            path = Path()
+            path.header.frame_id = ri.WORLD_FRAME
+        else:
             self.forecasts += 1
-            for j, (r, q) in enumerate(forecast.horizon.tolist(), start=1):
-                pose = PoseStamped()
-                pose.header.frame_id = ri.WORLD_FRAME
-                ns = stamp + j * self.dt_ns
-                pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-                pose.pose.orientation = ri.quaternion_from_rpy(r, q)
-                path.poses.append(pose)
+            path = self.forecast_path
+            # The message is reused: building 16 PoseStamped per sample costs ~10x more.
+            for j, (pose, (r, q)) in enumerate(zip(path.poses, forecast.horizon.tolist()), start=1):
+                pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(stamp + j * self.dt_ns, 1_000_000_000)
+                o = pose.pose.orientation
+                o.x, o.y, o.z, o.w = quaternion_xyzw(r, q)
+        path.header.stamp = msg.header.stamp
         self.pub.publish(path)
         self.publish_state(msg.header.stamp, forecast)
 
@@ -107,7 +112,6 @@ class PredictorNode(Node):
             path.header.stamp = self.get_clock().now().to_msg()
             path.header.frame_id = ri.WORLD_FRAME
             self.pub.publish(path)
-            self.diagnostics.publish()
 
     def diagnostic_values(self) -> dict:
         return {'forecasts': self.forecasts, 'rejected_samples': self.predictor.rejected_samples,
