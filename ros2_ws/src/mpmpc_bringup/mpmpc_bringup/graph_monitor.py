@@ -37,6 +37,9 @@ TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
 _PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
 _LEGS_NEXT = _PART[ri.LEG_STATE]
 _COMPLETE = sum(_PART.values())
+# Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
+_ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
+_DRAIN_S = 0.5
 
 
 def header_stamp_ns(data: bytes) -> int:
@@ -85,9 +88,12 @@ class GraphMonitor(Node):
         self.latency_ns: list[int] = []
         self.imu_stamps: list[int] = []
         self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
+        self.early: dict[int, list] = {}           # real time: stamp -> (topic, data) in before its IMU sample
+        self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
         self.matched: dict[str, dict[str, int]] = {}
         self.node_values: dict[str, dict[str, str]] = {}
         self.step = 0                               # lockstep: the sample in progress
+        self.closed = False                         # real time: the IMU sample after the last one came
         self.started = False
         self.start_wall = self.end_wall = 0.0
         self.clock_pub = self.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS) if lockstep else None
@@ -116,7 +122,9 @@ class GraphMonitor(Node):
     def done(self) -> bool:
         if self.lockstep:
             return self.step >= self.n
-        return len(self.imu_stamps) >= self.n
+        if len(self.imu_stamps) < self.n:
+            return False
+        return self.have[self.n - 1] & _ANSWERS == _ANSWERS or time.perf_counter() - self.end_wall > _DRAIN_S
 
     def publish_clock(self, k: int) -> None:
         self.clock_pub.publish(Clock(clock=ri.time_from_step(k, self.dt)))
@@ -129,12 +137,23 @@ class GraphMonitor(Node):
         ns = header_stamp_ns(data)
         part = _PART[topic]
         if topic == ri.IMU:
-            if not self.started or (not self.lockstep and len(self.imu_stamps) >= self.n):
+            if not self.started:
+                return
+            if not self.lockstep and len(self.imu_stamps) >= self.n:
+                self.closed = True
                 return
             if not self.lockstep:
                 self.index[ns] = len(self.imu_stamps)
                 self.end_wall = time.perf_counter()
             self.imu_stamps.append(ns)
+            if not self.lockstep:
+                # The newest leg state and platform pose stand for this sample until newer ones come.
+                for held_topic, held in self.newest.items():
+                    self.raw[held_topic].append((len(self.imu_stamps) - 1, held))
+                if self.early:      # the ship sends its true pose first: that (or anything) may be in already
+                    for early_topic, early_data in self.early.pop(ns, ()):
+                        self.on_raw(early_topic, early_data)
+                    self.early = {s: v for s, v in self.early.items() if s > ns}
         if self.lockstep:
             k = int(round(ns / self.dt_ns))
             if topic == ri.LEG_STATE:          # leg state k+1 closes sample k
@@ -142,9 +161,15 @@ class GraphMonitor(Node):
                     self.raw[topic].append((k, data))
                 k, part = k - 1, _LEGS_NEXT
         elif topic in (ri.LEG_STATE, ri.PLATFORM_POSE):
+            self.newest[topic] = data
+            if self.closed:
+                return
             k = len(self.imu_stamps) - 1       # real time: the newest stands for the latest IMU sample
         else:
             k = self.index.get(ns, -1)
+            if k < 0 and self.started and len(self.imu_stamps) < self.n:
+                self.early.setdefault(ns, []).append((topic, data))
+                return
         if not 0 <= k < self.n:
             return
         if topic == ri.VALVE_COMMAND and not self.lockstep:

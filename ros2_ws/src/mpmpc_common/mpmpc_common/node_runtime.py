@@ -45,11 +45,18 @@ class Diagnostics:
         node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def set(self, level: int, message: str) -> None:
-        """Latch the node's present state (shown from the next ``publish``)."""
+        """Latch the node's present state; a fault (a level worse than before) is reported at once.
+
+        Otherwise it shows from the next periodic report, so a one-sample
+        fault still reaches ``/diagnostics`` and a steady state costs nothing.
+        """
+        worse = level > self.level
         self.level, self.message = level, message
+        if worse:
+            self.publish()
 
     def publish(self) -> None:
-        """Send a report now (also called when a fault appears)."""
+        """Send a report now (the timer's, and ``set``'s when a fault appears)."""
         status = DiagnosticStatus(level=self.level, name=self._node.get_fully_qualified_name(),
                                   message=self.message, hardware_id='mpmpc')
         items = self._values()

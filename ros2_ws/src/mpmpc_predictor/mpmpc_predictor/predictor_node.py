@@ -49,6 +49,7 @@ class PredictorNode(Node):
         self.last_arrival_ns: int | None = None
         self.stale = False
         self.restarts = 0
+        self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
         self.forecasts = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         self.create_timer(self.dt, self.check_stale)
@@ -56,6 +57,8 @@ class PredictorNode(Node):
     def on_imu(self, msg: Imu) -> None:
         stamp = ri.stamp_ns(msg.header.stamp)
         if self.last_stamp_ns is not None and stamp - self.last_stamp_ns > self.stale_ns:
+            self.retired_rejected += self.predictor.rejected_samples
+            self.retired_resets += self.predictor.rls_resets
             self.predictor = MotionPredictor.from_params(self.params)
             self.restarts += 1
         self.last_stamp_ns = stamp
@@ -114,8 +117,9 @@ class PredictorNode(Node):
             self.pub.publish(path)
 
     def diagnostic_values(self) -> dict:
-        return {'forecasts': self.forecasts, 'rejected_samples': self.predictor.rejected_samples,
-                'rls_resets': self.predictor.rls_resets, 'restarts': self.restarts,
+        return {'forecasts': self.forecasts,
+                'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
+                'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
                 'stale': self.stale, **step_time_values(self.step_ns)}
 
 

@@ -1,0 +1,557 @@
+"""Fault behaviour of the ROS 2 nodes, each built alone in one Context with a probe node.
+
+The probe plays the rest of the graph: it publishes the node's inputs and
+records its outputs on the topics and QoS of ``mpmpc_common.ros_interface``.
+Every wait spins until a condition holds or a generous deadline passes; the
+timeouts that decide a fault are raised by parameter where a loaded machine
+could otherwise trip them by accident.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, Quaternion
+from nav_msgs.msg import Path
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu, JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_common.node_runtime import make_executor
+from mpmpc_controller.controller_node import ControllerNode
+from mpmpc_controller.stabilizer import StabilizerController
+from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.plant_node import PlantNode
+from mpmpc_predictor.motion_predictor import MotionPredictor
+from mpmpc_predictor.predictor_node import PredictorNode
+from mpmpc_ship_sim.imu import Imu as ImuSensor
+from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+from mpmpc_ship_sim.ship_sim_node import ShipSimNode
+
+WARN, OK = DiagnosticStatus.WARN, DiagnosticStatus.OK
+_DOMAINS = range(0, 102)            # test_graph.py draws from 215-232
+_runs = itertools.count()
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """A ROS_DOMAIN_ID of its own for each test, discovery on this host only (subprocesses inherit it)."""
+    domain = _DOMAINS[(os.getpid() * 7 + next(_runs)) % len(_DOMAINS)]
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return domain
+
+
+class Harness:
+    """One Context, one executor (the nodes' own), and a probe node standing for the rest of the graph."""
+
+    def __init__(self, context: Context):
+        self.context = context
+        self.executor = make_executor(context)
+        self.nodes: list[Node] = []
+        self.probe = self.add(Node('probe', context=context))
+        self.diagnostics: list[tuple[float, DiagnosticStatus]] = []
+        self.record(DiagnosticArray, ri.DIAGNOSTICS, qos=ri.DIAGNOSTICS_QOS,
+                    into=self.diagnostics, unpack=lambda m: m.status)
+
+    def add(self, node: Node) -> Node:
+        self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def remove(self, node: Node) -> None:
+        self.executor.remove_node(node)
+        self.nodes.remove(node)
+        node.destroy_node()
+
+    def publisher(self, msg_type, topic: str):
+        return self.probe.create_publisher(msg_type, topic, ri.DATA_QOS)
+
+    def record(self, msg_type, topic: str, qos=ri.DATA_QOS, into: list | None = None, unpack=None) -> list:
+        """Append (monotonic arrival time, message) for each message (or each item ``unpack`` yields)."""
+        into = [] if into is None else into
+
+        def store(msg):
+            now = time.monotonic()
+            into.extend((now, item) for item in (unpack(msg) if unpack else [msg]))
+        self.probe.create_subscription(msg_type, topic, store, qos)
+        return into
+
+    def spin_until(self, condition, timeout_s: float = 10.0, what: str = 'condition', each=None) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            assert time.monotonic() < deadline, f'timed out after {timeout_s} s waiting for {what}'
+            self.executor.spin_once(timeout_sec=0.005)
+            if each is not None:
+                each()
+
+    def spin_for(self, seconds: float, each=None) -> None:
+        end = time.monotonic() + seconds
+        self.spin_until(lambda: time.monotonic() >= end, seconds + 10.0, 'time', each)
+
+    def matched(self, publishers=(), subscriptions=()) -> None:
+        """Wait until the probe's publishers and subscriptions have found the node(s) under test."""
+        publishers, subscriptions = list(publishers), list(subscriptions)
+        self.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in publishers)
+                        and all(s.get_publisher_count() >= 1 for s in subscriptions), 20.0, 'discovery')
+
+    def status(self, node: str, since: float = 0.0, level: int | None = None, contains: str = ''):
+        """The newest status of ``node`` on /diagnostics received after ``since`` that fits, else None."""
+        for arrival, status in reversed(self.diagnostics):
+            if arrival < since:
+                return None
+            if (status.name == f'/{node}' and (level is None or status.level == level)
+                    and contains in status.message):
+                return status
+        return None
+
+    def wait_status(self, node: str, since: float = 0.0, level: int | None = None, contains: str = '',
+                    values: dict | None = None, timeout_s: float = 10.0, each=None) -> DiagnosticStatus:
+        """Spin until ``node`` has reported, after ``since``, a status that fits (with these key values)."""
+        def fits():
+            status = self.status(node, since, level, contains)
+            return status is not None and all(kv(status).get(k) == v for k, v in (values or {}).items())
+        self.spin_until(fits, timeout_s, f'/{node} diagnostics level={level} {contains!r} {values}', each)
+        return self.status(node, since, level, contains)
+
+    def close(self) -> None:
+        for node in reversed(self.nodes):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def ros(ros_domain):
+    context = Context()
+    rclpy.init(args=[], context=context)
+    harness = Harness(context)
+    yield harness
+    harness.close()
+
+
+def kv(status: DiagnosticStatus) -> dict[str, str]:
+    return {item.key: item.value for item in status.values}
+
+
+def overrides(values: dict) -> list[Parameter]:
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+def stamp_of(ns: int):
+    msg = Imu().header.stamp
+    msg.sec, msg.nanosec = divmod(ns, 1_000_000_000)
+    return msg
+
+
+def imu_msg(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0, orientation: Quaternion | None = None) -> Imu:
+    msg = Imu()
+    msg.header.stamp = stamp_of(stamp_ns)
+    msg.header.frame_id = ri.SHIP_FRAME
+    msg.orientation = orientation if orientation is not None else ri.quaternion_from_rpy(roll, pitch)
+    return msg
+
+
+def wire(roll: float, pitch: float) -> np.ndarray:
+    """The attitude a node reads back from the quaternion it is sent."""
+    return np.array(ri.rpy_from_quaternion(ri.quaternion_from_rpy(roll, pitch))[:2])
+
+
+def path_attitudes(path: Path) -> np.ndarray:
+    return np.array([ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in path.poses]).reshape(-1, 2)
+
+
+def ship_samples(params, n: int) -> np.ndarray:
+    """(n, 2) measured roll/pitch of the simulated sea [rad], as the ship node would send them."""
+    ship_rng, imu_rng = ship_rngs(params['sea.seed'])
+    ship, imu = ShipMotion.from_params(params, ship_rng), ImuSensor.from_params(params, imu_rng)
+    dt = params['timing.sample_time_s']
+    return np.array([imu.measure(*ship.attitude(k * dt)) for k in range(n)])
+
+
+def warm_up_samples(params) -> int:
+    """Accepted samples up to and including the first forecast (MotionPredictor: W - 1 + N m)."""
+    return (params['predictor.filter_window'] - 1
+            + params['predictor.data_window'] * params['predictor.lag_spacing'])
+
+
+def by_stamp(records: list, stamp_ns: int):
+    for _, msg in records:
+        if ri.stamp_ns(msg.header.stamp) == stamp_ns:
+            return msg
+    return None
+
+
+# --- predictor ---------------------------------------------------------------------------------
+
+def feed_predictor(ros: Harness, imu_pub, forecasts: list, stamp_ns: int, msg: Imu) -> Path:
+    """Send one IMU sample and spin until the predictor's answer (same stamp) is in."""
+    imu_pub.publish(msg)
+    ros.spin_until(lambda: by_stamp(forecasts, stamp_ns) is not None, 10.0, f'the forecast of {stamp_ns}')
+    return by_stamp(forecasts, stamp_ns)
+
+
+def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
+    stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
+    p = dict(params, **{'predictor.stale_timeout_s': stale_s})
+    ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides({'predictor.stale_timeout_s': stale_s})))
+    imu_pub = ros.publisher(Imu, ri.IMU)
+    forecasts = ros.record(Path, ri.FORECAST)
+    ros.matched([imu_pub], ros.probe.subscriptions)
+    dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
+    warm = warm_up_samples(p)
+    horizon = p['hdu.delay_steps'] + p['controller.prediction_horizon']
+    samples = ship_samples(p, 2 * warm + 40)
+
+    # Healthy stream: forecasts from the documented warm-up on; the last sample is a NaN (no forecast).
+    first_run = warm + 10
+    for k in range(first_run - 1):
+        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, *samples[k]))
+        assert len(path.poses) == (horizon if k >= warm - 1 else 0), k
+    k = first_run - 1
+    silent_from = time.monotonic()                 # before the last sample is sent, so before it arrives
+    assert not feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, math.nan, 0.0)).poses
+
+    # Silence: an empty Path and a WARN, not before the timeout has passed (the node runs on the system clock).
+    n_before = len(forecasts)
+    ros.spin_until(lambda: any(not m.poses for _, m in forecasts[n_before:]), 10.0, 'an empty (stale) forecast')
+    arrival = next(t for t, m in forecasts[n_before:] if not m.poses)
+    assert arrival - silent_from >= 0.99 * stale_s
+    ros.wait_status('predictor', since=silent_from, level=WARN, contains='stale', values={'stale': 'True'})
+
+    # The IMU comes back (its stamps jumped over the gap): a restart from scratch.
+    back = time.monotonic()
+    mirror = MotionPredictor.from_params(p)        # what a freshly started predictor does
+    start = first_run + 200
+    for i, k in enumerate(range(start, start + warm + 5)):
+        roll, pitch = samples[first_run + i]
+        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, roll, pitch))
+        expected = mirror.update(*wire(roll, pitch))
+        assert len(path.poses) == (horizon if i >= warm - 1 else 0), i
+        if expected is not None:
+            np.testing.assert_allclose(path_attitudes(path), expected.horizon, rtol=0, atol=1e-12)
+    # The counters span the restart.
+    ros.wait_status('predictor', since=back, level=OK, values={'stale': 'False', 'restarts': '1',
+                                                               'rejected_samples': '1'})
+
+
+def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
+    stale_s = 5.0                      # this test is about bad values, never about silence
+    p = dict(params, **{'predictor.stale_timeout_s': stale_s})
+    ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides({'predictor.stale_timeout_s': stale_s})))
+    imu_pub = ros.publisher(Imu, ri.IMU)
+    forecasts = ros.record(Path, ri.FORECAST)
+    ros.matched([imu_pub], ros.probe.subscriptions)
+    dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
+    warm = warm_up_samples(p)
+    samples = ship_samples(p, warm + 60)
+    # x = inf alone still gives finite angles (roll = atan2(inf, -inf)): it must be caught too.
+    bad = {warm + 10: Quaternion(w=math.nan), warm + 11: Quaternion(x=math.inf, w=1.0),
+           warm + 30: Quaternion(x=0.1, y=-math.inf, w=1.0), warm + 31: Quaternion(z=math.nan, w=1.0)}
+    mirror = MotionPredictor.from_params(p)        # sees the finite samples only
+    compared = 0
+    for k in range(len(samples)):
+        if k in bad:
+            path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, orientation=bad[k]))
+            assert not path.poses, f'a forecast answered the non-finite sample {k}'
+            continue
+        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, *samples[k]))
+        expected = mirror.update(*wire(*samples[k]))
+        assert (expected is None) == (not path.poses), k
+        if expected is not None:
+            np.testing.assert_allclose(path_attitudes(path), expected.horizon, rtol=0, atol=1e-12)
+            compared += 1
+    assert compared == len(samples) - len(bad) - (warm - 1)
+    ros.wait_status('predictor', level=OK, values={'rejected_samples': str(len(bad)), 'restarts': '0'})
+
+
+# --- controller --------------------------------------------------------------------------------
+
+class ControllerProbe:
+    """Drives a ControllerNode with legs, IMU and forecasts; mirrors it with a StabilizerController."""
+
+    def __init__(self, ros: Harness, params, mode: str = 'mpmpc'):
+        self.ros = ros
+        self.dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+        self.horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
+        self.geometry = PlatformGeometry.from_params(params)
+        self.depth = params['ship.rotation_centre_depth_m']
+        self.imu_pub = ros.publisher(Imu, ri.IMU)
+        self.forecast_pub = ros.publisher(Path, ri.FORECAST)
+        self.legs_pub = ros.publisher(JointState, ri.LEG_STATE)
+        self.commands = ros.record(JointState, ri.VALVE_COMMAND)
+        self.references = ros.record(JointTrajectory, ri.LEG_REFERENCE)
+        ros.matched([self.imu_pub, self.forecast_pub, self.legs_pub], ros.probe.subscriptions)
+        self.legs = stabilizing_leg_lengths(self.geometry, 0.0, 0.0, self.depth)
+        self.legs_pub.publish(JointState(name=list(ri.LEG_NAMES), position=self.legs.tolist()))
+        self.mirror = StabilizerController.from_params(params, mode)
+        self.mirror.reset(self.legs)
+
+    def ik(self, attitudes: np.ndarray) -> np.ndarray:
+        """(m, 2) attitudes -> (m, 6) stroke-limited legs: the reference the controller should publish."""
+        legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth)
+        return np.clip(legs, self.geometry.leg_min_m, self.geometry.leg_max_m)
+
+    def forecast(self, k: int, attitudes: np.ndarray | None) -> None:
+        """Publish the forecast of sample k: (H, 2) attitudes, or None for an empty (stale) Path."""
+        path = Path()
+        path.header.stamp = stamp_of(k * self.dt_ns)
+        path.header.frame_id = ri.WORLD_FRAME
+        for j, (roll, pitch) in enumerate(attitudes if attitudes is not None else [], start=1):
+            pose = PoseStamped()
+            pose.header.stamp = stamp_of((k + j) * self.dt_ns)
+            pose.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+            path.poses.append(pose)
+        self.forecast_pub.publish(path)
+
+    def imu(self, k: int, attitude) -> tuple[JointState, JointTrajectory]:
+        """Publish IMU sample k and spin until its command and reference (stamped k) are in."""
+        stamp = k * self.dt_ns
+        self.imu_pub.publish(imu_msg(stamp, *attitude))
+        self.ros.spin_until(lambda: by_stamp(self.commands, stamp) is not None
+                            and by_stamp(self.references, stamp) is not None, 10.0, f'the command of sample {k}')
+        return by_stamp(self.commands, stamp), by_stamp(self.references, stamp)
+
+    def check(self, command: JointState, reference: JointTrajectory, measured, forecast) -> bool:
+        """Whether step k ran on the forecast; either way its reference and command are checked.
+
+        On the forecast the reference is the IK of the forecast; as traditional
+        MPC it is the IK of the IMU sample over the whole horizon. The command
+        must equal the mirror's, stepped on the same inputs (so a fallback
+        carries the MPC state on, and a forecast step after it too).
+        """
+        fc = None if forecast is None else np.array([wire(*a) for a in forecast])
+        points = np.array([pt.positions for pt in reference.points])
+        assert points.shape == (self.horizon, 6)
+        traditional = np.repeat(self.ik(wire(*measured)[None]), self.horizon, 0)
+        used = fc is not None and np.allclose(points, self.ik(fc), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(points, self.ik(fc) if used else traditional, rtol=0, atol=1e-12)
+        out = self.mirror.step(self.legs, wire(*measured), fc if used else None)
+        assert out.used_forecast == used
+        np.testing.assert_allclose(command.effort, out.valve, rtol=0, atol=1e-9)
+        return used
+
+
+def varying_forecast(k: int, horizon: int) -> np.ndarray:
+    """A forecast that differs from the IMU sample at every step, so a fallback is visible."""
+    t = (k + 1 + np.arange(horizon)) * 0.01
+    return np.column_stack([0.02 * np.sin(t), 0.01 * np.cos(2 * t)]) + 0.005
+
+
+def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast(ros, params):
+    stale_s = 0.3
+    p = dict(params, **{'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})
+    ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
+        {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})))
+    c = ControllerProbe(ros, p)
+    measured = (0.01, -0.004)
+    k = 0
+    used: list[bool] = []
+
+    def step(forecast, send_forecast=True):
+        nonlocal k
+        if send_forecast:
+            c.forecast(k, forecast)
+        command, reference = c.imu(k, measured)     # the command for the very IMU sample
+        used.append(c.check(command, reference, measured, forecast))
+        k += 1
+        return used[-1]
+
+    # Before the first forecast the predictor counts as silent, so sample 0 may run either way.
+    for _ in range(10):
+        step(varying_forecast(k, c.horizon))
+    assert all(used[1:])                              # MPMPC on the forecast
+    ros.wait_status('stabilizer_controller', level=OK, contains='forecast')
+
+    t0 = time.monotonic()                             # a stale forecast (empty Path): traditional MPC for k
+    assert not step(None)
+    ros.wait_status('stabilizer_controller', since=t0, level=WARN, contains='no usable forecast: traditional')
+    assert step(varying_forecast(k, c.horizon))       # and back to the forecast at once
+
+    ros.spin_for(2 * stale_s)                         # the predictor falls silent: no forecast for k comes
+    t1 = time.monotonic()
+    assert not step(None, send_forecast=False)
+    ros.wait_status('stabilizer_controller', since=t1, level=WARN, contains='forecast missing: traditional')
+    assert not step(None, send_forecast=False)
+
+    for _ in range(3):                                # the predictor is back: MPMPC again
+        step(varying_forecast(k, c.horizon))
+    assert used[-1]
+    ros.wait_status('stabilizer_controller', level=OK, values={'fallback_steps': str(used.count(False)),
+                                                                'steps': str(len(used))})
+
+
+def test_controller_keeps_the_leg_reference_in_the_stroke_for_an_extreme_forecast(ros, params):
+    p = dict(params, **{'controller.mode': 'mpmpc', 'predictor.stale_timeout_s': 5.0})
+    ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
+        {'controller.mode': 'mpmpc', 'predictor.stale_timeout_s': 5.0})))
+    c = ControllerProbe(ros, p)
+    lo, hi, limit = p['platform.leg_min_m'], p['platform.leg_max_m'], p['controller.valve_limit']
+    extreme = math.radians(30.0)
+    ramp = np.linspace(0.0, 1.0, c.horizon)[:, None]
+    cases = [(np.hstack([extreme * ramp, -extreme * ramp]), (extreme, 0.0)),
+             (np.hstack([-extreme * ramp, extreme * ramp]), (-extreme, extreme)),
+             (None, (extreme, -extreme)), (None, (0.0, extreme))]
+    # The IK of these attitudes leaves the stroke, so the bound is really exercised.
+    raw = stabilizing_leg_lengths(c.geometry, extreme * ramp[:, 0], -extreme * ramp[:, 0], c.depth)
+    assert raw.max() > hi or raw.min() < lo
+    for k, (forecast, measured) in enumerate(cases * 3):
+        c.forecast(k, forecast)
+        command, reference = c.imu(k, measured)
+        c.check(command, reference, measured, forecast)
+        points = np.array([pt.positions for pt in reference.points])
+        assert points.min() >= lo and points.max() <= hi, (k, points.min(), points.max())
+        assert np.isclose(points, lo, rtol=0, atol=1e-12).any() or np.isclose(points, hi, rtol=0, atol=1e-12).any()
+        assert np.all(np.abs(command.effort) <= limit + 1e-12)
+
+
+# --- plant -------------------------------------------------------------------------------------
+
+def ship_pose(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0) -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.stamp = stamp_of(stamp_ns)
+    msg.header.frame_id = ri.WORLD_FRAME
+    msg.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+    return msg
+
+
+def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
+    timeout_s = 0.3
+    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'hdu.command_timeout_s': timeout_s})))
+    pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
+    command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
+    legs = ros.record(JointState, ri.LEG_STATE)
+    ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
+    pose_pub.publish(ship_pose(0))
+    ros.spin_until(lambda: legs, 10.0, 'the first leg state')
+    home = np.array(legs[-1][1].position)
+
+    def command(u):
+        def send():
+            msg = JointState(name=list(ri.LEG_NAMES), effort=list(u))
+            msg.header.stamp = ros.probe.get_clock().now().to_msg()
+            command_pub.publish(msg)
+        return send
+
+    u = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2])
+    ros.spin_for(0.6, each=command(u))                  # commands flow: the legs move
+    moving = np.array([m.velocity for _, m in legs])
+    peak = np.abs(moving).max(axis=0)
+    assert np.all(peak > 0) and np.all(np.sign(moving[-1]) == np.sign(u))
+    moved = np.abs(np.array(legs[-1][1].position) - home)
+    assert ros.status('hdu_plant', level=WARN) is None
+
+    silent_from = time.monotonic()                     # silence: zero input, the legs hold
+    ros.wait_status('hdu_plant', since=silent_from, level=WARN, contains='held')
+    ros.spin_for(1.0)
+    late = [m for t, m in legs if t > time.monotonic() - 0.3]
+    assert len(late) > 5
+    velocity = np.array([m.velocity for m in late])
+    assert np.all(np.abs(velocity) < 0.02 * peak), (velocity, peak)
+    drift = np.abs(np.array(late[-1].position) - np.array(late[0].position))
+    assert np.all(drift < 0.01 * moved)
+    holds = int(kv(ros.status('hdu_plant'))['hold_steps'])
+    assert holds > 0
+
+    back = time.monotonic()                            # commands again: the plant says so and follows them
+    ros.wait_status('hdu_plant', since=back, level=OK, contains='flowing', each=command(u))
+
+
+def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
+    """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped commands."""
+    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'use_sim_time': True})))
+    pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
+    command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
+    legs = ros.record(JointState, ri.LEG_STATE)
+    ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    limit = params['controller.valve_limit']
+    geometry = PlatformGeometry.from_params(params)
+    attitude = (0.02, -0.01)
+    pose_pub.publish(ship_pose(0, *attitude))
+    ros.spin_until(lambda: by_stamp(legs, 0) is not None, 10.0, 'the first leg state')
+    legs0 = stabilizing_leg_lengths(geometry, *wire(*attitude), params['ship.rotation_centre_depth_m'])
+    np.testing.assert_allclose(by_stamp(legs, 0).position, legs0, rtol=0, atol=1e-12)
+    mirror = HduBank(hdu_from_params(params), geometry.home_leg_length_m, legs0)
+    rng = np.random.default_rng(3)
+    steps = params['hdu.delay_steps'] + 15
+    clipped = 0
+    for k in range(steps):
+        u = rng.uniform(-100 * limit, 100 * limit, 6) if k % 3 else rng.uniform(-limit, limit, 6)
+        clipped += int(np.any(np.abs(u) > limit))
+        msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
+        msg.header.stamp = stamp_of(k * dt_ns)
+        command_pub.publish(msg)
+        ros.spin_until(lambda: by_stamp(legs, (k + 1) * dt_ns) is not None, 10.0, f'the leg state {k + 1}')
+        expected = mirror.step(np.clip(u, -limit, limit))
+        np.testing.assert_allclose(by_stamp(legs, (k + 1) * dt_ns).position, expected, rtol=0, atol=1e-12)
+    assert clipped == steps - len(range(0, steps, 3))
+    ros.wait_status('hdu_plant', values={'clipped_commands': str(clipped), 'steps': str(steps)})
+
+
+# --- the graph ---------------------------------------------------------------------------------
+
+def test_a_restarted_controller_rejoins_the_running_graph(ros, params):
+    """Real time, all four nodes in one executor: the controller is destroyed and a new one added."""
+    nodes = {cls.__name__: ros.add(cls(context=ros.context))
+             for cls in (ShipSimNode, PredictorNode, ControllerNode, PlantNode)}
+    imu = ros.record(Imu, ri.IMU)
+    forecasts = ros.record(Path, ri.FORECAST)
+    commands = ros.record(JointState, ri.VALVE_COMMAND)
+    legs = ros.record(JointState, ri.LEG_STATE)
+
+    def count_after(records, t):
+        return sum(1 for arrival, _ in records if arrival > t)
+
+    ros.spin_until(lambda: len(commands) >= 100, 30.0, 'commands of the running graph')
+    ros.wait_status('stabilizer_controller', level=OK, contains='forecast')
+
+    ros.remove(nodes['ControllerNode'])
+    down = time.monotonic()
+    ros.wait_status('hdu_plant', since=down, level=WARN, contains='held')
+    ros.spin_for(0.5)
+    n_commands = count_after(commands, down + 0.1)
+    assert n_commands == 0
+    for records in (imu, forecasts, legs):             # the others carried on
+        assert count_after(records, down) > 20
+
+    ros.add(ControllerNode(context=ros.context))
+    up = time.monotonic()
+    ros.spin_until(lambda: count_after(commands, up) >= 100, 30.0, 'commands of the new controller')
+    newest = max(ri.stamp_ns(m.header.stamp) for _, m in imu)          # commands for the present samples
+    assert max(ri.stamp_ns(m.header.stamp) for _, m in commands) > newest - 0.5e9
+    ros.wait_status('hdu_plant', since=up, level=OK, contains='flowing')
+    ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
+
+
+def test_an_invalid_parameter_ends_the_node_with_code_2_and_names_it(ros_domain):
+    bin_dir = os.path.dirname(sys.executable)
+    cases = [('mpmpc-plant', 'sea.hs_m:=-1.0', 'sea.hs_m'),
+             ('mpmpc-plant', 'sea.no_such_parameter:=1.0', 'sea.no_such_parameter')]
+    procs = [subprocess.Popen([os.path.join(bin_dir, exe), '--ros-args', '-p', arg], stdin=subprocess.DEVNULL,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for exe, arg, _ in cases]
+    for proc, (exe, arg, name) in zip(procs, cases):
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise AssertionError(f'{exe} {arg} did not exit')
+        assert proc.returncode == 2, (exe, arg, proc.returncode, err)
+        assert f"'{name}'" in err, err
+        assert 'Traceback' not in out + err

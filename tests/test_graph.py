@@ -1,0 +1,122 @@
+"""Integration of the ROS 2 graph (real rclpy, Fast DDS): run_graph against the offline simulator.
+
+A lockstep run of the graph is the offline simulation, computed by the same
+step-wise objects in the same order; the only difference is the wire. The IMU
+crosses it as a quaternion, whose roundoff (~1e-17 rad) the AR fit amplifies
+to ~1e-10 rad in the forecasts. So the legs are compared with the plain
+offline run (to 1e-9 m), and the whole record and the metrics with an offline
+run whose IMU reads back its samples through the same quaternion (to roundoff).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+
+import numpy as np
+import pytest
+
+from mpmpc_bringup import offline_sim
+from mpmpc_bringup.graph_runner import run_graph
+from mpmpc_bringup.sim_cli import summarize
+from mpmpc_common import ros_interface as ri
+from mpmpc_ship_sim.imu import Imu
+
+_DOMAINS = range(215, 233)          # test_faults.py draws from 0-101
+_runs = itertools.count()
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """A ROS_DOMAIN_ID of its own for each test, discovery on this host only (node processes inherit it)."""
+    domain = _DOMAINS[(os.getpid() * 7 + next(_runs)) % len(_DOMAINS)]
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return domain
+
+
+class WireImu(Imu):
+    """The offline IMU as the nodes read it: each sample through ``sensor_msgs/Imu``'s quaternion."""
+
+    def measure(self, roll: float, pitch: float) -> tuple[float, float]:
+        return ri.rpy_from_quaternion(ri.quaternion_from_rpy(*super().measure(roll, pitch)))[:2]
+
+
+def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
+    """Every number of two summarize() documents agrees to ``tol`` (relative, or absolute below 1)."""
+    assert type(graph) is type(offline), where
+    if isinstance(graph, dict):
+        assert graph.keys() == offline.keys(), where
+        for key in graph:
+            assert_same_scores(graph[key], offline[key], tol, f'{where}.{key}')
+    elif isinstance(graph, list):
+        assert len(graph) == len(offline), where
+        for i, (a, b) in enumerate(zip(graph, offline)):
+            assert_same_scores(a, b, tol, f'{where}[{i}]')
+    elif isinstance(graph, float):
+        assert math.isfinite(graph) and math.isclose(graph, offline, rel_tol=tol, abs_tol=tol), \
+            f'{where}: graph {graph!r} vs offline {offline!r}'
+    else:
+        assert graph == offline, where
+
+
+def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool, monkeypatch) -> None:
+    run = run_graph(params, mode, duration_s, lockstep=True, in_process=in_process)
+    log = run.log
+    p = dict(params, **{'controller.mode': mode})
+    seed = p['sea.seed']
+    n = int(round(duration_s / p['timing.sample_time_s']))
+    plain = offline_sim.run(p, mode, duration_s, seed)
+    monkeypatch.setattr(offline_sim, 'Imu', WireImu)
+    wire = offline_sim.run(p, mode, duration_s, seed)
+
+    assert log.legs.shape == plain.legs.shape == (n, 6)
+    for name in ('truth', 'measured', 'legs', 'valve'):        # every sample of the chain arrived
+        assert np.isfinite(getattr(log, name)).all(), name
+    np.testing.assert_allclose(log.legs, plain.legs, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(log.used_forecast, plain.used_forecast)
+    if mode == 'mpmpc':
+        assert log.used_forecast.mean() > 0.9               # the comparison covers MPMPC on forecasts
+
+    for name in ('truth', 'measured', 'filtered', 'forecast', 'legs', 'reference'):
+        np.testing.assert_allclose(getattr(log, name), getattr(wire, name), rtol=0, atol=1e-12, err_msg=name)
+    np.testing.assert_array_equal(log.orders, wire.orders)
+    np.testing.assert_allclose(log.valve, wire.valve, rtol=0, atol=1e-9)     # valve units ~1, gain ~1e3/mm
+
+    scores = summarize(p, {mode: log}, duration_s, seed, timing={})
+    assert_same_scores(scores, summarize(p, {mode: wire}, duration_s, seed, timing={}), 1e-9)
+    assert_same_scores(scores, summarize(p, {mode: plain}, duration_s, seed, timing={}), 1e-6)
+    assert run.graph['missing_commands'] == 0 and run.graph['clock'] == 'lockstep'
+
+
+@pytest.mark.parametrize('mode', ['mpc', 'mpmpc'])
+def test_lockstep_graph_in_one_process_is_the_offline_simulation(ros_domain, params, monkeypatch, mode):
+    check_lockstep_run(params, mode, 20.0, True, monkeypatch)
+
+
+def test_lockstep_graph_one_process_per_node_is_the_offline_simulation(ros_domain, params, monkeypatch):
+    check_lockstep_run(params, 'mpmpc', 10.0, False, monkeypatch)
+
+
+def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, params):
+    duration_s = 3.0
+    dt = params['timing.sample_time_s']
+    run = run_graph(params, 'mpmpc', duration_s, lockstep=False, in_process=True)
+    n = int(round(duration_s / dt))
+    log, graph = run.log, run.graph
+    assert graph['clock'] == 'realtime'
+    assert 0.85 / dt <= graph['rate_hz'] <= 1.05 / dt, graph['rate_hz']
+    assert np.isfinite(log.measured).all() and np.isfinite(log.truth).all()
+    commanded = np.isfinite(log.valve).all(axis=1)
+    assert commanded.mean() >= 0.9 and graph['missing_commands'] == n - commanded.sum()
+    assert np.isfinite(log.valve[-1]).all()           # the run waits for the chain's answer to its last sample
+    # The commands move the legs (the newest leg state stands for each sample), mostly on forecasts.
+    have_legs = np.isfinite(log.legs).all(axis=1)
+    assert have_legs.mean() >= 0.9 and np.ptp(log.legs[have_legs], axis=0).min() > 0
+    assert log.used_forecast.mean() >= 0.8
+    assert int(run.node_values['hdu_plant']['steps']) >= 0.8 * n
+    # The record scores like an offline run (what mpmpc-launch --clock realtime prints); a short settling here.
+    scores = summarize(dict(params, **{'sim.settle_s': 1.0}), {'mpmpc': log}, duration_s, params['sea.seed'],
+                       timing={})
+    assert math.isfinite(scores['controllers']['mpmpc']['error_max_mm'])
+    assert all(math.isfinite(v) for v in scores['prediction']['mu_percent_vs_true'].values())
