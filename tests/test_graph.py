@@ -2,10 +2,9 @@
 
 A lockstep run of the graph is the offline simulation, computed by the same
 step-wise objects in the same order; the only difference is the wire. The IMU
-crosses it as a quaternion, whose roundoff (~1e-17 rad) the AR fit amplifies
-to ~1e-10 rad in the forecasts. So the legs are compared with the plain
-offline run (to 1e-9 m), and the whole record and the metrics with an offline
-run whose IMU reads back its samples through the same quaternion (to roundoff).
+reports a quaternion in both (``Imu.measure_orientation``), so the predictor sees
+bit-identical samples; forecasts cross the wire as quaternions too, which costs
+roundoff (~1e-16) only.
 """
 from __future__ import annotations
 
@@ -19,8 +18,6 @@ import pytest
 from mpmpc_bringup import offline_sim
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_bringup.sim_cli import summarize
-from mpmpc_common import ros_interface as ri
-from mpmpc_ship_sim.imu import Imu
 
 _DOMAINS = range(215, 233)          # test_faults.py draws from 0-101
 _runs = itertools.count()
@@ -33,13 +30,6 @@ def ros_domain(monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     return domain
-
-
-class WireImu(Imu):
-    """The offline IMU as the nodes read it: each sample through ``sensor_msgs/Imu``'s quaternion."""
-
-    def measure(self, roll: float, pitch: float) -> tuple[float, float]:
-        return ri.rpy_from_quaternion(ri.quaternion_from_rpy(*super().measure(roll, pitch)))[:2]
 
 
 def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
@@ -60,42 +50,40 @@ def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') 
         assert graph == offline, where
 
 
-def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool, monkeypatch) -> None:
+def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool) -> None:
     run = run_graph(params, mode, duration_s, lockstep=True, in_process=in_process)
     log = run.log
     p = dict(params, **{'controller.mode': mode})
     seed = p['sea.seed']
     n = int(round(duration_s / p['timing.sample_time_s']))
-    plain = offline_sim.run(p, mode, duration_s, seed)
-    monkeypatch.setattr(offline_sim, 'Imu', WireImu)
-    wire = offline_sim.run(p, mode, duration_s, seed)
+    offline = offline_sim.run(p, mode, duration_s, seed)
 
-    assert log.legs.shape == plain.legs.shape == (n, 6)
+    assert log.legs.shape == offline.legs.shape == (n, 6)
     for name in ('truth', 'measured', 'legs', 'valve'):        # every sample of the chain arrived
         assert np.isfinite(getattr(log, name)).all(), name
-    np.testing.assert_allclose(log.legs, plain.legs, rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(log.used_forecast, plain.used_forecast)
+    np.testing.assert_allclose(log.legs, offline.legs, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(log.used_forecast, offline.used_forecast)
     if mode == 'mpmpc':
         assert log.used_forecast.mean() > 0.9               # the comparison covers MPMPC on forecasts
 
     for name in ('truth', 'measured', 'filtered', 'forecast', 'legs', 'reference'):
-        np.testing.assert_allclose(getattr(log, name), getattr(wire, name), rtol=0, atol=1e-12, err_msg=name)
-    np.testing.assert_array_equal(log.orders, wire.orders)
-    np.testing.assert_allclose(log.valve, wire.valve, rtol=0, atol=1e-9)     # valve units ~1, gain ~1e3/mm
+        np.testing.assert_allclose(getattr(log, name), getattr(offline, name), rtol=0, atol=1e-12, err_msg=name)
+    np.testing.assert_array_equal(log.measured, offline.measured)
+    np.testing.assert_array_equal(log.orders, offline.orders)
+    np.testing.assert_allclose(log.valve, offline.valve, rtol=0, atol=1e-9)     # valve units ~1, gain ~1e3/mm
 
     scores = summarize(p, {mode: log}, duration_s, seed, timing={})
-    assert_same_scores(scores, summarize(p, {mode: wire}, duration_s, seed, timing={}), 1e-9)
-    assert_same_scores(scores, summarize(p, {mode: plain}, duration_s, seed, timing={}), 1e-6)
+    assert_same_scores(scores, summarize(p, {mode: offline}, duration_s, seed, timing={}), 1e-9)
     assert run.graph['missing_commands'] == 0 and run.graph['clock'] == 'lockstep'
 
 
 @pytest.mark.parametrize('mode', ['mpc', 'mpmpc'])
-def test_lockstep_graph_in_one_process_is_the_offline_simulation(ros_domain, params, monkeypatch, mode):
-    check_lockstep_run(params, mode, 20.0, True, monkeypatch)
+def test_lockstep_graph_in_one_process_is_the_offline_simulation(ros_domain, params, mode):
+    check_lockstep_run(params, mode, 20.0, True)
 
 
-def test_lockstep_graph_one_process_per_node_is_the_offline_simulation(ros_domain, params, monkeypatch):
-    check_lockstep_run(params, 'mpmpc', 10.0, False, monkeypatch)
+def test_lockstep_graph_one_process_per_node_is_the_offline_simulation(ros_domain, params):
+    check_lockstep_run(params, 'mpmpc', 10.0, False)
 
 
 def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, params):

@@ -13,6 +13,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.hdu_model import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
@@ -59,24 +60,42 @@ class RunLog:
 
 
 def run(params: Mapping, mode: str, duration_s: float, seed: int,
-        progress: Callable[[float], None] | None = None) -> RunLog:
+        progress: Callable[[float], None] | None = None,
+        sea: tuple[np.ndarray, np.ndarray] | None = None) -> RunLog:
     """Simulate ``duration_s`` seconds of one controller on the sea of ``seed``.
 
     The platform starts stabilised and at rest on the ship's attitude at t = 0.
     ``progress`` (if given) is called with the fraction done, about 100 times.
+    ``sea`` replaces the simulated ship and IMU by recorded samples: ``(truth,
+    measured)``, each (m, 2) roll and pitch [rad] of samples k = 0 .. m-1; the
+    run then lasts at most m samples and ``seed`` is not used.
     """
     dt = params['timing.sample_time_s']
     n = int(round(duration_s / dt))
-    ship_rng, imu_rng = ship_rngs(seed)
-    ship = ShipMotion.from_params(params, ship_rng)
-    imu = Imu.from_params(params, imu_rng)
+    if sea is None:
+        ship_rng, imu_rng = ship_rngs(seed)
+        ship = ShipMotion.from_params(params, ship_rng)
+        imu = Imu.from_params(params, imu_rng)
+        attitude0 = ship.attitude(0.0)
+
+        def sample(k: int):
+            roll, pitch = ship.attitude(k * dt)
+            return roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch))[:2]
+    else:
+        truth_in, measured_in = (np.asarray(a, dtype=float).tolist() for a in sea)
+        n = min(n, len(truth_in))
+        attitude0 = truth_in[0]
+
+        def sample(k: int):
+            roll, pitch = truth_in[k]
+            return roll, pitch, tuple(measured_in[k])
     predictor = MotionPredictor.from_params(params)
     controller = StabilizerController.from_params(params, mode)
     geometry = controller.geometry
     depth = params['ship.rotation_centre_depth_m']
     horizon = controller.horizon
 
-    legs0 = stabilizing_leg_lengths(geometry, *ship.attitude(0.0), depth)
+    legs0 = stabilizing_leg_lengths(geometry, *attitude0, depth)
     plant = HduBank(hdu_from_params(params), geometry.home_leg_length_m, legs0)
     controller.reset(legs0)
 
@@ -90,8 +109,7 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
     legs = plant.lengths_m
     start = clock()
     for k in range(n):
-        roll, pitch = ship.attitude(k * dt)
-        measured = imu.measure(roll, pitch)
+        roll, pitch, measured = sample(k)
         t0 = clock()
         forecast = predictor.update(*measured)
         t1 = clock()

@@ -6,7 +6,6 @@ publishers and subscribers can never disagree.
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping
 
 from builtin_interfaces.msg import Time
@@ -15,6 +14,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
+from mpmpc_common.quaternion import rpy_from_quaternion as rpy_from_xyzw
 from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, read_ros_yaml, validate
 
 # Topics: name -> (message type name, what it carries).
@@ -46,15 +47,6 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabil
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def quaternion_xyzw(roll: float, pitch: float, yaw: float = 0.0) -> tuple[float, float, float, float]:
-    """ZYX (yaw-pitch-roll) Euler angles [rad] -> unit quaternion (x, y, z, w)."""
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy)
-
-
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
     """ZYX (yaw-pitch-roll) Euler angles [rad] -> geometry_msgs/Quaternion."""
     x, y, z, w = quaternion_xyzw(roll, pitch, yaw)
@@ -63,10 +55,7 @@ def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaterni
 
 def rpy_from_quaternion(q: Quaternion) -> tuple[float, float, float]:
     """geometry_msgs/Quaternion -> ZYX Euler angles (roll, pitch, yaw) [rad]."""
-    roll = math.atan2(2 * (q.w * q.x + q.y * q.z), 1 - 2 * (q.x * q.x + q.y * q.y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (q.w * q.y - q.z * q.x))))
-    yaw = math.atan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
-    return roll, pitch, yaw
+    return rpy_from_xyzw(q.x, q.y, q.z, q.w)
 
 
 def time_from_step(step: int, sample_time_s: float) -> Time:

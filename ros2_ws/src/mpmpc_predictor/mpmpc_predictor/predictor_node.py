@@ -22,7 +22,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.ros_interface import quaternion_xyzw
+from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
 

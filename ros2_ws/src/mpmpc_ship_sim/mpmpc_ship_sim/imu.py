@@ -6,6 +6,8 @@ from typing import Mapping
 
 import numpy as np
 
+from mpmpc_common.quaternion import quaternion_from_rpy
+
 # Noise is drawn this many samples at a time; indexing a Python list is far
 # cheaper per sample than one generator call.
 _NOISE_BLOCK_SAMPLES = 4096
@@ -57,3 +59,7 @@ class Imu:
         self._next = i + 2
         noise = self._noise
         return roll + noise[i], pitch + noise[i + 1]
+
+    def measure_orientation(self, roll: float, pitch: float) -> tuple[float, float, float, float]:
+        """One noisy sample as the unit quaternion (x, y, z, w) an IMU message carries (yaw 0)."""
+        return quaternion_from_rpy(*self.measure(roll, pitch))

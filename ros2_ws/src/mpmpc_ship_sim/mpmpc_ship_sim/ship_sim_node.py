@@ -54,12 +54,12 @@ class ShipSimNode(Node):
     def publish_sample(self, stamp=None) -> None:
         k = self.step
         roll, pitch = self.ship.attitude(k * self.dt)
-        measured = self.imu.measure(roll, pitch)
+        measured = self.imu.measure_orientation(roll, pitch)
         stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         imu = ImuMsg()
         imu.header.stamp = stamp
         imu.header.frame_id = ri.SHIP_FRAME
-        imu.orientation = ri.quaternion_from_rpy(*measured)
+        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = measured
         imu.orientation_covariance = self.orientation_covariance
         imu.angular_velocity_covariance[0] = -1.0      # not provided
         imu.linear_acceleration_covariance[0] = -1.0   # not provided
