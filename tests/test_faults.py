@@ -8,7 +8,6 @@ could otherwise trip them by accident.
 """
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import subprocess
@@ -43,19 +42,6 @@ from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 from mpmpc_ship_sim.ship_sim_node import ShipSimNode
 
 WARN, OK = DiagnosticStatus.WARN, DiagnosticStatus.OK
-_DOMAINS = range(0, 102)            # test_graph.py draws from 215-232
-_runs = itertools.count()
-
-
-@pytest.fixture
-def ros_domain(monkeypatch):
-    """A ROS_DOMAIN_ID of its own for each test, discovery on this host only (subprocesses inherit it)."""
-    domain = _DOMAINS[(os.getpid() * 7 + next(_runs)) % len(_DOMAINS)]
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return domain
-
-
 class Harness:
     """One Context, one executor (the nodes' own), and a probe node standing for the rest of the graph."""
 

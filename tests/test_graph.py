@@ -8,9 +8,7 @@ roundoff (~1e-16) only.
 """
 from __future__ import annotations
 
-import itertools
 import math
-import os
 
 import numpy as np
 import pytest
@@ -18,19 +16,6 @@ import pytest
 from mpmpc_bringup import offline_sim
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_bringup.sim_cli import summarize
-
-_DOMAINS = range(215, 233)          # test_faults.py draws from 0-101
-_runs = itertools.count()
-
-
-@pytest.fixture
-def ros_domain(monkeypatch):
-    """A ROS_DOMAIN_ID of its own for each test, discovery on this host only (node processes inherit it)."""
-    domain = _DOMAINS[(os.getpid() * 7 + next(_runs)) % len(_DOMAINS)]
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain))
-    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return domain
-
 
 def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
     """Every number of two summarize() documents agrees to ``tol`` (relative, or absolute below 1)."""
