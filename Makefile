@@ -8,7 +8,7 @@ STAMP := $(VENV)/.installed
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test bench bench-record clean
 
 venv: $(STAMP)
 
@@ -19,8 +19,14 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py)
 	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e ros2_ws/src/$(p))
 	touch $@
 
+# The lockstep graph, both controllers on the default sea, recorded to MCAP, then the report.
 demo: venv
-	$(VENV)/bin/mpmpc-sim --controller both --duration 200 --seed 0
+	mkdir -p out
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/mpmpc-launch --in-process --clock lockstep \
+		--controller both --duration 200 --seed 0 --record out/demo.mcap --json out/launch.json
+	$(VENV)/bin/mpmpc-report out/demo_mpc.mcap out/demo_mpmpc.mcap --out out/report
+	@echo "recordings: out/demo_mpc.mcap out/demo_mpmpc.mcap (open them in Foxglove or ros2 bag)"
+	@echo "report:     out/report/report.md, metrics out/report/metrics.json, figures out/report/*.png"
 
 test: venv
 	$(PY) -m pytest -q tests
@@ -28,6 +34,10 @@ test: venv
 bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
 	$(PY) tests/benchmarks/bench_graph.py
+
+# Ten minutes of the real-time graph recorded: messages published vs recorded.
+bench-record: venv
+	$(PY) tests/benchmarks/bench_record.py --duration 600
 
 clean:
 	rm -rf $(VENV) build install log

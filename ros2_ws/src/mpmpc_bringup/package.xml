@@ -14,6 +14,9 @@
   <exec_depend>mpmpc_controller</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- mpmpc-report's figures; the MCAP writer/reader (mcap, zstandard) comes from pip. -->
+  <exec_depend>python3-matplotlib</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -20,6 +20,9 @@ setup(
         'console_scripts': [
             'mpmpc-sim = mpmpc_bringup.sim_cli:main',
             'mpmpc-launch = mpmpc_bringup.launch_cli:main',
+            'mpmpc-record = mpmpc_bringup.recorder_node:main',
+            'mpmpc-replay = mpmpc_bringup.replay_cli:main',
+            'mpmpc-report = mpmpc_bringup.report_cli:main',
         ],
     },
 )

@@ -3,12 +3,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import sys
 
 import numpy as np
 
 from mpmpc_bringup.graph_runner import GraphError, run_graph
 from mpmpc_bringup.offline_sim import STAGES
+from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
 from mpmpc_bringup.sim_cli import format_table, summarize
 from mpmpc_common.parameters import ParameterError, load_parameters
 
@@ -52,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
     parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
     parser.add_argument('--json', help='write the metrics here')
+    parser.add_argument('--record', metavar='FILE.mcap',
+                        help='record each run to MCAP (with --controller both: FILE_mpc.mcap and FILE_mpmpc.mcap)')
     args = parser.parse_args(argv)
     try:
         params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})
@@ -64,12 +69,25 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     lockstep = args.clock == 'lockstep'
+    records = record_paths(args.record, modes) if args.record else {}
+    if args.record and not writable(args.record):
+        print(f'mpmpc-launch: cannot write {args.record}: not in a writable directory', file=sys.stderr)
+        return 2
+    # SIGTERM ends a run as Ctrl-C does (nodes destroyed, a recording finished): it becomes a SIGINT.
+    signal.signal(signal.SIGTERM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
     runs = []
     try:
         for mode in modes:
             print(f'mpmpc-launch: {mode}, {args.clock}, {"one process" if args.in_process else "5 processes"}, '
                   f'{args.duration:g} s', file=sys.stderr)
-            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process))
+            recorder = {}
+            if mode in records:
+                recorder = {'extra_nodes': launch_recorder(records[mode], params, mode, args.duration, lockstep,
+                                                           args.in_process), 'extra_subscribers': 1}
+            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, **recorder))
+            if mode in records:
+                print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
+                      file=sys.stderr)
     except GraphError as exc:
         print(f'mpmpc-launch: {exc}', file=sys.stderr)
         return 1

@@ -39,12 +39,14 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
     ks = ks[np.isfinite(forecast[ks, 0, 0])]
     steps = ks[:, None] + 1 + np.arange(horizon)[None, :]
     pred = forecast[ks]                                   # (m, H, 2)
+    target = filtered[steps + lag_samples]
+    # A predictor restarted in a live run (IMU gap) has no filter output for a while.
+    live = np.isfinite(target).all(axis=(1, 2))
     scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}}
     for c, name in enumerate(('roll', 'pitch')):
         scores['ar_order'][name] = int(np.median(orders[ks, c]))
         scores['mu_percent_vs_true'][name] = 100 * prediction_error_ratio(pred[..., c], truth[steps, c])
-        scores['mu_percent_vs_filtered'][name] = 100 * prediction_error_ratio(
-            pred[..., c], filtered[steps + lag_samples, c])
+        scores['mu_percent_vs_filtered'][name] = 100 * prediction_error_ratio(pred[live, :, c], target[live, :, c])
     return scores
 
 

@@ -1,0 +1,385 @@
+"""A recorded graph run read back as the offline simulator's ``RunLog``, with what was lost.
+
+Samples are found by header stamp as the graph monitor files them: in lockstep
+sample k is stamped k * dt (the leg state of k is y(k)); in real time the IMU
+samples are numbered in order, the chain's answers carry their stamps, and the
+newest leg state received before the next IMU sample stands for the sample.
+The run is the stretch of complete samples from the first one on; what a
+truncated file lacks is reported against the planned length in the metadata.
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.serialization import deserialize_message
+
+from mpmpc_bringup.graph_monitor import header_stamp_ns
+from mpmpc_bringup.mcap_log import Recording, RecordingError, read_recording
+from mpmpc_bringup.offline_sim import STAGES, RunLog
+from mpmpc_bringup.recorder_node import END, PARAMS, RUN
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_common.parameters import ParameterError, load_parameters, validate
+from mpmpc_common.quaternion import rpy_from_quaternion
+
+# What a sample needs to count (the leg reference and platform pose are recorded, not scored).
+NEEDED = (ri.IMU, ri.SHIP_TRUE_POSE, ri.FORECAST, ri.PREDICTOR_STATE, ri.VALVE_COMMAND, ri.LEG_STATE)
+SEA_TOPICS = (ri.IMU, ri.SHIP_TRUE_POSE)
+NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
+
+
+@dataclass
+class RecordedRun:
+    """One recording as a run.
+
+    Attributes
+    ----------
+    log : RunLog
+        The complete samples (sample 0 is the first complete one).
+    expected_samples : int or None
+        The planned length (metadata), when known.
+    unused_samples : int
+        Samples recorded after the first incomplete one, left out.
+    node_values : dict
+        Each node's last ``/diagnostics`` key values.
+    wall_s : float or None
+        Wall time the recorder saw the run take (first to last IMU sample).
+    """
+
+    path: str
+    params: dict
+    mode: str
+    seed: int
+    clock: str
+    log: RunLog
+    expected_samples: int | None
+    unused_samples: int
+    recording: Recording
+    node_values: dict = field(default_factory=dict)
+    wall_s: float | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def samples(self) -> int:
+        return self.log.t.size
+
+    def loss(self) -> dict:
+        """The ``recording`` entry of a report: file state and samples recovered vs planned."""
+        rec = self.recording
+        out = {'file': self.path, 'clock': self.clock, 'controller_mode': self.mode, **rec.loss(),
+               'samples': self.samples, 'expected_samples': self.expected_samples,
+               'unused_samples': self.unused_samples}
+        if self.expected_samples:
+            out['lost_samples'] = max(0, self.expected_samples - self.samples)
+        return out
+
+    def loss_text(self) -> str:
+        """One paragraph: complete, or how the file ends and how much of the run was lost."""
+        rec = self.recording
+        dt = self.params['timing.sample_time_s']
+        total = sum(rec.counts.values())
+        if self.expected_samples:
+            got = (f'{self.samples} of {self.expected_samples} planned samples '
+                   f'({self.samples * dt:.2f} of {self.expected_samples * dt:.2f} s)')
+        else:
+            got = f'{self.samples} samples ({self.samples * dt:.2f} s; planned length unknown)'
+        missing = max(0, self.expected_samples - self.samples) if self.expected_samples else 0
+        if rec.complete:
+            text = f'complete file: {rec.chunks} chunks, {total} messages; {got}'
+            if missing:
+                text += f'; {missing} planned samples are missing (the recorder joined late or the run was cut short)'
+        else:
+            tail = (f'the {rec.discarded_bytes} bytes after them (an unfinished record) are discarded'
+                    if rec.discarded_bytes else 'it ends after a complete record')
+            text = (f'TRUNCATED file, not finished by its writer ({rec.stop_reason}): read {rec.chunks} complete '
+                    f'chunks, {total} messages, {rec.read_bytes} bytes; {tail}; recovered {got}')
+            if self.expected_samples:
+                text += f'; {missing} planned samples are missing'
+        if self.unused_samples:
+            text += f'; {self.unused_samples} samples after the first incomplete one left out'
+        return text + '.'
+
+
+def _params(rec: Recording, notes: list[str]) -> dict:
+    stored = rec.metadata.get(PARAMS)
+    if not stored:
+        notes.append('no parameters recorded: the defaults are assumed')
+        return load_parameters()
+    try:
+        return validate({k: json.loads(v) for k, v in stored.items()})
+    except (ParameterError, ValueError) as exc:
+        raise RecordingError(f'{rec.path}: recorded parameters unusable: {exc}') from None
+
+
+def _stamps(data: list[bytes]) -> np.ndarray:
+    return np.fromiter((header_stamp_ns(d) for d in data), dtype=np.int64, count=len(data))
+
+
+class _Cdr:
+    """Reads the CDR of the scored messages, without building message objects (fast).
+
+    Plain CDR as rmw writes it: a 4-byte encapsulation (byte 1 odd: little
+    endian), then the fields, each aligned to its size counted from the end of
+    the encapsulation. Checked against ``deserialize_message`` in the tests.
+    """
+
+    __slots__ = ('buf', 'off', 'order')
+
+    def __init__(self, data: bytes):
+        self.buf, self.off, self.order = data, 4, '<' if data[1] & 1 else '>'
+
+    def u32(self) -> int:
+        self.off += -(self.off - 4) % 4
+        (value,) = struct.unpack_from(self.order + 'I', self.buf, self.off)
+        self.off += 4
+        return value
+
+    def skip_header(self) -> None:
+        self.off += -(self.off - 4) % 4 + 8           # stamp: int32 sec, uint32 nanosec
+        length = self.u32()                            # frame_id: length (with its NUL), bytes
+        self.off += length
+
+    def doubles(self, count: int) -> tuple:
+        if not count:                                  # no elements, no padding
+            return ()
+        self.off += -(self.off - 4) % 8
+        values = struct.unpack_from(f'{self.order}{count}d', self.buf, self.off)
+        self.off += 8 * count
+        return values
+
+    def double_sequence(self) -> tuple:
+        return self.doubles(self.u32())
+
+    def skip_strings(self) -> None:
+        for _ in range(self.u32()):
+            length = self.u32()
+            self.off += length
+
+
+def _roll_pitch(xyzw) -> tuple[float, float]:
+    return rpy_from_quaternion(*xyzw)[:2]
+
+
+def _imu(data: bytes) -> tuple[float, float]:
+    """sensor_msgs/Imu -> measured (roll, pitch)."""
+    cdr = _Cdr(data)
+    cdr.skip_header()
+    return _roll_pitch(cdr.doubles(4))
+
+
+def _pose(data: bytes) -> tuple[float, float]:
+    """geometry_msgs/PoseStamped -> (roll, pitch)."""
+    cdr = _Cdr(data)
+    cdr.skip_header()
+    return _roll_pitch(cdr.doubles(7)[3:])
+
+
+def _path(data: bytes) -> list[tuple[float, float]]:
+    """nav_msgs/Path -> (roll, pitch) of each pose."""
+    cdr = _Cdr(data)
+    cdr.skip_header()
+    out = []
+    for _ in range(cdr.u32()):
+        cdr.skip_header()
+        out.append(_roll_pitch(cdr.doubles(7)[3:]))
+    return out
+
+
+def _joint_state(data: bytes) -> tuple[tuple, tuple]:
+    """sensor_msgs/JointState -> (position, effort)."""
+    cdr = _Cdr(data)
+    cdr.skip_header()
+    cdr.skip_strings()
+    position = cdr.double_sequence()
+    cdr.double_sequence()
+    return position, cdr.double_sequence()
+
+
+def _predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
+    values = {kv.key: kv.value for kv in deserialize_message(data, DiagnosticArray).status[0].values}
+    return ((float(values['filtered_roll']), float(values['filtered_pitch'])),
+            (int(values['order_roll']), int(values['order_pitch'])))
+
+
+def _last_diagnostics(rec: Recording) -> dict:
+    values: dict[str, dict[str, str]] = {}
+    log = rec.topics.get(ri.DIAGNOSTICS)
+    for data in (log.data if log else ()):
+        for status in deserialize_message(data, DiagnosticArray).status:
+            values[status.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in status.values}
+    return values
+
+
+def _mode(rec: Recording, node_values: dict, params: dict) -> str:
+    """The run's controller mode: the metadata's, else what the controller reported, else the parameters'."""
+    return (rec.metadata.get(RUN, {}).get('controller_mode')
+            or node_values.get('stabilizer_controller', {}).get('mode') or params['controller.mode'])
+
+
+def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str, np.ndarray], int]:
+    """Per needed topic, the sample index of each message (-1: none); and the number of samples."""
+    stamps = {t: _stamps(rec.topics[t].data) for t in NEEDED}
+    if lockstep:
+        index = {t: np.rint(s / dt_ns).astype(np.int64) for t, s in stamps.items()}
+        n = int(index[ri.IMU].max()) + 1
+        return index, n
+    imu = stamps[ri.IMU]
+    position = {int(s): i for i, s in enumerate(imu.tolist())}
+    index = {t: np.array([position.get(int(s), -1) for s in stamps[t].tolist()], dtype=np.int64)
+             for t in NEEDED if t != ri.LEG_STATE}
+    # The newest leg state received before the next IMU sample stands for a sample.
+    imu_arrival = rec.topics[ri.IMU].log_time
+    legs_arrival = rec.topics[ri.LEG_STATE].log_time
+    nxt = np.append(imu_arrival[1:], np.iinfo(np.int64).max)
+    index[ri.LEG_STATE] = np.searchsorted(legs_arrival, nxt, side='left') - 1   # per sample: which leg state
+    return index, imu.size
+
+
+def load_run(path: str) -> RecordedRun:
+    """Read ``path`` into a :class:`RecordedRun`.
+
+    Raises
+    ------
+    RecordingError
+        Not MCAP, nothing recoverable, or a needed topic has no message.
+    """
+    rec = read_recording(path, NEEDED + (ri.DIAGNOSTICS,))
+    missing = [t for t in NEEDED if t not in rec.topics or not rec.topics[t].data]
+    if missing:
+        raise RecordingError(f'{path}: no messages on {", ".join(missing)} (a recording of the mpmpc graph '
+                             f'needs {", ".join(NEEDED)})')
+    notes: list[str] = []
+    params = _params(rec, notes)
+    run_meta = rec.metadata.get(RUN, {})
+    node_values = _last_diagnostics(rec)
+    mode = _mode(rec, node_values, params)
+    params = dict(params, **{'controller.mode': mode})
+    clock = run_meta.get('clock', 'realtime')
+    lockstep = clock == 'lockstep'
+    dt = params['timing.sample_time_s']
+    dt_ns = int(round(dt * 1e9))
+    index, n = _sample_index(rec, lockstep, dt_ns)
+    expected = int(run_meta['n_steps']) if 'n_steps' in run_meta else None
+
+    horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
+    truth, measured = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+    filtered, orders = np.full((n, 2), np.nan), np.zeros((n, 2), dtype=int)
+    forecast = np.full((n, horizon, 2), np.nan)
+    legs, valve = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
+    have = np.zeros((len(NEEDED), n), dtype=bool)
+
+    def each(topic):
+        ks = index[topic]
+        msgs = rec.topics[topic].data
+        row = NEEDED.index(topic)
+        if topic == ri.LEG_STATE and not lockstep:       # ks: per sample, which message
+            for k, j in enumerate(ks.tolist()):
+                if j >= 0:
+                    have[row, k] = True
+                    yield k, msgs[j]
+            return
+        for k, msg in zip(ks.tolist(), msgs):
+            if 0 <= k < n:
+                have[row, k] = True
+                yield k, msg
+    for k, data in each(ri.IMU):
+        measured[k] = _imu(data)
+    for k, data in each(ri.SHIP_TRUE_POSE):
+        truth[k] = _pose(data)
+    for k, data in each(ri.FORECAST):
+        poses = _path(data)
+        if len(poses) == horizon:
+            forecast[k] = poses
+    for k, data in each(ri.PREDICTOR_STATE):
+        filtered[k], orders[k] = _predictor_state(data)
+    for k, data in each(ri.VALVE_COMMAND):
+        valve[k] = _joint_state(data)[1]
+    for k, data in each(ri.LEG_STATE):
+        legs[k] = _joint_state(data)[0]
+
+    complete = have.all(axis=0)
+    if not complete.any():
+        raise RecordingError(f'{path}: no sample has all of {", ".join(NEEDED)}: nothing to score')
+    first = int(np.argmax(complete))
+    last = n if expected is None else min(n, first + expected)      # the planned run ends here
+    gap = np.flatnonzero(~complete[first:last])
+    end = first + int(gap[0]) if gap.size else last
+    unused = int(complete[end:last].sum())          # complete samples after a hole in the run
+    if first:
+        notes.append(f'the first {first} samples lack some topics (the recorder joined late, or the chain was '
+                     f'not running yet) and are not scored')
+    window = slice(first, end)
+    geometry = PlatformGeometry.from_params(params)
+    reference = stabilizing_leg_lengths(geometry, truth[window, 0], truth[window, 1],
+                                        params['ship.rotation_centre_depth_m'])
+    fc = forecast[window]
+    samples = end - first
+    end_meta = rec.metadata.get(END, {})
+    wall_s = None
+    if end_meta.get('first_imu_wall_ns') and int(end_meta['last_imu_wall_ns']) > int(end_meta['first_imu_wall_ns']):
+        wall_s = (int(end_meta['last_imu_wall_ns']) - int(end_meta['first_imu_wall_ns'])) / 1e9
+    log = RunLog(mode, (first + np.arange(samples)) * dt, truth[window], measured[window], filtered[window], fc,
+                 orders[window], legs[window], reference, valve[window],
+                 (mode == 'mpmpc') & np.isfinite(fc[:, 0, 0]), {}, wall_s or 0.0)
+    return RecordedRun(path, params, mode, int(params['sea.seed']), clock, log, expected, unused, rec,
+                       node_values, wall_s, notes)
+
+
+def recorded_timing(runs: list[RecordedRun]) -> dict:
+    """``mpmpc-sim``'s timing section from the nodes' last step-time reports in ``/diagnostics``."""
+    def stage_values(key):
+        out = {}
+        for stage in STAGES:
+            values = [float(r.node_values.get(NODE_OF_STAGE[stage], {}).get(key, 'nan')) for r in runs]
+            finite = [v for v in values if math.isfinite(v)]
+            out[stage] = max(finite) if finite else None
+        return out
+    walls = [r.wall_s for r in runs]
+    simulated = sum(r.samples * r.params['timing.sample_time_s'] for r in runs)
+    factor = simulated / sum(walls) if all(w for w in walls) else None
+    return {'realtime_factor': factor, 'step_us_p50': stage_values('step_us_p50'),
+            'step_us_p99': stage_values('step_us_p99')}
+
+
+def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
+    """Parameters, recorded controller mode, true and measured (roll, pitch) of a recording.
+
+    Only the IMU and the true ship pose are needed (what ``mpmpc-replay
+    --rerun`` feeds through the loop again); samples run from the first with
+    both to the first without.
+    """
+    rec = read_recording(path, SEA_TOPICS + (ri.DIAGNOSTICS,))
+    missing = [t for t in SEA_TOPICS if t not in rec.topics or not rec.topics[t].data]
+    if missing:
+        raise RecordingError(f'{path}: no messages on {", ".join(missing)}: no sea to rerun')
+    params = _params(rec, [])
+    run_meta = rec.metadata.get(RUN, {})
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    imu_stamps = _stamps(rec.topics[ri.IMU].data)
+    pose_by_stamp = {int(s): d for s, d in zip(_stamps(rec.topics[ri.SHIP_TRUE_POSE].data).tolist(),
+                                               rec.topics[ri.SHIP_TRUE_POSE].data)}
+    if run_meta.get('clock') == 'lockstep':
+        order = np.argsort(imu_stamps, kind='stable')
+        imu_stamps = imu_stamps[order]
+        imu_data = [rec.topics[ri.IMU].data[i] for i in order]
+        expected_k = np.arange(imu_stamps.size) * dt_ns
+        ok = imu_stamps == expected_k
+        count = int(np.argmin(ok)) if not ok.all() else ok.size
+    else:
+        imu_data, count = rec.topics[ri.IMU].data, imu_stamps.size
+    truth, measured = [], []
+    for stamp, data in zip(imu_stamps[:count].tolist(), imu_data[:count]):
+        pose = pose_by_stamp.get(stamp)
+        if pose is None:
+            break
+        measured.append(_imu(data))
+        truth.append(_pose(pose))
+    if not truth:
+        raise RecordingError(f'{path}: no IMU sample with its true ship pose: no sea to rerun')
+    return params, _mode(rec, _last_diagnostics(rec), params), np.array(truth), np.array(measured)

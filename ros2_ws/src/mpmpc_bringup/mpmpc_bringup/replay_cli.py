@@ -1,0 +1,201 @@
+"""``mpmpc-replay``: play an MCAP recording back onto ROS 2, or rerun a controller on its sea.
+
+Playback republishes the recorded messages (serialized, unchanged) with their
+recorded timing - the log times, scaled by ``--rate`` - with the QoS their
+publishers offered, and publishes ``/clock`` with the recording's time so that
+``use_sim_time`` nodes follow it. The player owns ``/clock``: the recorded one
+is not republished.
+
+``--rerun mpc|mpmpc`` plays nothing: it feeds the recorded IMU stream through
+the predictor, controller and plant again (the offline loop, deterministic),
+scores them against the recorded true ship motion, and prints the metrics in
+the shape of ``mpmpc-sim --json``; a controller can so be compared on exactly
+the sea that was recorded.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+import yaml
+from builtin_interfaces.msg import Time
+from rclpy.context import Context
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from mpmpc_bringup.mcap_log import QOS_METADATA_KEY, RecordingError, TopicLog, read_recording
+from mpmpc_common import ros_interface as ri
+
+_CLOCK_STEP_NS = 1_000_000       # /clock at most once per recorded millisecond
+
+
+def message_class(type_name: str):
+    """'pkg/msg/Name' -> the generated Python class."""
+    package, _, name = type_name.rpartition('/')
+    try:
+        return getattr(importlib.import_module(package.replace('/', '.')), name)
+    except (ImportError, AttributeError, ValueError):
+        raise RecordingError(f'message type {type_name!r} is not installed') from None
+
+
+def offered_qos(log: TopicLog) -> QoSProfile:
+    """The QoS the recorded publishers offered (the first of them); the graph's data QoS if unknown.
+
+    rmw does not report a remote publisher's history, so a recorded 'unknown'
+    history is played as keep-last with the graph's queue depth.
+    """
+    try:
+        offered = yaml.safe_load(log.metadata.get(QOS_METADATA_KEY, '')) or []
+        first = offered[0]
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST,
+                          depth=int(first['depth']) if first['history'] == 'keep_last' and first['depth'] > 0
+                          else ri.DATA_QOS.depth,
+                          reliability=ReliabilityPolicy[first['reliability'].upper()],
+                          durability=DurabilityPolicy[first['durability'].upper()])
+    except (yaml.YAMLError, LookupError, TypeError, ValueError, AttributeError):
+        return ri.DATA_QOS
+
+
+def _time(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class Player:
+    """Publishes a recording's messages on schedule; ``play`` once per pass."""
+
+    def __init__(self, node: Node, logs: list[TopicLog], rate: float, clock: bool):
+        self.rate = rate
+        self.publishers = [node.create_publisher(message_class(log.type_name), log.topic, offered_qos(log))
+                           for log in logs]
+        self.clock = node.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS) if clock else None
+        # One schedule of all topics in log-time order (file order among equal times).
+        times = np.concatenate([log.log_time for log in logs])
+        which = np.concatenate([np.full(log.log_time.size, i) for i, log in enumerate(logs)])
+        order = np.argsort(times, kind='stable')
+        data = [d for log in logs for d in log.data]
+        self.times, self.which = times[order].tolist(), which[order].tolist()
+        self.data = [data[i] for i in order.tolist()]
+        self.counts = [0] * len(logs)
+
+    def play(self, stop: threading.Event) -> bool:
+        """One pass; False if stopped."""
+        start_wall = time.monotonic()
+        first = self.times[0]
+        last_clock = None
+        for t, i, data in zip(self.times, self.which, self.data):
+            due = start_wall + (t - first) / 1e9 / self.rate
+            delay = due - time.monotonic()
+            if delay > 0 and stop.wait(delay):
+                return False
+            if stop.is_set():
+                return False
+            if self.clock is not None and (last_clock is None or t - last_clock >= _CLOCK_STEP_NS):
+                self.clock.publish(Clock(clock=_time(t)))
+                last_clock = t
+            self.publishers[i].publish(data)
+            self.counts[i] += 1
+        return True
+
+
+def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: bool, wait_s: float) -> int:
+    rec = read_recording(path, topics)
+    chosen = [t for t in (topics or rec.topics) if t != ri.CLOCK]
+    unknown = [t for t in chosen if t not in rec.topics or not rec.topics[t].data]
+    if unknown or not chosen:
+        raise RecordingError(f'{path}: nothing recorded on {", ".join(unknown) or "the chosen topics"}; '
+                             f'recorded: {", ".join(sorted(t for t, n in rec.counts.items() if n))}')
+    if not rec.complete:
+        print(f'mpmpc-replay: {path} is truncated ({rec.stop_reason}); playing its {rec.chunks} complete chunks',
+              file=sys.stderr)
+    logs = [rec.topics[t] for t in chosen]
+    context = Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    node = Node('mcap_player', context=context)
+    try:
+        player = Player(node, logs, rate, clock)
+        span = (player.times[-1] - player.times[0]) / 1e9
+        print(f'mpmpc-replay: {len(player.times)} messages on {len(logs)} topics, {span:.2f} s recorded, '
+              f'rate {rate:g}' + (', looping' if loop else ''), file=sys.stderr)
+        stop.wait(wait_s)                   # let subscribers discover the publishers
+        passes = 0
+        while not stop.is_set() and player.play(stop):
+            passes += 1
+            if not loop:
+                break
+        counts = ', '.join(f'{log.topic} {n}' for log, n in zip(logs, player.counts))
+        print(f'mpmpc-replay: published {sum(player.counts)} messages ({counts}) in {passes} pass(es)',
+              file=sys.stderr)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def rerun(path: str, mode: str, json_path: str | None) -> int:
+    # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
+    from mpmpc_bringup.offline_sim import run
+    from mpmpc_bringup.recording import recorded_sea
+    from mpmpc_bringup.sim_cli import format_table, summarize
+    params, recorded_mode, truth, measured = recorded_sea(path)
+    dt = params['timing.sample_time_s']
+    n = truth.shape[0]
+    if n * dt <= params['sim.settle_s'] + 1.0:
+        raise RecordingError(f'{path}: {n * dt:.2f} s of sea recorded, too short to score '
+                             f'(needs more than sim.settle_s + 1 = {params["sim.settle_s"] + 1:g} s)')
+    params = dict(params, **{'controller.mode': mode})
+    log = run(params, mode, n * dt, params['sea.seed'], sea=(truth, measured))
+    doc = summarize(params, {mode: log}, n * dt, params['sea.seed'])
+    doc['rerun'] = {'source': path, 'recorded_mode': recorded_mode, 'samples': n}
+    print(f'mpmpc-replay: {mode} rerun on the sea of {path} (recorded with {recorded_mode}, {n} samples)',
+          file=sys.stderr)
+    print(format_table(doc))
+    if json_path:
+        with open(json_path, 'w') as f:
+            json.dump(doc, f, indent=2)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='mpmpc-replay', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('file', metavar='FILE.mcap')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
+    parser.add_argument('--loop', action='store_true', help='play again and again until Ctrl-C')
+    parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    parser.add_argument('--wait', type=float, default=1.0, metavar='S',
+                        help='seconds to wait for subscribers before playing (default 1)')
+    parser.add_argument('--rerun', choices=('mpc', 'mpmpc'),
+                        help='rerun this controller offline on the recorded sea instead of playing')
+    parser.add_argument('--json', help='with --rerun: write the metrics here')
+    args = parser.parse_args(argv)
+    if not 0 < args.rate <= 1e4 or args.wait < 0:
+        print('mpmpc-replay: --rate must be in (0, 1e4] and --wait >= 0', file=sys.stderr)
+        return 2
+    try:
+        if args.rerun:
+            return rerun(args.file, args.rerun, args.json)
+        return replay(args.file, args.rate, args.topics, args.loop, not args.no_clock, args.wait)
+    except RecordingError as exc:
+        print(f'mpmpc-replay: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f'mpmpc-replay: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,283 @@
+"""``mpmpc-report``: metrics, figures and a summary table from MCAP recordings of the graph.
+
+Writes to ``--out DIR``: ``metrics.json`` (the shape of ``mpmpc-sim --json``,
+plus a ``recording`` section), the paper's figures as PNG (ship roll and pitch,
+FIGURES 2-3; raw vs filtered IMU, 4; AR prediction error, 5; leg displacement
+error, 18; residual surge/sway/heave/roll/pitch/yaw, 26-31) and ``report.md``
+with a table like TABLE 6. Recordings of different controllers on the same sea
+are reported side by side; other files each get a subdirectory. A truncated
+recording is scored on what it holds, and the report says how much was lost.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Mapping
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mpmpc_bringup.mcap_log import RecordingError  # noqa: E402
+from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
+from mpmpc_bringup.sim_cli import format_table, summarize  # noqa: E402
+from mpmpc_common.geometry import PlatformGeometry  # noqa: E402
+from mpmpc_common.kinematics import residual_motion  # noqa: E402
+from mpmpc_predictor.moving_average import MovingAverageFilter  # noqa: E402
+
+COLOURS = {'mpc': '#c0392b', 'mpmpc': '#1f5fa8'}
+LABELS = {'mpc': 'traditional MPC', 'mpmpc': 'MPMPC'}
+RESIDUAL_FIGURES = (('surge_mm', 26, 'surge', 'mm'), ('sway_mm', 27, 'sway', 'mm'), ('heave_mm', 28, 'heave', 'mm'),
+                    ('roll_deg', 29, 'roll', 'deg'), ('pitch_deg', 30, 'pitch', 'deg'),
+                    ('yaw_deg', 31, 'yaw', 'deg'))
+_RESIDUAL_SCALE = np.array([1e3, 1e3, 1e3, *np.degrees([1.0, 1.0, 1.0])])
+
+
+def group_runs(runs: list[RecordedRun]) -> list[list[RecordedRun]]:
+    """Runs of different controllers on one sea (same parameters but the mode) go together."""
+    groups: list[list[RecordedRun]] = []
+    for run in runs:
+        key = {k: v for k, v in run.params.items() if k != 'controller.mode'}
+        for group in groups:
+            first = group[0]
+            if ({k: v for k, v in first.params.items() if k != 'controller.mode'} == key
+                    and run.mode not in {r.mode for r in group}):
+                group.append(run)
+                break
+        else:
+            groups.append([run])
+    return groups
+
+
+def score(group: list[RecordedRun]) -> tuple[dict, dict]:
+    """The metrics document of a group, on the samples all its runs have; and the logs scored."""
+    params = group[0].params
+    dt = params['timing.sample_time_s']
+    n = min(r.samples for r in group)
+    if n * dt <= params['sim.settle_s'] + 1.0:
+        short = min(group, key=lambda r: r.samples)
+        raise RecordingError(f'{short.path}: {short.samples * dt:.2f} s of complete samples, too short to score '
+                             f'(needs more than sim.settle_s + 1 = {params["sim.settle_s"] + 1:g} s); '
+                             f'{short.loss_text()}')
+    logs = {r.mode: _head(r.log, n) for r in sorted(group, key=lambda r: r.mode)}
+    doc = summarize(params, logs, n * dt, group[0].seed, recorded_timing(group))
+    doc['recording'] = {r.mode: r.loss() for r in group}
+    return doc, logs
+
+
+def _head(log, n: int):
+    """The first ``n`` samples of a RunLog."""
+    if log.t.size == n:
+        return log
+    fields = ('t', 'truth', 'measured', 'filtered', 'forecast', 'orders', 'legs', 'reference', 'valve',
+              'used_forecast')
+    return type(log)(log.mode, *(getattr(log, f)[:n] for f in fields), log.step_ns, log.wall_s)
+
+
+# -- figures ----------------------------------------------------------------------
+def _save(fig, path: str) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _axes(title: str, ylabel: str, rows: int = 1, height: float = 3.4):
+    fig, axes = plt.subplots(rows, 1, figsize=(9, height * rows), squeeze=False)
+    axes = axes[:, 0]
+    if rows == 1:
+        axes[0].set_title(title)
+    else:
+        fig.suptitle(title)
+    for ax in axes:
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel('time [s]')
+    return fig, axes
+
+
+def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
+    """The paper's figures for one group of runs (one log per controller on one sea)."""
+    first = next(iter(logs.values()))
+    t = first.t
+    deg = np.degrees
+    paths = []
+    for c, (number, name) in enumerate(((2, 'roll'), (3, 'pitch'))):
+        fig, (ax,) = _axes(f'FIGURE {number}. Ship {name} motion', f'{name} [deg]')
+        ax.plot(t, deg(first.truth[:, c]), lw=0.8, color='#333333', label=f'true {name}')
+        ax.legend(loc='upper right')
+        paths.append(_save(fig, os.path.join(out, f'fig{number:02d}_ship_{name}.png')))
+
+    # FIGURE 4: raw vs filtered roll, the first 0.2 s (the paper's view) and a zoom later on.
+    lag = (params['predictor.filter_window'] - 1) // 2
+    fig, axes = _axes(f'FIGURE 4. Filtering effect on roll (moving average of {params["predictor.filter_window"]} '
+                      f'samples, lag {lag} samples)', 'roll [deg]', rows=2, height=3.0)
+    zoom_start = t[0] + min(params['sim.settle_s'], (t[-1] - t[0]) / 2)
+    # The predictor reports its filter output only once it forecasts; the same filter run over
+    # the recorded IMU shows it from the first full window (the two agree where both exist).
+    smooth = np.full_like(first.measured, np.nan)
+    average = MovingAverageFilter(params['predictor.filter_window'])
+    for k in range(int(np.searchsorted(t, zoom_start + 0.5 + 1e-9))):
+        value = average.update(first.measured[k])
+        if value is not None:
+            smooth[k] = value
+    for ax, (a, b, what) in zip(axes, ((t[0], t[0] + 0.2, 'the first 0.2 s'),
+                                       (zoom_start, zoom_start + 0.5, 'zoom, later in the run'))):
+        s = (t >= a - 1e-9) & (t <= b + 1e-9)
+        ax.plot(t[s], deg(first.measured[s, 0]), '.-', lw=0.6, ms=4, color='#999999', label='raw IMU')
+        ax.plot(t[s], deg(smooth[s, 0]), '-', lw=1.6, color='#1f5fa8', label='moving average')
+        if np.isfinite(first.filtered[s, 0]).any():
+            ax.plot(t[s], deg(first.filtered[s, 0]), 'x', ms=4, color='#1f5fa8', label="predictor's filter output")
+        ax.plot(t[s], deg(first.truth[s, 0]), '--', lw=1.0, color='#333333', label='true roll')
+        ax.set_title(what, fontsize=9, loc='left')
+        ax.legend(loc='best', fontsize=8)
+    paths.append(_save(fig, os.path.join(out, 'fig04_imu_filter.png')))
+
+    # FIGURE 5: AR prediction error against the true attitude, one step and the full horizon ahead.
+    horizon = first.forecast.shape[1]
+    fig, axes = _axes('FIGURE 5. AR prediction error (forecast minus true attitude)', 'error [deg]', rows=2,
+                      height=3.0)
+    for ax, (c, name) in zip(axes, ((0, 'roll'), (1, 'pitch'))):
+        for j, colour in ((horizon - 1, '#e67e22'), (0, '#1f5fa8')):        # the short-range error on top
+            ks = np.arange(t.size - j - 1)
+            err = deg(first.forecast[ks, j, c] - first.truth[ks + 1 + j, c])
+            ax.plot(t[ks + 1 + j], err, lw=0.6, color=colour, label=f'{name}, {j + 1} step{"s" * (j > 0)} ahead')
+        ax.legend(loc='upper right', fontsize=8)
+    paths.append(_save(fig, os.path.join(out, 'fig05_ar_prediction_error.png')))
+
+    # FIGURE 18: leg displacement error, leg 1 and the worst leg at each sample.
+    settle = t[0] + params['sim.settle_s']          # scoring starts this long into the run
+    fig, axes = _axes('FIGURE 18. Leg displacement error (leg minus IK of the true ship motion)', 'error [mm]',
+                      rows=2, height=3.0)
+    for mode, log in logs.items():
+        err = (log.legs - log.reference) * 1e3
+        scored = log.t >= settle
+        axes[0].plot(log.t, err[:, 0], lw=0.7, color=COLOURS.get(mode),
+                     label=f'{LABELS.get(mode, mode)} (max {np.abs(err[scored, 0]).max():.2f} mm)')
+        worst = np.abs(err).max(axis=1)
+        axes[1].plot(log.t, worst, lw=0.7, color=COLOURS.get(mode),
+                     label=f'{LABELS.get(mode, mode)} (max {worst[scored].max():.2f} mm)')
+    axes[0].set_title('leg 1', fontsize=9, loc='left')
+    axes[1].set_title('largest |error| of the six legs', fontsize=9, loc='left')
+    for ax in axes:
+        ax.axvline(settle, color='#777777', lw=0.8, ls=':', label='scored from here (sim.settle_s)')
+        ax.legend(loc='upper right', fontsize=8)
+    paths.append(_save(fig, os.path.join(out, 'fig18_leg_error.png')))
+
+    # FIGURES 26-31: remaining motion of the upper platform in the inertial frame.
+    geometry = PlatformGeometry.from_params(params)
+    depth = params['ship.rotation_centre_depth_m']
+    residual = {mode: residual_motion(geometry, log.legs, log.truth[:, 0], log.truth[:, 1], depth) * _RESIDUAL_SCALE
+                for mode, log in logs.items()}
+    for c, (key, number, name, unit) in enumerate(RESIDUAL_FIGURES):
+        fig, (ax,) = _axes(f'FIGURE {number}. Remaining {name} motion of the stabilized platform', f'{name} [{unit}]')
+        for mode, log in logs.items():
+            scored = log.t >= settle
+            ax.plot(log.t, residual[mode][:, c], lw=0.7, color=COLOURS.get(mode),
+                    label=f'{LABELS.get(mode, mode)} (max |{name}| {np.abs(residual[mode][scored, c]).max():.4g} '
+                          f'{unit})')
+        ax.axvline(settle, color='#777777', lw=0.8, ls=':', label='scored from here (sim.settle_s)')
+        ax.legend(loc='best', fontsize=8)
+        paths.append(_save(fig, os.path.join(out, f'fig{number}_residual_{name}.png')))
+    return paths
+
+
+# -- the summary ------------------------------------------------------------------
+def markdown(doc: dict, runs: list[RecordedRun], figures: list[str]) -> str:
+    """``report.md``: recordings, the TABLE 6 comparison, leg errors, ship and prediction, figures."""
+    ctrl = doc['controllers']
+    modes = list(ctrl)
+    head = '| | ' + ' | '.join(LABELS.get(m, m) for m in modes) + (' | MPC / MPMPC |' if len(modes) == 2 else ' |')
+    rule = '|---' * (len(modes) + 1 + (len(modes) == 2)) + '|'
+
+    def row(label, values, ratio=True):
+        cells = ' | '.join(values)
+        if len(modes) == 2 and ratio:
+            a, b = (float(v) for v in values)
+            cells += f' | {a / b:.2f}' if b else ' | -'
+        elif len(modes) == 2:
+            cells += ' | '
+        return f'| {label} | {cells} |'
+    s = doc['scenario']
+    lines = ['# mpmpc report', '',
+             f"Sea: Hs {s['hs_m']} m, mean period {s['period_s']} s, heading {s['heading_deg']} deg, seed {s['seed']}; "
+             f"{s['duration_s']:.2f} s per run, scored from t = {s['settle_s']} s on.", '',
+             '## Recordings', '', '| file | controller | clock | samples | messages | state |', '|---|---|---|---|---|---|']
+    for r in runs:
+        state = 'complete' if r.recording.complete else '**truncated**'
+        expected = f' of {r.expected_samples}' if r.expected_samples else ''
+        lines.append(f'| {os.path.basename(r.path)} | {r.mode} | {r.clock} | {r.samples}{expected} | '
+                     f'{sum(r.recording.counts.values())} | {state} |')
+    lines.append('')
+    for r in runs:
+        lines.append(f'- `{os.path.basename(r.path)}`: {r.loss_text()}')
+        lines.extend(f'  - {note}' for note in r.notes)
+    lines += ['', '## Maximum amplitude of the remaining motion (cf. TABLE 6)', '', head, rule]
+    for key, _, name, unit in RESIDUAL_FIGURES:
+        lines.append(row(f'{name} [{unit}]', [f"{ctrl[m]['residual_max'][key]:.4f}" for m in modes]))
+    lines += ['', '## Leg displacement error (cf. FIGURE 18)', '', head, rule,
+              row('max [mm]', [f"{ctrl[m]['error_max_mm']:.3f}" for m in modes]),
+              row('rms [mm]', [f"{ctrl[m]['error_rms_mm']:.3f}" for m in modes])]
+    for i in range(6):
+        lines.append(row(f'leg {i + 1} max [mm]', [f"{ctrl[m]['leg_error_max_mm'][i]:.3f}" for m in modes]))
+    sh, p = doc['ship'], doc['prediction']
+    lines += ['', '## Ship motion and prediction', '',
+              f"- ship roll {sh['roll_deg_rms']:.3f} deg rms ({sh['roll_deg_max']:.3f} max), "
+              f"pitch {sh['pitch_deg_rms']:.3f} deg rms ({sh['pitch_deg_max']:.3f} max)",
+              f"- AR order (median) roll {p['ar_order']['roll']}, pitch {p['ar_order']['pitch']}; "
+              f"eq. 3 prediction error vs true motion: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
+              f"pitch {p['mu_percent_vs_true']['pitch']:.3f} %"]
+    t = doc['timing']
+    if t['realtime_factor'] is not None:
+        lines.append(f"- the recorded runs ran at {t['realtime_factor']:.1f}x real time")
+    lines += ['', '## Figures', '']
+    lines += [f'![{os.path.basename(f)}]({os.path.basename(f)})' for f in figures]
+    return '\n'.join(lines) + '\n'
+
+
+def report(runs: list[RecordedRun], out: str) -> dict:
+    """Write one group's metrics.json, figures and report.md to ``out``; returns the metrics."""
+    os.makedirs(out, exist_ok=True)
+    doc, logs = score(runs)
+    figures = write_figures(logs, runs[0].params, out)
+    with open(os.path.join(out, 'metrics.json'), 'w') as f:
+        json.dump(doc, f, indent=2)
+    with open(os.path.join(out, 'report.md'), 'w') as f:
+        f.write(markdown(doc, sorted(runs, key=lambda r: r.mode), figures))
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='mpmpc-report', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('files', nargs='+', metavar='FILE.mcap', help='recordings (mpmpc-launch --record, mpmpc-record)')
+    parser.add_argument('--out', required=True, metavar='DIR', help='where to write the report')
+    args = parser.parse_args(argv)
+    try:
+        runs = [load_run(path) for path in args.files]
+        groups = group_runs(runs)
+        for group in groups:
+            out = args.out if len(groups) == 1 else os.path.join(
+                args.out, os.path.splitext(os.path.basename(group[0].path))[0])
+            doc = report(group, out)
+            print(format_table(doc))
+            for r in group:
+                if not r.recording.complete or r.unused_samples:
+                    print(f'mpmpc-report: {r.path}: {r.loss_text()}', file=sys.stderr)
+            print(f'mpmpc-report: wrote {os.path.join(out, "report.md")}, {os.path.join(out, "metrics.json")} '
+                  f'and figures in {out}/', file=sys.stderr)
+    except RecordingError as exc:
+        print(f'mpmpc-report: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f'mpmpc-report: cannot write the report: {exc}', file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

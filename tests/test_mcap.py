@@ -1,0 +1,413 @@
+"""MCAP recording, replay and report of graph runs.
+
+One lockstep recording of both controllers (15 s, seed 3, in-process) is made
+once for the module by ``mpmpc-launch --record``; the tests check it against
+independent decoders (the ``mcap`` library's reader with ``mcap_ros2``, and
+``rclpy.serialization``), against the offline simulator, and against the
+``.msg`` files; a real-time recording is killed with SIGKILL to check what
+survives. Every test has its own ROS_DOMAIN_ID (discovery on this host only).
+"""
+from __future__ import annotations
+
+import io
+import itertools
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+import zstandard
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_ros2.decoder import DecoderFactory
+
+from mpmpc_bringup import replay_cli, report_cli
+from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
+from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording
+from mpmpc_bringup.offline_sim import run
+from mpmpc_bringup.recorder_node import RECORDED_TOPICS, type_name
+from mpmpc_bringup.recording import _imu, _joint_state, _path, _pose
+from mpmpc_bringup.sim_cli import summarize
+
+BIN = Path(sys.executable).parent
+SEED, DURATION = 3, 15.0
+# The module's one recording needs a domain before any test's ``ros_domain`` (conftest.py) exists:
+# drawn like it, from the same port-safe ids, offset so as not to meet this module's own tests.
+_DOMAINS = (*range(0, 102), *range(215, 233))
+_runs = itertools.count(len(_DOMAINS) // 2)
+
+
+def _domain() -> str:
+    return str(_DOMAINS[(os.getpid() * 7 + next(_runs)) % len(_DOMAINS)])
+
+
+def _env(domain: str) -> dict:
+    return dict(os.environ, ROS_DOMAIN_ID=domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                AMENT_PREFIX_PATH=os.environ.get('AMENT_PREFIX_PATH', sys.prefix))
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    """Both controllers, lockstep, recorded: {'mpc': path, 'mpmpc': path, 'json': launcher metrics}."""
+    out = tmp_path_factory.mktemp('lockstep')
+    cmd = [str(BIN / 'mpmpc-launch'), '--in-process', '--clock', 'lockstep', '--controller', 'both',
+           '--duration', str(DURATION), '--seed', str(SEED), '--record', str(out / 'run.mcap'),
+           '--json', str(out / 'launch.json')]
+    done = subprocess.run(cmd, env=_env(_domain()), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return {'mpc': out / 'run_mpc.mcap', 'mpmpc': out / 'run_mpmpc.mcap',
+            'json': json.loads((out / 'launch.json').read_text()), 'dir': out}
+
+
+# -- 1: the files are standard ros2 MCAP --------------------------------------------
+def _same_value(a, b, path: str) -> None:
+    if isinstance(a, bytes) and len(a) == 1 and isinstance(b, int):    # 'byte': rclpy bytes, mcap_ros2 int
+        a = a[0]
+    assert a == b or (a != a and b != b), path                         # NaN equals NaN
+
+
+def _same(ros_msg, decoded, where: str = '') -> None:
+    """Field-by-field equality of an rclpy message and an mcap_ros2 decoded one."""
+    for name in ros_msg.get_fields_and_field_types():
+        a, b = getattr(ros_msg, name), getattr(decoded, name)
+        path = f'{where}.{name}'
+        if hasattr(a, 'get_fields_and_field_types'):
+            _same(a, b, path)
+        elif isinstance(a, (str, bytes, int, float, bool)):
+            _same_value(a, b, path)
+        else:
+            a, b = list(a), list(b)
+            assert len(a) == len(b), path
+            for i, (x, y) in enumerate(zip(a, b)):
+                if hasattr(x, 'get_fields_and_field_types'):
+                    _same(x, y, f'{path}[{i}]')
+                else:
+                    _same_value(x, y, f'{path}[{i}]')
+
+
+def _msg_file(type_name_: str) -> str:
+    package, _, name = type_name_.replace('/msg/', '/').partition('/')
+    return (Path(sys.prefix) / 'share' / package / 'msg' / f'{name}.msg').read_text()
+
+
+# Dependencies of the recorded types, from their .msg files (ROS 2 Jazzy common_interfaces).
+DEPENDENCIES = {
+    'sensor_msgs/msg/Imu': {'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Quaternion',
+                            'geometry_msgs/Vector3'},
+    'nav_msgs/msg/Path': {'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/PoseStamped',
+                          'geometry_msgs/Pose', 'geometry_msgs/Point', 'geometry_msgs/Quaternion'},
+    'rosgraph_msgs/msg/Clock': {'builtin_interfaces/Time'},
+    'trajectory_msgs/msg/JointTrajectory': {'std_msgs/Header', 'builtin_interfaces/Time',
+                                            'trajectory_msgs/JointTrajectoryPoint', 'builtin_interfaces/Duration'},
+}
+
+
+def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
+    from rclpy.serialization import deserialize_message
+    path = recorded['mpc']
+    decoded = {}
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        header, summary = reader.get_header(), reader.get_summary()
+        assert header.profile == 'ros2'
+        for schema, channel, message, msg in reader.iter_decoded_messages():
+            ros_msg = deserialize_message(message.data, RECORDED_TOPICS[channel.topic])
+            _same(ros_msg, msg, channel.topic)
+            decoded[channel.topic] = decoded.get(channel.topic, 0) + 1
+    # Every recorded topic, every message; chunked, zstd.
+    assert set(decoded) == set(RECORDED_TOPICS)
+    assert sum(decoded.values()) == summary.statistics.message_count
+    assert len(summary.chunk_indexes) > 10
+    assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
+    # Our reader sees the same messages in the same order.
+    ours = read_recording(str(path))
+    assert ours.complete and ours.counts == decoded
+    with open(path, 'rb') as f:
+        by_topic: dict[str, list[bytes]] = {}
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            by_topic.setdefault(channel.topic, []).append(message.data)
+    assert all(by_topic[t] == ours.topics[t].data for t in by_topic)
+    # Schemas: ros2msg, the full text as rosbag2 writes it; QoS metadata in rosbag2's YAML.
+    for channel in summary.channels.values():
+        schema = summary.schemas[channel.schema_id]
+        assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg'
+        assert schema.name == type_name(RECORDED_TOPICS[channel.topic])
+        sections = schema.data.decode().split('\n' + '=' * 80 + '\n')
+        assert sections[0] == _msg_file(schema.name)
+        deps = [s.split('\n', 1) for s in sections[1:]]
+        assert all(line.startswith('MSG: ') for line, _ in deps)
+        assert all(text == _msg_file(line[5:]) for line, text in deps)
+        names = [line[5:] for line, _ in deps]
+        assert len(names) == len(set(names))                       # each dependency once
+        if schema.name in DEPENDENCIES:
+            assert set(names) == DEPENDENCIES[schema.name]
+        offered = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+        assert offered and all(p['reliability'] == 'reliable' and p['durability'] == 'volatile' for p in offered)
+        assert all(set(p['deadline']) == {'sec', 'nsec'} for p in offered)
+    # The run's metadata: parameters, seed, controller, software.
+    meta = {m.name: m.metadata for m in make_reader(open(path, 'rb')).iter_metadata()}
+    assert meta['mpmpc.run']['controller_mode'] == 'mpc' and meta['mpmpc.run']['seed'] == str(SEED)
+    assert json.loads(meta['mpmpc.params']['sea.seed']) == SEED
+    assert meta['mpmpc.software']['mpmpc_bringup'] and meta['mpmpc.run']['clock'] == 'lockstep'
+
+
+def test_lockstep_recording_lost_nothing(recorded):
+    """Every graph topic holds each sample 0..n-1 exactly once (stamps are k * dt in lockstep)."""
+    n = int(round(DURATION / 0.01))
+    for mode in ('mpc', 'mpmpc'):
+        rec = read_recording(str(recorded[mode]))
+        for topic in TOPIC_TYPES:
+            stamps = [header_stamp_ns(d) for d in rec.topics[topic].data]
+            ks = [s // 10_000_000 for s in stamps if s < n * 10_000_000]
+            assert sorted(ks) == list(range(n)), (mode, topic)
+        assert len(rec.topics['/clock'].data) == n
+
+
+def test_fast_cdr_reader_equals_rclpy(recorded):
+    """The report's own CDR reading gives what rclpy's deserialization gives."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu, JointState
+
+    from mpmpc_common.ros_interface import rpy_from_quaternion
+    rec = read_recording(str(recorded['mpmpc']))
+    for data in rec.topics['/imu'].data[::97]:
+        assert _imu(data) == rpy_from_quaternion(deserialize_message(data, Imu).orientation)[:2]
+    for data in rec.topics['/ship/true_pose'].data[::97]:
+        assert _pose(data) == rpy_from_quaternion(deserialize_message(data, PoseStamped).pose.orientation)[:2]
+    for data in rec.topics['/forecast'].data[::97]:
+        msg = deserialize_message(data, PathMsg)
+        assert _path(data) == [rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
+    for topic in ('/hdu/leg_state', '/stabilizer/valve_command'):
+        for data in rec.topics[topic].data[::97]:
+            msg = deserialize_message(data, JointState)
+            assert _joint_state(data) == (tuple(msg.position), tuple(msg.effort))
+
+
+# -- 2: report = offline simulator ----------------------------------------------------
+def _close(a, b, path=''):
+    """Nested equality of two metric documents, floats to 1e-9 relative (or 1e-9 absolute)."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), path
+        for k in a:
+            _close(a[k], b[k], f'{path}.{k}')
+    elif isinstance(a, list):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _close(x, y, f'{path}[{i}]')
+    elif isinstance(a, float):
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-9), path
+    else:
+        assert a == b, path
+
+
+def test_report_metrics_equal_offline_simulator(recorded, params, tmp_path):
+    out = tmp_path / 'report'
+    assert report_cli.main([str(recorded['mpc']), str(recorded['mpmpc']), '--out', str(out)]) == 0
+    doc = json.loads((out / 'metrics.json').read_text())
+    p = dict(params, **{'sea.seed': SEED})
+    offline = summarize(p, {m: run(p, m, DURATION, SEED) for m in ('mpc', 'mpmpc')}, DURATION, SEED)
+    for section in ('scenario', 'ship', 'prediction', 'controllers'):
+        _close(offline[section], doc[section], section)
+        assert doc[section] == recorded['json'][section]          # and exactly the launcher's own scores
+    assert set(doc['timing']) == set(offline['timing'])
+    assert all(doc['recording'][m]['complete'] and doc['recording'][m]['lost_samples'] == 0 for m in ('mpc', 'mpmpc'))
+    # Figures: the paper's numbers, each a real picture (many colours, not blank).
+    import matplotlib.image as mpimg
+    names = sorted(f.name for f in out.glob('*.png'))
+    assert names == ['fig02_ship_roll.png', 'fig03_ship_pitch.png', 'fig04_imu_filter.png',
+                     'fig05_ar_prediction_error.png', 'fig18_leg_error.png', 'fig26_residual_surge.png',
+                     'fig27_residual_sway.png', 'fig28_residual_heave.png', 'fig29_residual_roll.png',
+                     'fig30_residual_pitch.png', 'fig31_residual_yaw.png']
+    for name in names:
+        image = mpimg.imread(out / name)
+        assert image.shape[0] > 300 and len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 50, name
+    table = (out / 'report.md').read_text()
+    assert '(cf. TABLE 6)' in table and '| traditional MPC | MPMPC | MPC / MPMPC |' in table
+    surge = doc['controllers']['mpc']['residual_max']['surge_mm'], doc['controllers']['mpmpc']['residual_max']['surge_mm']
+    assert f'| surge [mm] | {surge[0]:.4f} | {surge[1]:.4f} | {surge[0] / surge[1]:.2f} |' in table
+
+
+# -- 3: rerun on the recorded sea ------------------------------------------------------
+def test_rerun_of_mpc_recording_equals_lockstep_mpmpc(recorded, tmp_path):
+    out = tmp_path / 'rerun.json'
+    assert replay_cli.main([str(recorded['mpc']), '--rerun', 'mpmpc', '--json', str(out)]) == 0
+    doc = json.loads(out.read_text())
+    _close(recorded['json']['controllers']['mpmpc'], doc['controllers']['mpmpc'], 'mpmpc')
+    _close(recorded['json']['ship'], doc['ship'], 'ship')
+    assert doc['rerun']['recorded_mode'] == 'mpc' and doc['rerun']['samples'] == int(DURATION / 0.01)
+    # The MPC recording rerun with MPC reproduces its own scores.
+    assert replay_cli.main([str(recorded['mpc']), '--rerun', 'mpc', '--json', str(out)]) == 0
+    _close(recorded['json']['controllers']['mpc'], json.loads(out.read_text())['controllers']['mpc'], 'mpc')
+
+
+# -- 4: kill -9 ------------------------------------------------------------------------
+def _complete_chunks(path: Path, upto: int | None = None) -> tuple[int, int]:
+    """(chunks, messages) of the complete chunks, read with the mcap library's stream reader."""
+    data = path.read_bytes()[:upto]
+    chunks = messages = 0
+    reader = StreamReader(io.BytesIO(data), emit_chunks=True)
+    try:
+        for record in reader.records:
+            if isinstance(record, Chunk):
+                chunks += 1
+                messages += sum(isinstance(r, Message) for r in breakup_chunk(record))
+            elif isinstance(record, Message):
+                messages += 1
+    except (EndOfFile, struct.error, zstandard.ZstdError):      # the library stops at the truncated record
+        pass
+    return chunks, messages
+
+
+def test_truncated_files_yield_every_complete_chunk(recorded, tmp_path):
+    """Cut a finished file in the middle of chunks: all chunks before the cut are read, no more."""
+    path = recorded['mpmpc']
+    with open(path, 'rb') as f:
+        index = make_reader(f).get_summary().chunk_indexes
+    for c in (index[3], index[len(index) // 2], index[-1]):
+        cut = c.chunk_start_offset + c.chunk_length // 2
+        part = tmp_path / f'cut{cut}.mcap'
+        part.write_bytes(path.read_bytes()[:cut])
+        rec = read_recording(str(part))
+        before = [i for i in index if i.chunk_start_offset + i.chunk_length <= cut]
+        assert not rec.complete and rec.chunks == len(before)
+        assert (rec.chunks, sum(rec.counts.values())) == _complete_chunks(part)
+        assert rec.read_bytes <= c.chunk_start_offset and rec.discarded_bytes == cut - rec.read_bytes
+        assert rec.metadata['mpmpc.run']['controller_mode'] == 'mpmpc'
+
+
+def test_kill_9_of_a_realtime_recording(tmp_path, ros_domain):
+    path = tmp_path / 'killed.mcap'
+    standalone = tmp_path / 'standalone.mcap'
+    env = _env(str(ros_domain))
+    launch = subprocess.Popen([str(BIN / 'mpmpc-launch'), '--in-process', '--clock', 'realtime', '--controller',
+                               'mpmpc', '--duration', '60', '--seed', str(SEED), '--record', str(path)],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    recorder = subprocess.Popen([str(BIN / 'mpmpc-record'), str(standalone), '--seed', str(SEED)], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while not (path.exists() and path.stat().st_size > 1_700_000):     # about 9 s of samples
+            assert launch.poll() is None and time.monotonic() < deadline, launch.stderr.read().decode()[-2000:]
+            time.sleep(0.05)
+        launch.kill()
+        killed_ns = time.time_ns()
+        recorder.send_signal(signal.SIGTERM)
+        assert recorder.wait(timeout=30) == 0
+    finally:
+        for p in (launch, recorder):
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+    rec = read_recording(str(path))
+    assert not rec.complete
+    assert (rec.chunks, sum(rec.counts.values())) == _complete_chunks(path)
+    assert rec.discarded_bytes < 256 * 1024                        # at most the chunk being written
+    assert (killed_ns - rec.topics['/imu'].log_time[-1]) / 1e9 < 2.0   # chunks closed at 0.25 s: little lost
+    # The report reads it, scores what is there and says how much is missing.
+    out = tmp_path / 'report'
+    done = subprocess.run([str(BIN / 'mpmpc-report'), str(path), '--out', str(out)], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert 'TRUNCATED' in done.stderr and 'Traceback' not in done.stderr
+    doc = json.loads((out / 'metrics.json').read_text())
+    loss = doc['recording']['mpmpc']
+    assert loss['complete'] is False and loss['expected_samples'] == 6000
+    assert 500 < loss['samples'] < 6000 and loss['lost_samples'] == 6000 - loss['samples']
+    assert 'planned samples are missing' in (out / 'report.md').read_text()
+    # The stand-alone recorder, stopped with SIGTERM, finished its file (summary and all).
+    side = read_recording(str(standalone))
+    assert side.complete and side.counts['/imu'] > 100
+    assert json.loads(side.metadata['mpmpc.recording_end']['messages'])['/imu'] == side.counts['/imu']
+
+
+# -- 5: bad input ----------------------------------------------------------------------
+def test_bad_input_is_refused_with_exit_code_2(recorded, tmp_path, capsys):
+    text = tmp_path / 'notes.mcap'
+    text.write_text('not an mcap file\n')
+    empty = tmp_path / 'empty.mcap'
+    empty.write_bytes(b'')
+    head = tmp_path / 'head.mcap'
+    head.write_bytes(recorded['mpc'].read_bytes()[:300])        # magic, header, metadata: no chunk
+    other = tmp_path / 'other.mcap'
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import serialize_message
+    log = McapLogWriter(str(other), 'test')
+    cid = log.add_channel('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray',
+                          message_definition('diagnostic_msgs/msg/DiagnosticArray'),
+                          qos_profiles_yaml([{'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+                                              'durability': 'volatile', 'liveliness': 'automatic'}]))
+    log.write(cid, 1, 1, serialize_message(DiagnosticArray()))
+    log.close()
+    cases = {tmp_path / 'missing.mcap': 'No such file', text: 'not an MCAP file', empty: 'not an MCAP file',
+             head: 'nothing recoverable', other: 'no messages on /imu'}
+    for path, message in cases.items():
+        for main, argv in ((report_cli.main, [str(path), '--out', str(tmp_path / 'r')]),
+                           (replay_cli.main, [str(path), '--rerun', 'mpc']), (replay_cli.main, [str(path)])):
+            if main is replay_cli.main and argv == [str(path)] and path == other:
+                continue                                         # /diagnostics alone can be played back
+            assert main(argv) == 2, (path.name, argv)
+            err = capsys.readouterr().err
+            assert message.lower() in err.lower() or (path == other and 'no sea' in err), (path.name, err)
+    done = subprocess.run([str(BIN / 'mpmpc-report'), str(text), '--out', str(tmp_path / 'r')],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and 'Traceback' not in done.stderr and 'not an MCAP file' in done.stderr
+
+
+# -- replay ----------------------------------------------------------------------------
+def test_replay_republishes_the_recording_with_its_timing(recorded, ros_domain):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+    rec = read_recording(str(recorded['mpc']), ['/imu'])
+    context = Context()
+    rclpy.init(context=context)
+    got: dict[str, list] = {'/imu': [], '/clock': []}
+    try:
+        node = Node('replay_listener', context=context)
+        deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)    # a slow listener loses nothing
+        for topic, cls in (('/imu', Imu), ('/clock', Clock)):
+            node.create_subscription(cls, topic, lambda data, t=topic: got[t].append((time.monotonic(), data)),
+                                     deep, raw=True)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spinning = threading.Event()
+        spinning.set()
+
+        def spin():
+            while spinning.is_set():
+                executor.spin_once(timeout_sec=0.05)
+        thread = threading.Thread(target=spin)
+        thread.start()
+        start = time.monotonic()
+        assert replay_cli.main([str(recorded['mpc']), '--rate', '5', '--topics', '/imu', '--wait', '2']) == 0
+        wall = time.monotonic() - start - 2.0
+        time.sleep(1.0)
+        spinning.clear()
+        thread.join()
+    finally:
+        rclpy.shutdown(context=context)
+    imu = [d for _, d in got['/imu']]
+    assert len(imu) == len(rec.topics['/imu'].data) and imu == rec.topics['/imu'].data   # all, unchanged, in order
+    clock = np.array([header_stamp_ns(d) for _, d in got['/clock']])
+    assert np.all(np.diff(clock) > 0)
+    assert clock[0] == rec.topics['/imu'].log_time[0] and clock[-1] == rec.topics['/imu'].log_time[-1]
+    # The recorded timing, 5x faster: never ahead of schedule, and not far behind it on a busy machine.
+    span = (rec.topics['/imu'].log_time[-1] - rec.topics['/imu'].log_time[0]) / 1e9 / 5
+    arrivals = np.array([t for t, _ in got['/imu']])
+    assert arrivals[-1] - arrivals[0] > 0.95 * span and wall < span + 10.0, (arrivals[-1] - arrivals[0], wall, span)
