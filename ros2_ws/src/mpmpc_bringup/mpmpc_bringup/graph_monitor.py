@@ -110,7 +110,7 @@ class GraphMonitor(Node):
             if matched is None or any(matched.get(t, 0) < ri.SUBSCRIBERS[t] + self.extra for t in topics):
                 return False
         # Each sim-time node's time source plus the ship's own /clock subscription.
-        return self.clock_pub is None or self.clock_pub.get_subscription_count() >= len(NODE_PUBLISHES) + 1
+        return self.clock_pub is None or self.clock_pub.get_subscription_count() >= len(NODE_PUBLISHES) + 1 + self.extra
 
     def start(self) -> None:
         self.started = True

@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ import rclpy
 import yaml
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from mpmpc_bringup.graph_monitor import GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
@@ -66,8 +68,11 @@ def write_params_file(params: Mapping[str, Any], path: str, use_sim_time: bool) 
 def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep: bool, in_process: bool,
               startup_timeout_s: float = 60.0, stall_timeout_s: float = 10.0,
               extra_nodes: Callable[[Context], list[Node]] | None = None,
-              extra_subscribers: int = 0) -> GraphRun:
+              extra_subscribers: int = 0, stop: threading.Event | None = None) -> GraphRun:
     """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
+
+    Setting ``stop`` (a signal handler does) ends the run between callbacks with
+    KeyboardInterrupt, after the nodes and processes are shut down cleanly.
 
     ``extra_nodes`` adds nodes of the launcher's process (a recorder), which
     subscribe to every topic: ``extra_subscribers`` says how many per topic so
@@ -80,7 +85,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         params_file = os.path.join(tmp, 'params.yaml')
         write_params_file(params, params_file, lockstep)
         context = Context()
-        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context)
+        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
         stack.callback(lambda: context.ok() and rclpy.shutdown(context=context))
         executor = make_executor(context)
         stack.callback(executor.shutdown)
@@ -103,6 +109,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
             deadline = time.monotonic() + timeout_s
             while not condition():
                 executor.spin_once(timeout_sec=0.05)
+                if stop is not None and stop.is_set():
+                    raise KeyboardInterrupt
                 dead = [p.args[2] for p in processes if p.poll() is not None]
                 if dead:
                     raise GraphError(f'node process {dead[0]} exited during the run')
@@ -114,6 +122,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         last_step, last_change = -1, time.monotonic()
         while not monitor.done:
             executor.spin_once(timeout_sec=0.05)
+            if stop is not None and stop.is_set():
+                raise KeyboardInterrupt
             progress = monitor.step if lockstep else len(monitor.imu_stamps)
             if progress != last_step:
                 last_step, last_change = progress, time.monotonic()

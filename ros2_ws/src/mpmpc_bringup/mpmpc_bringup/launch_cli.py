@@ -6,6 +6,7 @@ import json
 import os
 import signal
 import sys
+import threading
 
 import numpy as np
 
@@ -73,8 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.record and not writable(args.record):
         print(f'mpmpc-launch: cannot write {args.record}: not in a writable directory', file=sys.stderr)
         return 2
-    # SIGTERM ends a run as Ctrl-C does (nodes destroyed, a recording finished): it becomes a SIGINT.
-    signal.signal(signal.SIGTERM, lambda *_: os.kill(os.getpid(), signal.SIGINT))
+    # Ctrl-C and SIGTERM end a run between callbacks (nodes destroyed, a recording finished).
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     runs = []
     try:
         for mode in modes:
@@ -84,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             if mode in records:
                 recorder = {'extra_nodes': launch_recorder(records[mode], params, mode, args.duration, lockstep,
                                                            args.in_process), 'extra_subscribers': 1}
-            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, **recorder))
+            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop, **recorder))
             if mode in records:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
                       file=sys.stderr)
