@@ -13,8 +13,7 @@ import numpy as np
 from mpmpc_bringup.graph_runner import GraphError, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
-from mpmpc_bringup.sim_cli import format_table, summarize
-from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_bringup.sim_cli import add_run_arguments, format_table, run_parameters, summarize
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -49,24 +48,14 @@ def pooled_graph(runs) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='mpmpc-launch', description=__doc__)
-    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
+    add_run_arguments(parser)
     parser.add_argument('--clock', choices=('realtime', 'lockstep'), default='lockstep')
     parser.add_argument('--in-process', action='store_true', help='compose all nodes in one executor')
-    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
-    parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
-    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
-    parser.add_argument('--json', help='write the metrics here')
     parser.add_argument('--record', metavar='FILE.mcap',
                         help='record each run to MCAP (with --controller both: FILE_mpc.mcap and FILE_mpmpc.mcap)')
     args = parser.parse_args(argv)
-    try:
-        params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})
-    except ParameterError as exc:
-        print(f'mpmpc-launch: {exc}', file=sys.stderr)
-        return 2
-    if not params['sim.settle_s'] + 1.0 < args.duration <= 1e5:
-        print(f"mpmpc-launch: --duration must exceed sim.settle_s + 1 = {params['sim.settle_s'] + 1:g} s",
-              file=sys.stderr)
+    params = run_parameters(args, 'mpmpc-launch')
+    if params is None:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     lockstep = args.clock == 'lockstep'

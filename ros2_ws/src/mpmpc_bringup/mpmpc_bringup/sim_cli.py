@@ -81,22 +81,35 @@ def _progress_bar(label: str):
     return show
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-sim', description=__doc__)
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options ``mpmpc-sim`` and ``mpmpc-launch`` share."""
     parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
     parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
     parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
     parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
     parser.add_argument('--json', help='write the metrics here')
-    args = parser.parse_args(argv)
+
+
+def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
+    """The validated parameters of a run, or None after printing why not (the caller exits 2)."""
     try:
         params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})
     except ParameterError as exc:
-        print(f'mpmpc-sim: {exc}', file=sys.stderr)
-        return 2
-    if not 0 < args.duration <= 1e5 or args.duration <= params['sim.settle_s'] + 1.0:
-        print(f"mpmpc-sim: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return None
+    if not params['sim.settle_s'] + 1.0 < args.duration <= 1e5:
+        print(f"{prog}: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
               f"{params['sim.settle_s'] + 1:g} s (and be at most 1e5 s)", file=sys.stderr)
+        return None
+    return params
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='mpmpc-sim', description=__doc__)
+    add_run_arguments(parser)
+    args = parser.parse_args(argv)
+    params = run_parameters(args, 'mpmpc-sim')
+    if params is None:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     seed = params['sea.seed']
