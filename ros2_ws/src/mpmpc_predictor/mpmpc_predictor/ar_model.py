@@ -219,13 +219,14 @@ def prediction_error_ratio(predicted: np.ndarray, actual: np.ndarray) -> float:
 
 
 class SlidingWindowRls:
-    """Exact least squares of eq. 2 on a sliding n-sample window, maintained recursively.
+    """Exact least squares of eq. 2 on a sliding window of up to ``capacity`` samples, maintained recursively.
 
-    Each :meth:`update` appends a sample and drops the oldest one, i.e. adds the regression row of
-    the new sample and removes the row whose target leaves the window. Both rank-one changes are
-    applied together with the Woodbury identity (``U = [phi_in, phi_out]``, ``C = diag(1, -1)``),
-    so the coefficients stay equal to the batch fit of the current window (no forgetting factor).
-    The state is re-initialised from the batch fit, and :attr:`resets` counted, when the
+    Each :meth:`update` appends a sample, i.e. adds the regression row of the new sample; once the
+    window holds ``capacity`` samples it also drops the oldest one, i.e. removes the row whose
+    target leaves the window. Both rank-one changes are applied together with the Woodbury
+    identity (``U = [phi_in, phi_out]``, ``C = diag(1, -1)``; while the window grows, U = phi_in
+    alone), so the coefficients stay equal to the batch fit of the current window (no forgetting
+    factor). The state is re-initialised from the batch fit, and :attr:`resets` counted, when the
     covariance trace exceeds ``covariance_limit``, the downdate denominator
     ``1 - phi_out^T P' phi_out`` (P' = P after the update) is <= 0, or a value is not finite;
     a rank-deficient window has no finite covariance and is refitted in batch at every sample.
@@ -240,11 +241,17 @@ class SlidingWindowRls:
         Bound on trace(P), P = (X^T X)^-1 [1/unit^2 of the data].
     spacing : int
         Lag spacing m [samples], >= 1.
+    capacity : int or None
+        Length the window grows to before it slides [samples], >= n; None: n.
     """
 
-    def __init__(self, window: np.ndarray, order: int, covariance_limit: float, spacing: int = 1) -> None:
+    def __init__(self, window: np.ndarray, order: int, covariance_limit: float, spacing: int = 1,
+                 capacity: int | None = None) -> None:
         window = np.asarray(window, dtype=float)
         _check_window(window, order, spacing)
+        self._capacity = window.shape[0] if capacity is None else int(capacity)
+        if self._capacity < window.shape[0]:
+            raise ValueError(f'capacity {capacity} is below the window length {window.shape[0]}')
         self._window = window.tolist()
         if not math.isfinite(sum(self._window)):
             raise ValueError('window contains non-finite samples')
@@ -267,6 +274,11 @@ class SlidingWindowRls:
         return self._spacing
 
     @property
+    def window_length(self) -> int:
+        """Samples in the window now [samples]."""
+        return len(self._window)
+
+    @property
     def coeffs(self) -> np.ndarray:
         """Current phi_1 .. phi_p, shape (p,)."""
         return np.array(self._coeffs)
@@ -286,7 +298,7 @@ class SlidingWindowRls:
                 self._trace = trace
 
     def update(self, x_new: float) -> None:
-        """Slide the window by one sample.
+        """Append one sample (and drop the oldest one if the window is full).
 
         Parameters
         ----------
@@ -301,12 +313,29 @@ class SlidingWindowRls:
         span = self._order * m
         w.append(x_new)            # now w[n] is the new sample
         phi_in = w[-1 - m:-2 - span:-m]   # x(n-m) .. x(n-pm): regressors of the new row
-        phi_out = w[span - m::-m]         # x(pm-m) .. x(0): regressors of the leaving row t = pm
-        y_out = w[span]
-        del w[0]
-        if self._state is None or not self._slide(phi_in, x_new, phi_out, y_out):
-            self.resets += 1
-            self._refit()
+        if len(w) > self._capacity:
+            phi_out = w[span - m::-m]     # x(pm-m) .. x(0): regressors of the leaving row t = pm
+            y_out = w[span]
+            del w[0]
+            if self._state is not None and self._slide(phi_in, x_new, phi_out, y_out):
+                return
+        elif self._state is not None and self._add(phi_in, x_new):
+            return
+        self.resets += 1
+        self._refit()
+
+    def _add(self, phi_in: list[float], y_in: float) -> bool:
+        """Sherman-Morrison addition of one row; False (state untouched) if a bound is violated."""
+        p = self._order
+        phi = np.array(phi_in)
+        proj = phi @ self._state                   # [phi^T P | phi^T theta], (p + 1,)
+        g = proj[:p]
+        a = 1.0 + float(g @ phi)                   # 1 + phi^T P phi
+        if not (a > 0.0 and math.isfinite(a)):
+            return False
+        k = g / a                                  # gain P phi / a = (P' phi)
+        proj[p] -= y_in                            # -innovation in the theta column
+        return self._accept(self._state - np.outer(k, proj), self._trace - float(k @ g))
 
     def _slide(self, phi_in: list[float], y_in: float, phi_out: list[float], y_out: float) -> bool:
         """Woodbury add/remove of two rows; False (state untouched) if a bound is violated."""
@@ -325,9 +354,12 @@ class SlidingWindowRls:
         inv_det = 1.0 / det
         k_t = np.array(((d * inv_det, -b * inv_det), (-b * inv_det, a * inv_det))) @ g  # K^T = S^-1 U^T P
         proj[:, p] -= (y_in, y_out)               # -innovations in the theta column
-        trace = self._trace - float(np.vdot(k_t, g))
-        new_state = self._state - k_t.T @ proj     # P - K U^T P | theta + K e
-        coeffs = new_state[:, p].tolist()
+        # P - K U^T P | theta + K e
+        return self._accept(self._state - k_t.T @ proj, self._trace - float(np.vdot(k_t, g)))
+
+    def _accept(self, new_state: np.ndarray, trace: float) -> bool:
+        """Take the updated [P | theta] unless its trace or coefficients are out of bounds."""
+        coeffs = new_state[:, self._order].tolist()
         if not (0.0 < trace <= self._limit and math.isfinite(sum(coeffs))):
             return False
         self._state = new_state

@@ -89,6 +89,7 @@ class MotionPredictor:
         self._lag = (filter_window - 1) // 2
         self._spacing = int(lag_spacing)
         self._window_samples = int(data_window) * self._spacing
+        self._first_window = self._window_samples
         self._max_order = int(max_order)
         self._horizon = int(horizon)
         self._period = int(reselect_period_steps)
@@ -141,7 +142,7 @@ class MotionPredictor:
     def _select(self, channel: int) -> None:
         window = np.array(self._windows[channel])
         order = select_order_bic(window, self._max_order, self._spacing)
-        model = SlidingWindowRls(window, order, self._limit, self._spacing)
+        model = SlidingWindowRls(window, order, self._limit, self._spacing, self._window_samples)
         if len(self._models) > channel:
             self._retired_resets += self._models[channel].resets
             self._models[channel] = model
@@ -179,7 +180,7 @@ class MotionPredictor:
                 del window[0]
         models = self._models
         if not models:
-            if len(self._windows[0]) < n:
+            if len(self._windows[0]) < self._first_window:
                 return None
             self._select(0)
             self._select(1)

@@ -29,10 +29,10 @@
     imu:
       noise_deg: 0.01              # paper II.B: uniform +-0.01 deg added to roll and pitch
     predictor:
-      filter_window: 5             # moving-average length (odd, so its (W-1)/2 lag is whole samples)
-      data_window: 50              # paper II.B: N = 50 samples fitted by the AR model
+      filter_window: 9             # moving-average length (odd: its (W-1)/2 lag is whole samples); by measurement, see README
+      data_window: 40              # N, counted in lag_spacing steps (40 x 10 samples = 4 s); paper II.B's N = 50 at m = 1
       max_order: 8                 # BIC searches orders 1..max_order
-      lag_spacing: 1               # AR lags m, 2m, .., pm samples apart (1: the paper's eq. 2 literally)
+      lag_spacing: 10              # AR lags m, 2m, .., pm samples apart (1: eq. 2 literally); by measurement, see README
       reselect_period_steps: 100   # BIC re-selects the order every this many samples (1 s)
       covariance_limit: 1.0e+12    # RLS covariance trace bound; above it the window is refitted in batch
       stale_timeout_s: 0.05        # no IMU sample for this long: the forecast is marked stale
