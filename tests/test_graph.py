@@ -49,7 +49,7 @@ def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool) -
     np.testing.assert_allclose(log.legs, offline.legs, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(log.used_forecast, offline.used_forecast)
     if mode == 'mpmpc':
-        assert log.used_forecast.mean() > 0.9               # the comparison covers MPMPC on forecasts
+        assert log.used_forecast[n // 2:].all()              # past the predictor's warm-up: MPMPC on forecasts
 
     for name in ('truth', 'measured', 'filtered', 'forecast', 'legs', 'reference'):
         np.testing.assert_allclose(getattr(log, name), getattr(offline, name), rtol=0, atol=1e-12, err_msg=name)
@@ -74,6 +74,8 @@ def test_lockstep_graph_one_process_per_node_is_the_offline_simulation(ros_domai
 def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, params):
     duration_s = 3.0
     dt = params['timing.sample_time_s']
+    # A short AR window (warm-up ~1 s instead of ~4 s) keeps the wall-clock test short.
+    params = dict(params, **{'predictor.data_window': 20, 'predictor.lag_spacing': 5})
     run = run_graph(params, 'mpmpc', duration_s, lockstep=False, in_process=True)
     n = int(round(duration_s / dt))
     log, graph = run.log, run.graph
@@ -86,7 +88,7 @@ def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, p
     # The commands move the legs (the newest leg state stands for each sample), mostly on forecasts.
     have_legs = np.isfinite(log.legs).all(axis=1)
     assert have_legs.mean() >= 0.9 and np.ptp(log.legs[have_legs], axis=0).min() > 0
-    assert log.used_forecast.mean() >= 0.8
+    assert log.used_forecast[n // 2:].mean() >= 0.8
     assert int(run.node_values['hdu_plant']['steps']) >= 0.8 * n
     # The record scores like an offline run (what mpmpc-launch --clock realtime prints); a short settling here.
     scores = summarize(dict(params, **{'sim.settle_s': 1.0}), {'mpmpc': log}, duration_s, params['sea.seed'],

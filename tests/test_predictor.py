@@ -195,7 +195,7 @@ def test_warm_up_and_forecast_shape():
     params = load_parameters()
     predictor = MotionPredictor.from_params(params)
     horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
-    warm_up = params['predictor.filter_window'] - 1 + params['predictor.data_window']
+    warm_up = params['predictor.filter_window'] - 1 + params['predictor.data_window'] * params['predictor.lag_spacing']
     roll = imu(narrow_band(warm_up + 30, 1.5, seed=6), seed=7)
     out = _run(predictor, roll, -0.5 * roll)
     assert all(f is None for f in out[:warm_up - 1])
