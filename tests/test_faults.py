@@ -171,9 +171,9 @@ def ship_samples(params, n: int) -> np.ndarray:
 
 
 def warm_up_samples(params) -> int:
-    """Accepted samples up to and including the first forecast (MotionPredictor: W - 1 + N m)."""
+    """Accepted samples up to and including the first forecast (MotionPredictor: W - 1 + p_max (m + 1) + 1)."""
     return (params['predictor.filter_window'] - 1
-            + params['predictor.data_window'] * params['predictor.lag_spacing'])
+            + params['predictor.max_order'] * (params['predictor.lag_spacing'] + 1) + 1)
 
 
 def by_stamp(records: list, stamp_ns: int):

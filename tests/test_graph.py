@@ -74,8 +74,8 @@ def test_lockstep_graph_one_process_per_node_is_the_offline_simulation(ros_domai
 def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, params):
     duration_s = 3.0
     dt = params['timing.sample_time_s']
-    # A short AR window (warm-up ~1 s instead of ~4 s) keeps the wall-clock test short.
-    params = dict(params, **{'predictor.data_window': 20, 'predictor.lag_spacing': 5})
+    # Fewer BIC candidates (first forecast after ~1 s instead of ~2.6 s) keep the wall-clock test short.
+    params = dict(params, **{'predictor.max_order': 4})
     run = run_graph(params, 'mpmpc', duration_s, lockstep=False, in_process=True)
     n = int(round(duration_s / dt))
     log, graph = run.log, run.graph

@@ -1,4 +1,4 @@
-"""Tests of mpmpc_predictor: moving average, BIC order, RLS, AR forecast, lag compensation, NaN handling."""
+"""Tests of mpmpc_predictor: moving average, BIC order, RLS, spaced-lag AR forecast, lag compensation, warm-up, NaN handling."""
 import math
 import warnings
 
@@ -72,6 +72,17 @@ def _statsmodels_order(x, max_order):
     return 0 if sel.ar_lags is None else len(sel.ar_lags)
 
 
+def _spaced_lags(order, spacing):
+    return [spacing * i for i in range(1, order + 1)]
+
+
+def _autoreg_bic_order(x, max_order, spacing):
+    """argmin over p = 1..max_order of statsmodels' BIC on the common sample (ties: lowest p)."""
+    bic = [AutoReg(x, lags=_spaced_lags(p, spacing), trend='n', hold_back=max_order * spacing).fit().bic
+           for p in range(1, max_order + 1)]
+    return 1 + int(np.argmin(bic))
+
+
 @pytest.mark.parametrize('max_order', [4, 8])
 def test_bic_order_equals_statsmodels_on_every_window(filtered_noisy, max_order):
     starts = range(0, filtered_noisy.size - 50, 23)
@@ -79,6 +90,14 @@ def test_bic_order_equals_statsmodels_on_every_window(filtered_noisy, max_order)
     theirs = [_statsmodels_order(filtered_noisy[s:s + 50], max_order) for s in starts]
     assert ours == theirs
     assert len(set(ours)) > 2   # the windows really exercise different orders
+
+
+@pytest.mark.parametrize('max_order, spacing, n', [(8, 1, 50), (4, 3, 60), (6, 10, 200), (12, 20, 400)])
+def test_spaced_bic_order_equals_statsmodels_autoreg(filtered_noisy, max_order, spacing, n):
+    starts = range(0, filtered_noisy.size - n, 97)
+    ours = [select_order_bic(filtered_noisy[s:s + n], max_order, spacing) for s in starts]
+    assert ours == [_autoreg_bic_order(filtered_noisy[s:s + n], max_order, spacing) for s in starts]
+    assert len(set(ours)) > 1
 
 
 def test_bic_order_on_white_noise_matches_statsmodels_without_order_zero():
@@ -93,32 +112,39 @@ def test_bic_order_on_white_noise_matches_statsmodels_without_order_zero():
 
 # ----------------------------------------------------------------------------- batch fit and RLS
 
-@pytest.mark.parametrize('order', [1, 3, 8])
-def test_fit_ar_equals_autoreg(filtered_noisy, order):
+@pytest.mark.parametrize('order, spacing', [(1, 1), (3, 1), (8, 1), (2, 5), (8, 20)])
+def test_fit_ar_equals_autoreg(filtered_noisy, order, spacing):
     for start in (0, 700, 2100):
-        x = filtered_noisy[start:start + 50]
-        expected = AutoReg(x, lags=order, trend='n').fit().params
-        np.testing.assert_allclose(fit_ar(x, order), expected, rtol=1e-8, atol=1e-10)
+        x = filtered_noisy[start:start + 50 * spacing]
+        expected = AutoReg(x, lags=_spaced_lags(order, spacing), trend='n').fit().params
+        np.testing.assert_allclose(fit_ar(x, order, spacing), expected, rtol=1e-8, atol=1e-10)
 
 
-def _rss(x, coeffs):
-    p = coeffs.size
-    design = np.column_stack([x[p - i:x.size - i] for i in range(1, p + 1)])
-    return float(np.sum((x[p:] - design @ coeffs) ** 2))
+def _rss(x, coeffs, spacing):
+    span = coeffs.size * spacing
+    design = np.column_stack([x[span - lag:x.size - lag] for lag in _spaced_lags(coeffs.size, spacing)])
+    return float(np.sum((x[span:] - design @ coeffs) ** 2))
 
 
-@pytest.mark.parametrize('order', [2, 5, 8])
-def test_rls_equals_autoreg_after_hundreds_of_slides(filtered_noisy, order):
-    n = 50
-    rls = SlidingWindowRls(filtered_noisy[:n], order, covariance_limit=1e12)
-    for k in range(n, n + 600):
+@pytest.mark.parametrize('order, spacing', [(2, 1), (5, 1), (8, 1), (3, 7), (12, 20)])
+def test_rls_equals_autoreg_while_growing_then_sliding(filtered_noisy, order, spacing):
+    # The window grows from 2 p (m + 1) to 50 m samples, then slides for 600 more samples; at
+    # every check the recursion must be the batch least squares of exactly the samples it holds.
+    capacity = 50 * spacing
+    start = 2 * order * (spacing + 1)
+    rls = SlidingWindowRls(filtered_noisy[:start], order, 1e12, spacing, capacity)
+    checks = 0
+    for k in range(start, start + capacity + 600):
         rls.update(filtered_noisy[k])
-        if (k - n) % 40 == 39:
-            window = filtered_noisy[k - n + 1:k + 1]
-            expected = AutoReg(window, lags=order, trend='n').fit().params
+        if (k - start) % (capacity // 8 + 7) == 0:
+            window = filtered_noisy[max(0, k + 1 - capacity):k + 1]
+            assert rls.window_length == window.size
+            expected = AutoReg(window, lags=_spaced_lags(order, spacing), trend='n').fit().params
             np.testing.assert_allclose(rls.coeffs, expected, rtol=0, atol=1e-5 * np.abs(expected).max())
             # The least-squares optimum is well conditioned even where the coefficients are not.
-            assert _rss(window, rls.coeffs) <= _rss(window, expected) * (1.0 + 1e-9)
+            assert _rss(window, rls.coeffs, spacing) <= _rss(window, expected, spacing) * (1.0 + 1e-9)
+            checks += 1
+    assert checks > 12 and rls.window_length == capacity
     assert rls.resets == 0
 
 
@@ -158,23 +184,27 @@ def test_rls_resets_on_frozen_sensor_and_recovers(filtered_noisy, order):
 
 # ----------------------------------------------------------------------------- forecast
 
-def test_ar2_forecast_of_sampled_sinusoid_is_exact():
+@pytest.mark.parametrize('spacing', [1, 7])
+def test_spaced_ar2_forecast_of_sampled_sinusoid_is_exact(spacing):
+    # x(t) = 2 cos(w m T) x(t-m) - x(t-2m) holds for any sampled sinusoid; 200 steps > m also
+    # exercise the recursion on predicted values.
     omega, amp, phase = 1.1, 0.02, 0.4
-    k = np.arange(300)
+    k = np.arange(700)
     x = amp * np.sin(omega * T * k + phase)
-    coeffs = np.array([2.0 * math.cos(omega * T), -1.0])      # x(t) = 2 cos(wT) x(t-1) - x(t-2)
-    np.testing.assert_allclose(ar_forecast(x[:100], coeffs, 200), x[100:], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(fit_ar(x[:50], 2), coeffs, rtol=0, atol=1e-9)
+    coeffs = np.array([2.0 * math.cos(omega * T * spacing), -1.0])
+    np.testing.assert_allclose(ar_forecast(x[:300], coeffs, 200, spacing), x[300:500], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fit_ar(x[:50 * spacing], 2, spacing), coeffs, rtol=0, atol=1e-9)
 
 
-def test_ar_forecast_matches_direct_recursion():
+@pytest.mark.parametrize('spacing', [1, 4])
+def test_ar_forecast_matches_direct_recursion(spacing):
     rng = np.random.default_rng(5)
-    history = rng.normal(size=20)
+    history = rng.normal(size=40)
     coeffs = rng.normal(scale=0.3, size=6)
     seq = list(history)
     for _ in range(25):
-        seq.append(sum(c * seq[-1 - i] for i, c in enumerate(coeffs)))
-    np.testing.assert_allclose(ar_forecast(history, coeffs, 25), seq[20:], rtol=1e-12, atol=1e-14)
+        seq.append(sum(c * seq[-(i + 1) * spacing] for i, c in enumerate(coeffs)))
+    np.testing.assert_allclose(ar_forecast(history, coeffs, 25, spacing), seq[40:], rtol=1e-12, atol=1e-14)
 
 
 def test_prediction_error_ratio_is_eq3():
@@ -195,7 +225,11 @@ def test_warm_up_and_forecast_shape():
     params = load_parameters()
     predictor = MotionPredictor.from_params(params)
     horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
-    warm_up = params['predictor.filter_window'] - 1 + params['predictor.data_window'] * params['predictor.lag_spacing']
+    m, max_order = params['predictor.lag_spacing'], params['predictor.max_order']
+    # The first model comes once BIC can score every order on >= max_order + 1 rows.
+    warm_up = params['predictor.filter_window'] - 1 + max_order * m + max_order + 1
+    assert predictor.first_forecast_sample == warm_up
+    assert predictor.window_samples == params['predictor.data_window'] * m
     roll = imu(narrow_band(warm_up + 30, 1.5, seed=6), seed=7)
     out = _run(predictor, roll, -0.5 * roll)
     assert all(f is None for f in out[:warm_up - 1])
@@ -203,16 +237,51 @@ def test_warm_up_and_forecast_shape():
     assert isinstance(first, Forecast) and first.step == warm_up - 1
     assert predictor.horizon == horizon == 16
     assert first.horizon.shape == (horizon, 2) and first.current.shape == (2,)
-    assert all(1 <= p <= params['predictor.max_order'] for p in first.orders)
+    assert all(1 <= p <= max_order for p in first.orders)
     assert [f.step for f in out[warm_up - 1:]] == list(range(warm_up - 1, len(roll)))
 
 
-def test_current_estimate_of_ramp_is_not_lagged():
+@pytest.mark.parametrize('spacing, horizon', [(1, 16), (4, 16), (20, 16)])
+def test_forecast_is_the_least_squares_ar_of_the_growing_then_sliding_window(spacing, horizon):
+    # Rebuild every forecast independently: moving average by convolution, window = the last
+    # min(all, N m) filtered samples, batch fit of the reported order, eq. 2 iterated L + H steps.
+    w, n_window, max_order, period = 5, 12, 3, 37
+    predictor = MotionPredictor(filter_window=w, data_window=n_window, max_order=max_order, horizon=horizon,
+                                reselect_period_steps=period, covariance_limit=1e12, lag_spacing=spacing)
+    lag = (w - 1) // 2
+    n = predictor.first_forecast_sample + n_window * spacing + 150
+    meas = np.column_stack((imu(narrow_band(n, 1.5, seed=17), seed=18), imu(narrow_band(n, 1.0, seed=19), seed=20)))
+    filtered = np.column_stack([causal_mean(meas[:, c], w) for c in range(2)])   # row j: output at sample j + w - 1
+    out = _run(predictor, meas[:, 0], meas[:, 1])
+    first = predictor.first_forecast_sample - 1
+    assert out[first - 1] is None and out[first] is not None
+    orders_seen = set()
+    for k in range(first, n, 9):
+        f = out[k]
+        length = min(k - (w - 1) + 1, n_window * spacing)
+        assert length >= max_order * (spacing + 1) + 1
+        for c in range(2):
+            window = filtered[k - (w - 1) - length + 1:k - (w - 1) + 1, c]
+            np.testing.assert_allclose(f.filtered[c], filtered[k - (w - 1), c], rtol=0, atol=1e-15)
+            coeffs = fit_ar(window, f.orders[c], spacing)
+            expected = ar_forecast(window, coeffs, lag + horizon, spacing)
+            scale = np.abs(window).max()
+            np.testing.assert_allclose(f.current[c], expected[lag - 1], rtol=0, atol=1e-7 * scale)
+            np.testing.assert_allclose(f.horizon[:, c], expected[lag:], rtol=0, atol=1e-7 * scale)
+            orders_seen.add(f.orders[c])
+    # The order at the first forecast is BIC's on the window of that sample.
+    window0 = filtered[:first - (w - 1) + 1, 0]
+    assert out[first].orders[0] == select_order_bic(window0, max_order, spacing)
+    assert predictor.rls_resets == 0
+
+
+@pytest.mark.parametrize('spacing', [1, 7])
+def test_current_estimate_of_ramp_is_not_lagged(spacing):
     predictor = MotionPredictor(filter_window=5, data_window=50, max_order=8, horizon=16,
-                                reselect_period_steps=100, covariance_limit=1e12)
+                                reselect_period_steps=100, covariance_limit=1e12, lag_spacing=spacing)
     lag = predictor.lag_samples
     slope = np.deg2rad(0.05)                    # per sample
-    k = np.arange(300)
+    k = np.arange(predictor.first_forecast_sample + 200)
     roll, pitch = slope * k - 0.1, -0.5 * slope * k + 0.02
     out = _run(predictor, roll, pitch)
     errors_comp, errors_uncomp, errors_h_comp, errors_h_uncomp = [], [], [], []
@@ -245,40 +314,47 @@ def test_current_estimate_of_sine_is_not_lagged():
     assert np.all(np.mean(comp, axis=0) < 0.02 * np.mean(uncomp, axis=0))
 
 
-def test_sixteen_step_prediction_error_on_noisy_narrow_band_signal():
-    predictor = MotionPredictor.from_params(load_parameters())
-    n, horizon, lag = 6000, predictor.horizon, predictor.lag_samples
+def _forecast_errors(predictor, true, meas):
+    """Errors [rad] of every forecast made after 20 s against the true motion, shape (K, H, 2)."""
+    out = _run(predictor, meas[:, 0], meas[:, 1])
+    horizon = predictor.horizon
+    ks = np.arange(2000, true.shape[0] - horizon)
+    pred = np.array([out[i].horizon for i in ks])
+    return pred, ks[:, None] + np.arange(1, horizon + 1)
+
+
+def test_noisy_narrow_band_signal_is_predicted_and_spaced_lags_beat_the_literal_model():
+    params = load_parameters()
+    n = 8000
     true = np.column_stack((narrow_band(n, 1.5, seed=8), narrow_band(n, 1.0, seed=9)))
     meas = np.column_stack((imu(true[:, 0], seed=10), imu(true[:, 1], seed=11)))
-    filtered_at = np.full_like(meas, np.nan)               # causal filter output at each sample
-    filtered_at[4:] = np.column_stack([causal_mean(meas[:, c], 5) for c in range(2)])
-    out = _run(predictor, meas[:, 0], meas[:, 1])
-    ks = np.array([i for i, f in enumerate(out) if f is not None and i + horizon + lag < n])
-    pred = np.array([out[i].horizon for i in ks])                   # (K, H, 2)
-    idx = ks[:, None] + np.arange(1, horizon + 1)
+    predictor = MotionPredictor.from_params(params)
+    pred, idx = _forecast_errors(predictor, true, meas)
+    # The paper's literal model: 10 ms lags on N = 50 samples of a W = 5 moving average.
+    literal = MotionPredictor(5, 50, 8, predictor.horizon, 100, 1e12, lag_spacing=1)
+    pred_literal, _ = _forecast_errors(literal, true, meas)
+    hold = np.repeat(meas[idx[:, 0] - 1][:, None, :], predictor.horizon, axis=1)  # MPC: hold the measurement
     for c in range(2):
-        mu_true = prediction_error_ratio(pred[:, :, c], true[idx, c])
-        mu_last = prediction_error_ratio(pred[:, -1, c], true[ks + horizon, c])
-        mu_filtered = prediction_error_ratio(pred[:, :, c], filtered_at[idx + lag, c])
-        mu_hold = prediction_error_ratio(np.repeat(meas[ks, c:c + 1], horizon, axis=1), true[idx, c])
-        assert mu_true < 0.025 and mu_filtered < 0.025 and mu_last < 0.05
-        assert mu_true < 0.3 * mu_hold     # much better than holding the current measurement (MPC)
-        # Steps L+1..H without lag compensation would read f_hat(k+j) as s(k+j).
-        j = np.arange(lag + 1, horizon + 1)
-        later = ks[:, None] + j
-        mu_comp = prediction_error_ratio(pred[:, j - 1, c], true[later, c])
-        mu_uncomp = prediction_error_ratio(pred[:, j - 1 - lag, c], true[later, c])
-        assert mu_comp < 0.8 * mu_uncomp
+        mu = prediction_error_ratio(pred[..., c], true[idx, c])
+        mu_last = prediction_error_ratio(pred[:, -1, c], true[idx[:, -1], c])
+        mu_hold = prediction_error_ratio(hold[..., c], true[idx, c])
+        assert mu < 0.01 and mu_last < 0.015
+        assert mu < 0.1 * mu_hold
+        worst = np.abs(pred[..., c] - true[idx, c]).max()
+        worst_literal = np.abs(pred_literal[..., c] - true[idx, c]).max()
+        assert worst < 0.5 * worst_literal
+        assert worst < 5.0 * NOISE        # a fraction of a tenth of a degree on a 1..1.5 deg rms motion
     assert predictor.rls_resets == 0
 
 
-def test_non_finite_samples_never_reach_the_model():
+@pytest.mark.parametrize('spacing', [1, 3])
+def test_non_finite_samples_never_reach_the_model(spacing):
     # Run A gets NaN/inf samples (also in warm-up, also in one channel only); run B never sees them.
     # A short re-selection period makes the schedule matter: if rejected samples advanced it,
     # the RLS would be refitted at other samples and the forecasts would no longer be identical.
     def make():
         return MotionPredictor(filter_window=5, data_window=30, max_order=6, horizon=16,
-                               reselect_period_steps=7, covariance_limit=1e12)
+                               reselect_period_steps=7, covariance_limit=1e12, lag_spacing=spacing)
     n = 900
     roll = imu(narrow_band(n, 1.5, seed=12), seed=13)
     pitch = imu(narrow_band(n, 1.0, seed=14), seed=15)
@@ -328,4 +404,12 @@ def test_invalid_configuration_is_refused():
     with pytest.raises(ValueError):
         MotionPredictor(5, 16, 8, 16, 100, 1e12)    # window too short for max_order
     with pytest.raises(ValueError):
+        MotionPredictor(5, 50, 8, 16, 100, 1e12, lag_spacing=0)
+    with pytest.raises(ValueError):
         SlidingWindowRls(np.array([0.0, 1.0, np.nan, 2.0, 3.0, 4.0]), 2, 1e12)
+    with pytest.raises(ValueError):
+        SlidingWindowRls(np.arange(17.0), 3, 1e12, spacing=5)        # needs 3 (5 + 1) = 18 samples
+    with pytest.raises(ValueError):
+        SlidingWindowRls(np.arange(40.0), 3, 1e12, spacing=5, capacity=30)
+    with pytest.raises(ValueError):
+        select_order_bic(np.arange(40.0), 4, spacing=9)               # 4 x 9 held back leaves 4 rows

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from operator import mul
 
 import numpy as np
 from scipy.linalg.lapack import dgeqrf, dtrcon, dtrtri
@@ -22,7 +21,7 @@ from scipy.linalg.lapack import dgeqrf, dtrcon, dtrtri
 _RCOND_MIN = np.finfo(float).eps
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)
 def _lag_index(n: int, order: int, hold_back: int, spacing: int) -> np.ndarray:
     """Transposed index of the augmented regression ``[x(t-m) .. x(t-order m), x(t)]``.
 
@@ -73,19 +72,36 @@ def _batch_fit(x: np.ndarray, order: int, spacing: int) -> tuple[np.ndarray, np.
     return r_inv @ qr[:order, order], r_inv @ r_inv.T
 
 
-def _iterate(coeffs: list[float], recent: list[float], spacing: int, steps: int) -> list[float]:
+@lru_cache(maxsize=64)
+def _forecast_blocks(order: int, spacing: int, steps: int) -> tuple[tuple[int, int, np.ndarray], ...]:
+    """Blocks of the forecast recursion over ``[last p m samples | steps predictions]``.
+
+    Block ``(start, stop, rows)`` computes entries start..stop-1 as ``extended[rows] @ coeffs``;
+    a block spans at most m samples, so its lags only reach entries before it.
+    """
+    span = order * spacing
+    lags = spacing * np.arange(1, order + 1)
+    blocks = []
+    for start in range(span, span + steps, spacing):
+        stop = min(start + spacing, span + steps)
+        rows = np.arange(start, stop)[:, None] - lags[None, :]
+        rows.flags.writeable = False
+        blocks.append((start, stop, rows))
+    return tuple(blocks)
+
+
+def _iterate(coeffs: np.ndarray, recent: list[float] | np.ndarray, spacing: int, steps: int) -> np.ndarray:
     """Run the recursion of eq. 2 on from the newest samples.
 
     ``coeffs[i] = phi_{i+1}``; ``recent`` holds at least the last p m samples, oldest first.
     Returns X(t) .. X(t+steps-1), t being the sample after the newest one; each value uses the
-    predicted ones in place of samples that are not there yet.
+    predicted ones in place of samples that are not there yet (none when steps <= m).
     """
-    span = len(coeffs) * spacing
-    oldest_lag_first = coeffs[::-1]
-    extended = recent[len(recent) - span:]
-    for j in range(steps):
-        # extended[j :: m] up to j + span holds X(t+j-pm) .. X(t+j-m).
-        extended.append(sum(map(mul, oldest_lag_first, extended[j:j + span:spacing])))
+    span = coeffs.shape[0] * spacing
+    extended = np.empty(span + steps)
+    extended[:span] = recent[len(recent) - span:]
+    for start, stop, rows in _forecast_blocks(coeffs.shape[0], spacing, steps):
+        extended[start:stop] = extended[rows] @ coeffs
     return extended[span:]
 
 
@@ -190,7 +206,7 @@ def ar_forecast(history: np.ndarray, coeffs: np.ndarray, steps: int, spacing: in
         raise ValueError(f'need at least one coefficient and spacing >= 1, got {coeffs.shape}, {spacing}')
     if history.shape[0] < span:
         raise ValueError(f'history has {history.shape[0]} samples, order x spacing = {span} needed')
-    return np.array(_iterate(coeffs.tolist(), history[-span:].tolist(), spacing, steps), dtype=float)
+    return _iterate(coeffs, history, spacing, steps)
 
 
 def prediction_error_ratio(predicted: np.ndarray, actual: np.ndarray) -> float:
@@ -261,7 +277,7 @@ class SlidingWindowRls:
         self._spacing = int(spacing)
         self._limit = float(covariance_limit)
         self.resets = 0
-        self._refit()
+        self._refit(window)
 
     @property
     def order(self) -> int:
@@ -283,8 +299,11 @@ class SlidingWindowRls:
         """Current phi_1 .. phi_p, shape (p,)."""
         return np.array(self._coeffs)
 
-    def _refit(self) -> None:
-        coeffs, inv_gram = _batch_fit(np.array(self._window), self._order, self._spacing)
+    def _refit(self, window: np.ndarray | None = None) -> None:
+        """Batch fit of the current window (``window``: the same samples as an array, if at hand)."""
+        if window is None:
+            window = np.array(self._window)
+        coeffs, inv_gram = _batch_fit(window, self._order, self._spacing)
         self._coeffs = coeffs.tolist()
         self._state = None
         if inv_gram is not None:
@@ -375,4 +394,4 @@ class SlidingWindowRls:
         np.ndarray, shape (steps,)
             Predicted samples 1 .. steps after the newest window sample.
         """
-        return np.array(_iterate(self._coeffs, self._window, self._spacing, steps))
+        return _iterate(np.array(self._coeffs), self._window, self._spacing, steps)

@@ -44,11 +44,16 @@ class MotionPredictor:
     The AR lags are spaced m samples apart (``f(k) = sum phi_i f(k - i m)``, see
     :mod:`mpmpc_predictor.ar_model`): N counts samples of that m T-spaced series, so the data
     window holds the last N m filtered samples (N T for the paper's m = 1) and each of its full-rate
-    samples is a regression row. The forecast runs at the full rate.
+    samples is a regression row. The forecast runs at the full rate; with m >= L + H every step
+    is a one-step prediction of its m-spaced sub-series, from measured data only.
+    Until the window is full it grows: the first model is fitted as soon as the window allows
+    BIC to score every order, i.e. holds ``max_order (m + 1) + 1`` samples, and the first
+    forecast comes with the (W - 1 + that)-th accepted sample; the least squares then keep
+    covering all the samples so far until there are N m of them.
     A sample with a non-finite roll or pitch is dropped (both channels, so they stay aligned) and
     counted in :attr:`rejected_samples`; it reaches neither the filter nor the AR models, whose
     re-selection schedule counts accepted samples only. :meth:`update` returns None for it and
-    during warm-up: the first forecast comes with the (W - 1 + N m)-th accepted sample.
+    during warm-up.
     Each channel's order is re-selected by BIC every ``reselect_period_steps`` accepted samples,
     which also refits its RLS in batch; pitch runs half a period after roll so the two (rare,
     slower) re-selections do not fall on the same sample.
@@ -89,8 +94,8 @@ class MotionPredictor:
         self._lag = (filter_window - 1) // 2
         self._spacing = int(lag_spacing)
         self._window_samples = int(data_window) * self._spacing
-        self._first_window = self._window_samples
         self._max_order = int(max_order)
+        self._first_window = self._max_order * (self._spacing + 1) + 1
         self._horizon = int(horizon)
         self._period = int(reselect_period_steps)
         self._limit = float(covariance_limit)
@@ -127,6 +132,11 @@ class MotionPredictor:
     def window_samples(self) -> int:
         """Filtered samples in each AR data window, N m."""
         return self._window_samples
+
+    @property
+    def first_forecast_sample(self) -> int:
+        """Accepted samples up to and including the one that brings the first forecast, W - 1 + max_order (m + 1) + 1."""
+        return self._filter.window - 1 + self._first_window
 
     @property
     def lag_samples(self) -> int:
