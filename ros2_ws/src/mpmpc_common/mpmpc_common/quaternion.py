@@ -1,4 +1,4 @@
-"""Unit quaternions <-> ZYX Euler angles on plain floats (the convention of ``kinematics``).
+"""Unit quaternions <-> ZYX Euler angles on plain floats and arrays (the convention of ``kinematics``).
 
 The IMU reports its orientation as a quaternion, as ``sensor_msgs/Imu`` does;
 the offline simulator and the nodes convert with these same functions, so both
@@ -7,6 +7,8 @@ see bit-identical roll and pitch.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 
 
 def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> tuple[float, float, float, float]:
@@ -24,3 +26,18 @@ def rpy_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, 
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def quaternions_from_rpy(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`quaternion_from_rpy` at zero yaw: (n,) roll, pitch [rad] -> (n, 4) (x, y, z, w)."""
+    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
+    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
+    return np.stack((sr * cp, cr * sp, -sr * sp, cr * cp), axis=-1)
+
+
+def rpy_from_quaternions(q: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`rpy_from_quaternion`: (n, 4) (x, y, z, w) -> (n, 3) roll, pitch, yaw [rad]."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    return np.stack((np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+                     np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0)),
+                     np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))), axis=-1)

@@ -15,13 +15,14 @@ import time
 from collections import deque
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import JointTrajectoryWriter, read_path_orientations
+from mpmpc_common.quaternion import rpy_from_quaternions
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_controller.stabilizer import StabilizerController
 
@@ -38,11 +39,12 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values)
-        self.trajectory = JointTrajectory(joint_names=list(ri.LEG_NAMES), points=[
-            JointTrajectoryPoint(time_from_start=Duration(sec=j * self.dt_ns // 10**9, nanosec=j * self.dt_ns % 10**9))
-            for j in range(1, self.controller.horizon + 1)])
+        # The forecast and the reference skip rclpy's message objects (~10x faster, see cdr_codec).
+        self.trajectory_writer = JointTrajectoryWriter(
+            ri.LEG_NAMES, [j * self.dt_ns for j in range(1, self.controller.horizon + 1)])
+        self.command = JointState(name=list(ri.LEG_NAMES))
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
-        self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS)
+        self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS, raw=True)
         self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS)
         self.imu: dict[int, np.ndarray] = {}          # stamp -> measured roll, pitch
         self.forecasts: dict[int, np.ndarray | None] = {}
@@ -51,7 +53,7 @@ class ControllerNode(Node):
         self.last_good_attitude = np.zeros(2)
         self.last_forecast_arrival: int | None = None
         self.done = -1                                 # stamp of the last step run
-        self.steps = self.fallback_steps = self.bad_imu = 0
+        self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
 
     # -- inputs ---------------------------------------------------------------
@@ -74,16 +76,21 @@ class ControllerNode(Node):
             self.diagnostics.set(WARN, 'forecast missing: traditional MPC')
         self.try_step(stamp)
 
-    def on_forecast(self, msg: Path) -> None:
+    def on_forecast(self, data: bytes) -> None:
+        """A serialized ``nav_msgs/Path``; no poses means no forecast for its stamp.
+
+        A malformed one is dropped and counted; a stream of them reads as a silent predictor.
+        """
+        try:
+            stamp, orientations = read_path_orientations(data)
+        except ValueError as exc:
+            self.bad_forecasts += 1
+            self.diagnostics.set(WARN, f'malformed forecast ignored: {exc}')
+            return
         self.last_forecast_arrival = self.get_clock().now().nanoseconds
-        stamp = ri.stamp_ns(msg.header.stamp)
         if stamp <= self.done:
             return
-        if msg.poses:
-            horizon = np.array([ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses])
-        else:
-            horizon = None
-        self.forecasts[stamp] = horizon
+        self.forecasts[stamp] = rpy_from_quaternions(orientations)[:, :2] if len(orientations) else None
         self.try_step(stamp)
 
     def on_legs(self, msg: JointState) -> None:
@@ -126,25 +133,21 @@ class ControllerNode(Node):
                 del book[old]
 
     def publish(self, stamp: int, out) -> None:
-        sec, nanosec = divmod(stamp, 1_000_000_000)
-        command = JointState(name=list(ri.LEG_NAMES), effort=out.valve.tolist())
-        command.header.stamp.sec, command.header.stamp.nanosec = sec, nanosec
+        command = self.command                # reused: only the stamp and the efforts change
+        command.header.stamp.sec, command.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        command.effort = out.valve.tolist()
         self.command_pub.publish(command)
-        trajectory = self.trajectory          # reused: only the stamp and positions change
-        trajectory.header.stamp = command.header.stamp
-        for point, column in zip(trajectory.points, out.reference_m.T.tolist()):
-            point.positions = column
-        self.reference_pub.publish(trajectory)
+        self.reference_pub.publish(self.trajectory_writer.encode(stamp, out.reference_m.T))
 
     def diagnostic_values(self) -> dict:
         return {'mode': self.controller.mode, 'steps': self.steps,
                 'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
+                'bad_forecasts': self.bad_forecasts,
                 **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:
     return run_node(ControllerNode, argv)
-
 
 
 if __name__ == '__main__':

@@ -21,6 +21,7 @@ from sensor_msgs.msg import JointState
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
+from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_plant.hdu_model import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
@@ -45,7 +46,13 @@ class PlantNode(Node):
         self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS)
         self.plant: HduBank | None = None
         self.stamp_ns = 0                       # stamp of the present leg state
-        self.ship_attitude: dict[int, tuple[float, float]] = {}
+        self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
+        self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
+        self.latest_ship_attitude: tuple[float, float] | None = None  # real time
+        # Reused messages: only stamps and values change.
+        self.legs_msg = JointState(name=list(ri.LEG_NAMES))
+        self.pose_msg = PoseStamped()
+        self.pose_msg.header.frame_id = ri.WORLD_FRAME
         self.residual = np.zeros(6)
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
@@ -63,8 +70,11 @@ class PlantNode(Node):
             self.plant = HduBank(self.model, self.geometry.home_leg_length_m, legs0)
             self.stamp_ns = stamp
             self.publish_legs()
-        self.ship_attitude[stamp] = (roll, pitch)
-        self.publish_platform()
+        if self.lockstep:
+            self.ship_attitude[stamp] = (roll, pitch)
+            self.publish_platform(stamp)
+        else:             # the next tick's platform pose uses the latest ship pose
+            self.latest_ship_attitude = (roll, pitch)
 
     def on_command(self, msg: JointState) -> None:
         if self.plant is None:
@@ -106,32 +116,40 @@ class PlantNode(Node):
         self.steps += 1
         self.stamp_ns = stamp_ns
         self.publish_legs()
-        self.publish_platform()
+        self.publish_platform(stamp_ns)
 
     def publish_legs(self) -> None:
-        msg = JointState(name=list(ri.LEG_NAMES), position=self.plant.lengths_m.tolist(),
-                         velocity=(self.plant.state[:, 1] / self.model.MM_PER_M).tolist())
+        msg = self.legs_msg
+        lengths = self.plant.lengths_m
+        msg.position = lengths.tolist()
+        msg.velocity = (self.plant.state[:, 1] / self.model.MM_PER_M).tolist()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp_ns, 1_000_000_000)
         self.legs_pub.publish(msg)
-
-    def publish_platform(self) -> None:
-        """Pose of the upper platform in {g} for the latest leg state with a known ship pose."""
         if self.lockstep:
-            attitude = self.ship_attitude.pop(self.stamp_ns, None)
-        else:          # real time: the latest ship pose stands for the present one
-            attitude = self.ship_attitude[max(self.ship_attitude)] if self.ship_attitude else None
-            self.ship_attitude = {}
-        if attitude is None:
+            self.leg_lengths[self.stamp_ns] = lengths
+
+    def publish_platform(self, stamp_ns: int) -> None:
+        """Pose of the upper platform in {g} at ``stamp_ns``, once its legs and ship pose are known.
+
+        Lockstep: the ship pose of a sample can come before or after the plant
+        has stepped to it (they come from different processes), so both wait
+        here by stamp. Real time: the latest leg state and ship pose.
+        """
+        if self.lockstep:
+            if stamp_ns not in self.leg_lengths or stamp_ns not in self.ship_attitude:
+                return
+            lengths, attitude = self.leg_lengths.pop(stamp_ns), self.ship_attitude.pop(stamp_ns)
+        elif self.latest_ship_attitude is None:
             return
-        self.residual = residual_motion(self.geometry, self.plant.lengths_m, *attitude, self.depth,
-                                        initial_pose=self.residual)
+        else:
+            lengths, attitude = self.plant.lengths_m, self.latest_ship_attitude
+        self.residual = residual_motion(self.geometry, lengths, *attitude, self.depth, initial_pose=self.residual)
         x, y, z, roll, pitch, yaw = self.residual.tolist()
-        msg = PoseStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp_ns, 1_000_000_000)
-        msg.header.frame_id = ri.WORLD_FRAME
-        msg.pose.position.x, msg.pose.position.y = x, y
-        msg.pose.position.z = z + self.geometry.home_height_m
-        msg.pose.orientation = ri.quaternion_from_rpy(roll, pitch, yaw)
+        msg = self.pose_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        p, o = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = x, y, z + self.geometry.home_height_m
+        o.x, o.y, o.z, o.w = quaternion_xyzw(roll, pitch, yaw)
         self.pose_pub.publish(msg)
 
     def diagnostic_values(self) -> dict:

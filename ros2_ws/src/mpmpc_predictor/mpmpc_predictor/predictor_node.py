@@ -16,13 +16,14 @@ import time
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+import numpy as np
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
+from mpmpc_common.cdr_codec import PathWriter
+from mpmpc_common.quaternion import quaternions_from_rpy
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
@@ -38,10 +39,11 @@ class PredictorNode(Node):
         self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
         self.predictor = MotionPredictor.from_params(p)
         self.pub = self.create_publisher(Path, ri.FORECAST, ri.DATA_QOS)
-        self.forecast_path = Path(poses=[PoseStamped() for _ in range(self.predictor.horizon)])
-        self.forecast_path.header.frame_id = ri.WORLD_FRAME
-        for pose in self.forecast_path.poses:
-            pose.header.frame_id = ri.WORLD_FRAME
+        # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
+        self.path_writer = PathWriter(self.predictor.horizon, ri.WORLD_FRAME)
+        self.horizon_ns = np.arange(1, self.predictor.horizon + 1) * self.dt_ns
+        self.state = DiagnosticArray(status=[DiagnosticStatus(name='predictor', values=[
+            KeyValue(key=key) for key in ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch')])])
         self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values)
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
@@ -76,16 +78,12 @@ class PredictorNode(Node):
         self.step_ns.append(time.perf_counter_ns() - start)
         if forecast is None:
             path = Path()
+            path.header.stamp = msg.header.stamp
             path.header.frame_id = ri.WORLD_FRAME
         else:
             self.forecasts += 1
-            path = self.forecast_path
-            # The message is reused: building 16 PoseStamped per sample costs ~10x more.
-            for j, (pose, (r, q)) in enumerate(zip(path.poses, forecast.horizon.tolist()), start=1):
-                pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(stamp + j * self.dt_ns, 1_000_000_000)
-                o = pose.pose.orientation
-                o.x, o.y, o.z, o.w = quaternion_xyzw(r, q)
-        path.header.stamp = msg.header.stamp
+            path = self.path_writer.encode(stamp, stamp + self.horizon_ns,
+                                           quaternions_from_rpy(forecast.horizon[:, 0], forecast.horizon[:, 1]))
         self.pub.publish(path)
         self.publish_state(msg.header.stamp, forecast)
 
@@ -98,10 +96,9 @@ class PredictorNode(Node):
             (fr, fp), (order_r, order_p) = (math.nan, math.nan), (0, 0)
         else:
             (fr, fp), (order_r, order_p) = forecast.filtered.tolist(), forecast.orders
-        status = DiagnosticStatus(name='predictor', values=[
-            KeyValue(key='filtered_roll', value=repr(fr)), KeyValue(key='filtered_pitch', value=repr(fp)),
-            KeyValue(key='order_roll', value=str(order_r)), KeyValue(key='order_pitch', value=str(order_p))])
-        msg = DiagnosticArray(status=[status])
+        msg = self.state                       # reused: only the stamp and the values change
+        for kv, value in zip(msg.status[0].values, (repr(fr), repr(fp), str(order_r), str(order_p))):
+            kv.value = value
         msg.header.stamp = stamp
         self.state_pub.publish(msg)
 

@@ -18,6 +18,7 @@ from sensor_msgs.msg import Imu as ImuMsg
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, run_node
+from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_ship_sim.imu import Imu
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
@@ -34,8 +35,15 @@ class ShipSimNode(Node):
         self.ship = ShipMotion.from_params(p, ship_rng)
         self.imu = Imu.from_params(p, imu_rng)
         variance = np.radians(p['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
+        # Both messages are reused: only stamps and values change.
+        self.imu_msg = ImuMsg()
+        self.imu_msg.header.frame_id = ri.SHIP_FRAME
         # Yaw is not measured: a huge variance says so (REP-145 style).
-        self.orientation_covariance = [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6]
+        self.imu_msg.orientation_covariance = [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6]
+        self.imu_msg.angular_velocity_covariance[0] = -1.0      # not provided
+        self.imu_msg.linear_acceleration_covariance[0] = -1.0   # not provided
+        self.pose_msg = PoseStamped()
+        self.pose_msg.header.frame_id = ri.WORLD_FRAME
         self.imu_pub = self.create_publisher(ImuMsg, ri.IMU, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values)
@@ -56,21 +64,17 @@ class ShipSimNode(Node):
         roll, pitch = self.ship.attitude(k * self.dt)
         measured = self.imu.measure_orientation(roll, pitch)
         stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
-        imu = ImuMsg()
+        imu = self.imu_msg
         imu.header.stamp = stamp
-        imu.header.frame_id = ri.SHIP_FRAME
         imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = measured
-        imu.orientation_covariance = self.orientation_covariance
-        imu.angular_velocity_covariance[0] = -1.0      # not provided
-        imu.linear_acceleration_covariance[0] = -1.0   # not provided
+        self.imu_pub.publish(imu)             # first: it starts the control chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
-        pose = PoseStamped()
+        pose = self.pose_msg
         pose.header.stamp = stamp
-        pose.header.frame_id = ri.WORLD_FRAME
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in position)
-        pose.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+        p, o = pose.pose.position, pose.pose.orientation
+        p.x, p.y, p.z = position.tolist()
+        o.x, o.y, o.z, o.w = quaternion_xyzw(roll, pitch)
         self.pose_pub.publish(pose)
-        self.imu_pub.publish(imu)
         self.step = k + 1
 
     def diagnostic_values(self) -> dict:

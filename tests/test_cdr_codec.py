@@ -1,0 +1,111 @@
+"""The hot-path CDR codecs against rclpy's own (de)serializer, and the array quaternion helpers."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
+from nav_msgs.msg import Path
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
+
+from mpmpc_common.cdr_codec import JointTrajectoryWriter, PathWriter, read_path_orientations
+from mpmpc_common.quaternion import (quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion,
+                                     rpy_from_quaternions)
+
+NS = 1_000_000_000
+
+
+def stamp_ns(t: Time) -> int:
+    return t.sec * NS + t.nanosec
+
+
+@pytest.mark.parametrize('n_poses', [0, 1, 16])
+@pytest.mark.parametrize('frame_id', ['', 'w', 'world', 'base_link_7'])
+def test_path_writer_bytes_are_what_rclpy_reads(n_poses, frame_id):
+    rng = np.random.default_rng(n_poses + len(frame_id))
+    stamp = int(rng.integers(0, 2**31 - 1)) * NS + int(rng.integers(0, NS))
+    pose_stamps = stamp + np.arange(1, n_poses + 1) * 10_000_000
+    orientations = rng.normal(size=(n_poses, 4))
+    writer = PathWriter(n_poses, frame_id)
+    writer.encode(0, np.zeros(n_poses, dtype=np.int64), np.zeros((n_poses, 4)))  # a reused writer
+    msg = deserialize_message(writer.encode(stamp, pose_stamps, orientations), Path)
+    assert stamp_ns(msg.header.stamp) == stamp and msg.header.frame_id == frame_id
+    assert len(msg.poses) == n_poses
+    for pose, t, q in zip(msg.poses, pose_stamps, orientations):
+        assert stamp_ns(pose.header.stamp) == t and pose.header.frame_id == frame_id
+        o, p = pose.pose.orientation, pose.pose.position
+        assert [o.x, o.y, o.z, o.w] == q.tolist()       # bit for bit
+        assert [p.x, p.y, p.z] == [0.0, 0.0, 0.0]
+
+
+def random_path(rng: np.random.Generator, n_poses: int) -> Path:
+    """A Path as any publisher may send it: frame ids of every length, positions set."""
+    def header():
+        return Header(stamp=Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS))),
+                      frame_id='f' * int(rng.integers(0, 12)))
+    return Path(header=header(), poses=[
+        PoseStamped(header=header(), pose=Pose(position=Point(x=rng.normal(), y=rng.normal(), z=rng.normal()),
+                                               orientation=Quaternion(x=rng.normal(), y=rng.normal(),
+                                                                      z=rng.normal(), w=rng.normal())))
+        for _ in range(n_poses)])
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_path_reader_reads_what_rclpy_writes(seed):
+    rng = np.random.default_rng(seed)
+    msg = random_path(rng, int(rng.integers(0, 20)))
+    stamp, orientations = read_path_orientations(serialize_message(msg))
+    assert stamp == stamp_ns(msg.header.stamp)
+    expected = [[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w]
+                for p in msg.poses]
+    assert orientations.shape == (len(msg.poses), 4) and orientations.tolist() == expected
+
+
+def test_path_reader_refuses_what_is_not_a_path():
+    data = PathWriter(16, 'world').encode(0, np.zeros(16, dtype=np.int64), np.zeros((16, 4)))
+    count = 4 + 20                    # header: stamp 8, frame_id 4 + 6, padding 2
+    assert data[count:count + 4] == (16).to_bytes(4, 'little')
+    huge_frame_id = data[:12] + (2**30).to_bytes(4, 'little') + data[16:]
+    for bad, why in [(b'', 'encapsulation'), (b'\x00\x00' + data[2:], 'little-endian'),
+                     (data[:40], 'claims'), (data[:-8], 'truncated'), (huge_frame_id, 'truncated'),
+                     (data[:count] + (2**31).to_bytes(4, 'little') + data[count + 4:], 'claims')]:
+        with pytest.raises(ValueError, match=why):
+            read_path_orientations(bad)
+
+
+def test_path_round_trip_through_both_codecs():
+    rng = np.random.default_rng(3)
+    orientations = rng.normal(size=(16, 4))
+    data = PathWriter(16, 'world').encode(42, 42 + np.arange(16), orientations)
+    stamp, back = read_path_orientations(data)
+    assert stamp == 42 and np.array_equal(back, orientations)
+
+
+@pytest.mark.parametrize('joints,points,frame_id', [(6, 16, ''), (2, 1, 'map'), (3, 0, 'abc')])
+def test_joint_trajectory_writer_bytes_are_what_rclpy_reads(joints, points, frame_id):
+    rng = np.random.default_rng(joints * points)
+    names = [f'leg_{i}' * (i + 1) for i in range(joints)]      # names of several lengths
+    times = [int(t) for t in rng.integers(0, 3 * NS, size=points)]
+    positions = rng.normal(size=(points, joints))
+    writer = JointTrajectoryWriter(names, times, frame_id)
+    msg = deserialize_message(writer.encode(7 * NS + 5, positions), JointTrajectory)
+    assert stamp_ns(msg.header.stamp) == 7 * NS + 5 and msg.header.frame_id == frame_id
+    assert msg.joint_names == names and len(msg.points) == points
+    for point, t, row in zip(msg.points, times, positions):
+        assert point.positions.tolist() == row.tolist()
+        assert stamp_ns(point.time_from_start) == t
+        assert len(point.velocities) == len(point.accelerations) == len(point.effort) == 0
+
+
+def test_array_quaternions_agree_with_the_float_functions():
+    rng = np.random.default_rng(5)
+    roll, pitch = rng.uniform(-1.5, 1.5, size=(2, 50))
+    q = quaternions_from_rpy(roll, pitch)
+    expected = np.array([quaternion_from_rpy(r, p) for r, p in zip(roll, pitch)])
+    np.testing.assert_allclose(q, expected, rtol=0, atol=1e-15)
+    rpy = rpy_from_quaternions(q)
+    np.testing.assert_allclose(rpy, [rpy_from_quaternion(*row) for row in q], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(rpy[:, :2], np.stack((roll, pitch), axis=1), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(rpy[:, 2], 0.0, atol=1e-15)
