@@ -231,9 +231,17 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
         assert len(path.poses) == (horizon if i >= warm - 1 else 0), i
         if expected is not None:
             np.testing.assert_allclose(path_attitudes(path), expected.horizon, rtol=0, atol=1e-12)
-    # The counters span the restart.
+    # The counters span the restart. The IMU keeps streaming until the next periodic report,
+    # so the predictor does not go stale meanwhile.
+    k_next, send_at = start + warm + 5, time.monotonic()
+
+    def keep_streaming():
+        nonlocal k_next, send_at
+        if time.monotonic() >= send_at:
+            imu_pub.publish(imu_msg(k_next * dt_ns, 0.01, 0.0))
+            k_next, send_at = k_next + 1, send_at + 0.05
     ros.wait_status('predictor', since=back, level=OK, values={'stale': 'False', 'restarts': '1',
-                                                               'rejected_samples': '1'})
+                                                               'rejected_samples': '1'}, each=keep_streaming)
 
 
 def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):

@@ -24,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from mpmpc_bringup.graph_monitor import GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_common.node_runtime import make_executor
+from mpmpc_common.node_runtime import freeze_startup_heap, make_executor, single_threaded_blas
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
@@ -79,6 +79,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     the start-up handshake waits for them too.
     """
     params = dict(params, **{'controller.mode': mode})
+    single_threaded_blas()                   # the nodes composed in this process (see node_runtime)
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
         tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))
@@ -104,6 +105,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         for node in nodes:
             executor.add_node(node)
             stack.callback(node.destroy_node)
+        freeze_startup_heap()                # before the first sample: it collects once, ~60 ms
 
         def spin_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
             deadline = time.monotonic() + timeout_s

@@ -67,12 +67,6 @@ class _Template:
         return buffer, words, doubles
 
 
-def _stamp_words(stamps_ns: np.ndarray) -> np.ndarray:
-    """Time stamps [ns] -> (..., 2) uint32 words (sec, nanosec), as CDR stores them."""
-    sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), _NS)
-    return np.stack((sec, nanosec), axis=-1).astype(np.uint32)
-
-
 class PathWriter:
     """Serializes ``nav_msgs/Path`` messages of ``n_poses`` poses (orientation only).
 
@@ -97,7 +91,7 @@ class PathWriter:
         self.n_poses = n_poses
         self._buffer, self._words, self._doubles = t.message()
         self._header = header // 4
-        self._stamps = (np.array(stamps, dtype=np.intp).reshape(-1, 1) // 4 + np.arange(2)).ravel()
+        self._pose_secs = np.array(stamps, dtype=np.intp) // 4
         self._quaternions = np.array(quaternions, dtype=np.intp).ravel() // 8
 
     def encode(self, stamp_ns: int, pose_stamps_ns: np.ndarray, orientations: np.ndarray) -> bytes:
@@ -112,8 +106,10 @@ class PathWriter:
         orientations : ndarray, shape (n_poses, 4)
             Unit quaternions (x, y, z, w).
         """
-        self._words[self._header:self._header + 2] = _stamp_words(stamp_ns)
-        self._words[self._stamps] = _stamp_words(pose_stamps_ns).ravel()
+        self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
+        stamps = np.asarray(pose_stamps_ns, dtype=np.int64)
+        self._words[self._pose_secs] = stamps // _NS
+        self._words[self._pose_secs + 1] = stamps % _NS
         self._doubles[self._quaternions] = np.asarray(orientations, dtype=float).ravel()
         return bytes(self._buffer)
 
@@ -150,7 +146,7 @@ class JointTrajectoryWriter:
 
     def encode(self, stamp_ns: int, positions: np.ndarray) -> bytes:
         """One serialized message; ``positions`` has shape (n_points, n_joints)."""
-        self._words[self._header:self._header + 2] = _stamp_words(stamp_ns)
+        self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
         self._doubles[self._positions] = positions
         return bytes(self._buffer)
 

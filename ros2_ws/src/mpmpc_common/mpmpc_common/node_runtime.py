@@ -4,6 +4,7 @@ A ROS adapter module (it imports rclpy); the algorithms stay in the other module
 """
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import threading
@@ -18,6 +19,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from threadpoolctl import threadpool_limits
 
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.parameters import ParameterError
@@ -35,7 +37,7 @@ class Diagnostics:
     simulation clock starts.
     """
 
-    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], period_s: float = 0.5):
+    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], period_s: float = 1.0):
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.DIAGNOSTICS_QOS)
         self._watched = list(publishers)
@@ -73,8 +75,31 @@ def step_time_values(step_ns) -> dict:
     """p50/p99 [us] of a node's recent step times, for its diagnostics."""
     if not step_ns:
         return {}
-    us = np.asarray(step_ns, dtype=float) / 1e3
-    return {'step_us_p50': float(np.percentile(us, 50)), 'step_us_p99': float(np.percentile(us, 99))}
+    p50, p99 = np.percentile(np.fromiter(step_ns, dtype=float, count=len(step_ns)), (50, 99)) / 1e3
+    return {'step_us_p50': float(p50), 'step_us_p99': float(p99)}
+
+
+def single_threaded_blas() -> None:
+    """Run numpy's BLAS/LAPACK on the calling thread only.
+
+    Our matrices are small (at most the predictor's 1360 x 13 BIC regression), where
+    OpenBLAS threads gain nothing; on a loaded machine waking them cost ~10 ms, a
+    missed control deadline at every AR order re-selection. One thread also keeps
+    results independent of the core count.
+    """
+    threadpool_limits(limits=1, user_api='blas')
+
+
+def freeze_startup_heap() -> None:
+    """Exempt everything built so far from garbage collection.
+
+    A full collection walks every tracked object: with rclpy, numpy and the
+    nodes loaded that took 78 ms here, eight control periods. Frozen, the
+    start-up heap is never walked again and a full collection only sees what
+    the run itself created. Call it once the nodes are built.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def make_executor(context: Context | None = None) -> EventsExecutor:
@@ -93,6 +118,7 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
     code 2, without a traceback.
     """
     argv = sys.argv if argv is None else argv
+    single_threaded_blas()
     context = Context()
     # Our own handlers: stop between callbacks, never inside one (no KeyboardInterrupt mid-publish).
     rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -107,6 +133,7 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
             return 2
         executor = make_executor(context)
         executor.add_node(node)
+        freeze_startup_heap()
         try:
             # spin_once in a loop: EventsExecutor.spin() fires no timers (rclpy 7.1, checked here).
             while context.ok() and not stop.is_set():

@@ -153,11 +153,11 @@ class PlantNode(Node):
         self.pose_pub.publish(msg)
 
     def diagnostic_values(self) -> dict:
-        lat = np.array(self.latency_ns or [0]) / 1e6
+        lat = np.fromiter(self.latency_ns, dtype=float, count=len(self.latency_ns)) if self.latency_ns else [0.0]
+        p50, p99 = np.percentile(lat, (50, 99)) / 1e6
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
                 'hold_steps': self.holds, 'clipped_commands': self.clipped,
-                'latency_ms_p50': float(np.percentile(lat, 50)),
-                'latency_ms_p99': float(np.percentile(lat, 99)), **step_time_values(self.step_ns)}
+                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:
