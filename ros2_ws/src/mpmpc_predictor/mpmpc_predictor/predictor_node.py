@@ -54,7 +54,9 @@ class PredictorNode(Node):
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
         self.forecasts = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
-        self.create_timer(self.dt, self.check_stale)
+        # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
+        # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
+        self.watchdog = self.create_timer(p['predictor.stale_timeout_s'], self.check_stale)
 
     def on_imu(self, msg: Imu) -> None:
         stamp = ri.stamp_ns(msg.header.stamp)
@@ -65,6 +67,7 @@ class PredictorNode(Node):
             self.restarts += 1
         self.last_stamp_ns = stamp
         self.last_arrival_ns = self.get_clock().now().nanoseconds
+        self.watchdog.reset()
         if self.stale:
             self.stale = False
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
@@ -105,7 +108,7 @@ class PredictorNode(Node):
     def check_stale(self) -> None:
         if self.last_arrival_ns is None or self.stale:
             return
-        if self.get_clock().now().nanoseconds - self.last_arrival_ns > self.stale_ns:
+        if self.get_clock().now().nanoseconds - self.last_arrival_ns >= self.stale_ns:
             self.stale = True
             self.diagnostics.set(WARN, 'IMU silent: forecast stale')
             path = Path()                    # an empty forecast says "none" to the controller
