@@ -109,3 +109,28 @@ def test_array_quaternions_agree_with_the_float_functions():
     np.testing.assert_allclose(rpy, [rpy_from_quaternion(*row) for row in q], rtol=0, atol=1e-15)
     np.testing.assert_allclose(rpy[:, :2], np.stack((roll, pitch), axis=1), rtol=0, atol=1e-14)
     np.testing.assert_allclose(rpy[:, 2], 0.0, atol=1e-15)
+
+
+def test_writers_return_independent_messages_and_refuse_stamps_time_cannot_hold():
+    rng = np.random.default_rng(9)
+    path = PathWriter(4, 'world')
+    first = path.encode(1, np.arange(4), rng.normal(size=(4, 4)))
+    kept = bytes(first)
+    path.encode(2, np.arange(4) + 9, rng.normal(size=(4, 4)))
+    assert first == kept                               # a later encode leaves an earlier message alone
+    trajectory = JointTrajectoryWriter(['a', 'b'], [10, 20])
+    first = trajectory.encode(1, np.ones((2, 2)))
+    second = trajectory.encode(3, np.full((2, 2), 2.0))
+    assert deserialize_message(first, JointTrajectory).points[1].positions.tolist() == [1.0, 1.0]
+    assert deserialize_message(second, JointTrajectory).points[1].positions.tolist() == [2.0, 2.0]
+    top = 2**31 * NS
+    for stamp, pose_stamps in [(-1, np.zeros(4)), (0, np.array([0, 1, -1, 2])), (top, np.zeros(4)),
+                               (0, np.array([0, 1, top, 2]))]:
+        with pytest.raises(ValueError, match='2\\^31'):
+            path.encode(stamp, pose_stamps, np.zeros((4, 4)))
+    for stamp in (-1, top):
+        with pytest.raises(ValueError, match='2\\^31'):
+            trajectory.encode(stamp, np.zeros((2, 2)))
+    last = top - 1                                     # the largest stamp Time holds
+    msg = deserialize_message(trajectory.encode(last, np.zeros((2, 2))), JointTrajectory)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (2**31 - 1, NS - 1)

@@ -390,6 +390,34 @@ def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast
                                                                 'steps': str(len(used))})
 
 
+def test_controller_drops_malformed_forecasts_and_unstampable_imu_samples(ros, params):
+    stale_s = 0.3
+    p = dict(params, **{'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})
+    ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
+        {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})))
+    c = ControllerProbe(ros, p)
+    measured = (0.01, -0.004)
+    for k in range(5):
+        c.forecast(k, varying_forecast(k, c.horizon))
+        c.check(*c.imu(k, measured), measured, varying_forecast(k, c.horizon))
+
+    # Bytes that are no Path on /forecast: dropped and counted, no step; a stream of them is a silent predictor.
+    t0 = time.monotonic()
+    c.forecast_pub.publish(b'\x00\x01\x00\x00' + bytes(10))
+    ros.wait_status('stabilizer_controller', since=t0, level=WARN, contains='malformed forecast')
+    ros.spin_for(stale_s + 0.05)
+    command, reference = c.imu(5, measured)
+    assert not c.check(command, reference, measured, None)          # traditional MPC for sample 5
+
+    # An IMU stamp before 1970 cannot stamp a command: dropped and counted, nothing published for it.
+    n_commands = len(c.commands)
+    bad = imu_msg(0, *measured)
+    bad.header.stamp.sec = -5
+    c.imu_pub.publish(bad)
+    ros.wait_status('stabilizer_controller', values={'bad_forecasts': '1', 'bad_stamps': '1', 'steps': '6'})
+    assert len(c.commands) == n_commands
+
+
 def test_controller_keeps_the_leg_reference_in_the_stroke_for_an_extreme_forecast(ros, params):
     p = dict(params, **{'controller.mode': 'mpmpc', 'predictor.stale_timeout_s': 5.0})
     ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(

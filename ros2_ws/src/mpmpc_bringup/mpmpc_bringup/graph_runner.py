@@ -5,6 +5,7 @@ engine; ``mpmpc-launch`` and the integration tests both use it.
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import subprocess
@@ -79,9 +80,9 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     the start-up handshake waits for them too.
     """
     params = dict(params, **{'controller.mode': mode})
-    single_threaded_blas()                   # the nodes composed in this process (see node_runtime)
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
+        stack.enter_context(single_threaded_blas())    # for the nodes composed here (see node_runtime)
         tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))
         params_file = os.path.join(tmp, 'params.yaml')
         write_params_file(params, params_file, lockstep)
@@ -106,6 +107,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
             executor.add_node(node)
             stack.callback(node.destroy_node)
         freeze_startup_heap()                # before the first sample: it collects once, ~60 ms
+        stack.callback(gc.unfreeze)
 
         def spin_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
             deadline = time.monotonic() + timeout_s

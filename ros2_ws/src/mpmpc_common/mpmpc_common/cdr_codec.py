@@ -21,6 +21,13 @@ import numpy as np
 
 _LITTLE_ENDIAN_HEADER = b'\x00\x01\x00\x00'   # CDR_LE, no options
 _NS = 1_000_000_000
+_MAX_STAMP_NS = 2**31 * _NS                   # builtin_interfaces/Time: int32 seconds
+
+
+def _check_stamps(stamps_ns: np.ndarray, what: str) -> None:
+    """ROS stamps written here are non-negative and fit Time's int32 seconds."""
+    if stamps_ns.size and not (stamps_ns.min() >= 0 and stamps_ns.max() < _MAX_STAMP_NS):
+        raise ValueError(f'{what} must lie in [0, 2^31) s, got {stamps_ns.min()} .. {stamps_ns.max()} ns')
 
 
 class _Template:
@@ -105,9 +112,15 @@ class PathWriter:
             Each pose's stamp [ns].
         orientations : ndarray, shape (n_poses, 4)
             Unit quaternions (x, y, z, w).
+
+        Raises
+        ------
+        ValueError
+            A stamp below zero or from 2^31 s on.
         """
-        self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
         stamps = np.asarray(pose_stamps_ns, dtype=np.int64)
+        _check_stamps(np.array([stamp_ns, *stamps.tolist()], dtype=np.int64), 'stamps')
+        self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
         self._words[self._pose_secs] = stamps // _NS
         self._words[self._pose_secs + 1] = stamps % _NS
         self._doubles[self._quaternions] = np.asarray(orientations, dtype=float).ravel()
@@ -145,7 +158,14 @@ class JointTrajectoryWriter:
         self._positions = np.array(positions, dtype=np.intp).reshape(self.shape) // 8
 
     def encode(self, stamp_ns: int, positions: np.ndarray) -> bytes:
-        """One serialized message; ``positions`` has shape (n_points, n_joints)."""
+        """One serialized message; ``positions`` has shape (n_points, n_joints).
+
+        Raises
+        ------
+        ValueError
+            A stamp below zero or from 2^31 s on.
+        """
+        _check_stamps(np.array([stamp_ns], dtype=np.int64), 'stamp')
         self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
         self._doubles[self._positions] = positions
         return bytes(self._buffer)

@@ -79,15 +79,16 @@ def step_time_values(step_ns) -> dict:
     return {'step_us_p50': float(p50), 'step_us_p99': float(p99)}
 
 
-def single_threaded_blas() -> None:
+def single_threaded_blas() -> threadpool_limits:
     """Run numpy's BLAS/LAPACK on the calling thread only.
 
     Our matrices are small (at most the predictor's 1360 x 13 BIC regression), where
     OpenBLAS threads gain nothing; on a loaded machine waking them cost ~10 ms, a
     missed control deadline at every AR order re-selection. One thread also keeps
-    results independent of the core count.
+    results independent of the core count. Returns the limiter: used as a
+    context manager it restores the previous limits on exit.
     """
-    threadpool_limits(limits=1, user_api='blas')
+    return threadpool_limits(limits=1, user_api='blas')
 
 
 def freeze_startup_heap() -> None:
@@ -96,7 +97,8 @@ def freeze_startup_heap() -> None:
     A full collection walks every tracked object: with rclpy, numpy and the
     nodes loaded that took 78 ms here, eight control periods. Frozen, the
     start-up heap is never walked again and a full collection only sees what
-    the run itself created. Call it once the nodes are built.
+    the run itself created. Call it once the nodes are built; ``gc.unfreeze()``
+    hands the heap back when a process runs more than one graph.
     """
     gc.collect()
     gc.freeze()

@@ -53,11 +53,16 @@ class ControllerNode(Node):
         self.last_good_attitude = np.zeros(2)
         self.last_forecast_arrival: int | None = None
         self.done = -1                                 # stamp of the last step run
-        self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = 0
+        self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = self.bad_stamps = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
 
     # -- inputs ---------------------------------------------------------------
     def on_imu(self, msg: Imu) -> None:
+        stamp = ri.stamp_ns(msg.header.stamp)
+        if not ri.stamp_is_valid(stamp):        # its command could not be stamped
+            self.bad_stamps += 1
+            self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
+            return
         q = msg.orientation
         roll, pitch, _ = ri.rpy_from_quaternion(q)
         attitude = np.array([roll, pitch])
@@ -66,7 +71,6 @@ class ControllerNode(Node):
             self.bad_imu += 1
             attitude = self.last_good_attitude
         self.last_good_attitude = attitude
-        stamp = ri.stamp_ns(msg.header.stamp)
         self.imu[stamp] = attitude
         now = self.get_clock().now().nanoseconds
         predictor_silent = (self.last_forecast_arrival is None and not self.lockstep) or (
@@ -142,7 +146,7 @@ class ControllerNode(Node):
     def diagnostic_values(self) -> dict:
         return {'mode': self.controller.mode, 'steps': self.steps,
                 'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
-                'bad_forecasts': self.bad_forecasts,
+                'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
                 **step_time_values(self.step_ns)}
 
 

@@ -133,16 +133,21 @@ class PlantNode(Node):
 
         Lockstep: the ship pose of a sample can come before or after the plant
         has stepped to it (they come from different processes), so both wait
-        here by stamp. Real time: the latest leg state and ship pose.
+        here by stamp. Real time: the latest leg state with the ship pose that
+        came since the last tick; a silent ship gives no platform pose.
         """
         if self.lockstep:
             if stamp_ns not in self.leg_lengths or stamp_ns not in self.ship_attitude:
                 return
-            lengths, attitude = self.leg_lengths.pop(stamp_ns), self.ship_attitude.pop(stamp_ns)
-        elif self.latest_ship_attitude is None:
+            lengths, attitude = self.leg_lengths[stamp_ns], self.ship_attitude[stamp_ns]
+            for book in (self.leg_lengths, self.ship_attitude):    # this stamp and any older one are done
+                for old in [s for s in book if s <= stamp_ns]:
+                    del book[old]
+        elif self.latest_ship_attitude is None:      # no new ship pose since the last tick: no new pose
             return
         else:
             lengths, attitude = self.plant.lengths_m, self.latest_ship_attitude
+            self.latest_ship_attitude = None
         self.residual = residual_motion(self.geometry, lengths, *attitude, self.depth, initial_pose=self.residual)
         x, y, z, roll, pitch, yaw = self.residual.tolist()
         msg = self.pose_msg

@@ -52,14 +52,20 @@ class PredictorNode(Node):
         self.stale = False
         self.restarts = 0
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
-        self.forecasts = 0
+        self.forecasts = self.bad_stamps = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
+        # The callback re-checks the elapsed time: a firing queued just before a reset still runs.
         self.watchdog = self.create_timer(p['predictor.stale_timeout_s'], self.check_stale)
 
     def on_imu(self, msg: Imu) -> None:
         stamp = ri.stamp_ns(msg.header.stamp)
+        # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
+        if not (ri.stamp_is_valid(stamp) and ri.stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
+            self.bad_stamps += 1
+            self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
+            return
         if self.last_stamp_ns is not None and stamp - self.last_stamp_ns > self.stale_ns:
             self.retired_rejected += self.predictor.rejected_samples
             self.retired_resets += self.predictor.rls_resets
@@ -117,7 +123,7 @@ class PredictorNode(Node):
             self.pub.publish(path)
 
     def diagnostic_values(self) -> dict:
-        return {'forecasts': self.forecasts,
+        return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
                 'stale': self.stale, **step_time_values(self.step_ns)}
