@@ -347,12 +347,17 @@ def varying_forecast(k: int, horizon: int) -> np.ndarray:
     return np.column_stack([0.02 * np.sin(t), 0.01 * np.cos(2 * t)]) + 0.005
 
 
-def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast(ros, params):
-    stale_s = 0.3
+def mpmpc_controller_probe(ros: Harness, params, stale_s: float) -> ControllerProbe:
+    """An MPMPC ControllerNode that counts the predictor silent after ``stale_s``, and its probe."""
     p = dict(params, **{'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})
     ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
         {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})))
-    c = ControllerProbe(ros, p)
+    return ControllerProbe(ros, p)
+
+
+def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast(ros, params):
+    stale_s = 0.3
+    c = mpmpc_controller_probe(ros, params, stale_s)
     measured = (0.01, -0.004)
     k = 0
     used: list[bool] = []
@@ -392,10 +397,7 @@ def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast
 
 def test_controller_drops_malformed_forecasts_and_unstampable_imu_samples(ros, params):
     stale_s = 0.3
-    p = dict(params, **{'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})
-    ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
-        {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})))
-    c = ControllerProbe(ros, p)
+    c = mpmpc_controller_probe(ros, params, stale_s)
     measured = (0.01, -0.004)
     for k in range(5):
         c.forecast(k, varying_forecast(k, c.horizon))
