@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +22,7 @@ from mpmpc_bringup.mcap_log import Recording, RecordingError, read_recording
 from mpmpc_bringup.offline_sim import STAGES, RunLog
 from mpmpc_bringup.recorder_node import END, PARAMS, RUN
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import CdrReader
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.parameters import ParameterError, load_parameters, validate
@@ -121,80 +121,39 @@ def _stamps(data: list[bytes]) -> np.ndarray:
     return np.fromiter((header_stamp_ns(d) for d in data), dtype=np.int64, count=len(data))
 
 
-class _Cdr:
-    """Reads the CDR of the scored messages, without building message objects (fast).
-
-    Plain CDR as rmw writes it: a 4-byte encapsulation (byte 1 odd: little
-    endian), then the fields, each aligned to its size counted from the end of
-    the encapsulation. Checked against ``deserialize_message`` in the tests.
-    """
-
-    __slots__ = ('buf', 'off', 'order')
-
-    def __init__(self, data: bytes):
-        self.buf, self.off, self.order = data, 4, '<' if data[1] & 1 else '>'
-
-    def u32(self) -> int:
-        self.off += -(self.off - 4) % 4
-        (value,) = struct.unpack_from(self.order + 'I', self.buf, self.off)
-        self.off += 4
-        return value
-
-    def skip_header(self) -> None:
-        self.off += -(self.off - 4) % 4 + 8           # stamp: int32 sec, uint32 nanosec
-        length = self.u32()                            # frame_id: length (with its NUL), bytes
-        self.off += length
-
-    def doubles(self, count: int) -> tuple:
-        if not count:                                  # no elements, no padding
-            return ()
-        self.off += -(self.off - 4) % 8
-        values = struct.unpack_from(f'{self.order}{count}d', self.buf, self.off)
-        self.off += 8 * count
-        return values
-
-    def double_sequence(self) -> tuple:
-        return self.doubles(self.u32())
-
-    def skip_strings(self) -> None:
-        for _ in range(self.u32()):
-            length = self.u32()
-            self.off += length
-
-
 def _roll_pitch(xyzw) -> tuple[float, float]:
     return rpy_from_quaternion(*xyzw)[:2]
 
 
 def _imu(data: bytes) -> tuple[float, float]:
     """sensor_msgs/Imu -> measured (roll, pitch)."""
-    cdr = _Cdr(data)
-    cdr.skip_header()
+    cdr = CdrReader(data)
+    cdr.header()
     return _roll_pitch(cdr.doubles(4))
 
 
 def _pose(data: bytes) -> tuple[float, float]:
     """geometry_msgs/PoseStamped -> (roll, pitch)."""
-    cdr = _Cdr(data)
-    cdr.skip_header()
+    cdr = CdrReader(data)
+    cdr.header()
     return _roll_pitch(cdr.doubles(7)[3:])
 
 
 def _path(data: bytes) -> list[tuple[float, float]]:
     """nav_msgs/Path -> (roll, pitch) of each pose."""
-    cdr = _Cdr(data)
-    cdr.skip_header()
+    cdr = CdrReader(data)
+    cdr.header()
     out = []
     for _ in range(cdr.u32()):
-        cdr.skip_header()
+        cdr.header()
         out.append(_roll_pitch(cdr.doubles(7)[3:]))
     return out
 
 
 def _joint_state(data: bytes) -> tuple[tuple, tuple]:
     """sensor_msgs/JointState -> (position, effort)."""
-    cdr = _Cdr(data)
-    cdr.skip_header()
+    cdr = CdrReader(data)
+    cdr.header()
     cdr.skip_strings()
     position = cdr.double_sequence()
     cdr.double_sequence()

@@ -171,9 +171,49 @@ class JointTrajectoryWriter:
         return bytes(self._buffer)
 
 
-_TIME = struct.Struct('<iI').unpack_from
-_U32 = struct.Struct('<I').unpack_from
-_QUATERNION = struct.Struct('<4d').unpack_from
+class CdrReader:
+    """Reads fields of a serialized message in order, without building message objects.
+
+    Either byte order (byte 1 of the encapsulation odd: little endian); every
+    field aligned to its size counted from the end of the encapsulation.
+    Truncated data raises ``struct.error``.
+    """
+
+    __slots__ = ('buf', 'off', 'order')
+
+    def __init__(self, data: bytes):
+        self.buf, self.off, self.order = data, 4, '<' if data[1] & 1 else '>'
+
+    def u32(self) -> int:
+        self.off += -(self.off - 4) % 4
+        (value,) = struct.unpack_from(self.order + 'I', self.buf, self.off)
+        self.off += 4
+        return value
+
+    def header(self) -> int:
+        """std_msgs/Header: its stamp [ns]; the frame id is skipped."""
+        self.off += -(self.off - 4) % 4
+        sec, nanosec = struct.unpack_from(self.order + 'iI', self.buf, self.off)
+        self.off += 8
+        length = self.u32()                            # frame_id: length (with its NUL), bytes
+        self.off += length
+        return sec * _NS + nanosec
+
+    def doubles(self, count: int) -> tuple:
+        if not count:                                  # no elements, no padding
+            return ()
+        self.off += -(self.off - 4) % 8
+        values = struct.unpack_from(f'{self.order}{count}d', self.buf, self.off)
+        self.off += 8 * count
+        return values
+
+    def double_sequence(self) -> tuple:
+        return self.doubles(self.u32())
+
+    def skip_strings(self) -> None:
+        for _ in range(self.u32()):
+            length = self.u32()
+            self.off += length
 
 
 def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
@@ -196,23 +236,16 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
     if data[:2] != _LITTLE_ENDIAN_HEADER[:2]:
         raise ValueError('not a little-endian plain CDR message (encapsulation header '
                          f'{bytes(data[:2]).hex() or "missing"})')
-    time, u32, quaternion = _TIME, _U32, _QUATERNION
+    cdr = CdrReader(data)
     try:
-        sec, nanosec = time(data, 4)
-        pos = 12                                    # body offset 8 + the 4-byte encapsulation
-        pos += 4 + u32(data, pos)[0]                # frame_id
-        pos += -(pos - 4) % 4
-        (n,) = u32(data, pos)
-        pos += 4
-        if n * 72 > len(data) - pos:                # each pose takes at least 72 bytes
+        stamp = cdr.header()
+        n = cdr.u32()
+        if n * 72 > len(data) - cdr.off:            # each pose takes at least 72 bytes
             raise ValueError(f'Path claims {n} poses in {len(data)} bytes')
         out = np.empty((n, 4))
         for i in range(n):
-            pos += -(pos - 4) % 4 + 8               # pose header stamp
-            pos += 4 + u32(data, pos)[0]            # pose frame_id
-            pos += -(pos - 4) % 8 + 24              # position
-            out[i] = quaternion(data, pos)
-            pos += 32
+            cdr.header()
+            out[i] = cdr.doubles(7)[3:]              # position, then the orientation
     except struct.error as exc:
         raise ValueError(f'truncated Path message: {exc}') from None
-    return sec * _NS + nanosec, out
+    return stamp, out
