@@ -192,13 +192,20 @@ def feed_predictor(ros: Harness, imu_pub, forecasts: list, stamp_ns: int, msg: I
     return by_stamp(forecasts, stamp_ns)
 
 
-def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
-    stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
+def predictor_under_test(ros: Harness, params, stale_s: float):
+    """A PredictorNode with ``predictor.stale_timeout_s`` = ``stale_s``: its parameters, an IMU
+    publisher feeding it and the record of its forecasts."""
     p = dict(params, **{'predictor.stale_timeout_s': stale_s})
     ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides({'predictor.stale_timeout_s': stale_s})))
     imu_pub = ros.publisher(Imu, ri.IMU)
     forecasts = ros.record(Path, ri.FORECAST)
     ros.matched([imu_pub], ros.probe.subscriptions)
+    return p, imu_pub, forecasts
+
+
+def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
+    stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
+    p, imu_pub, forecasts = predictor_under_test(ros, params, stale_s)
     dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
     warm = warm_up_samples(p)
     horizon = p['hdu.delay_steps'] + p['controller.prediction_horizon']
@@ -246,11 +253,7 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
 
 def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
     stale_s = 5.0                      # this test is about bad values, never about silence
-    p = dict(params, **{'predictor.stale_timeout_s': stale_s})
-    ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides({'predictor.stale_timeout_s': stale_s})))
-    imu_pub = ros.publisher(Imu, ri.IMU)
-    forecasts = ros.record(Path, ri.FORECAST)
-    ros.matched([imu_pub], ros.probe.subscriptions)
+    p, imu_pub, forecasts = predictor_under_test(ros, params, stale_s)
     dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
     warm = warm_up_samples(p)
     samples = ship_samples(p, warm + 60)

@@ -189,10 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.rerun:
             return rerun(args.file, args.rerun, args.json)
         return replay(args.file, args.rate, args.topics, args.loop, not args.no_clock, args.wait)
-    except RecordingError as exc:
-        print(f'mpmpc-replay: {exc}', file=sys.stderr)
-        return 2
-    except OSError as exc:
+    except (RecordingError, OSError) as exc:
         print(f'mpmpc-replay: {exc}', file=sys.stderr)
         return 2
 
