@@ -1,4 +1,8 @@
-"""The hot-path CDR codecs against rclpy's own (de)serializer, and the array quaternion helpers."""
+"""The hot-path CDR codecs against rclpy's own (de)serializer, and the array quaternion helpers.
+
+Bytes are compared through rclpy's deserializer, never byte for byte: the
+padding rclpy writes is not deterministic.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -8,9 +12,12 @@ from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
+from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common.cdr_codec import JointTrajectoryWriter, PathWriter, read_path_orientations
+from mpmpc_common.cdr_codec import (ImuWriter, JointStateWriter, JointTrajectoryWriter, PathWriter,
+                                    PoseStampedWriter, read_imu_orientation, read_joint_state,
+                                    read_path_orientations, read_pose_stamped)
 from mpmpc_common.quaternion import (quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion,
                                      rpy_from_quaternions)
 
@@ -134,3 +141,110 @@ def test_writers_return_independent_messages_and_refuse_stamps_time_cannot_hold(
     last = top - 1                                     # the largest stamp Time holds
     msg = deserialize_message(trajectory.encode(last, np.zeros((2, 2))), JointTrajectory)
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (2**31 - 1, NS - 1)
+
+
+def random_stamp(rng: np.random.Generator) -> int:
+    return int(rng.integers(0, 2**31 - 1)) * NS + int(rng.integers(0, NS))
+
+
+@pytest.mark.parametrize('frame_id', ['', 'b', 'base_link'])
+def test_imu_writer_bytes_are_what_rclpy_reads(frame_id):
+    rng = np.random.default_rng(len(frame_id))
+    covariances = rng.normal(size=(3, 9))
+    writer = ImuWriter(frame_id, *covariances)
+    stamp, q = random_stamp(rng), rng.normal(size=4)
+    writer.encode(0, np.zeros(4))                       # a reused writer
+    msg = deserialize_message(writer.encode(stamp, q), Imu)
+    assert stamp_ns(msg.header.stamp) == stamp and msg.header.frame_id == frame_id
+    o = msg.orientation
+    assert [o.x, o.y, o.z, o.w] == q.tolist()
+    assert [msg.orientation_covariance.tolist(), msg.angular_velocity_covariance.tolist(),
+            msg.linear_acceleration_covariance.tolist()] == covariances.tolist()
+    for vector in (msg.angular_velocity, msg.linear_acceleration):
+        assert [vector.x, vector.y, vector.z] == [0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match='9 elements'):
+        ImuWriter(frame_id, covariances[0], covariances[1], covariances[2][:8])
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_imu_reader_reads_what_rclpy_writes(seed):
+    rng = np.random.default_rng(seed)
+    msg = Imu(header=Header(stamp=Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS))),
+                            frame_id='i' * int(rng.integers(0, 12))),
+              orientation=Quaternion(x=rng.normal(), y=rng.normal(), z=rng.normal(), w=rng.normal()))
+    msg.orientation_covariance = rng.normal(size=9)
+    msg.angular_velocity.x = rng.normal()
+    stamp, q = read_imu_orientation(serialize_message(msg))
+    o = msg.orientation
+    assert stamp == stamp_ns(msg.header.stamp) and q == (o.x, o.y, o.z, o.w)
+
+
+@pytest.mark.parametrize('frame_id', ['', 'world', 'map_frame'])
+def test_pose_stamped_codec_against_rclpy(frame_id):
+    rng = np.random.default_rng(len(frame_id))
+    stamp, values = random_stamp(rng), rng.normal(size=7)
+    msg = deserialize_message(PoseStampedWriter(frame_id).encode(stamp, values), PoseStamped)
+    p, o = msg.pose.position, msg.pose.orientation
+    assert stamp_ns(msg.header.stamp) == stamp and msg.header.frame_id == frame_id
+    assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == values.tolist()
+    msg.header.frame_id += 'xyz'                       # any frame id from any publisher
+    msg.pose.position.y = 4.5
+    assert read_pose_stamped(serialize_message(msg)) == (stamp, (p.x, 4.5, p.z, o.x, o.y, o.z, o.w))
+
+
+@pytest.mark.parametrize('fields', [('position', 'velocity'), ('effort',), ('position', 'velocity', 'effort'), ()])
+@pytest.mark.parametrize('joints', [0, 1, 6])
+def test_joint_state_writer_bytes_are_what_rclpy_reads(fields, joints):
+    rng = np.random.default_rng(joints + len(fields))
+    names = [f'leg_{i}' * (i + 1) for i in range(joints)]
+    stamp, values = random_stamp(rng), rng.normal(size=(len(fields), joints))
+    msg = deserialize_message(JointStateWriter(names, fields).encode(stamp, values), JointState)
+    assert stamp_ns(msg.header.stamp) == stamp and msg.header.frame_id == '' and msg.name == names
+    for field in JointStateWriter.FIELDS:
+        expected = values[fields.index(field)].tolist() if field in fields else []
+        assert getattr(msg, field).tolist() == expected
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_joint_state_reader_reads_what_rclpy_writes(seed):
+    rng = np.random.default_rng(seed)
+    msg = JointState(name=['j' * int(rng.integers(0, 9)) for _ in range(int(rng.integers(0, 8)))])
+    msg.header.stamp = Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS)))
+    msg.header.frame_id = 'f' * int(rng.integers(0, 5))
+    for field in JointStateWriter.FIELDS:           # sequences of unrelated lengths, as any publisher may
+        setattr(msg, field, rng.normal(size=int(rng.integers(0, 8))).tolist())
+    stamp, position, velocity, effort = read_joint_state(serialize_message(msg))
+    assert stamp == stamp_ns(msg.header.stamp)
+    assert [position, velocity, effort] == [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
+
+
+def test_readers_refuse_what_is_not_their_message():
+    legs = JointStateWriter(['a', 'b'], ('position',)).encode(1, [1.0, 2.0])
+    imu = ImuWriter('base_link', *np.zeros((3, 9))).encode(1, [0, 0, 0, 1])
+    pose = PoseStampedWriter('world').encode(1, np.zeros(7))
+    count = legs.rindex((2).to_bytes(4, 'little'))                     # of the positions (names come first)
+    many = legs[:count] + (2**30).to_bytes(4, 'little') + legs[count + 4:]   # claims 2^30 positions
+    for read, good, name in [(read_joint_state, legs, 'JointState'), (read_imu_orientation, imu, 'Imu'),
+                             (read_pose_stamped, pose, 'PoseStamped')]:
+        read(good)
+        for bad, why in [(b'', 'encapsulation'), (b'\x00\x00' + good[2:], 'little-endian'),
+                         (good[:len(good) - 8], 'truncated'), (good[:10], 'truncated')]:
+            with pytest.raises(ValueError, match=why) as err:
+                read(bad)
+            assert name in str(err.value)
+    with pytest.raises(ValueError, match='truncated JointState'):
+        read_joint_state(many)
+
+
+def test_stamped_writers_check_their_values():
+    with pytest.raises(ValueError, match='takes 12 values, got 6'):
+        JointStateWriter(['a'] * 6, ('position', 'velocity')).encode(0, np.zeros(6))
+    with pytest.raises(ValueError, match='takes 7 values'):
+        PoseStampedWriter('world').encode(0, np.zeros(3))
+    for fields in [('velocity', 'position'), ('force',)]:
+        with pytest.raises(ValueError, match='in that order'):
+            JointStateWriter(['a'], fields)
+    for writer, n in [(ImuWriter('', *np.zeros((3, 9))), 4), (PoseStampedWriter('w'), 7)]:
+        for stamp in (-1, 2**31 * NS):
+            with pytest.raises(ValueError, match='2\\^31'):
+                writer.encode(stamp, np.zeros(n))

@@ -275,6 +275,10 @@ def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
             compared += 1
     assert compared == len(samples) - len(bad) - (warm - 1)
     ros.wait_status('predictor', level=OK, values={'rejected_samples': str(len(bad)), 'restarts': '0'})
+    n_forecasts = len(forecasts)
+    imu_pub.publish(b'\x00\x01\x00\x00' + bytes(6))         # no Imu at all: dropped and counted, no answer
+    ros.wait_status('predictor', level=WARN, contains='malformed IMU', values={'bad_messages': '1'})
+    assert len(forecasts) == n_forecasts
 
 
 # --- controller --------------------------------------------------------------------------------
@@ -398,7 +402,7 @@ def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast
                                                                 'steps': str(len(used))})
 
 
-def test_controller_drops_malformed_forecasts_and_unstampable_imu_samples(ros, params):
+def test_controller_drops_malformed_messages_and_unstampable_imu_samples(ros, params):
     stale_s = 0.3
     c = mpmpc_controller_probe(ros, params, stale_s)
     measured = (0.01, -0.004)
@@ -421,6 +425,14 @@ def test_controller_drops_malformed_forecasts_and_unstampable_imu_samples(ros, p
     c.imu_pub.publish(bad)
     ros.wait_status('stabilizer_controller', values={'bad_forecasts': '1', 'bad_stamps': '1', 'steps': '6'})
     assert len(c.commands) == n_commands
+
+    # Bytes that are no Imu or JointState: dropped and counted, the controller carries on.
+    for pub in (c.imu_pub, c.legs_pub):
+        pub.publish(b'\x00\x01\x00\x00' + bytes(6))
+    ros.wait_status('stabilizer_controller', level=WARN, contains='malformed message',
+                    values={'bad_messages': '2', 'steps': '6'})
+    c.forecast(6, varying_forecast(6, c.horizon))
+    assert c.check(*c.imu(6, measured), measured, varying_forecast(6, c.horizon))
 
 
 def test_controller_keeps_the_leg_reference_in_the_stroke_for_an_extreme_forecast(ros, params):
@@ -500,7 +512,8 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
 
 
 def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
-    """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped commands."""
+    """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped
+    commands; malformed messages on the way are dropped and counted."""
     ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'use_sim_time': True})))
     pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
     command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
@@ -519,6 +532,9 @@ def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
     steps = params['hdu.delay_steps'] + 15
     clipped = 0
     for k in range(steps):
+        if k == 5:             # bytes that are no JointState or PoseStamped: dropped and counted
+            for pub in (command_pub, pose_pub):
+                pub.publish(b'\x00\x01\x00\x00' + bytes(6))
         u = rng.uniform(-100 * limit, 100 * limit, 6) if k % 3 else rng.uniform(-limit, limit, 6)
         clipped += int(np.any(np.abs(u) > limit))
         msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
@@ -528,7 +544,7 @@ def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
         expected = mirror.step(np.clip(u, -limit, limit))
         np.testing.assert_allclose(by_stamp(legs, (k + 1) * dt_ns).position, expected, rtol=0, atol=1e-12)
     assert clipped == steps - len(range(0, steps, 3))
-    ros.wait_status('hdu_plant', values={'clipped_commands': str(clipped), 'steps': str(steps)})
+    ros.wait_status('hdu_plant', values={'clipped_commands': str(clipped), 'steps': str(steps), 'bad_messages': '2'})
 
 
 # --- the graph ---------------------------------------------------------------------------------

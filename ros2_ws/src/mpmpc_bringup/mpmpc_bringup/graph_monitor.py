@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -69,7 +70,9 @@ class GraphMonitor(Node):
     """
 
     def __init__(self, params, mode: str, n_steps: int, lockstep: bool, extra_subscribers: int = 0, **kwargs):
-        super().__init__('graph_monitor', **kwargs)
+        # The clock's owner keeps wall time: with sim time its own /clock subscription would cost a
+        # callback per step and count towards the handshake's /clock subscribers.
+        super().__init__('graph_monitor', parameter_overrides=[Parameter('use_sim_time', value=False)], **kwargs)
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
         self.n = n_steps

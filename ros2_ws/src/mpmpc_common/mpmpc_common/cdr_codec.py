@@ -1,10 +1,11 @@
-"""The 100 Hz chain's bulky messages as CDR bytes, without rclpy message objects.
+"""The 100 Hz chain's messages as CDR bytes, without rclpy message objects.
 
 rclpy turns every message into a tree of Python objects and back: publishing a
 16-pose ``nav_msgs/Path`` costs ~60 us and taking it ~290 us, most of the
-chain's compute in a 10 ms step. The writers here fill the fields that change
-into a serialized template with numpy; the reader takes only what the
-controller needs. The bytes are the ones rmw_fastrtps_cpp exchanges (plain
+chain's compute in a 10 ms step; even an ``Imu`` or a ``JointState`` costs
+30-60 us per hop against 13-15 us as bytes. The writers here fill the fields
+that change into a serialized template with numpy; the readers take only what
+the nodes need. The bytes are the ones rmw_fastrtps_cpp exchanges (plain
 CDR, XCDR1: a 4-byte encapsulation header, then the body with every primitive
 aligned to its size relative to the body's start), so the topics keep their
 standard types and every ROS tool reads them. Tests check both directions
@@ -74,61 +75,107 @@ class _Template:
         return buffer, words, doubles
 
 
-class PathWriter:
-    """Serializes ``nav_msgs/Path`` messages of ``n_poses`` poses (orientation only).
+class StampedWriter:
+    """Serializes messages of one fixed layout whose header stamp and some doubles change.
 
-    Every pose and the path share ``frame_id``; positions are zero.
-
-    Parameters
-    ----------
-    n_poses : int
-    frame_id : str
+    The subclasses lay out a message type once; ``encode`` then writes a stamp
+    and the values into the template.
     """
 
-    def __init__(self, n_poses: int, frame_id: str):
-        t = _Template()
-        header = t.header(frame_id)
-        t.u32(n_poses)
-        stamps, quaternions = [], []
-        for _ in range(n_poses):
-            stamps.append(t.header(frame_id))
-            for _ in range(3):
-                t.f64()                                 # position
-            quaternions.append([t.f64() for _ in range(3)] + [t.f64(1.0)])
-        self.n_poses = n_poses
-        self._buffer, self._words, self._doubles = t.message()
+    def __init__(self, template: _Template, header: int, slots: Sequence[int]):
+        self._buffer, self._words, self._doubles = template.message()
         self._header = header // 4
-        self._pose_secs = np.array(stamps, dtype=np.intp) // 4
-        self._quaternions = np.array(quaternions, dtype=np.intp).ravel() // 8
+        self._slots = np.asarray(slots, dtype=np.intp) // 8
+        self.size = len(self._slots)
 
-    def encode(self, stamp_ns: int, pose_stamps_ns: np.ndarray, orientations: np.ndarray) -> bytes:
-        """One serialized message.
-
-        Parameters
-        ----------
-        stamp_ns : int
-            The path's header stamp [ns].
-        pose_stamps_ns : ndarray, shape (n_poses,)
-            Each pose's stamp [ns].
-        orientations : ndarray, shape (n_poses, 4)
-            Unit quaternions (x, y, z, w).
+    def encode(self, stamp_ns: int, values) -> bytes:
+        """One serialized message: header stamp [ns] and the ``size`` values, in the layout's order.
 
         Raises
         ------
         ValueError
-            A stamp below zero or from 2^31 s on.
+            A stamp below zero or from 2^31 s on, or not ``size`` values.
         """
-        stamps = np.asarray(pose_stamps_ns, dtype=np.int64)
-        _check_stamps(np.array([stamp_ns, *stamps.tolist()], dtype=np.int64), 'stamps')
+        if not 0 <= stamp_ns < _MAX_STAMP_NS:
+            raise ValueError(f'stamp must lie in [0, 2^31) s, got {stamp_ns} ns')
+        values = np.asarray(values, dtype=float).ravel()
+        if values.size != self.size:
+            raise ValueError(f'{type(self).__name__} takes {self.size} values, got {values.size}')
         self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
-        self._words[self._pose_secs] = stamps // _NS
-        self._words[self._pose_secs + 1] = stamps % _NS
-        self._doubles[self._quaternions] = np.asarray(orientations, dtype=float).ravel()
+        self._doubles[self._slots] = values
         return bytes(self._buffer)
 
 
-class JointTrajectoryWriter:
-    """Serializes ``trajectory_msgs/JointTrajectory`` messages of fixed shape (positions only).
+class ImuWriter(StampedWriter):
+    """``sensor_msgs/Imu`` with only the orientation changing: values are (x, y, z, w).
+
+    Parameters
+    ----------
+    frame_id : str
+    orientation_covariance, angular_velocity_covariance, linear_acceleration_covariance : sequence of 9 float
+        Row-major 3x3; a first element of -1 says "not provided" (sensor_msgs convention).
+    """
+
+    def __init__(self, frame_id: str, orientation_covariance: Sequence[float],
+                 angular_velocity_covariance: Sequence[float], linear_acceleration_covariance: Sequence[float]):
+        covariances = (orientation_covariance, angular_velocity_covariance, linear_acceleration_covariance)
+        if any(len(c) != 9 for c in covariances):
+            raise ValueError(f'each covariance has 9 elements, got {[len(c) for c in covariances]}')
+        t = _Template()
+        header = t.header(frame_id)
+        orientation = [t.f64() for _ in range(3)] + [t.f64(1.0)]
+        for i, covariance in enumerate(covariances):
+            if i:
+                for _ in range(3):
+                    t.f64()                             # angular velocity, linear acceleration: zero
+            for value in covariance:
+                t.f64(float(value))
+        super().__init__(t, header, orientation)
+
+
+class PoseStampedWriter(StampedWriter):
+    """``geometry_msgs/PoseStamped``: values are position (x, y, z) then orientation (x, y, z, w)."""
+
+    def __init__(self, frame_id: str):
+        t = _Template()
+        header = t.header(frame_id)
+        super().__init__(t, header, [t.f64() for _ in range(6)] + [t.f64(1.0)])
+
+
+class JointStateWriter(StampedWriter):
+    """``sensor_msgs/JointState`` with fixed joints: values are each of ``fields`` for every joint.
+
+    Parameters
+    ----------
+    joint_names : sequence of str
+    fields : sequence of str
+        Which of 'position', 'velocity', 'effort' are filled, in that order;
+        the others are sent empty.
+    """
+
+    FIELDS = ('position', 'velocity', 'effort')
+
+    def __init__(self, joint_names: Sequence[str], fields: Sequence[str]):
+        unknown = set(fields) - set(self.FIELDS)
+        if unknown or list(fields) != [f for f in self.FIELDS if f in fields]:
+            raise ValueError(f'fields are some of {self.FIELDS} in that order, got {tuple(fields)}')
+        t = _Template()
+        header = t.header('')
+        t.u32(len(joint_names))
+        for name in joint_names:
+            t.string(name)
+        slots = []
+        for field in self.FIELDS:
+            count = len(joint_names) if field in fields else 0
+            t.u32(count)
+            slots += [t.f64() for _ in range(count)]
+        super().__init__(t, header, slots)
+
+
+class JointTrajectoryWriter(StampedWriter):
+    """``trajectory_msgs/JointTrajectory`` of fixed shape (positions only).
+
+    Values are the positions, shape (n_points, n_joints).
 
     Parameters
     ----------
@@ -148,27 +195,61 @@ class JointTrajectoryWriter:
         positions = []
         for ns in times_from_start_ns:
             t.u32(len(joint_names))
-            positions.append([t.f64() for _ in joint_names])
+            positions += [t.f64() for _ in joint_names]
             for _ in range(3):
                 t.u32(0)                                # velocities, accelerations, effort: empty
             t.time(ns)                                  # builtin_interfaces/Duration has Time's layout
         self.shape = (len(times_from_start_ns), len(joint_names))
-        self._buffer, self._words, self._doubles = t.message()
-        self._header = header // 4
-        self._positions = np.array(positions, dtype=np.intp).reshape(self.shape) // 8
+        super().__init__(t, header, positions)
 
-    def encode(self, stamp_ns: int, positions: np.ndarray) -> bytes:
-        """One serialized message; ``positions`` has shape (n_points, n_joints).
+
+class PathWriter(StampedWriter):
+    """Serializes ``nav_msgs/Path`` messages of ``n_poses`` poses (orientation only).
+
+    Every pose and the path share ``frame_id``; positions are zero.
+
+    Parameters
+    ----------
+    n_poses : int
+    frame_id : str
+    """
+
+    def __init__(self, n_poses: int, frame_id: str):
+        t = _Template()
+        header = t.header(frame_id)
+        t.u32(n_poses)
+        stamps, quaternions = [], []
+        for _ in range(n_poses):
+            stamps.append(t.header(frame_id))
+            for _ in range(3):
+                t.f64()                                 # position
+            quaternions += [t.f64() for _ in range(3)] + [t.f64(1.0)]
+        self.n_poses = n_poses
+        super().__init__(t, header, quaternions)
+        self._pose_secs = np.array(stamps, dtype=np.intp) // 4
+
+    def encode(self, stamp_ns: int, pose_stamps_ns: np.ndarray, orientations: np.ndarray) -> bytes:
+        """One serialized message.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            The path's header stamp [ns].
+        pose_stamps_ns : ndarray, shape (n_poses,)
+            Each pose's stamp [ns].
+        orientations : ndarray, shape (n_poses, 4)
+            Unit quaternions (x, y, z, w).
 
         Raises
         ------
         ValueError
             A stamp below zero or from 2^31 s on.
         """
-        _check_stamps(np.array([stamp_ns], dtype=np.int64), 'stamp')
-        self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
-        self._doubles[self._positions] = positions
-        return bytes(self._buffer)
+        stamps = np.asarray(pose_stamps_ns, dtype=np.int64)
+        _check_stamps(stamps, 'pose stamps')
+        self._words[self._pose_secs] = stamps // _NS
+        self._words[self._pose_secs + 1] = stamps % _NS
+        return super().encode(stamp_ns, orientations)
 
 
 class CdrReader:
@@ -216,11 +297,78 @@ class CdrReader:
             self.off += length
 
 
+def _open(data: bytes, what: str) -> CdrReader:
+    """A reader of ``data``, refused unless it is little-endian plain CDR.
+
+    rmw_fastrtps_cpp writes the host's byte order, little endian on every
+    platform ROS 2 Jazzy supports.
+    """
+    if data[:2] != _LITTLE_ENDIAN_HEADER[:2]:
+        raise ValueError(f'{what}: not a little-endian plain CDR message (encapsulation header '
+                         f'{bytes(data[:2]).hex() or "missing"})')
+    return CdrReader(data)
+
+
+def _truncated(what: str, exc: struct.error) -> ValueError:
+    return ValueError(f'truncated {what} message: {exc}')
+
+
+def read_imu_orientation(data: bytes) -> tuple[int, tuple[float, float, float, float]]:
+    """Header stamp [ns] and orientation (x, y, z, w) of a serialized ``sensor_msgs/Imu``.
+
+    Raises
+    ------
+    ValueError
+        Bytes that are not a complete little-endian serialized Imu.
+    """
+    cdr = _open(data, 'Imu')
+    try:
+        stamp = cdr.header()
+        orientation = cdr.doubles(4)
+        cdr.doubles(9 + 3 + 9 + 3 + 9)                # the rest must be there too
+    except struct.error as exc:
+        raise _truncated('Imu', exc) from None
+    return stamp, orientation
+
+
+def read_pose_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
+    """Header stamp [ns] and pose (x, y, z, qx, qy, qz, qw) of a serialized ``geometry_msgs/PoseStamped``.
+
+    Raises
+    ------
+    ValueError
+        Bytes that are not a complete little-endian serialized PoseStamped.
+    """
+    cdr = _open(data, 'PoseStamped')
+    try:
+        return cdr.header(), cdr.doubles(7)
+    except struct.error as exc:
+        raise _truncated('PoseStamped', exc) from None
+
+
+def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """Header stamp [ns], positions, velocities and efforts of a serialized ``sensor_msgs/JointState``.
+
+    The joint names are skipped: the graph's joints are ``leg_1`` ... ``leg_6`` in order.
+
+    Raises
+    ------
+    ValueError
+        Bytes that are not a complete little-endian serialized JointState.
+    """
+    cdr = _open(data, 'JointState')
+    try:
+        stamp = cdr.header()
+        cdr.skip_strings()
+        return stamp, cdr.double_sequence(), cdr.double_sequence(), cdr.double_sequence()
+    except struct.error as exc:
+        raise _truncated('JointState', exc) from None
+
+
 def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
     """Header stamp and pose orientations of a serialized ``nav_msgs/Path``.
 
-    Reads any little-endian Path (frame ids of any length); rmw_fastrtps_cpp
-    writes the host's byte order, little endian on every platform ROS 2 Jazzy supports.
+    Reads any little-endian Path (frame ids of any length).
 
     Returns
     -------
@@ -233,10 +381,7 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
     ValueError
         Bytes that are not a complete little-endian serialized Path.
     """
-    if data[:2] != _LITTLE_ENDIAN_HEADER[:2]:
-        raise ValueError('not a little-endian plain CDR message (encapsulation header '
-                         f'{bytes(data[:2]).hex() or "missing"})')
-    cdr = CdrReader(data)
+    cdr = _open(data, 'Path')
     try:
         stamp = cdr.header()
         n = cdr.u32()
@@ -247,5 +392,5 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
             cdr.header()
             out[i] = cdr.doubles(7)[3:]              # position, then the orientation
     except struct.error as exc:
-        raise ValueError(f'truncated Path message: {exc}') from None
+        raise _truncated('Path', exc) from None
     return stamp, out

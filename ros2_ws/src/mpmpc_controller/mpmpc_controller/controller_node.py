@@ -21,8 +21,9 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import JointTrajectoryWriter, read_path_orientations
-from mpmpc_common.quaternion import rpy_from_quaternions
+from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, read_imu_orientation,
+                                    read_joint_state, read_path_orientations)
+from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_controller.stabilizer import StabilizerController
 
@@ -39,13 +40,13 @@ class ControllerNode(Node):
         self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values)
-        # The forecast and the reference skip rclpy's message objects (~10x faster, see cdr_codec).
+        # Every message as bytes, without rclpy's message objects (3-10x faster, see cdr_codec).
         self.trajectory_writer = JointTrajectoryWriter(
             ri.LEG_NAMES, [j * self.dt_ns for j in range(1, self.controller.horizon + 1)])
-        self.command = JointState(name=list(ri.LEG_NAMES))
-        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
+        self.command_writer = JointStateWriter(ri.LEG_NAMES, ('effort',))
+        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
         self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS, raw=True)
-        self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS)
+        self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS, raw=True)
         self.imu: dict[int, np.ndarray] = {}          # stamp -> measured roll, pitch
         self.forecasts: dict[int, np.ndarray | None] = {}
         self.legs: dict[int, np.ndarray] = {}
@@ -54,20 +55,25 @@ class ControllerNode(Node):
         self.last_forecast_arrival: int | None = None
         self.done = -1                                 # stamp of the last step run
         self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = self.bad_stamps = 0
+        self.bad_messages = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
 
     # -- inputs ---------------------------------------------------------------
-    def on_imu(self, msg: Imu) -> None:
-        stamp = ri.stamp_ns(msg.header.stamp)
+    def on_imu(self, data: bytes) -> None:
+        """A serialized ``sensor_msgs/Imu``."""
+        try:
+            stamp, q = read_imu_orientation(data)
+        except ValueError as exc:
+            self.malformed(exc)
+            return
         if not ri.stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
             self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
             return
-        q = msg.orientation
-        roll, pitch, _ = ri.rpy_from_quaternion(q)
+        roll, pitch, _ = rpy_from_quaternion(*q)
         attitude = np.array([roll, pitch])
         # Every component: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
-        if not all(map(math.isfinite, (q.x, q.y, q.z, q.w, roll, pitch))):
+        if not all(map(math.isfinite, (*q, roll, pitch))):
             self.bad_imu += 1
             attitude = self.last_good_attitude
         self.last_good_attitude = attitude
@@ -97,16 +103,25 @@ class ControllerNode(Node):
         self.forecasts[stamp] = rpy_from_quaternions(orientations)[:, :2] if len(orientations) else None
         self.try_step(stamp)
 
-    def on_legs(self, msg: JointState) -> None:
-        legs = np.asarray(msg.position, dtype=float)
+    def on_legs(self, data: bytes) -> None:
+        """A serialized ``sensor_msgs/JointState``: the six leg lengths [m]; anything else is dropped."""
+        try:
+            stamp, position, _, _ = read_joint_state(data)
+        except ValueError as exc:
+            self.malformed(exc)
+            return
+        legs = np.array(position)
         if legs.shape != (6,) or not np.isfinite(legs).all():
             return
         if self.latest_legs is None:
             self.controller.reset(legs)
         self.latest_legs = legs
-        stamp = ri.stamp_ns(msg.header.stamp)
         self.legs[stamp] = legs
         self.try_step(stamp)
+
+    def malformed(self, exc: ValueError) -> None:
+        self.bad_messages += 1
+        self.diagnostics.set(WARN, f'malformed message dropped: {exc}')
 
     # -- the step -------------------------------------------------------------
     def try_step(self, stamp: int) -> None:
@@ -137,16 +152,14 @@ class ControllerNode(Node):
                 del book[old]
 
     def publish(self, stamp: int, out) -> None:
-        command = self.command                # reused: only the stamp and the efforts change
-        command.header.stamp.sec, command.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        command.effort = out.valve.tolist()
-        self.command_pub.publish(command)
+        self.command_pub.publish(self.command_writer.encode(stamp, out.valve))
         self.reference_pub.publish(self.trajectory_writer.encode(stamp, out.reference_m.T))
 
     def diagnostic_values(self) -> dict:
         return {'mode': self.controller.mode, 'steps': self.steps,
                 'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
                 'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
+                'bad_messages': self.bad_messages,
                 **step_time_values(self.step_ns)}
 
 

@@ -19,9 +19,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_state, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
+from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_plant.hdu_model import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
@@ -42,29 +44,33 @@ class PlantNode(Node):
         self.legs_pub = self.create_publisher(JointState, ri.LEG_STATE, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.PLATFORM_POSE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values)
-        self.create_subscription(JointState, ri.VALVE_COMMAND, self.on_command, ri.DATA_QOS)
-        self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS)
+        # Every message as bytes, without rclpy's message objects (3-5x faster, see cdr_codec).
+        self.create_subscription(JointState, ri.VALVE_COMMAND, self.on_command, ri.DATA_QOS, raw=True)
+        self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)
+        self.legs_writer = JointStateWriter(ri.LEG_NAMES, ('position', 'velocity'))
+        self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
         self.plant: HduBank | None = None
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
         self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
         self.latest_ship_attitude: tuple[float, float] | None = None  # real time
-        # Reused messages: only stamps and values change.
-        self.legs_msg = JointState(name=list(ri.LEG_NAMES))
-        self.pose_msg = PoseStamped()
-        self.pose_msg.header.frame_id = ri.WORLD_FRAME
         self.residual = np.zeros(6)
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
-        self.steps = self.deadline_misses = self.holds = self.clipped = 0
+        self.steps = self.deadline_misses = self.holds = self.clipped = self.bad_messages = 0
         self.latency_ns: deque[int] = deque(maxlen=1000)
         self.step_ns: deque[int] = deque(maxlen=1000)
         if not self.lockstep:
             self.create_timer(self.dt_ns / 1e9, self.on_tick)
 
-    def on_ship_pose(self, msg: PoseStamped) -> None:
-        roll, pitch, _ = ri.rpy_from_quaternion(msg.pose.orientation)
-        stamp = ri.stamp_ns(msg.header.stamp)
+    def on_ship_pose(self, data: bytes) -> None:
+        """A serialized ``geometry_msgs/PoseStamped``: the ship's true pose."""
+        try:
+            stamp, pose = read_pose_stamped(data)
+        except ValueError as exc:
+            self.malformed(exc)
+            return
+        roll, pitch, _ = rpy_from_quaternion(*pose[3:])
         if self.plant is None:
             legs0 = stabilizing_leg_lengths(self.geometry, roll, pitch, self.depth)
             self.plant = HduBank(self.model, self.geometry.home_leg_length_m, legs0)
@@ -76,16 +82,21 @@ class PlantNode(Node):
         else:             # the next tick's platform pose uses the latest ship pose
             self.latest_ship_attitude = (roll, pitch)
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, data: bytes) -> None:
+        """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts."""
         if self.plant is None:
             return
-        u = np.asarray(msg.effort, dtype=float)
+        try:
+            stamp, _, _, effort = read_joint_state(data)
+        except ValueError as exc:
+            self.malformed(exc)
+            return
+        u = np.array(effort)
         if u.shape != (6,) or not np.isfinite(u).all():
             self.diagnostics.set(WARN, 'malformed valve command ignored')
             return
         clipped = np.clip(u, -self.valve_limit, self.valve_limit)
         self.clipped += int(np.any(clipped != u))
-        stamp = ri.stamp_ns(msg.header.stamp)
         now = self.get_clock().now().nanoseconds
         if not self.lockstep:
             self.latency_ns.append(now - stamp)
@@ -93,6 +104,10 @@ class PlantNode(Node):
             self.command, self.command_arrival_ns = clipped, now
         elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
             self.advance(clipped, stamp + self.dt_ns)
+
+    def malformed(self, exc: ValueError) -> None:
+        self.bad_messages += 1
+        self.diagnostics.set(WARN, f'malformed message dropped: {exc}')
 
     def on_tick(self) -> None:
         if self.plant is None:
@@ -119,12 +134,9 @@ class PlantNode(Node):
         self.publish_platform(stamp_ns)
 
     def publish_legs(self) -> None:
-        msg = self.legs_msg
         lengths = self.plant.lengths_m
-        msg.position = lengths.tolist()
-        msg.velocity = (self.plant.state[:, 1] / self.model.MM_PER_M).tolist()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.stamp_ns, 1_000_000_000)
-        self.legs_pub.publish(msg)
+        rates = self.plant.state[:, 1] / self.model.MM_PER_M
+        self.legs_pub.publish(self.legs_writer.encode(self.stamp_ns, np.concatenate((lengths, rates))))
         if self.lockstep:
             self.leg_lengths[self.stamp_ns] = lengths
 
@@ -150,18 +162,14 @@ class PlantNode(Node):
             self.latest_ship_attitude = None
         self.residual = residual_motion(self.geometry, lengths, *attitude, self.depth, initial_pose=self.residual)
         x, y, z, roll, pitch, yaw = self.residual.tolist()
-        msg = self.pose_msg
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-        p, o = msg.pose.position, msg.pose.orientation
-        p.x, p.y, p.z = x, y, z + self.geometry.home_height_m
-        o.x, o.y, o.z, o.w = quaternion_xyzw(roll, pitch, yaw)
-        self.pose_pub.publish(msg)
+        pose = (x, y, z + self.geometry.home_height_m, *quaternion_xyzw(roll, pitch, yaw))
+        self.pose_pub.publish(self.pose_writer.encode(stamp_ns, pose))
 
     def diagnostic_values(self) -> dict:
         lat = np.fromiter(self.latency_ns, dtype=float, count=len(self.latency_ns)) if self.latency_ns else [0.0]
         p50, p99 = np.percentile(lat, (50, 99)) / 1e6
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
-                'hold_steps': self.holds, 'clipped_commands': self.clipped,
+                'hold_steps': self.holds, 'clipped_commands': self.clipped, 'bad_messages': self.bad_messages,
                 'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 
 

@@ -22,8 +22,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import PathWriter
-from mpmpc_common.quaternion import quaternions_from_rpy
+from mpmpc_common.cdr_codec import PathWriter, read_imu_orientation
+from mpmpc_common.quaternion import quaternions_from_rpy, rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
@@ -41,26 +41,33 @@ class PredictorNode(Node):
         self.pub = self.create_publisher(Path, ri.FORECAST, ri.DATA_QOS)
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
         self.path_writer = PathWriter(self.predictor.horizon, ri.WORLD_FRAME)
+        self.empty_path_writer = PathWriter(0, ri.WORLD_FRAME)
         self.horizon_ns = np.arange(1, self.predictor.horizon + 1) * self.dt_ns
         self.state = DiagnosticArray(status=[DiagnosticStatus(name='predictor', values=[
             KeyValue(key=key) for key in ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch')])])
         self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values)
-        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS)
+        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
         self.last_stamp_ns: int | None = None
         self.last_arrival_ns: int | None = None
         self.stale = False
         self.restarts = 0
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
-        self.forecasts = self.bad_stamps = 0
+        self.forecasts = self.bad_stamps = self.bad_messages = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
         # The callback re-checks the elapsed time: a firing queued just before a reset still runs.
         self.watchdog = self.create_timer(p['predictor.stale_timeout_s'], self.check_stale)
 
-    def on_imu(self, msg: Imu) -> None:
-        stamp = ri.stamp_ns(msg.header.stamp)
+    def on_imu(self, data: bytes) -> None:
+        """A serialized ``sensor_msgs/Imu``; one that cannot be read is dropped and counted."""
+        try:
+            stamp, q = read_imu_orientation(data)
+        except ValueError as exc:
+            self.bad_messages += 1
+            self.diagnostics.set(WARN, f'malformed IMU message dropped: {exc}')
+            return
         # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
         if not (ri.stamp_is_valid(stamp) and ri.stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
             self.bad_stamps += 1
@@ -77,26 +84,23 @@ class PredictorNode(Node):
         if self.stale:
             self.stale = False
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
-        q = msg.orientation
-        roll, pitch, _ = ri.rpy_from_quaternion(q)
+        roll, pitch, _ = rpy_from_quaternion(*q)
         # Every component: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
-        if not all(map(math.isfinite, (q.x, q.y, q.z, q.w, roll, pitch))):
+        if not all(map(math.isfinite, (*q, roll, pitch))):
             roll = pitch = math.nan            # counted and dropped inside the predictor
         start = time.perf_counter_ns()
         forecast = self.predictor.update(roll, pitch)
         self.step_ns.append(time.perf_counter_ns() - start)
         if forecast is None:
-            path = Path()
-            path.header.stamp = msg.header.stamp
-            path.header.frame_id = ri.WORLD_FRAME
+            path = self.empty_path_writer.encode(stamp, [], [])
         else:
             self.forecasts += 1
             path = self.path_writer.encode(stamp, stamp + self.horizon_ns,
                                            quaternions_from_rpy(forecast.horizon[:, 0], forecast.horizon[:, 1]))
         self.pub.publish(path)
-        self.publish_state(msg.header.stamp, forecast)
+        self.publish_state(stamp, forecast)
 
-    def publish_state(self, stamp, forecast) -> None:
+    def publish_state(self, stamp: int, forecast) -> None:
         """Filter output and AR orders of this sample, for logs and reports (repr keeps floats exact).
 
         Sent for every sample, NaN and order 0 while there is no forecast.
@@ -108,7 +112,7 @@ class PredictorNode(Node):
         msg = self.state                       # reused: only the stamp and the values change
         for kv, value in zip(msg.status[0].values, (repr(fr), repr(fp), str(order_r), str(order_p))):
             kv.value = value
-        msg.header.stamp = stamp
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         self.state_pub.publish(msg)
 
     def check_stale(self) -> None:
@@ -117,13 +121,11 @@ class PredictorNode(Node):
         if self.get_clock().now().nanoseconds - self.last_arrival_ns >= self.stale_ns:
             self.stale = True
             self.diagnostics.set(WARN, 'IMU silent: forecast stale')
-            path = Path()                    # an empty forecast says "none" to the controller
-            path.header.stamp = self.get_clock().now().to_msg()
-            path.header.frame_id = ri.WORLD_FRAME
-            self.pub.publish(path)
+            # An empty forecast says "none" to the controller.
+            self.pub.publish(self.empty_path_writer.encode(self.get_clock().now().nanoseconds, [], []))
 
     def diagnostic_values(self) -> dict:
-        return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps,
+        return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps, 'bad_messages': self.bad_messages,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
                 'stale': self.stale, **step_time_values(self.step_ns)}

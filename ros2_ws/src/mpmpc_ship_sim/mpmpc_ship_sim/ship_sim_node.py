@@ -16,6 +16,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu as ImuMsg
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, run_node
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
@@ -35,15 +36,12 @@ class ShipSimNode(Node):
         self.ship = ShipMotion.from_params(p, ship_rng)
         self.imu = Imu.from_params(p, imu_rng)
         variance = np.radians(p['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
-        # Both messages are reused: only stamps and values change.
-        self.imu_msg = ImuMsg()
-        self.imu_msg.header.frame_id = ri.SHIP_FRAME
-        # Yaw is not measured: a huge variance says so (REP-145 style).
-        self.imu_msg.orientation_covariance = [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6]
-        self.imu_msg.angular_velocity_covariance[0] = -1.0      # not provided
-        self.imu_msg.linear_acceleration_covariance[0] = -1.0   # not provided
-        self.pose_msg = PoseStamped()
-        self.pose_msg.header.frame_id = ri.WORLD_FRAME
+        # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
+        # (REP-145 style); rates and accelerations are not provided (-1).
+        not_provided = [-1.0] + [0.0] * 8
+        self.imu_writer = ImuWriter(ri.SHIP_FRAME, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
+                                    not_provided, not_provided)
+        self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
         self.imu_pub = self.create_publisher(ImuMsg, ri.IMU, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values)
@@ -57,24 +55,16 @@ class ShipSimNode(Node):
     def on_clock(self, msg: Clock) -> None:
         k = ri.step_from_time(msg.clock, self.dt)
         if k == self.step:                 # each sample once, in order
-            self.publish_sample(msg.clock)
+            self.publish_sample(ri.stamp_ns(msg.clock))
 
-    def publish_sample(self, stamp=None) -> None:
+    def publish_sample(self, stamp_ns: int | None = None) -> None:
         k = self.step
         roll, pitch = self.ship.attitude(k * self.dt)
         measured = self.imu.measure_orientation(roll, pitch)
-        stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
-        imu = self.imu_msg
-        imu.header.stamp = stamp
-        imu.orientation.x, imu.orientation.y, imu.orientation.z, imu.orientation.w = measured
-        self.imu_pub.publish(imu)             # first: it starts the control chain
+        stamp_ns = stamp_ns if stamp_ns is not None else self.get_clock().now().nanoseconds
+        self.imu_pub.publish(self.imu_writer.encode(stamp_ns, measured))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
-        pose = self.pose_msg
-        pose.header.stamp = stamp
-        p, o = pose.pose.position, pose.pose.orientation
-        p.x, p.y, p.z = position.tolist()
-        o.x, o.y, o.z, o.w = quaternion_xyzw(roll, pitch)
-        self.pose_pub.publish(pose)
+        self.pose_pub.publish(self.pose_writer.encode(stamp_ns, [*position.tolist(), *quaternion_xyzw(roll, pitch)]))
         self.step = k + 1
 
     def diagnostic_values(self) -> dict:
