@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
@@ -15,8 +16,8 @@ from std_msgs.msg import Header
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common.cdr_codec import (ImuWriter, JointStateWriter, JointTrajectoryWriter, PathWriter,
-                                    PoseStampedWriter, read_imu_orientation, read_joint_state,
+from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, JointTrajectoryWriter,
+                                    PathWriter, PoseStampedWriter, read_imu_orientation, read_joint_state,
                                     read_path_orientations, read_pose_stamped)
 from mpmpc_common.quaternion import (quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion,
                                      rpy_from_quaternions)
@@ -248,3 +249,26 @@ def test_stamped_writers_check_their_values():
         for stamp in (-1, 2**31 * NS):
             with pytest.raises(ValueError, match='2\\^31'):
                 writer.encode(stamp, np.zeros(n))
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_diagnostic_array_writer_bytes_are_what_rclpy_reads(seed):
+    rng = np.random.default_rng(seed)
+    def text():      # any length, so every alignment after a string comes up; non-ASCII too
+        return ''.join(rng.choice(list('abcé_0.-'), size=int(rng.integers(0, 9))))
+    keys = [text() for _ in range(int(rng.integers(0, 5)))]
+    name, hardware_id = text(), text()
+    writer = DiagnosticArrayWriter(name, hardware_id, keys)
+    stamp, message, values = random_stamp(rng), text(), [text() for _ in keys]
+    level = [DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE][seed]
+    msg = deserialize_message(writer.encode(stamp, level, message, values), DiagnosticArray)
+    assert stamp_ns(msg.header.stamp) == stamp and msg.header.frame_id == '' and len(msg.status) == 1
+    status = msg.status[0]
+    assert (status.level, status.name, status.message, status.hardware_id) == (level, name, message, hardware_id)
+    assert [(kv.key, kv.value) for kv in status.values] == list(zip(keys, values))
+    with pytest.raises(ValueError, match='keys'):
+        writer.encode(stamp, level, message, values + ['extra'])
+    with pytest.raises(ValueError, match='one byte'):
+        writer.encode(stamp, 1, message, values)
+    with pytest.raises(ValueError, match='2\\^31'):
+        writer.encode(-1, level, message, values)

@@ -402,6 +402,35 @@ def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast
                                                                 'steps': str(len(used))})
 
 
+def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, params):
+    """Real time: samples whose forecasts are later than controller.forecast_wait_s run as
+    traditional MPC, in order, one command each; the late forecasts change nothing."""
+    c = mpmpc_controller_probe(ros, params, stale_s=5.0)        # never silent here: only late
+    measured = (0.01, -0.004)
+    used = []
+    for k in range(5):          # before the first forecast the predictor counts as silent: 0 may run either way
+        c.forecast(k, varying_forecast(k, c.horizon))
+        used.append(c.check(*c.imu(k, measured), measured, varying_forecast(k, c.horizon)))
+    assert all(used[1:])
+    for k in (5, 6, 7):                                # a predictor stall: no forecasts for these
+        c.imu_pub.publish(imu_msg(k * c.dt_ns, *measured))
+    ros.spin_until(lambda: by_stamp(c.commands, 7 * c.dt_ns) is not None
+                   and by_stamp(c.references, 7 * c.dt_ns) is not None, 10.0, 'the command of sample 7')
+    stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
+    assert stamps[-3:] == [k * c.dt_ns for k in (5, 6, 7)]
+    for k in (5, 6, 7):                                # each as traditional MPC, the loops stepped in order
+        command = by_stamp(c.commands, k * c.dt_ns)
+        assert not c.check(command, by_stamp(c.references, k * c.dt_ns), measured, None)
+    for k in (5, 6, 7):                                # the late forecasts change nothing
+        c.forecast(k, varying_forecast(k, c.horizon))
+    c.forecast(8, varying_forecast(8, c.horizon))
+    assert c.check(*c.imu(8, measured), measured, varying_forecast(8, c.horizon))    # MPMPC again
+    stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
+    assert stamps == sorted(set(stamps)) and len(stamps) == 9     # one command per sample
+    ros.wait_status('stabilizer_controller', level=OK, values={
+        'steps': '9', 'late_forecasts': '3', 'fallback_steps': str(3 + (not used[0]))})
+
+
 def test_controller_drops_malformed_messages_and_unstampable_imu_samples(ros, params):
     stale_s = 0.3
     c = mpmpc_controller_probe(ros, params, stale_s)

@@ -6,23 +6,78 @@ where the command arrives (stamp of the IMU sample to arrival). Lockstep: the
 speed-up over real time of ``--lockstep`` simulated seconds. Each configuration
 runs in a fresh launcher process, so no run inherits another's heap or threads.
 Figures are printed, not asserted.
+
+Beside each real-time run, a probe process measures the machine itself: how
+late a bare 100 Hz sleep loop wakes (no ROS, no work) and the share of CPU
+time the hypervisor stole (``/proc/stat``). A probe waking more than a period
+late means the machine, not the graph, stalled for that long.
 """
 import argparse
+import json
 import os
+import signal
 import subprocess
 import sys
+import time
+
+PERIOD_S = 0.01
 
 CONFIGS = [(in_process, lockstep) for in_process in (True, False) for lockstep in (False, True)]
+
+
+def cpu_jiffies() -> tuple[int, int] | None:
+    """(stolen, total) CPU time of the machine so far [jiffies], or None without /proc/stat."""
+    try:
+        with open('/proc/stat') as f:
+            fields = [int(v) for v in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return None
+    return fields[7], sum(fields)
+
+
+def probe() -> None:
+    """Until SIGTERM: wake every 10 ms on an absolute schedule; then print lateness and steal as JSON."""
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    start_jiffies, late = cpu_jiffies(), []
+    deadline = time.monotonic()
+    while not stop:
+        deadline += PERIOD_S
+        time.sleep(max(0.0, deadline - time.monotonic()))
+        now = time.monotonic()
+        late.append(now - deadline)
+        if now - deadline > PERIOD_S:          # a stall: start again from now, as a timer would
+            deadline = now
+    end_jiffies = cpu_jiffies()
+    late.sort()
+    steal = (None if start_jiffies is None or end_jiffies is None
+             else 100.0 * (end_jiffies[0] - start_jiffies[0]) / max(1, end_jiffies[1] - start_jiffies[1]))
+    print(json.dumps({'steal_percent': steal, 'late_p99_ms': 1e3 * late[int(0.99 * (len(late) - 1))],
+                      'late_max_ms': 1e3 * late[-1], 'stalls': sum(v > PERIOD_S for v in late)}), flush=True)
+
+
+def fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
+    return f'{value:{width}.{digits}f}' if value is not None else '-'.rjust(width)
 
 
 def run_one(in_process: bool, lockstep: bool, duration: float) -> None:
     from mpmpc_bringup.graph_runner import run_graph
     from mpmpc_common.parameters import load_parameters
-    run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process)
+    machine = None if lockstep else subprocess.Popen([sys.executable, __file__, '--probe'], stdout=subprocess.PIPE,
+                                                     text=True)
+    try:
+        run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process)
+    finally:
+        if machine is not None:
+            machine.terminate()
+            report = json.loads(machine.communicate()[0] or 'null')
     g, lat = run.graph, run.graph['latency_ms']
-    fmt = (lambda v: f'{v:8.3f}' if v is not None else f"{'-':>8s}")
-    print(f"{g['clock']:9s} {g['processes']:9d} {g['rate_hz']:9.3f} {g['deadline_misses']:7d} "
-          f"{fmt(lat['p50'])} {fmt(lat['p99'])} {fmt(lat['max'])} {duration / run.log.wall_s:11.1f}", flush=True)
+    line = (f"{g['clock']:9s} {g['processes']:9d} {g['rate_hz']:9.3f} {g['deadline_misses']:7d} "
+            f"{fmt(lat['p50'])} {fmt(lat['p99'])} {fmt(lat['max'])} {duration / run.log.wall_s:11.1f}")
+    if machine is not None and report:
+        line += (f" {fmt(report['steal_percent'], 7, 1)} {fmt(report['late_p99_ms'])} "
+                 f"{fmt(report['late_max_ms'])} {report['stalls']:7d}")
+    print(line, flush=True)
 
 
 def main() -> None:
@@ -30,18 +85,25 @@ def main() -> None:
     parser.add_argument('--realtime', type=float, default=60.0, help='wall seconds per real-time run')
     parser.add_argument('--lockstep', type=float, default=20.0, help='simulated seconds per lockstep run')
     parser.add_argument('--only', type=int, choices=range(len(CONFIGS)), help=argparse.SUPPRESS)
+    parser.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.probe:
+        probe()
+        return
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if args.only is not None:
         in_process, lockstep = CONFIGS[args.only]
         run_one(in_process, lockstep, args.lockstep if lockstep else args.realtime)
         return
     print(f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
-          f"{'lat max':>8s} {'x real time':>11s}", flush=True)
+          f"{'lat max':>8s} {'x real time':>11s} {'steal %':>7s} {'bare p99':>8s} {'bare max':>8s} "
+          f"{'stalls':>7s}", flush=True)
     for i in range(len(CONFIGS)):
         subprocess.run([sys.executable, __file__, '--only', str(i), '--realtime', str(args.realtime),
                         '--lockstep', str(args.lockstep)], check=True)
     print('latencies in ms; goals: rate within 0.5 % of 100 Hz, 0 misses, p99 <= 2 ms, lockstep >= 20x')
+    print('machine during each real-time run: CPU time stolen by the hypervisor, and how late a bare 100 Hz')
+    print('sleep loop woke (p99, max in ms; stalls = wake-ups more than a period late)')
 
 
 if __name__ == '__main__':

@@ -252,6 +252,73 @@ class PathWriter(StampedWriter):
         return super().encode(stamp_ns, orientations)
 
 
+class DiagnosticArrayWriter:
+    """Serializes ``diagnostic_msgs/DiagnosticArray`` messages of one status with fixed keys.
+
+    The stamp, level, message and values change; strings have no fixed length,
+    so each message is packed anew (~5 us against rclpy's ~40 us).
+
+    Parameters
+    ----------
+    name, hardware_id : str
+        Of the status.
+    keys : sequence of str
+        Its keys, in order.
+    """
+
+    def __init__(self, name: str, hardware_id: str, keys: Sequence[str]):
+        self._name = _cdr_string(name)
+        self._hardware_id = _cdr_string(hardware_id)
+        self._keys = [_cdr_string(key) for key in keys]
+
+    def encode(self, stamp_ns: int, level: bytes, message: str, values: Sequence[str]) -> bytes:
+        """One serialized message.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            Header stamp [ns].
+        level : bytes
+            One byte, as ``DiagnosticStatus.OK`` ... ``STALE`` are in rclpy.
+        message : str
+        values : sequence of str
+            The keys' values, in order.
+
+        Raises
+        ------
+        ValueError
+            A stamp below zero or from 2^31 s on, a level that is not one byte, or not one value per key.
+        """
+        if not 0 <= stamp_ns < _MAX_STAMP_NS:
+            raise ValueError(f'stamp must lie in [0, 2^31) s, got {stamp_ns} ns')
+        if not isinstance(level, bytes) or len(level) != 1:
+            raise ValueError(f'level is one byte (DiagnosticStatus.OK ...), got {level!r}')
+        if len(values) != len(self._keys):
+            raise ValueError(f'{len(self._keys)} keys, got {len(values)} values')
+        # Body: stamp, frame_id '' (length 1, NUL, 3 padding), one status, its level byte.
+        out = bytearray(_LITTLE_ENDIAN_HEADER)
+        out += struct.pack('<iII4xI', stamp_ns // _NS, stamp_ns % _NS, 1, 1) + level
+        for part in (self._name, _cdr_string(message), self._hardware_id):
+            _append_aligned(out, part)
+        _append_aligned(out, struct.pack('<I', len(self._keys)))
+        for key, value in zip(self._keys, values):
+            _append_aligned(out, key)
+            _append_aligned(out, _cdr_string(value))
+        return bytes(out)
+
+
+def _cdr_string(text: str) -> bytes:
+    """A CDR string: uint32 length with the NUL, the UTF-8 bytes, the NUL (4-byte aligned by the caller)."""
+    data = text.encode() + b'\x00'
+    return struct.pack('<I', len(data)) + data
+
+
+def _append_aligned(out: bytearray, part: bytes) -> None:
+    """Append ``part``, which starts with a uint32, at the next 4-byte boundary of the body."""
+    out += bytes(-(len(out) - 4) % 4)
+    out += part
+
+
 class CdrReader:
     """Reads fields of a serialized message in order, without building message objects.
 

@@ -100,6 +100,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('controller.du_weight', 0.0, 1e6, 'weight Q on the input increments [-]'),
     ParamSpec('controller.observer_poles', 'float_list', 'discrete observer poles (distinct)', 0.0, 0.999,
               length=4),
+    _f('controller.forecast_wait_s', 0.0, 0.1,
+       "real time: longest wait for a sample's forecast before it runs as traditional MPC [s]", open_low=True),
     _f('controller.valve_limit', 0.0, 1e3, 'valve command bound [eq. 10 input units]', open_low=True),
     ParamSpec('hdu.numerator', 'float_list', 'eq. 10 numerator, highest power first', -1e9, 1e9),
     ParamSpec('hdu.denominator', 'float_list', 'eq. 10 denominator, highest power first', -1e9, 1e9),
@@ -213,6 +215,10 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
     if not p['platform.leg_min_m'] < p['platform.home_leg_length_m'] < p['platform.leg_max_m']:
         raise ParameterError('platform.home_leg_length_m',
                              'must lie inside (platform.leg_min_m, platform.leg_max_m)')
+    if p['controller.forecast_wait_s'] >= p['timing.sample_time_s']:
+        raise ParameterError('controller.forecast_wait_s',
+                             f"{p['controller.forecast_wait_s']:g} s would miss the sample's deadline; allowed: "
+                             f"below timing.sample_time_s = {p['timing.sample_time_s']:g} s")
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

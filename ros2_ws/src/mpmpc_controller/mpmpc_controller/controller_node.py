@@ -4,7 +4,11 @@ Step k runs once the IMU sample k and its forecast (same stamp) are both in;
 in lockstep it also waits for the leg state of sample k, in real time it uses
 the latest. If the predictor is silent for longer than
 ``predictor.stale_timeout_s``, or its forecast for k is empty, step k runs as
-traditional MPC on the IMU sample and ``/diagnostics`` says so. A non-finite
+traditional MPC on the IMU sample and ``/diagnostics`` says so; so do the
+samples still waiting for a forecast when a later one steps. In real time a
+forecast later than ``controller.forecast_wait_s`` after its IMU sample is not
+waited for: the sample runs as traditional MPC, so a slow or stalled predictor
+costs prediction, never the command's deadline. A non-finite
 IMU sample is replaced by the last good one and counted.
 """
 from __future__ import annotations
@@ -57,6 +61,13 @@ class ControllerNode(Node):
         self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = self.bad_stamps = 0
         self.bad_messages = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
+        self.late_forecasts = 0
+        # Real time: a sample's command is due before the next sample, so its forecast is waited for
+        # only this long (armed by a waiting IMU sample, cancelled by its step). Lockstep always waits.
+        self.forecast_deadline = None
+        if not self.lockstep:
+            self.forecast_deadline = self.create_timer(p['controller.forecast_wait_s'], self.on_forecast_deadline)
+            self.forecast_deadline.cancel()
 
     # -- inputs ---------------------------------------------------------------
     def on_imu(self, data: bytes) -> None:
@@ -85,6 +96,17 @@ class ControllerNode(Node):
             self.forecasts[stamp] = None
             self.diagnostics.set(WARN, 'forecast missing: traditional MPC')
         self.try_step(stamp)
+        if self.forecast_deadline is not None and stamp > self.done:
+            self.forecast_deadline.reset()      # counts from the newest waiting sample
+
+    def on_forecast_deadline(self) -> None:
+        """The forecast of the waiting samples is late: they run now, as traditional MPC."""
+        self.forecast_deadline.cancel()
+        waiting = [s for s in self.imu if s > self.done and s not in self.forecasts]
+        if waiting and self.latest_legs is not None:
+            self.late_forecasts += len(waiting)
+            self.forecasts[max(waiting)] = None      # the earlier ones are answered on the way
+            self.try_step(max(waiting))
 
     def on_forecast(self, data: bytes) -> None:
         """A serialized ``nav_msgs/Path``; no poses means no forecast for its stamp.
@@ -135,8 +157,21 @@ class ControllerNode(Node):
             return
         else:
             legs = self.latest_legs
+            # Real time: samples still waiting for a forecast that will not come in time (a stalled
+            # or silent predictor) are answered first, in order, as traditional MPC. The loops
+            # step once per sample, and no sample goes without its command.
+            for waiting in sorted(s for s in self.imu if self.done < s < stamp):
+                self.step(waiting, legs, self.forecasts.get(waiting))
+        self.step(stamp, legs, self.forecasts[stamp])
+        for book in (self.imu, self.forecasts, self.legs):     # forget what is older than this step
+            for old in [s for s in book if s <= stamp]:
+                del book[old]
+        if self.forecast_deadline is not None and not self.imu:
+            self.forecast_deadline.cancel()     # nothing waits
+
+    def step(self, stamp: int, legs: np.ndarray, forecast: np.ndarray | None) -> None:
         start = time.perf_counter_ns()
-        out = self.controller.step(legs, self.imu[stamp], self.forecasts[stamp])
+        out = self.controller.step(legs, self.imu[stamp], forecast)
         self.step_ns.append(time.perf_counter_ns() - start)
         self.publish(stamp, out)
         self.done = stamp
@@ -147,9 +182,6 @@ class ControllerNode(Node):
             else:
                 self.fallback_steps += 1
                 self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
-        for book in (self.imu, self.forecasts, self.legs):     # forget what is older than this step
-            for old in [s for s in book if s <= stamp]:
-                del book[old]
 
     def publish(self, stamp: int, out) -> None:
         self.command_pub.publish(self.command_writer.encode(stamp, out.valve))
@@ -159,7 +191,7 @@ class ControllerNode(Node):
         return {'mode': self.controller.mode, 'steps': self.steps,
                 'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
                 'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
-                'bad_messages': self.bad_messages,
+                'bad_messages': self.bad_messages, 'late_forecasts': self.late_forecasts,
                 **step_time_values(self.step_ns)}
 
 

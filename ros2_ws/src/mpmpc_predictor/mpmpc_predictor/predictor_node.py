@@ -15,14 +15,14 @@ import sys
 import time
 from collections import deque
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import PathWriter, read_imu_orientation
+from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
 from mpmpc_common.quaternion import quaternions_from_rpy, rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
@@ -43,8 +43,8 @@ class PredictorNode(Node):
         self.path_writer = PathWriter(self.predictor.horizon, ri.WORLD_FRAME)
         self.empty_path_writer = PathWriter(0, ri.WORLD_FRAME)
         self.horizon_ns = np.arange(1, self.predictor.horizon + 1) * self.dt_ns
-        self.state = DiagnosticArray(status=[DiagnosticStatus(name='predictor', values=[
-            KeyValue(key=key) for key in ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch')])])
+        self.state_writer = DiagnosticArrayWriter(
+            'predictor', '', ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch'))
         self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values)
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
@@ -109,11 +109,8 @@ class PredictorNode(Node):
             (fr, fp), (order_r, order_p) = (math.nan, math.nan), (0, 0)
         else:
             (fr, fp), (order_r, order_p) = forecast.filtered.tolist(), forecast.orders
-        msg = self.state                       # reused: only the stamp and the values change
-        for kv, value in zip(msg.status[0].values, (repr(fr), repr(fp), str(order_r), str(order_p))):
-            kv.value = value
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-        self.state_pub.publish(msg)
+        values = (repr(fr), repr(fp), str(order_r), str(order_p))
+        self.state_pub.publish(self.state_writer.encode(stamp, OK, '', values))
 
     def check_stale(self) -> None:
         if self.last_arrival_ns is None or self.stale:

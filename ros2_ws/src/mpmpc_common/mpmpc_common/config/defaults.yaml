@@ -43,6 +43,7 @@
       du_weight: 0.5               # paper TABLE 4: weight on the input increments, with y in mm (eq. 10's unit)
       observer_poles: [0.6, 0.62, 0.64, 0.66]  # discrete poles of the eq. 17 observer (pole placement)
       valve_limit: 10.0            # |u| bound of the valve command (eq. 10 input units)
+      forecast_wait_s: 0.005       # real time: a sample whose forecast is later than this runs as traditional MPC, so its command still meets the deadline
     hdu:
       numerator: [79.216]                      # paper eq. 10: valve input -> displacement in mm
       denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
