@@ -540,6 +540,30 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
     ros.wait_status('hdu_plant', since=back, level=OK, contains='flowing', each=command(u))
 
 
+def test_plant_counts_and_lists_the_commands_that_missed_their_deadline(ros, params):
+    """Real time: a command later than one sample after its IMU stamp is a missed deadline, reported by stamp."""
+    ros.add(PlantNode(context=ros.context))
+    pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
+    command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
+    legs = ros.record(JointState, ri.LEG_STATE)
+    ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
+    pose_pub.publish(ship_pose(0))
+    ros.spin_until(lambda: legs, 10.0, 'the first leg state')
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    now = ros.probe.get_clock().now().nanoseconds
+    late = now - 5 * dt_ns
+    for stamp in (now, late, now + dt_ns):            # on time, five samples late, on time
+        msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
+        msg.header.stamp = stamp_of(stamp)
+        command_pub.publish(msg)
+
+    def listed():
+        return [kv(st).get('late_command_stamps') for _, st in ros.diagnostics if st.name == '/hdu_plant']
+    ros.spin_until(lambda: str(late) in listed(), 10.0, 'the late stamp on /diagnostics')
+    assert [v for v in listed() if v] == [str(late)]   # listed once, alone
+    ros.wait_status('hdu_plant', values={'deadline_misses': '1', 'late_command_stamps': ''})
+
+
 def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
     """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped
     commands; malformed messages on the way are dropped and counted."""

@@ -95,6 +95,8 @@ class GraphMonitor(Node):
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
         self.matched: dict[str, dict[str, int]] = {}
         self.node_values: dict[str, dict[str, str]] = {}
+        self.plant_late: set[int] = set()          # real time: stamps of the commands late at the plant
+        self.plant_report_ns = 0                   # header stamp of the plant's latest report
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
         self.started = False
@@ -193,6 +195,9 @@ class GraphMonitor(Node):
             node = status.name.rsplit('/', 1)[-1]
             values = {kv.key: kv.value for kv in status.values}
             self.node_values[node] = values
+            if node == 'hdu_plant':
+                self.plant_late.update(int(s) for s in values.get('late_command_stamps', '').split())
+                self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}
 
@@ -239,8 +244,10 @@ class GraphMonitor(Node):
         rate = (stamps.size - 1) / span if span > 0 else 0.0
         lat = np.array(self.latency_ns, dtype=float) / 1e6
         missing = int(np.sum(~np.isfinite(self.valve[:, 0])))
+        # A deadline is the plant's: the commands it reported late, and those that never came.
+        late = len(self.plant_late.intersection(self.imu_stamps[:self.n]))
         return {'rate_hz': rate if not self.lockstep else 1.0 / self.dt,
-                'deadline_misses': int(np.sum(lat > self.dt * 1e3)) + missing if not self.lockstep else 0,
+                'deadline_misses': late + missing if not self.lockstep else 0,
                 'latency_ms': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},
