@@ -498,15 +498,22 @@ def ship_pose(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0) -> PoseStamp
     return msg
 
 
-def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
-    timeout_s = 0.3
-    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'hdu.command_timeout_s': timeout_s})))
+def plant_under_test(ros: Harness, values: dict | None = None, attitude=(0.0, 0.0)):
+    """A PlantNode (parameters ``values``) started on a first ship pose: publishers of ship poses and
+    commands to it, and the record of its leg states."""
+    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides(values or {})))
     pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
     command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
     legs = ros.record(JointState, ri.LEG_STATE)
     ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
-    pose_pub.publish(ship_pose(0))
+    pose_pub.publish(ship_pose(0, *attitude))
     ros.spin_until(lambda: legs, 10.0, 'the first leg state')
+    return pose_pub, command_pub, legs
+
+
+def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
+    timeout_s = 0.3
+    _, command_pub, legs = plant_under_test(ros, {'hdu.command_timeout_s': timeout_s})
     home = np.array(legs[-1][1].position)
 
     def command(u):
@@ -542,13 +549,7 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
 
 def test_plant_counts_and_lists_the_commands_that_missed_their_deadline(ros, params):
     """Real time: a command later than one sample after its IMU stamp is a missed deadline, reported by stamp."""
-    ros.add(PlantNode(context=ros.context))
-    pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
-    command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
-    legs = ros.record(JointState, ri.LEG_STATE)
-    ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
-    pose_pub.publish(ship_pose(0))
-    ros.spin_until(lambda: legs, 10.0, 'the first leg state')
+    _, command_pub, _ = plant_under_test(ros)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
     now = ros.probe.get_clock().now().nanoseconds
     late = now - 5 * dt_ns
@@ -567,17 +568,11 @@ def test_plant_counts_and_lists_the_commands_that_missed_their_deadline(ros, par
 def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
     """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped
     commands; malformed messages on the way are dropped and counted."""
-    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'use_sim_time': True})))
-    pose_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE)
-    command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
-    legs = ros.record(JointState, ri.LEG_STATE)
-    ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
+    attitude = (0.02, -0.01)
+    pose_pub, command_pub, legs = plant_under_test(ros, {'use_sim_time': True}, attitude)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
     limit = params['controller.valve_limit']
     geometry = PlatformGeometry.from_params(params)
-    attitude = (0.02, -0.01)
-    pose_pub.publish(ship_pose(0, *attitude))
-    ros.spin_until(lambda: by_stamp(legs, 0) is not None, 10.0, 'the first leg state')
     legs0 = stabilizing_leg_lengths(geometry, *wire(*attitude), params['ship.rotation_centre_depth_m'])
     np.testing.assert_allclose(by_stamp(legs, 0).position, legs0, rtol=0, atol=1e-12)
     mirror = HduBank(hdu_from_params(params), geometry.home_leg_length_m, legs0)

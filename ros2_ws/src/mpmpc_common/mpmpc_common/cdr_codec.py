@@ -364,8 +364,8 @@ class CdrReader:
             self.off += length
 
 
-def _open(data: bytes, what: str) -> CdrReader:
-    """A reader of ``data``, refused unless it is little-endian plain CDR.
+def _decode(data: bytes, what: str, read):
+    """``read(reader)`` of ``data``, refused unless it is complete little-endian plain CDR.
 
     rmw_fastrtps_cpp writes the host's byte order, little endian on every
     platform ROS 2 Jazzy supports.
@@ -373,11 +373,10 @@ def _open(data: bytes, what: str) -> CdrReader:
     if data[:2] != _LITTLE_ENDIAN_HEADER[:2]:
         raise ValueError(f'{what}: not a little-endian plain CDR message (encapsulation header '
                          f'{bytes(data[:2]).hex() or "missing"})')
-    return CdrReader(data)
-
-
-def _truncated(what: str, exc: struct.error) -> ValueError:
-    return ValueError(f'truncated {what} message: {exc}')
+    try:
+        return read(CdrReader(data))
+    except struct.error as exc:
+        raise ValueError(f'truncated {what} message: {exc}') from None
 
 
 def read_imu_orientation(data: bytes) -> tuple[int, tuple[float, float, float, float]]:
@@ -388,14 +387,11 @@ def read_imu_orientation(data: bytes) -> tuple[int, tuple[float, float, float, f
     ValueError
         Bytes that are not a complete little-endian serialized Imu.
     """
-    cdr = _open(data, 'Imu')
-    try:
-        stamp = cdr.header()
-        orientation = cdr.doubles(4)
+    def read(cdr: CdrReader):
+        stamp, orientation = cdr.header(), cdr.doubles(4)
         cdr.doubles(9 + 3 + 9 + 3 + 9)                # the rest must be there too
-    except struct.error as exc:
-        raise _truncated('Imu', exc) from None
-    return stamp, orientation
+        return stamp, orientation
+    return _decode(data, 'Imu', read)
 
 
 def read_pose_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
@@ -406,11 +402,7 @@ def read_pose_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
     ValueError
         Bytes that are not a complete little-endian serialized PoseStamped.
     """
-    cdr = _open(data, 'PoseStamped')
-    try:
-        return cdr.header(), cdr.doubles(7)
-    except struct.error as exc:
-        raise _truncated('PoseStamped', exc) from None
+    return _decode(data, 'PoseStamped', lambda cdr: (cdr.header(), cdr.doubles(7)))
 
 
 def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
@@ -423,13 +415,11 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, 
     ValueError
         Bytes that are not a complete little-endian serialized JointState.
     """
-    cdr = _open(data, 'JointState')
-    try:
+    def read(cdr: CdrReader):
         stamp = cdr.header()
         cdr.skip_strings()
         return stamp, cdr.double_sequence(), cdr.double_sequence(), cdr.double_sequence()
-    except struct.error as exc:
-        raise _truncated('JointState', exc) from None
+    return _decode(data, 'JointState', read)
 
 
 def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
@@ -448,8 +438,7 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
     ValueError
         Bytes that are not a complete little-endian serialized Path.
     """
-    cdr = _open(data, 'Path')
-    try:
+    def read(cdr: CdrReader):
         stamp = cdr.header()
         n = cdr.u32()
         if n * 72 > len(data) - cdr.off:            # each pose takes at least 72 bytes
@@ -458,6 +447,5 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
         for i in range(n):
             cdr.header()
             out[i] = cdr.doubles(7)[3:]              # position, then the orientation
-    except struct.error as exc:
-        raise _truncated('Path', exc) from None
-    return stamp, out
+        return stamp, out
+    return _decode(data, 'Path', read)
