@@ -547,22 +547,29 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
     ros.wait_status('hdu_plant', since=back, level=OK, contains='flowing', each=command(u))
 
 
-def test_plant_counts_and_lists_the_commands_that_missed_their_deadline(ros, params):
-    """Real time: a command later than one sample after its IMU stamp is a missed deadline, reported by stamp."""
+def test_plant_reports_every_command_latency_and_counts_missed_deadlines(ros, params):
+    """Real time: each report lists (stamp, latency) of the commands since the last; one later than a sample
+    after its IMU stamp is a missed deadline."""
     _, command_pub, _ = plant_under_test(ros)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
     now = ros.probe.get_clock().now().nanoseconds
-    late = now - 5 * dt_ns
-    for stamp in (now, late, now + dt_ns):            # on time, five samples late, on time
+    # Five samples late, between two stamped ahead (on time even if this machine stalls for 50 ms).
+    sent = [now + 5 * dt_ns, now - 5 * dt_ns, now + 6 * dt_ns]
+    for stamp in sent:
         msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
         msg.header.stamp = stamp_of(stamp)
         command_pub.publish(msg)
 
-    def listed():
-        return [kv(st).get('late_command_stamps') for _, st in ros.diagnostics if st.name == '/hdu_plant']
-    ros.spin_until(lambda: str(late) in listed(), 10.0, 'the late stamp on /diagnostics')
-    assert [v for v in listed() if v] == [str(late)]   # listed once, alone
-    ros.wait_status('hdu_plant', values={'deadline_misses': '1', 'late_command_stamps': ''})
+    def reported() -> dict[int, int]:
+        pairs = [p.split(':') for _, st in ros.diagnostics if st.name == '/hdu_plant'
+                 for p in kv(st).get('command_latencies_ns', '').split()]
+        return {int(stamp): int(latency) for stamp, latency in pairs}
+    ros.spin_until(lambda: len(reported()) == 3, 10.0, 'the commands on /diagnostics')
+    latency = reported()
+    assert sorted(latency) == sorted(sent)             # each listed once
+    assert latency[sent[1]] > 5 * dt_ns
+    assert latency[sent[1]] - latency[sent[0]] >= 10 * dt_ns   # it came after the first: 10 samples older
+    ros.wait_status('hdu_plant', values={'deadline_misses': '1', 'command_latencies_ns': ''})
 
 
 def test_plant_clips_commands_beyond_the_valve_limit(ros, params):

@@ -2,8 +2,8 @@
 
 Run with ``make bench``. Real time: each configuration runs ``--realtime``
 seconds of wall clock at 100 Hz; the IMU -> valve-command latency is measured
-where the launcher's monitor receives the command (stamp of the IMU sample to
-arrival), missed deadlines are the commands the plant received late. Lockstep: the
+where the plant receives the command (stamp of the IMU sample to arrival), and
+a missed deadline is a command later than one sample there. Lockstep: the
 speed-up over real time of ``--lockstep`` simulated seconds. Each configuration
 runs in a fresh launcher process, so no run inherits another's heap or threads.
 Figures are printed, not asserted.

@@ -88,14 +88,13 @@ class GraphMonitor(Node):
         self.legs, self.valve = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
         self.platform = np.full((n, 7), np.nan)
         self.have = np.zeros(n + 1, dtype=np.int64)
-        self.latency_ns: list[int] = []
         self.imu_stamps: list[int] = []
         self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
         self.early: dict[int, list] = {}           # real time: stamp -> (topic, data) in before its IMU sample
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
         self.matched: dict[str, dict[str, int]] = {}
         self.node_values: dict[str, dict[str, str]] = {}
-        self.plant_late: set[int] = set()          # real time: stamps of the commands late at the plant
+        self.plant_latency: dict[int, int] = {}    # real time: command stamp -> latency at the plant [ns]
         self.plant_report_ns = 0                   # header stamp of the plant's latest report
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
@@ -177,8 +176,6 @@ class GraphMonitor(Node):
                 return
         if not 0 <= k < self.n:
             return
-        if topic == ri.VALVE_COMMAND and not self.lockstep:
-            self.latency_ns.append(time.time_ns() - ns)
         if topic != ri.LEG_STATE or not self.lockstep:
             self.raw[topic].append((k, data))
         self.have[k] |= part
@@ -196,7 +193,9 @@ class GraphMonitor(Node):
             values = {kv.key: kv.value for kv in status.values}
             self.node_values[node] = values
             if node == 'hdu_plant':
-                self.plant_late.update(int(s) for s in values.get('late_command_stamps', '').split())
+                for pair in values.get('command_latencies_ns', '').split():
+                    stamp, latency = pair.split(':')
+                    self.plant_latency[int(stamp)] = int(latency)
                 self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}
@@ -242,12 +241,14 @@ class GraphMonitor(Node):
         stamps = np.array(self.imu_stamps, dtype=np.int64)
         span = (stamps[-1] - stamps[0]) / 1e9 if stamps.size > 1 else 0.0
         rate = (stamps.size - 1) / span if span > 0 else 0.0
-        lat = np.array(self.latency_ns, dtype=float) / 1e6
         missing = int(np.sum(~np.isfinite(self.valve[:, 0])))
-        # A deadline is the plant's: the commands it reported late, and those that never came.
-        late = len(self.plant_late.intersection(self.imu_stamps[:self.n]))
+        # Latency and deadline are the plant's: IMU stamp -> the command's arrival there; a
+        # sample's command that never reached the plant is a missed deadline too.
+        arrived = [self.plant_latency[s] for s in self.imu_stamps[:self.n] if s in self.plant_latency]
+        lat = np.array(arrived, dtype=float) / 1e6
+        unanswered = min(self.n, len(self.imu_stamps)) - len(arrived)
         return {'rate_hz': rate if not self.lockstep else 1.0 / self.dt,
-                'deadline_misses': late + missing if not self.lockstep else 0,
+                'deadline_misses': int(np.sum(lat > self.dt * 1e3)) + unanswered if not self.lockstep else 0,
                 'latency_ms': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},

@@ -5,7 +5,8 @@ The legs start at rest, stabilising the ship's first true pose. Lockstep
 time: a 100 Hz wall-clock timer advances them with the latest command; after
 ``hdu.command_timeout_s`` without one the valves go to zero and the legs hold.
 A command that arrives later than one sample after its IMU stamp is a missed
-deadline: counted, and its stamp listed in the next ``/diagnostics`` report.
+deadline. Each ``/diagnostics`` report lists the stamp and latency of every
+command since the previous one, which is how the launcher measures a run.
 Commands are clipped to ``controller.valve_limit`` here too.
 """
 from __future__ import annotations
@@ -60,7 +61,7 @@ class PlantNode(Node):
         self.command_arrival_ns: int | None = None
         self.steps = self.deadline_misses = self.holds = self.clipped = self.bad_messages = 0
         self.latency_ns: deque[int] = deque(maxlen=1000)
-        self.late_stamps: list[int] = []     # of the late commands since the last report
+        self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
         if not self.lockstep:
             self.create_timer(self.dt_ns / 1e9, self.on_tick)
@@ -102,9 +103,8 @@ class PlantNode(Node):
         now = self.get_clock().now().nanoseconds
         if not self.lockstep:
             self.latency_ns.append(now - stamp)
-            if now - stamp > self.dt_ns:
-                self.deadline_misses += 1
-                self.late_stamps.append(stamp)
+            self.arrivals.append((stamp, now - stamp))
+            self.deadline_misses += int(now - stamp > self.dt_ns)
             self.command, self.command_arrival_ns = clipped, now
         elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
             self.advance(clipped, stamp + self.dt_ns)
@@ -172,9 +172,9 @@ class PlantNode(Node):
     def diagnostic_values(self) -> dict:
         lat = np.fromiter(self.latency_ns, dtype=float, count=len(self.latency_ns)) if self.latency_ns else [0.0]
         p50, p99 = np.percentile(lat, (50, 99)) / 1e6
-        late, self.late_stamps = self.late_stamps, []
+        arrivals, self.arrivals = self.arrivals, []
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
-                'late_command_stamps': ' '.join(map(str, late)),
+                'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
                 'hold_steps': self.holds, 'clipped_commands': self.clipped, 'bad_messages': self.bad_messages,
                 'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 
