@@ -96,8 +96,9 @@ class ControllerNode(Node):
             self.forecasts[stamp] = None
             self.diagnostics.set(WARN, 'forecast missing: traditional MPC')
         self.try_step(stamp)
-        if self.forecast_deadline is not None and stamp > self.done:
-            self.forecast_deadline.reset()      # counts from the newest waiting sample
+        # Armed by the oldest waiting sample: the ones after it may fall back early, never late.
+        if self.forecast_deadline is not None and stamp > self.done and self.forecast_deadline.is_canceled():
+            self.forecast_deadline.reset()
 
     def on_forecast_deadline(self) -> None:
         """The forecast of the waiting samples is late: they run now, as traditional MPC."""
