@@ -235,6 +235,9 @@ def test_readers_refuse_what_is_not_their_message():
             assert name in str(err.value)
     with pytest.raises(ValueError, match='truncated JointState'):
         read_joint_state(many)
+    bad_nanosec = pose[:8] + NS.to_bytes(4, 'little') + pose[12:]       # (0 s, 1e9 ns) is no stamp
+    with pytest.raises(ValueError, match='beyond a second'):
+        read_pose_stamped(bad_nanosec)
 
 
 def test_stamped_writers_check_their_values():

@@ -36,7 +36,7 @@ from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
 from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording
 from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.recorder_node import RECORDED_TOPICS, type_name
-from mpmpc_bringup.recording import _imu, _joint_state, _path, _pose
+from mpmpc_bringup.recording import _effort, _imu, _path, _pose, _position
 from mpmpc_bringup.sim_cli import summarize
 
 BIN = Path(sys.executable).parent
@@ -192,7 +192,7 @@ def test_fast_cdr_reader_equals_rclpy(recorded):
     for topic in ('/hdu/leg_state', '/stabilizer/valve_command'):
         for data in rec.topics[topic].data[::97]:
             msg = deserialize_message(data, JointState)
-            assert _joint_state(data) == (tuple(msg.position), tuple(msg.effort))
+            assert (_position(data), _effort(data)) == (tuple(msg.position), tuple(msg.effort))
 
 
 # -- 2: report = offline simulator ----------------------------------------------------
@@ -350,13 +350,23 @@ def test_bad_input_is_refused_with_exit_code_2(recorded, tmp_path, capsys):
                                               'durability': 'volatile', 'liveliness': 'automatic'}]))
     log.write(cid, 1, 1, serialize_message(DiagnosticArray()))
     log.close()
+    broken = tmp_path / 'broken.mcap'           # an intact file with every topic, but its IMU message is no Imu
+    from mpmpc_bringup.graph_monitor import TOPIC_TYPES
+    log = McapLogWriter(str(broken), 'test')
+    for topic, msg_type in TOPIC_TYPES.items():
+        name = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+        cid = log.add_channel(topic, name, message_definition(name), qos_profiles_yaml(
+            [{'history': 'keep_last', 'depth': 50, 'reliability': 'reliable', 'durability': 'volatile',
+              'liveliness': 'automatic'}]))
+        log.write(cid, 1, 1, b'\x00\x01\x00\x00' + bytes(12) if topic == '/imu' else serialize_message(msg_type()))
+    log.close()
     cases = {tmp_path / 'missing.mcap': 'No such file', text: 'not an MCAP file', empty: 'not an MCAP file',
-             head: 'nothing recoverable', other: 'no messages on /imu'}
+             head: 'nothing recoverable', other: 'no messages on /imu', broken: 'cannot be read'}
     for path, message in cases.items():
         for main, argv in ((report_cli.main, [str(path), '--out', str(tmp_path / 'r')]),
                            (replay_cli.main, [str(path), '--rerun', 'mpc']), (replay_cli.main, [str(path)])):
-            if main is replay_cli.main and argv == [str(path)] and path == other:
-                continue                                         # /diagnostics alone can be played back
+            if main is replay_cli.main and argv == [str(path)] and path in (other, broken):
+                continue                                         # played back as recorded, not read
             assert main(argv) == 2, (path.name, argv)
             err = capsys.readouterr().err
             assert message.lower() in err.lower() or (path == other and 'no sea' in err), (path.name, err)

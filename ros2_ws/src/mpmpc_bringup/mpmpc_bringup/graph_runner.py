@@ -135,9 +135,11 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                 raise GraphError(f'the chain stalled at sample {progress}')
             if any(p.poll() is not None for p in processes):
                 raise GraphError('a node process exited during the run')
-        if not lockstep:              # the plant's first report after the run lists its last late commands
-            end_ns = time.time_ns()
-            spin_until(lambda: monitor.plant_report_ns > end_ns, 3.0, 'the plant sent no report after the run')
+        if not lockstep:
+            # The plant's scores: a report stamped after the last sample's deadline lists every command
+            # that met it (one that comes later is a miss either way).
+            settled_ns = max(time.time_ns(), monitor.imu_stamps[-1] + monitor.dt_ns)
+            spin_until(lambda: monitor.plant_report_ns > settled_ns, 3.0, 'the plant sent no report after the run')
         return GraphRun(monitor.run_log(),
                         monitor.graph_scores('EventsExecutor', 1 if in_process else 1 + len(NODES)),
                         monitor.node_values)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,7 +23,8 @@ from mpmpc_bringup.mcap_log import Recording, RecordingError, read_recording
 from mpmpc_bringup.offline_sim import STAGES, RunLog
 from mpmpc_bringup.recorder_node import END, PARAMS, RUN
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import CdrReader
+from mpmpc_common.cdr_codec import (read_imu_orientation, read_joint_state, read_path_orientations,
+                                    read_pose_stamped)
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.parameters import ParameterError, load_parameters, validate
@@ -127,37 +129,35 @@ def _roll_pitch(xyzw) -> tuple[float, float]:
 
 def _imu(data: bytes) -> tuple[float, float]:
     """sensor_msgs/Imu -> measured (roll, pitch)."""
-    cdr = CdrReader(data)
-    cdr.header()
-    return _roll_pitch(cdr.doubles(4))
+    return _roll_pitch(read_imu_orientation(data)[1])
 
 
 def _pose(data: bytes) -> tuple[float, float]:
     """geometry_msgs/PoseStamped -> (roll, pitch)."""
-    cdr = CdrReader(data)
-    cdr.header()
-    return _roll_pitch(cdr.doubles(7)[3:])
+    return _roll_pitch(read_pose_stamped(data)[1][3:])
 
 
 def _path(data: bytes) -> list[tuple[float, float]]:
     """nav_msgs/Path -> (roll, pitch) of each pose."""
-    cdr = CdrReader(data)
-    cdr.header()
-    out = []
-    for _ in range(cdr.u32()):
-        cdr.header()
-        out.append(_roll_pitch(cdr.doubles(7)[3:]))
-    return out
+    return [_roll_pitch(q) for q in read_path_orientations(data)[1].tolist()]
 
 
-def _joint_state(data: bytes) -> tuple[tuple, tuple]:
-    """sensor_msgs/JointState -> (position, effort)."""
-    cdr = CdrReader(data)
-    cdr.header()
-    cdr.skip_strings()
-    position = cdr.double_sequence()
-    cdr.double_sequence()
-    return position, cdr.double_sequence()
+def _position(data: bytes) -> tuple:
+    """sensor_msgs/JointState -> positions."""
+    return read_joint_state(data)[1]
+
+
+def _effort(data: bytes) -> tuple:
+    """sensor_msgs/JointState -> efforts."""
+    return read_joint_state(data)[3]
+
+
+def _decoded(path: str, topic: str, read: Callable[[bytes], Any], data: bytes) -> Any:
+    """``read(data)``, or a RecordingError naming the file and topic of a message that cannot be read."""
+    try:
+        return read(data)
+    except (ValueError, KeyError, IndexError, RuntimeError) as exc:     # RuntimeError: rclpy's deserializer
+        raise RecordingError(f'{path}: a {topic} message cannot be read: {exc}') from None
 
 
 def _predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
@@ -233,34 +233,32 @@ def load_run(path: str) -> RecordedRun:
     legs, valve = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
     have = np.zeros((len(NEEDED), n), dtype=bool)
 
-    def each(topic):
+    def each(topic, read):
+        """(sample, read(message)) of ``topic``; a message that cannot be read ends the reading."""
         ks = index[topic]
         msgs = rec.topics[topic].data
         row = NEEDED.index(topic)
         if topic == ri.LEG_STATE and not lockstep:       # ks: per sample, which message
-            for k, j in enumerate(ks.tolist()):
-                if j >= 0:
-                    have[row, k] = True
-                    yield k, msgs[j]
-            return
-        for k, msg in zip(ks.tolist(), msgs):
-            if 0 <= k < n:
-                have[row, k] = True
-                yield k, msg
-    for k, data in each(ri.IMU):
-        measured[k] = _imu(data)
-    for k, data in each(ri.SHIP_TRUE_POSE):
-        truth[k] = _pose(data)
-    for k, data in each(ri.FORECAST):
-        poses = _path(data)
+            pairs = ((k, msgs[j]) for k, j in enumerate(ks.tolist()) if j >= 0)
+        else:
+            pairs = ((k, msg) for k, msg in zip(ks.tolist(), msgs) if 0 <= k < n)
+        for k, data in pairs:
+            value = _decoded(path, topic, read, data)
+            have[row, k] = True
+            yield k, value
+    for k, value in each(ri.IMU, _imu):
+        measured[k] = value
+    for k, value in each(ri.SHIP_TRUE_POSE, _pose):
+        truth[k] = value
+    for k, poses in each(ri.FORECAST, _path):
         if len(poses) == horizon:
             forecast[k] = poses
-    for k, data in each(ri.PREDICTOR_STATE):
-        filtered[k], orders[k] = _predictor_state(data)
-    for k, data in each(ri.VALVE_COMMAND):
-        valve[k] = _joint_state(data)[1]
-    for k, data in each(ri.LEG_STATE):
-        legs[k] = _joint_state(data)[0]
+    for k, (filt, order) in each(ri.PREDICTOR_STATE, _predictor_state):
+        filtered[k], orders[k] = filt, order
+    for k, value in each(ri.VALVE_COMMAND, _effort):
+        valve[k] = value
+    for k, value in each(ri.LEG_STATE, _position):
+        legs[k] = value
 
     complete = have.all(axis=0)
     if not complete.any():
@@ -337,8 +335,8 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
         pose = pose_by_stamp.get(stamp)
         if pose is None:
             break
-        measured.append(_imu(data))
-        truth.append(_pose(pose))
+        measured.append(_decoded(path, ri.IMU, _imu, data))
+        truth.append(_decoded(path, ri.SHIP_TRUE_POSE, _pose, pose))
     if not truth:
         raise RecordingError(f'{path}: no IMU sample with its true ship pose: no sea to rerun')
     return params, _mode(rec, _last_diagnostics(rec), params), np.array(truth), np.array(measured)

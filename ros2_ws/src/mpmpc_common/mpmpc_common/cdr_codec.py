@@ -342,6 +342,8 @@ class CdrReader:
         """std_msgs/Header: its stamp [ns]; the frame id is skipped."""
         self.off += -(self.off - 4) % 4
         sec, nanosec = struct.unpack_from(self.order + 'iI', self.buf, self.off)
+        if nanosec >= _NS:
+            raise ValueError(f'header stamp with {nanosec} ns beyond a second')
         self.off += 8
         length = self.u32()                            # frame_id: length (with its NUL), bytes
         self.off += length

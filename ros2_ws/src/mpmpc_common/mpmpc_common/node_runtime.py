@@ -59,6 +59,8 @@ class Diagnostics:
 
     def publish(self) -> None:
         """Send a report now (the timer's, and ``set``'s when a fault appears)."""
+        # Stamped before the values are taken: a report covers everything up to its stamp.
+        stamp = self._node.get_clock().now().to_msg()
         status = DiagnosticStatus(level=self.level, name=self._node.get_fully_qualified_name(),
                                   message=self.message, hardware_id='mpmpc')
         items = self._values()
@@ -67,7 +69,7 @@ class Diagnostics:
         status.values = [KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
                          for k, v in items.items()]
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.header.stamp = stamp
         self._pub.publish(msg)
 
 

@@ -6,7 +6,7 @@ the latest. If the predictor is silent for longer than
 ``predictor.stale_timeout_s``, or its forecast for k is empty, step k runs as
 traditional MPC on the IMU sample and ``/diagnostics`` says so; so do the
 samples still waiting for a forecast when a later one steps. In real time a
-forecast later than ``controller.forecast_wait_s`` after its IMU sample is not
+forecast not in by ``controller.forecast_wait_s`` after its IMU stamp is not
 waited for: the sample runs as traditional MPC, so a slow or stalled predictor
 costs prediction, never the command's deadline. A non-finite
 IMU sample is replaced by the last good one and counted.
@@ -63,7 +63,9 @@ class ControllerNode(Node):
         self.step_ns: deque[int] = deque(maxlen=1000)
         self.late_forecasts = 0
         # Real time: a sample's command is due before the next sample, so its forecast is waited for
-        # only this long (armed by a waiting IMU sample, cancelled by its step). Lockstep always waits.
+        # until forecast_wait_s after its stamp (the stamps are wall-clock time). One timer, armed for
+        # the oldest waiting sample; lockstep always waits.
+        self.wait_ns = int(round(p['controller.forecast_wait_s'] * 1e9))
         self.forecast_deadline = None
         if not self.lockstep:
             self.forecast_deadline = self.create_timer(p['controller.forecast_wait_s'], self.on_forecast_deadline)
@@ -96,18 +98,37 @@ class ControllerNode(Node):
             self.forecasts[stamp] = None
             self.diagnostics.set(WARN, 'forecast missing: traditional MPC')
         self.try_step(stamp)
-        # Armed by the oldest waiting sample: the ones after it may fall back early, never late.
-        if self.forecast_deadline is not None and stamp > self.done and self.forecast_deadline.is_canceled():
-            self.forecast_deadline.reset()
+        if stamp > self.done:
+            self.schedule_forecast_deadline()
+
+    def schedule_forecast_deadline(self) -> None:
+        """Real time: arm the timer for the oldest sample still waiting, or cancel it if none waits."""
+        if self.forecast_deadline is None:
+            return
+        waiting = [s for s in self.imu if s > self.done]
+        if not waiting:
+            self.forecast_deadline.cancel()
+            return
+        due_ns = min(waiting) + self.wait_ns - self.get_clock().now().nanoseconds
+        self.forecast_deadline.timer_period_ns = max(due_ns, 1)      # already due: at once
+        self.forecast_deadline.reset()
 
     def on_forecast_deadline(self) -> None:
-        """The forecast of the waiting samples is late: they run now, as traditional MPC."""
+        """Samples whose forecast is not in by their stamp + forecast_wait_s run now, as traditional MPC.
+
+        Each sample is judged by its own stamp, so a firing queued before the timer was re-armed
+        for a newer sample changes nothing.
+        """
         self.forecast_deadline.cancel()
-        waiting = [s for s in self.imu if s > self.done and s not in self.forecasts]
-        if waiting and self.latest_legs is not None:
-            self.late_forecasts += len(waiting)
-            self.forecasts[max(waiting)] = None      # the earlier ones are answered on the way
-            self.try_step(max(waiting))
+        if self.latest_legs is None:          # nothing can step before the first leg state, which re-arms
+            return
+        now = self.get_clock().now().nanoseconds
+        due = [s for s in self.imu if self.done < s <= now - self.wait_ns]
+        if due:
+            self.late_forecasts += sum(s not in self.forecasts for s in due)
+            self.forecasts.setdefault(max(due), None)
+            self.try_step(max(due))            # the earlier ones are answered on the way, in order
+        self.schedule_forecast_deadline()
 
     def on_forecast(self, data: bytes) -> None:
         """A serialized ``nav_msgs/Path``; no poses means no forecast for its stamp.
@@ -136,11 +157,14 @@ class ControllerNode(Node):
         legs = np.array(position)
         if legs.shape != (6,) or not np.isfinite(legs).all():
             return
-        if self.latest_legs is None:
+        first = self.latest_legs is None
+        if first:
             self.controller.reset(legs)
         self.latest_legs = legs
         self.legs[stamp] = legs
         self.try_step(stamp)
+        if first:
+            self.schedule_forecast_deadline()     # samples that came before the legs wait no longer
 
     def malformed(self, exc: ValueError) -> None:
         self.bad_messages += 1
@@ -167,8 +191,7 @@ class ControllerNode(Node):
         for book in (self.imu, self.forecasts, self.legs):     # forget what is older than this step
             for old in [s for s in book if s <= stamp]:
                 del book[old]
-        if self.forecast_deadline is not None and not self.imu:
-            self.forecast_deadline.cancel()     # nothing waits
+        self.schedule_forecast_deadline()
 
     def step(self, stamp: int, legs: np.ndarray, forecast: np.ndarray | None) -> None:
         start = time.perf_counter_ns()
