@@ -25,6 +25,12 @@ _NS = 1_000_000_000
 _MAX_STAMP_NS = 2**31 * _NS                   # builtin_interfaces/Time: int32 seconds
 
 
+def _check_stamp(stamp_ns: int) -> None:
+    """A header stamp written here is non-negative and fits Time's int32 seconds."""
+    if not 0 <= stamp_ns < _MAX_STAMP_NS:
+        raise ValueError(f'stamp must lie in [0, 2^31) s, got {stamp_ns} ns')
+
+
 def _check_stamps(stamps_ns: np.ndarray, what: str) -> None:
     """ROS stamps written here are non-negative and fit Time's int32 seconds."""
     if stamps_ns.size and not (stamps_ns.min() >= 0 and stamps_ns.max() < _MAX_STAMP_NS):
@@ -37,9 +43,11 @@ class _Template:
     def __init__(self):
         self.body = bytearray()
 
-    def _put(self, fmt: str, value) -> int:
-        size = struct.calcsize(fmt)
+    def _align(self, size: int) -> None:
         self.body += bytes(-len(self.body) % size)
+
+    def _put(self, fmt: str, value) -> int:
+        self._align(struct.calcsize(fmt))
         offset = len(self.body)
         self.body += struct.pack('<' + fmt, value)
         return offset
@@ -56,14 +64,24 @@ class _Template:
         self.u32(ns % _NS)
         return offset
 
-    def string(self, text: str) -> None:
-        data = text.encode() + b'\x00'
-        self.u32(len(data))
-        self.body += data
+    def byte(self, value: bytes) -> None:
+        self.body += value
 
-    def header(self, frame_id: str) -> int:
+    def string(self, text: str) -> None:
+        """A CDR string: uint32 length with the NUL, the UTF-8 bytes, the NUL."""
+        data = text.encode() + b'\x00'
+        self._align(4)
+        self.body += struct.pack('<I', len(data)) + data
+
+    def strings(self, texts: Sequence[str]) -> None:
+        """A sequence of strings: their count, then each."""
+        self.u32(len(texts))
+        for text in texts:
+            self.string(text)
+
+    def header(self, frame_id: str, stamp_ns: int = 0) -> int:
         """std_msgs/Header; returns the offset of its stamp."""
-        offset = self.time()
+        offset = self.time(stamp_ns)
         self.string(frame_id)
         return offset
 
@@ -96,8 +114,7 @@ class StampedWriter:
         ValueError
             A stamp below zero or from 2^31 s on, or not ``size`` values.
         """
-        if not 0 <= stamp_ns < _MAX_STAMP_NS:
-            raise ValueError(f'stamp must lie in [0, 2^31) s, got {stamp_ns} ns')
+        _check_stamp(stamp_ns)
         values = np.asarray(values, dtype=float).ravel()
         if values.size != self.size:
             raise ValueError(f'{type(self).__name__} takes {self.size} values, got {values.size}')
@@ -161,9 +178,7 @@ class JointStateWriter(StampedWriter):
             raise ValueError(f'fields are some of {self.FIELDS} in that order, got {tuple(fields)}')
         t = _Template()
         header = t.header('')
-        t.u32(len(joint_names))
-        for name in joint_names:
-            t.string(name)
+        t.strings(joint_names)
         slots = []
         for field in self.FIELDS:
             count = len(joint_names) if field in fields else 0
@@ -188,9 +203,7 @@ class JointTrajectoryWriter(StampedWriter):
     def __init__(self, joint_names: Sequence[str], times_from_start_ns: Sequence[int], frame_id: str = ''):
         t = _Template()
         header = t.header(frame_id)
-        t.u32(len(joint_names))
-        for name in joint_names:
-            t.string(name)
+        t.strings(joint_names)
         t.u32(len(times_from_start_ns))
         positions = []
         for ns in times_from_start_ns:
@@ -256,7 +269,7 @@ class DiagnosticArrayWriter:
     """Serializes ``diagnostic_msgs/DiagnosticArray`` messages of one status with fixed keys.
 
     The stamp, level, message and values change; strings have no fixed length,
-    so each message is packed anew (~5 us against rclpy's ~40 us).
+    so each message is packed anew.
 
     Parameters
     ----------
@@ -267,9 +280,7 @@ class DiagnosticArrayWriter:
     """
 
     def __init__(self, name: str, hardware_id: str, keys: Sequence[str]):
-        self._name = _cdr_string(name)
-        self._hardware_id = _cdr_string(hardware_id)
-        self._keys = [_cdr_string(key) for key in keys]
+        self._name, self._hardware_id, self._keys = name, hardware_id, tuple(keys)
 
     def encode(self, stamp_ns: int, level: bytes, message: str, values: Sequence[str]) -> bytes:
         """One serialized message.
@@ -289,34 +300,22 @@ class DiagnosticArrayWriter:
         ValueError
             A stamp below zero or from 2^31 s on, a level that is not one byte, or not one value per key.
         """
-        if not 0 <= stamp_ns < _MAX_STAMP_NS:
-            raise ValueError(f'stamp must lie in [0, 2^31) s, got {stamp_ns} ns')
+        _check_stamp(stamp_ns)
         if not isinstance(level, bytes) or len(level) != 1:
             raise ValueError(f'level is one byte (DiagnosticStatus.OK ...), got {level!r}')
         if len(values) != len(self._keys):
             raise ValueError(f'{len(self._keys)} keys, got {len(values)} values')
-        # Body: stamp, frame_id '' (length 1, NUL, 3 padding), one status, its level byte.
-        out = bytearray(_LITTLE_ENDIAN_HEADER)
-        out += struct.pack('<iII4xI', stamp_ns // _NS, stamp_ns % _NS, 1, 1) + level
-        for part in (self._name, _cdr_string(message), self._hardware_id):
-            _append_aligned(out, part)
-        _append_aligned(out, struct.pack('<I', len(self._keys)))
+        t = _Template()
+        t.header('', stamp_ns)
+        t.u32(1)                                        # one status
+        t.byte(level)
+        for text in (self._name, message, self._hardware_id):
+            t.string(text)
+        t.u32(len(self._keys))
         for key, value in zip(self._keys, values):
-            _append_aligned(out, key)
-            _append_aligned(out, _cdr_string(value))
-        return bytes(out)
-
-
-def _cdr_string(text: str) -> bytes:
-    """A CDR string: uint32 length with the NUL, the UTF-8 bytes, the NUL (4-byte aligned by the caller)."""
-    data = text.encode() + b'\x00'
-    return struct.pack('<I', len(data)) + data
-
-
-def _append_aligned(out: bytearray, part: bytes) -> None:
-    """Append ``part``, which starts with a uint32, at the next 4-byte boundary of the body."""
-    out += bytes(-(len(out) - 4) % 4)
-    out += part
+            t.string(key)
+            t.string(value)
+        return bytes(_LITTLE_ENDIAN_HEADER + t.body)
 
 
 class CdrReader:
