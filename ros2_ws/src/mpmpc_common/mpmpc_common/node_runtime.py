@@ -31,7 +31,8 @@ class Diagnostics:
     """Publishes one ``DiagnosticStatus`` per node on ``/diagnostics``, every ``period_s``.
 
     Faults are latched messages with a level; each report carries them with the
-    node's key values (loop statistics, counters) and how many subscriptions
+    node's key values (loop statistics, counters), the count of messages it
+    could not read (``bad_messages``) and how many subscriptions
     each of its publishers has matched, which the launcher's start-up handshake
     reads. The timer runs on the steady clock so that reports flow before a
     simulation clock starts.
@@ -44,6 +45,7 @@ class Diagnostics:
         self._values = values
         self.level = OK
         self.message = 'ok'
+        self.bad_messages = 0
         node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def set(self, level: int, message: str) -> None:
@@ -57,6 +59,11 @@ class Diagnostics:
         if worse:
             self.publish()
 
+    def malformed(self, exc: ValueError, what: str = 'message') -> None:
+        """Count a message that could not be read (it is dropped) and say so."""
+        self.bad_messages += 1
+        self.set(WARN, f'malformed {what} dropped: {exc}')
+
     def publish(self) -> None:
         """Send a report now (the timer's, and ``set``'s when a fault appears)."""
         # Stamped before the values are taken: a report covers everything up to its stamp.
@@ -64,6 +71,7 @@ class Diagnostics:
         status = DiagnosticStatus(level=self.level, name=self._node.get_fully_qualified_name(),
                                   message=self.message, hardware_id='mpmpc')
         items = self._values()
+        items['bad_messages'] = self.bad_messages
         for pub in self._watched:
             items[f'matched {pub.topic_name}'] = pub.get_subscription_count()
         status.values = [KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))

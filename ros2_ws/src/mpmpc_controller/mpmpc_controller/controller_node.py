@@ -59,7 +59,6 @@ class ControllerNode(Node):
         self.last_forecast_arrival: int | None = None
         self.done = -1                                 # stamp of the last step run
         self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = self.bad_stamps = 0
-        self.bad_messages = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         self.late_forecasts = 0
         # Real time: a sample's command is due before the next sample, so its forecast is waited for
@@ -77,7 +76,7 @@ class ControllerNode(Node):
         try:
             stamp, q = read_imu_orientation(data)
         except ValueError as exc:
-            self.malformed(exc)
+            self.diagnostics.malformed(exc)
             return
         if not ri.stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
@@ -152,7 +151,7 @@ class ControllerNode(Node):
         try:
             stamp, position, _, _ = read_joint_state(data)
         except ValueError as exc:
-            self.malformed(exc)
+            self.diagnostics.malformed(exc)
             return
         legs = np.array(position)
         if legs.shape != (6,) or not np.isfinite(legs).all():
@@ -165,10 +164,6 @@ class ControllerNode(Node):
         self.try_step(stamp)
         if first:
             self.schedule_forecast_deadline()     # samples that came before the legs wait no longer
-
-    def malformed(self, exc: ValueError) -> None:
-        self.bad_messages += 1
-        self.diagnostics.set(WARN, f'malformed message dropped: {exc}')
 
     # -- the step -------------------------------------------------------------
     def try_step(self, stamp: int) -> None:
@@ -215,7 +210,7 @@ class ControllerNode(Node):
         return {'mode': self.controller.mode, 'steps': self.steps,
                 'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
                 'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
-                'bad_messages': self.bad_messages, 'late_forecasts': self.late_forecasts,
+                'late_forecasts': self.late_forecasts,
                 **step_time_values(self.step_ns)}
 
 

@@ -59,7 +59,7 @@ class PlantNode(Node):
         self.residual = np.zeros(6)
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
-        self.steps = self.deadline_misses = self.holds = self.clipped = self.bad_messages = 0
+        self.steps = self.deadline_misses = self.holds = self.clipped = 0
         self.latency_ns: deque[int] = deque(maxlen=1000)
         self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
@@ -71,7 +71,7 @@ class PlantNode(Node):
         try:
             stamp, pose = read_pose_stamped(data)
         except ValueError as exc:
-            self.malformed(exc)
+            self.diagnostics.malformed(exc)
             return
         roll, pitch, _ = rpy_from_quaternion(*pose[3:])
         if self.plant is None:
@@ -92,7 +92,7 @@ class PlantNode(Node):
         try:
             stamp, _, _, effort = read_joint_state(data)
         except ValueError as exc:
-            self.malformed(exc)
+            self.diagnostics.malformed(exc)
             return
         u = np.array(effort)
         if u.shape != (6,) or not np.isfinite(u).all():
@@ -108,10 +108,6 @@ class PlantNode(Node):
             self.command, self.command_arrival_ns = clipped, now
         elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
             self.advance(clipped, stamp + self.dt_ns)
-
-    def malformed(self, exc: ValueError) -> None:
-        self.bad_messages += 1
-        self.diagnostics.set(WARN, f'malformed message dropped: {exc}')
 
     def on_tick(self) -> None:
         if self.plant is None:
@@ -175,7 +171,7 @@ class PlantNode(Node):
         arrivals, self.arrivals = self.arrivals, []
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
                 'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
-                'hold_steps': self.holds, 'clipped_commands': self.clipped, 'bad_messages': self.bad_messages,
+                'hold_steps': self.holds, 'clipped_commands': self.clipped,
                 'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 
 

@@ -53,7 +53,7 @@ class PredictorNode(Node):
         self.stale = False
         self.restarts = 0
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
-        self.forecasts = self.bad_stamps = self.bad_messages = 0
+        self.forecasts = self.bad_stamps = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
@@ -65,8 +65,7 @@ class PredictorNode(Node):
         try:
             stamp, q = read_imu_orientation(data)
         except ValueError as exc:
-            self.bad_messages += 1
-            self.diagnostics.set(WARN, f'malformed IMU message dropped: {exc}')
+            self.diagnostics.malformed(exc, 'IMU message')
             return
         # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
         if not (ri.stamp_is_valid(stamp) and ri.stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
@@ -122,7 +121,7 @@ class PredictorNode(Node):
             self.pub.publish(self.empty_path_writer.encode(self.get_clock().now().nanoseconds, [], []))
 
     def diagnostic_values(self) -> dict:
-        return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps, 'bad_messages': self.bad_messages,
+        return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
                 'stale': self.stale, **step_time_values(self.step_ns)}
