@@ -572,6 +572,24 @@ def test_plant_reports_every_command_latency_and_counts_missed_deadlines(ros, pa
     ros.wait_status('hdu_plant', values={'deadline_misses': '1', 'command_latencies_ns': ''})
 
 
+def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros, params):
+    """Real time: the ship samples on the system clock's whole periods and the plant advances
+    hdu.tick_lead_s before each sample, not at the random phases of their start times."""
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    lead_ns = 3_000_000
+    imu, legs = ros.record(Imu, ri.IMU), ros.record(JointState, ri.LEG_STATE)
+    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'hdu.tick_lead_s': lead_ns / 1e9})))
+    ros.add(ShipSimNode(context=ros.context))
+    ros.spin_until(lambda: len(imu) > 50 and len(legs) > 50, 20.0, 'samples and leg states')
+
+    def lateness_ms(records, phase_ns: int) -> np.ndarray:
+        stamps = np.array([ri.stamp_ns(m.header.stamp) for _, m in records], dtype=np.int64)
+        return ((stamps - phase_ns) % dt_ns) / 1e6
+    # Timers wake late by a fraction of a millisecond here; an unlocked phase would be anywhere in the 10 ms.
+    assert np.median(lateness_ms(imu, 0)) < 2.0
+    assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 2.0    # the first comes with the first ship pose
+
+
 def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
     """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped
     commands; malformed messages on the way are dropped and counted."""

@@ -49,6 +49,7 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('hdu: {delay_steps: 2.5}', 'hdu.delay_steps', 'integer'),
     ('predictor: {filter_window: 4}', 'predictor.filter_window', 'odd'),
     ('controller: {forecast_wait_s: 0.01}', 'controller.forecast_wait_s', 'below timing.sample_time_s = 0.01'),
+    ('hdu: {tick_lead_s: 0.02}', 'hdu.tick_lead_s', 'below timing.sample_time_s = 0.01'),
 ])
 def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')

@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.timer import Timer
 from threadpoolctl import threadpool_limits
 
 from mpmpc_common import ros_interface as ri
@@ -34,11 +35,14 @@ class Diagnostics:
     node's key values (loop statistics, counters), the count of messages it
     could not read (``bad_messages``) and how many subscriptions
     each of its publishers has matched, which the launcher's start-up handshake
-    reads. The timer runs on the steady clock so that reports flow before a
-    simulation clock starts.
+    reads. The timer runs on the system clock so that reports flow before a
+    simulation clock starts, at ``phase_s`` past each whole period: with the
+    default half a sample after the sample, between the chain of one sample
+    and the plant's tick before the next, so a report delays neither.
     """
 
-    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], period_s: float = 1.0):
+    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], period_s: float = 1.0,
+                 phase_s: float = 0.005):
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.DIAGNOSTICS_QOS)
         self._watched = list(publishers)
@@ -46,7 +50,8 @@ class Diagnostics:
         self.level = OK
         self.message = 'ok'
         self.bad_messages = 0
-        node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        create_phase_locked_timer(node, int(round(period_s * 1e9)), int(round(phase_s * 1e9)), self.publish,
+                                  Clock(clock_type=ClockType.SYSTEM_TIME))
 
     def set(self, level: int, message: str) -> None:
         """Latch the node's present state; a fault (a level worse than before) is reported at once.
@@ -79,6 +84,29 @@ class Diagnostics:
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = stamp
         self._pub.publish(msg)
+
+
+def create_phase_locked_timer(node: Node, period_ns: int, phase_ns: int, callback: Callable[[], None],
+                              clock: Clock | None = None) -> Timer:
+    """A periodic timer that fires at t = k * period + phase on ``clock`` (default the node's).
+
+    rcl timers keep an absolute schedule (each call is due one period after the
+    previous due time, missed ones are skipped), so placing the first call on
+    the grid keeps all later ones there. Nodes in different processes that
+    share the system clock then tick in a fixed order within each period
+    instead of at the random phases of their start times.
+
+    Parameters
+    ----------
+    period_ns, phase_ns : int
+        Period and offset of the firings from the clock's whole periods [ns].
+    """
+    timer = node.create_timer(period_ns / 1e9, callback, clock=clock)
+    now = (clock or node.get_clock()).now().nanoseconds
+    timer.timer_period_ns = (phase_ns - now) % period_ns or period_ns     # until the first grid point
+    timer.reset()
+    timer.timer_period_ns = period_ns                  # the due time just set stays; periods from there
+    return timer
 
 
 def step_time_values(step_ns) -> dict:

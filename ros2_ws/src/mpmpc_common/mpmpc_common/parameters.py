@@ -108,6 +108,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('hdu.command_timeout_s', 0.0, 10.0, 'command silence after which the HDUs hold (zero input) [s]',
        open_low=True),
     _i('hdu.delay_steps', 0, 100, 'HDU transport delay = N_d [samples]'),
+    _f('hdu.tick_lead_s', 0.0, 0.1, 'real time: how long before each sample the HDUs advance [s]',
+       open_low=True),
     _f('platform.base_radius_m', 0.0, 10.0, 'lower platform joint circle radius [m]', open_low=True),
     _f('platform.base_short_side_m', 0.0, 10.0, 'lower platform short side [m]'),
     _f('platform.top_radius_m', 0.0, 10.0, 'upper platform joint circle radius [m]', open_low=True),
@@ -219,6 +221,10 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
         raise ParameterError('controller.forecast_wait_s',
                              f"{p['controller.forecast_wait_s']:g} s would miss the sample's deadline; allowed: "
                              f"below timing.sample_time_s = {p['timing.sample_time_s']:g} s")
+    if p['hdu.tick_lead_s'] >= p['timing.sample_time_s']:
+        raise ParameterError('hdu.tick_lead_s',
+                             f"{p['hdu.tick_lead_s']:g} s is a whole sample or more; allowed: below "
+                             f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

@@ -2,8 +2,13 @@
 
 The legs start at rest, stabilising the ship's first true pose. Lockstep
 (``use_sim_time``): the command of sample k advances the HDUs to k+1. Real
-time: a 100 Hz wall-clock timer advances them with the latest command; after
-``hdu.command_timeout_s`` without one the valves go to zero and the legs hold.
+time: a 100 Hz wall-clock timer advances them with the latest command,
+``hdu.tick_lead_s`` before each sample (the ship samples on the whole periods
+of the system clock): the command of sample k, in by then, moves the legs to
+k+1 as in lockstep, the leg state is ready for sample k+1, and the tick's
+forward kinematics stays out of the chain's way. After
+``hdu.command_timeout_s`` without a command the valves go to zero and the legs
+hold.
 A command that arrives later than one sample after its IMU stamp is a missed
 deadline. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
@@ -26,7 +31,7 @@ from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.quaternion import rpy_from_quaternion
-from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
+from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
 from mpmpc_plant.hdu_model import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
 
@@ -64,7 +69,8 @@ class PlantNode(Node):
         self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
         if not self.lockstep:
-            self.create_timer(self.dt_ns / 1e9, self.on_tick)
+            lead_ns = int(round(p['hdu.tick_lead_s'] * 1e9))
+            create_phase_locked_timer(self, self.dt_ns, self.dt_ns - lead_ns, self.on_tick)
 
     def on_ship_pose(self, data: bytes) -> None:
         """A serialized ``geometry_msgs/PoseStamped``: the ship's true pose."""

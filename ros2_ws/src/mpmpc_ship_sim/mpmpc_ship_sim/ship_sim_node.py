@@ -2,7 +2,8 @@
 
 Publishes the measured (noisy) roll and pitch as ``sensor_msgs/Imu`` and the
 true pose of the lower platform in the inertial frame for evaluation.
-Real time: a wall-clock timer. Lockstep (``use_sim_time``): one sample per
+Real time: a wall-clock timer firing on the whole periods of the system
+clock, so sample k falls near t = k * dt in every process. Lockstep (``use_sim_time``): one sample per
 ``/clock`` step, sample k at t = k * dt.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ from sensor_msgs.msg import Imu as ImuMsg
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
-from mpmpc_common.node_runtime import Diagnostics, run_node
+from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_ship_sim.imu import Imu
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
@@ -50,7 +51,7 @@ class ShipSimNode(Node):
         if self.lockstep:
             self.create_subscription(Clock, ri.CLOCK, self.on_clock, ri.CLOCK_QOS)
         else:
-            self.create_timer(self.dt, self.publish_sample)
+            create_phase_locked_timer(self, int(round(self.dt * 1e9)), 0, self.publish_sample)
 
     def on_clock(self, msg: Clock) -> None:
         k = ri.step_from_time(msg.clock, self.dt)

@@ -49,6 +49,7 @@
       denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
       delay_steps: 6                           # paper FIGURE 11: 6 samples = 60 ms; also N_d of MPMPC
       command_timeout_s: 0.05                  # commands silent this long: valves to zero, legs hold
+      tick_lead_s: 0.002                       # real time: the HDUs advance 2 ms before each sample
     platform:
       base_radius_m: 0.600         # paper TABLE 5: R_a = 600 mm
       base_short_side_m: 0.075     # paper TABLE 5: l_a = 75 mm
