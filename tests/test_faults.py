@@ -251,6 +251,30 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
                                                                'rejected_samples': '1'}, each=keep_streaming)
 
 
+def test_predictor_runs_due_re_selections_between_samples_and_forecasts_as_offline(ros, params):
+    """Real time: a re-selection made due by a sample runs after its forecast, without waiting for the
+    next sample; the forecasts are the offline predictor's, which leaves it to its next update."""
+    values = {'predictor.reselect_period_steps': 20, 'predictor.max_order': 4}
+    node = ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides(values)))
+    p = dict(params, **values)
+    imu_pub = ros.publisher(Imu, ri.IMU)
+    forecasts = ros.record(Path, ri.FORECAST)
+    ros.matched([imu_pub], ros.probe.subscriptions)
+    dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
+    mirror = MotionPredictor.from_params(p)
+    maintained = 0
+    for k, (roll, pitch) in enumerate(ship_samples(p, warm_up_samples(p) + 60)):
+        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, roll, pitch))
+        expected = mirror.update(*wire(roll, pitch))
+        assert (expected is None) == (not path.poses), k
+        if expected is not None:
+            np.testing.assert_allclose(path_attitudes(path), expected.horizon, rtol=0, atol=1e-12)
+        if mirror.maintenance_due:
+            ros.spin_until(lambda: not node.predictor.maintenance_due, 5.0, f'the re-selection due at {k}')
+            maintained += 1
+    assert maintained >= 4
+
+
 def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
     stale_s = 5.0                      # this test is about bad values, never about silence
     p, imu_pub, forecasts = predictor_under_test(ros, params, stale_s)

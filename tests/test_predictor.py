@@ -275,6 +275,32 @@ def test_forecast_is_the_least_squares_ar_of_the_growing_then_sliding_window(spa
     assert predictor.rls_resets == 0
 
 
+def test_re_selections_are_due_on_schedule_and_maintaining_between_samples_changes_no_forecast():
+    # The node runs maintain() between samples, the offline simulator leaves it to the next update().
+    def make():
+        return MotionPredictor(filter_window=5, data_window=30, max_order=6, horizon=16,
+                               reselect_period_steps=10, covariance_limit=1e12, lag_spacing=3)
+    eager, lazy = make(), make()
+    n = 600
+    roll, pitch = imu(narrow_band(n, 1.5, seed=21), seed=22), imu(narrow_band(n, 1.0, seed=23), seed=24)
+    due, orders = [], []
+    for k in range(n):
+        fe, fl = eager.update(roll[k], pitch[k]), lazy.update(roll[k], pitch[k])
+        assert (fe is None) == (fl is None)
+        if fe is not None:
+            assert fe.orders == fl.orders
+            np.testing.assert_array_equal(fe.horizon, fl.horizon)
+            orders.append(fe.orders)
+        if eager.maintenance_due:
+            due.append(k)
+            eager.maintain()
+            assert not eager.maintenance_due
+    # Roll every 10 accepted samples from the first model on, pitch half a period later.
+    first = eager.first_forecast_sample - 1
+    assert due == sorted(list(range(first + 10, n, 10)) + list(range(first + 5, n, 10)))
+    assert len(set(orders)) > 1                   # the re-selections do change the model
+
+
 @pytest.mark.parametrize('spacing', [1, 7])
 def test_current_estimate_of_ramp_is_not_lagged(spacing):
     predictor = MotionPredictor(filter_window=5, data_window=50, max_order=8, horizon=16,

@@ -109,6 +109,28 @@ def create_phase_locked_timer(node: Node, period_ns: int, phase_ns: int, callbac
     return timer
 
 
+class OneShotTimer:
+    """Calls ``callback`` once, at the time last given to :meth:`at` on the node's clock."""
+
+    def __init__(self, node: Node, callback: Callable[[], None]):
+        self._node = node
+        self._callback = callback
+        self._timer = node.create_timer(1.0, self._fire)
+        self._timer.cancel()
+
+    def at(self, due_ns: int) -> None:
+        """(Re-)arm for ``due_ns`` [ns]; a time already past fires at once."""
+        self._timer.timer_period_ns = max(due_ns - self._node.get_clock().now().nanoseconds, 1)
+        self._timer.reset()
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+    def _fire(self) -> None:
+        self._timer.cancel()
+        self._callback()
+
+
 def step_time_values(step_ns) -> dict:
     """p50/p99 [us] of a node's recent step times, for its diagnostics."""
     if not step_ns:

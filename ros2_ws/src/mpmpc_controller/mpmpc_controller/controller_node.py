@@ -28,7 +28,7 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, read_imu_orientation,
                                     read_joint_state, read_path_orientations)
 from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
-from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
+from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_controller.stabilizer import StabilizerController
 
 
@@ -65,10 +65,7 @@ class ControllerNode(Node):
         # until forecast_wait_s after its stamp (the stamps are wall-clock time). One timer, armed for
         # the oldest waiting sample; lockstep always waits.
         self.wait_ns = int(round(p['controller.forecast_wait_s'] * 1e9))
-        self.forecast_deadline = None
-        if not self.lockstep:
-            self.forecast_deadline = self.create_timer(p['controller.forecast_wait_s'], self.on_forecast_deadline)
-            self.forecast_deadline.cancel()
+        self.forecast_deadline = None if self.lockstep else OneShotTimer(self, self.on_forecast_deadline)
 
     # -- inputs ---------------------------------------------------------------
     def on_imu(self, data: bytes) -> None:
@@ -108,9 +105,7 @@ class ControllerNode(Node):
         if not waiting:
             self.forecast_deadline.cancel()
             return
-        due_ns = min(waiting) + self.wait_ns - self.get_clock().now().nanoseconds
-        self.forecast_deadline.timer_period_ns = max(due_ns, 1)      # already due: at once
-        self.forecast_deadline.reset()
+        self.forecast_deadline.at(min(waiting) + self.wait_ns)
 
     def on_forecast_deadline(self) -> None:
         """Samples whose forecast is not in by their stamp + forecast_wait_s run now, as traditional MPC.
@@ -118,7 +113,6 @@ class ControllerNode(Node):
         Each sample is judged by its own stamp, so a firing queued before the timer was re-armed
         for a newer sample changes nothing.
         """
-        self.forecast_deadline.cancel()
         if self.latest_legs is None:          # nothing can step before the first leg state, which re-arms
             return
         now = self.get_clock().now().nanoseconds

@@ -56,7 +56,11 @@ class MotionPredictor:
     during warm-up.
     Each channel's order is re-selected by BIC every ``reselect_period_steps`` accepted samples,
     which also refits its RLS in batch; pitch runs half a period after roll so the two (rare,
-    slower) re-selections do not fall on the same sample.
+    slower) re-selections do not fall on the same sample. A re-selection is fitted on the window
+    up to the sample that makes it due and applies from the next sample on: that sample's
+    forecast still comes from the RLS model, and :meth:`maintain` does the slow part after it
+    (a node calls it between samples, off the control path; otherwise the next :meth:`update`
+    does, first), so the forecasts do not depend on when it runs.
 
     Parameters
     ----------
@@ -103,6 +107,7 @@ class MotionPredictor:
         self._models: list[SlidingWindowRls] = []
         self._orders = (0, 0)
         self._since_selection = [0, self._period - self._period // 2]
+        self._due: list[int] = []          # channels whose re-selection is due (see maintain)
         self._samples = 0
         self._retired_resets = 0
         self.rejected_samples = 0
@@ -162,6 +167,20 @@ class MotionPredictor:
         orders[channel] = order
         self._orders = (orders[0], orders[1])
 
+    @property
+    def maintenance_due(self) -> bool:
+        """True when a re-selection waits for :meth:`maintain`."""
+        return bool(self._due)
+
+    def maintain(self) -> None:
+        """Run the BIC re-selections due after the last sample, on the window up to it.
+
+        Idempotent; :meth:`update` calls it before taking a new sample.
+        """
+        for channel in self._due:
+            self._select(channel)
+        self._due.clear()
+
     def update(self, roll: float, pitch: float) -> Forecast | None:
         """Process one IMU sample.
 
@@ -175,6 +194,8 @@ class MotionPredictor:
         Forecast or None
             None while warming up and for a rejected (non-finite) sample.
         """
+        if self._due:
+            self.maintain()
         self._samples += 1
         if not (math.isfinite(roll) and math.isfinite(pitch)):
             self.rejected_samples += 1
@@ -197,12 +218,11 @@ class MotionPredictor:
         else:
             since = self._since_selection
             for channel in (0, 1):
+                models[channel].update(values[channel])
                 since[channel] += 1
                 if since[channel] >= self._period:
                     since[channel] = 0
-                    self._select(channel)
-                else:
-                    models[channel].update(values[channel])
+                    self._due.append(channel)
         lag = self._lag
         steps = lag + self._horizon
         # Row 0 is f(k); row i is f_hat(k + i); the true attitude at k + j is row lag + j.

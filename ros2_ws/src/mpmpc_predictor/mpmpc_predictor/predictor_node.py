@@ -6,7 +6,9 @@ forecast (warming up, a rejected sample, or a stale IMU). A NaN/inf sample is
 dropped and counted by the predictor and never reaches the AR model. A gap in
 the IMU stream longer than ``predictor.stale_timeout_s`` marks the forecast
 stale and restarts the predictor: a window with a hole in it predicts nothing
-sensible.
+sensible. In real time the AR order re-selections (~0.6 ms, every 1.25 s) run
+half a sample after the sample that makes them due, once its forecast is out
+and before the next sample, so they never delay a forecast.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from sensor_msgs.msg import Imu
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
 from mpmpc_common.quaternion import quaternions_from_rpy, rpy_from_quaternion
-from mpmpc_common.node_runtime import OK, WARN, Diagnostics, run_node, step_time_values
+from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
 
@@ -59,6 +61,9 @@ class PredictorNode(Node):
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
         # The callback re-checks the elapsed time: a firing queued just before a reset still runs.
         self.watchdog = self.create_timer(p['predictor.stale_timeout_s'], self.check_stale)
+        # Lockstep leaves the re-selections to the next update: there no sample waits for another.
+        lockstep = self.get_parameter('use_sim_time').value
+        self.maintenance = None if lockstep else OneShotTimer(self, self.maintain_predictor)
 
     def on_imu(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/Imu``; one that cannot be read is dropped and counted."""
@@ -98,6 +103,12 @@ class PredictorNode(Node):
                                            quaternions_from_rpy(forecast.horizon[:, 0], forecast.horizon[:, 1]))
         self.pub.publish(path)
         self.publish_state(stamp, forecast)
+        if self.maintenance is not None and self.predictor.maintenance_due:
+            self.maintenance.at(stamp + self.dt_ns // 2)
+
+    def maintain_predictor(self) -> None:
+        """The re-selections due after the last sample (nothing if its successor already ran them)."""
+        self.predictor.maintain()
 
     def publish_state(self, stamp: int, forecast) -> None:
         """Filter output and AR orders of this sample, for logs and reports (repr keeps floats exact).
