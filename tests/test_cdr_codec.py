@@ -48,11 +48,13 @@ def test_path_writer_bytes_are_what_rclpy_reads(n_poses, frame_id):
         assert [p.x, p.y, p.z] == [0.0, 0.0, 0.0]
 
 
-def random_path(rng: np.random.Generator, n_poses: int) -> Path:
-    """A Path as any publisher may send it: frame ids of every length, positions set."""
+def random_path(rng: np.random.Generator, n_poses: int, frame_length: int | None = None) -> Path:
+    """A Path as any publisher may send it: frame ids of every length (or all ``frame_length`` long),
+    positions set."""
     def header():
+        length = int(rng.integers(0, 12)) if frame_length is None else frame_length
         return Header(stamp=Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS))),
-                      frame_id='f' * int(rng.integers(0, 12)))
+                      frame_id='f' * length)
     return Path(header=header(), poses=[
         PoseStamped(header=header(), pose=Pose(position=Point(x=rng.normal(), y=rng.normal(), z=rng.normal()),
                                                orientation=Quaternion(x=rng.normal(), y=rng.normal(),
@@ -60,10 +62,11 @@ def random_path(rng: np.random.Generator, n_poses: int) -> Path:
         for _ in range(n_poses)])
 
 
-@pytest.mark.parametrize('seed', range(6))
-def test_path_reader_reads_what_rclpy_writes(seed):
+@pytest.mark.parametrize('seed, frame_length', [(seed, None) for seed in range(6)]
+                         + [(6 + length, length) for length in range(12)])   # poses alike: read at once
+def test_path_reader_reads_what_rclpy_writes(seed, frame_length):
     rng = np.random.default_rng(seed)
-    msg = random_path(rng, int(rng.integers(0, 20)))
+    msg = random_path(rng, int(rng.integers(0, 20)), frame_length)
     stamp, orientations = read_path_orientations(serialize_message(msg))
     assert stamp == stamp_ns(msg.header.stamp)
     expected = [[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w]
@@ -76,7 +79,9 @@ def test_path_reader_refuses_what_is_not_a_path():
     count = 4 + 20                    # header: stamp 8, frame_id 4 + 6, padding 2
     assert data[count:count + 4] == (16).to_bytes(4, 'little')
     huge_frame_id = data[:12] + (2**30).to_bytes(4, 'little') + data[16:]
-    for bad, why in [(b'', 'encapsulation'), (b'\x00\x00' + data[2:], 'little-endian'),
+    last_nanosec = len(data) - (len(data) - count - 4) // 16 + 4     # in the last of the 16 poses, all alike
+    late = data[:last_nanosec] + NS.to_bytes(4, 'little') + data[last_nanosec + 4:]
+    for bad, why in [(b'', 'encapsulation'), (b'\x00\x00' + data[2:], 'little-endian'), (late, 'beyond a second'),
                      (data[:40], 'claims'), (data[:-8], 'truncated'), (huge_frame_id, 'truncated'),
                      (data[:count] + (2**31).to_bytes(4, 'little') + data[count + 4:], 'claims')]:
         with pytest.raises(ValueError, match=why):

@@ -423,6 +423,24 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, 
     return _decode(data, 'JointState', read)
 
 
+def _read_like_the_first(data: bytes, first: int, stride: int, out: np.ndarray) -> bool:
+    """Poses 1.. of a Path into ``out[1:]`` at once, if all are laid out like pose 0, at ``first``.
+
+    They are when every frame id has pose 0's length and a pose takes a whole number of
+    8-byte words (the doubles' alignment then repeats); each stamp is checked as ``header`` does.
+    Otherwise nothing is read and the caller goes on pose by pose.
+    """
+    n = len(out)
+    if stride % 8 or first + n * stride > len(data):
+        return False
+    # Each pose starts with sec, nanosec, frame id length; its orientation is its last 4 doubles.
+    words = np.ndarray((n, 3), dtype='<u4', buffer=data, offset=first, strides=(stride, 4))
+    if not ((words[:, 2] == words[0, 2]).all() and (words[:, 1] < _NS).all()):
+        return False
+    out[1:] = np.ndarray((n - 1, 4), dtype='<f8', buffer=data, offset=first + 2 * stride - 32, strides=(stride, 8))
+    return True
+
+
 def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
     """Header stamp and pose orientations of a serialized ``nav_msgs/Path``.
 
@@ -445,8 +463,11 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
         if n * 72 > len(data) - cdr.off:            # each pose takes at least 72 bytes
             raise ValueError(f'Path claims {n} poses in {len(data)} bytes')
         out = np.empty((n, 4))
+        first = cdr.off
         for i in range(n):
             cdr.header()
             out[i] = cdr.doubles(7)[3:]              # position, then the orientation
+            if i == 0 and n > 1 and _read_like_the_first(data, first, cdr.off - first, out):
+                break
         return stamp, out
     return _decode(data, 'Path', read)
