@@ -36,13 +36,13 @@ class Diagnostics:
     could not read (``bad_messages``) and how many subscriptions
     each of its publishers has matched, which the launcher's start-up handshake
     reads. The timer runs on the system clock so that reports flow before a
-    simulation clock starts, at ``phase_s`` past each whole period: with the
-    default half a sample after the sample, between the chain of one sample
-    and the plant's tick before the next, so a report delays neither.
+    simulation clock starts, about every ``period_s`` (a whole number of
+    samples) and half a sample after a sample: between the chain of one
+    sample and the plant's tick before the next, so a report delays neither.
     """
 
-    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], period_s: float = 1.0,
-                 phase_s: float = 0.005):
+    def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], sample_time_s: float,
+                 period_s: float = 1.0):
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.DIAGNOSTICS_QOS)
         self._watched = list(publishers)
@@ -50,8 +50,9 @@ class Diagnostics:
         self.level = OK
         self.message = 'ok'
         self.bad_messages = 0
-        create_phase_locked_timer(node, int(round(period_s * 1e9)), int(round(phase_s * 1e9)), self.publish,
-                                  Clock(clock_type=ClockType.SYSTEM_TIME))
+        sample_ns = int(round(sample_time_s * 1e9))
+        create_phase_locked_timer(node, max(1, round(period_s * 1e9 / sample_ns)) * sample_ns, sample_ns // 2,
+                                  self.publish, Clock(clock_type=ClockType.SYSTEM_TIME))
 
     def set(self, level: int, message: str) -> None:
         """Latch the node's present state; a fault (a level worse than before) is reported at once.

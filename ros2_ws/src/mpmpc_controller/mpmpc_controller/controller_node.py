@@ -43,7 +43,8 @@ class ControllerNode(Node):
         self.lockstep = self.get_parameter('use_sim_time').value
         self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
-        self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values)
+        self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values,
+                                       p['timing.sample_time_s'])
         # Every message as bytes, without rclpy's message objects (3-10x faster, see cdr_codec).
         self.trajectory_writer = JointTrajectoryWriter(
             ri.LEG_NAMES, [j * self.dt_ns for j in range(1, self.controller.horizon + 1)])

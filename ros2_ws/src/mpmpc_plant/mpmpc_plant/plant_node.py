@@ -50,7 +50,8 @@ class PlantNode(Node):
         self.lockstep = self.get_parameter('use_sim_time').value
         self.legs_pub = self.create_publisher(JointState, ri.LEG_STATE, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.PLATFORM_POSE, ri.DATA_QOS)
-        self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values)
+        self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values,
+                                       p['timing.sample_time_s'])
         # Every message as bytes, without rclpy's message objects (3-5x faster, see cdr_codec).
         self.create_subscription(JointState, ri.VALVE_COMMAND, self.on_command, ri.DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)

@@ -48,7 +48,8 @@ class PredictorNode(Node):
         self.state_writer = DiagnosticArrayWriter(
             'predictor', '', ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch'))
         self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
-        self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values)
+        self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values,
+                                       p['timing.sample_time_s'])
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
         self.last_stamp_ns: int | None = None
         self.last_arrival_ns: int | None = None

@@ -45,7 +45,8 @@ class ShipSimNode(Node):
         self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
         self.imu_pub = self.create_publisher(ImuMsg, ri.IMU, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
-        self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values)
+        self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values,
+                                       p['timing.sample_time_s'])
         self.step = 0
         self.lockstep = self.get_parameter('use_sim_time').value
         if self.lockstep:
