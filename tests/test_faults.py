@@ -264,13 +264,16 @@ def test_predictor_runs_due_re_selections_between_samples_and_forecasts_as_offli
     mirror = MotionPredictor.from_params(p)
     maintained = 0
     for k, (roll, pitch) in enumerate(ship_samples(p, warm_up_samples(p) + 60)):
-        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, roll, pitch))
+        stamp = time.time_ns()                 # stamped now, as the ship does (the node runs on the system clock)
+        path = feed_predictor(ros, imu_pub, forecasts, stamp, imu_msg(stamp, roll, pitch))
         expected = mirror.update(*wire(roll, pitch))
         assert (expected is None) == (not path.poses), k
         if expected is not None:
             np.testing.assert_allclose(path_attitudes(path), expected.horizon, rtol=0, atol=1e-12)
         if mirror.maintenance_due:
+            assert node.predictor.maintenance_due            # not before half a sample after the stamp...
             ros.spin_until(lambda: not node.predictor.maintenance_due, 5.0, f'the re-selection due at {k}')
+            assert time.time_ns() >= stamp + dt_ns // 2      # ...but then without a next sample
             maintained += 1
     assert maintained >= 4
 
@@ -610,8 +613,42 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
         stamps = np.array([ri.stamp_ns(m.header.stamp) for _, m in records], dtype=np.int64)
         return ((stamps - phase_ns) % dt_ns) / 1e6
     # Timers wake late by a fraction of a millisecond here; an unlocked phase would be anywhere in the 10 ms.
-    assert np.median(lateness_ms(imu, 0)) < 2.0
-    assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 2.0    # the first comes with the first ship pose
+    assert np.median(lateness_ms(imu, 0)) < 1.0
+    assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 1.0    # the first comes with the first ship pose
+
+
+def test_plant_counts_ticks_that_apply_a_command_older_than_a_sample(ros, params):
+    """Real time: the tick before sample k+1 is due to apply command k; one that has only an older
+    command (it came after the tick) counts in late_ticks."""
+    _, command_pub, _ = plant_under_test(ros)
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+
+    def commands(age_ns: int):
+        # Every 2 ms (a flood would starve the plant's ticks), a command stamped age_ns ago.
+        sent = [0]
+
+        def send():
+            now = ros.probe.get_clock().now().nanoseconds
+            if now - sent[0] >= 2_000_000:
+                msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
+                msg.header.stamp = stamp_of(now - age_ns)
+                command_pub.publish(msg)
+                sent[0] = now
+        return send
+
+    def late_ticks() -> int:
+        status = ros.wait_status('hdu_plant', since=time.monotonic(), timeout_s=5.0, each=send)
+        return int(kv(status)['late_ticks'])
+    send = commands(0)                                 # fresh commands: every tick has its sample's
+    ros.spin_for(0.5, each=send)
+    fresh = late_ticks()
+    ros.spin_for(0.5, each=send)
+    assert late_ticks() - fresh <= 2                   # a stall of this machine may make one late
+    send = commands(3 * dt_ns // 2)                    # each a sample and a half old: every tick is late
+    ros.spin_for(0.5, each=send)
+    old = late_ticks()
+    ros.spin_for(0.5, each=send)
+    assert late_ticks() - old >= 50                    # 100 ticks from one report to the next
 
 
 def test_plant_clips_commands_beyond_the_valve_limit(ros, params):

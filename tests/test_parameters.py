@@ -48,7 +48,8 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('controller: {mode: pid}', 'controller.mode', 'mpc, mpmpc'),
     ('hdu: {delay_steps: 2.5}', 'hdu.delay_steps', 'integer'),
     ('predictor: {filter_window: 4}', 'predictor.filter_window', 'odd'),
-    ('controller: {forecast_wait_s: 0.01}', 'controller.forecast_wait_s', 'below timing.sample_time_s = 0.01'),
+    ('controller: {forecast_wait_s: 0.009}', 'controller.forecast_wait_s',
+     'below timing.sample_time_s - hdu.tick_lead_s = 0.008'),
     ('hdu: {tick_lead_s: 0.02}', 'hdu.tick_lead_s', 'below timing.sample_time_s = 0.01'),
 ])
 def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):

@@ -35,10 +35,11 @@ class Diagnostics:
     node's key values (loop statistics, counters), the count of messages it
     could not read (``bad_messages``) and how many subscriptions
     each of its publishers has matched, which the launcher's start-up handshake
-    reads. The timer runs on the system clock so that reports flow before a
-    simulation clock starts, about every ``period_s`` (a whole number of
-    samples) and half a sample after a sample: between the chain of one
-    sample and the plant's tick before the next, so a report delays neither.
+    reads. Reports flow before a simulation clock starts: the timer runs on
+    the steady clock in lockstep, and in real time on the system clock, about
+    every ``period_s`` (a whole number of samples) and half a sample after a
+    sample: between the chain of one sample and the plant's tick before the
+    next, so a report delays neither.
     """
 
     def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], sample_time_s: float,
@@ -51,8 +52,10 @@ class Diagnostics:
         self.message = 'ok'
         self.bad_messages = 0
         sample_ns = int(round(sample_time_s * 1e9))
+        lockstep = node.get_parameter('use_sim_time').value
         create_phase_locked_timer(node, max(1, round(period_s * 1e9 / sample_ns)) * sample_ns, sample_ns // 2,
-                                  self.publish, Clock(clock_type=ClockType.SYSTEM_TIME))
+                                  self.publish,
+                                  Clock(clock_type=ClockType.STEADY_TIME if lockstep else ClockType.SYSTEM_TIME))
 
     def set(self, level: int, message: str) -> None:
         """Latch the node's present state; a fault (a level worse than before) is reported at once.
@@ -93,7 +96,8 @@ def create_phase_locked_timer(node: Node, period_ns: int, phase_ns: int, callbac
 
     rcl timers keep an absolute schedule (each call is due one period after the
     previous due time, missed ones are skipped), so placing the first call on
-    the grid keeps all later ones there. Nodes in different processes that
+    the grid keeps all later ones there, to within the microseconds between
+    this function's clock read and rcl's. Nodes in different processes that
     share the system clock then tick in a fixed order within each period
     instead of at the random phases of their start times.
 

@@ -217,14 +217,16 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
     if not p['platform.leg_min_m'] < p['platform.home_leg_length_m'] < p['platform.leg_max_m']:
         raise ParameterError('platform.home_leg_length_m',
                              'must lie inside (platform.leg_min_m, platform.leg_max_m)')
-    if p['controller.forecast_wait_s'] >= p['timing.sample_time_s']:
-        raise ParameterError('controller.forecast_wait_s',
-                             f"{p['controller.forecast_wait_s']:g} s would miss the sample's deadline; allowed: "
-                             f"below timing.sample_time_s = {p['timing.sample_time_s']:g} s")
     if p['hdu.tick_lead_s'] >= p['timing.sample_time_s']:
         raise ParameterError('hdu.tick_lead_s',
                              f"{p['hdu.tick_lead_s']:g} s is a whole sample or more; allowed: below "
                              f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
+    # A sample whose forecast is not waited for any longer must still reach the plant's tick.
+    tick_s = p['timing.sample_time_s'] - p['hdu.tick_lead_s']
+    if p['controller.forecast_wait_s'] >= tick_s:
+        raise ParameterError('controller.forecast_wait_s',
+                             f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
+                             f"timing.sample_time_s - hdu.tick_lead_s = {tick_s:g} s")
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

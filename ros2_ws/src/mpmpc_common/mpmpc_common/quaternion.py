@@ -38,6 +38,8 @@ def quaternions_from_rpy(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
 def rpy_from_quaternions(q: np.ndarray) -> np.ndarray:
     """Vectorised :func:`rpy_from_quaternion`: (n, 4) (x, y, z, w) -> (n, 3) roll, pitch, yaw [rad]."""
     q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f'quaternions have shape (..., 4), got {q.shape}')
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     # Written into one array, clipped with minimum/maximum: a third of the time of stack and clip for
     # the controller's 16-pose forecast at every sample.

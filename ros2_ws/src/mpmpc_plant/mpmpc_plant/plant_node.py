@@ -10,7 +10,10 @@ forward kinematics stays out of the chain's way. After
 ``hdu.command_timeout_s`` without a command the valves go to zero and the legs
 hold.
 A command that arrives later than one sample after its IMU stamp is a missed
-deadline. Each ``/diagnostics`` report lists the stamp and latency of every
+deadline; one that meets it but comes after its tick is applied a sample late.
+A tick that applies a command stamped a sample or more before it (its sample's
+command came after the tick, or the tick itself was late) counts in
+``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
 Commands are clipped to ``controller.valve_limit`` here too.
 """
@@ -65,7 +68,8 @@ class PlantNode(Node):
         self.residual = np.zeros(6)
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
-        self.steps = self.deadline_misses = self.holds = self.clipped = 0
+        self.command_stamp_ns = 0
+        self.steps = self.deadline_misses = self.holds = self.clipped = self.late_ticks = 0
         self.latency_ns: deque[int] = deque(maxlen=1000)
         self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
@@ -112,7 +116,7 @@ class PlantNode(Node):
             self.latency_ns.append(now - stamp)
             self.arrivals.append((stamp, now - stamp))
             self.deadline_misses += int(now - stamp > self.dt_ns)
-            self.command, self.command_arrival_ns = clipped, now
+            self.command, self.command_arrival_ns, self.command_stamp_ns = clipped, now, stamp
         elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
             self.advance(clipped, stamp + self.dt_ns)
 
@@ -129,6 +133,8 @@ class PlantNode(Node):
             if self.diagnostics.level != OK:
                 self.diagnostics.set(OK, 'commands flowing')
             u = self.command
+            # The tick before sample k+1 is due to apply command k, stamped less than a sample ago.
+            self.late_ticks += int(now - self.command_stamp_ns >= self.dt_ns)
         self.advance(u, now)
 
     def advance(self, u: np.ndarray, stamp_ns: int) -> None:
@@ -178,7 +184,7 @@ class PlantNode(Node):
         arrivals, self.arrivals = self.arrivals, []
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
                 'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
-                'hold_steps': self.holds, 'clipped_commands': self.clipped,
+                'hold_steps': self.holds, 'clipped_commands': self.clipped, 'late_ticks': self.late_ticks,
                 'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 
 

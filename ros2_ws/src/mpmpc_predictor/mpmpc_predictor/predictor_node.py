@@ -6,9 +6,11 @@ forecast (warming up, a rejected sample, or a stale IMU). A NaN/inf sample is
 dropped and counted by the predictor and never reaches the AR model. A gap in
 the IMU stream longer than ``predictor.stale_timeout_s`` marks the forecast
 stale and restarts the predictor: a window with a hole in it predicts nothing
-sensible. In real time the AR order re-selections (~0.6 ms, every 1.25 s) run
-half a sample after the sample that makes them due, once its forecast is out
-and before the next sample, so they never delay a forecast.
+sensible. In real time the periodic AR order re-selections (~0.6 ms, every
+1.25 s) run half a sample after the sample that makes them due, once its
+forecast is out: they delay no forecast unless that timer is late, when the
+next sample runs them first. The first model, at warm-up and after a restart,
+is fitted within its sample.
 """
 from __future__ import annotations
 
