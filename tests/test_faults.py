@@ -458,6 +458,32 @@ def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, par
         'steps': '9', 'late_forecasts': '3', 'fallback_steps': str(3 + (not used[0]))})
 
 
+def test_controller_answers_a_forecast_without_waiting_for_its_late_imu_sample(ros, params):
+    """Real time, MPMPC: the forecast of sample k answers it even while IMU sample k is held back
+    (a reliable stream waiting for a repair); the late sample then changes nothing."""
+    c = mpmpc_controller_probe(ros, params, stale_s=5.0)
+    measured = (0.01, -0.004)
+
+    def sample(k: int, send_imu: bool = True) -> bool:
+        """IMU sample k (unless late) then its forecast, as the predictor answers; True if on the forecast."""
+        stamp = k * c.dt_ns
+        if send_imu:
+            c.imu_pub.publish(imu_msg(stamp, *measured))
+        c.forecast(k, varying_forecast(k, c.horizon))
+        ros.spin_until(lambda: by_stamp(c.commands, stamp) is not None
+                       and by_stamp(c.references, stamp) is not None, 10.0, f'the command of sample {k}')
+        return c.check(by_stamp(c.commands, stamp), by_stamp(c.references, stamp), measured,
+                       varying_forecast(k, c.horizon))
+    used = [sample(k) for k in range(5)]         # before the first forecast the predictor counts as silent
+    assert all(used[1:])
+    assert sample(5, send_imu=False)             # IMU sample 5 held back: answered on its forecast
+    c.imu_pub.publish(imu_msg(5 * c.dt_ns, *measured))          # then it comes: no second command
+    assert sample(6)
+    assert sum(ri.stamp_ns(m.header.stamp) == 5 * c.dt_ns for _, m in c.commands) == 1
+    status = kv(ros.wait_status('stabilizer_controller', values={'steps': '7'}))
+    assert int(status['imu_late_steps']) >= 1                   # sample 5 (in one process events may reorder)
+
+
 def test_controller_drops_malformed_messages_and_unstampable_imu_samples(ros, params):
     stale_s = 0.3
     c = mpmpc_controller_probe(ros, params, stale_s)

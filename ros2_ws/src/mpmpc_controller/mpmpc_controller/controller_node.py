@@ -8,8 +8,12 @@ traditional MPC on the IMU sample and ``/diagnostics`` says so; so do the
 samples still waiting for a forecast when a later one steps. In real time a
 forecast not in by ``controller.forecast_wait_s`` after its IMU stamp is not
 waited for: the sample runs as traditional MPC, so a slow or stalled predictor
-costs prediction, never the command's deadline. A non-finite
-IMU sample is replaced by the last good one and counted.
+costs prediction, never the command's deadline. Likewise in real time an
+MPMPC step whose forecast is in does not wait for its IMU sample (which it
+needs only to fall back on): a reliable stream holds every later sample back
+until a lost one is repaired, ~100 ms here, and the command must not wait for
+that (``imu_late_steps``). A non-finite IMU sample is replaced by the last good
+one and counted.
 """
 from __future__ import annotations
 
@@ -61,7 +65,7 @@ class ControllerNode(Node):
         self.done = -1                                 # stamp of the last step run
         self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = self.bad_stamps = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
-        self.late_forecasts = 0
+        self.late_forecasts = self.imu_late_steps = 0
         # Real time: a sample's command is due before the next sample, so its forecast is waited for
         # until forecast_wait_s after its stamp (the stamps are wall-clock time). One timer, armed for
         # the oldest waiting sample; lockstep always waits.
@@ -162,8 +166,13 @@ class ControllerNode(Node):
 
     # -- the step -------------------------------------------------------------
     def try_step(self, stamp: int) -> None:
-        if stamp <= self.done or stamp not in self.imu or stamp not in self.forecasts:
+        if stamp <= self.done or stamp not in self.forecasts:
             return
+        if stamp not in self.imu:
+            # Real time: a forecast answers its sample as MPMPC without the late IMU sample.
+            if self.lockstep or self.controller.mode != 'mpmpc' or self.forecasts[stamp] is None:
+                return
+            self.imu_late_steps += 1
         if self.lockstep:
             if stamp not in self.legs:
                 return
@@ -185,7 +194,7 @@ class ControllerNode(Node):
 
     def step(self, stamp: int, legs: np.ndarray, forecast: np.ndarray | None) -> None:
         start = time.perf_counter_ns()
-        out = self.controller.step(legs, self.imu[stamp], forecast)
+        out = self.controller.step(legs, self.imu.get(stamp, self.last_good_attitude), forecast)
         self.step_ns.append(time.perf_counter_ns() - start)
         self.publish(stamp, out)
         self.done = stamp
@@ -205,7 +214,7 @@ class ControllerNode(Node):
         return {'mode': self.controller.mode, 'steps': self.steps,
                 'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
                 'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
-                'late_forecasts': self.late_forecasts,
+                'late_forecasts': self.late_forecasts, 'imu_late_steps': self.imu_late_steps,
                 **step_time_values(self.step_ns)}
 
 
