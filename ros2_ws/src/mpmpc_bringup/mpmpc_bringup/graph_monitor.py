@@ -41,6 +41,9 @@ _COMPLETE = sum(_PART.values())
 # Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
 _ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
 _DRAIN_S = 0.5
+# Real time: a run starts once the plant has had this long of commands in a row, each within its
+# deadline: the first seconds after discovery carry its transients (stalls of ~150 ms were seen here).
+_STEADY_S = 1.0
 
 
 def header_stamp_ns(data: bytes) -> int:
@@ -96,6 +99,7 @@ class GraphMonitor(Node):
         self.node_values: dict[str, dict[str, str]] = {}
         self.plant_latency: dict[int, int] = {}    # real time: command stamp -> latency at the plant [ns]
         self.plant_report_ns = 0                   # header stamp of the plant's latest report
+        self.on_time_streak = 0                    # real time: commands in a row within their deadline
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
         self.started = False
@@ -108,7 +112,12 @@ class GraphMonitor(Node):
 
     # -- start-up -------------------------------------------------------------
     def ready(self) -> bool:
-        """True once every node reported all its publishers matched (and /clock is matched)."""
+        """True once every node reported all its publishers matched (and /clock is matched).
+
+        In real time the chain must also have run steadily for ``_STEADY_S`` (see there).
+        """
+        if not self.lockstep and self.on_time_streak < _STEADY_S / self.dt:
+            return False
         for node, topics in NODE_PUBLISHES.items():
             matched = self.matched.get(node)
             if matched is None or any(matched.get(t, 0) < ri.SUBSCRIBERS[t] + self.extra for t in topics):
@@ -196,6 +205,7 @@ class GraphMonitor(Node):
                 for pair in values.get('command_latencies_ns', '').split():
                     stamp, latency = pair.split(':')
                     self.plant_latency[int(stamp)] = int(latency)
+                    self.on_time_streak = self.on_time_streak + 1 if int(latency) <= self.dt_ns else 0
                 self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}
