@@ -484,6 +484,32 @@ def test_controller_answers_a_forecast_without_waiting_for_its_late_imu_sample(r
     assert int(status['imu_late_steps']) >= 1                   # sample 5 (in one process events may reorder)
 
 
+def test_controller_answers_held_back_samples_in_order_when_an_older_one_needs_its_imu(ros, params):
+    """Real time: IMU samples 3-5 held back, forecast 3 empty, 4 and 5 usable: 4 is not answered before
+    3, which needs its IMU sample; when they come, 3, 4 and 5 are answered once each, in order."""
+    c = mpmpc_controller_probe(ros, params, stale_s=5.0)
+    measured = (0.01, -0.004)
+    for k in range(3):
+        c.imu_pub.publish(imu_msg(k * c.dt_ns, *measured))
+        c.forecast(k, varying_forecast(k, c.horizon))
+        ros.spin_until(lambda: by_stamp(c.commands, k * c.dt_ns) is not None, 10.0, f'the command of {k}')
+    c.forecast(3, None)
+    c.forecast(4, varying_forecast(4, c.horizon))
+    c.forecast(5, varying_forecast(5, c.horizon))
+    ros.spin_for(0.2)
+    assert by_stamp(c.commands, 3 * c.dt_ns) is None and by_stamp(c.commands, 4 * c.dt_ns) is None
+    for k in (3, 4, 5):
+        c.imu_pub.publish(imu_msg(k * c.dt_ns, *measured))
+    ros.spin_until(lambda: by_stamp(c.commands, 5 * c.dt_ns) is not None, 10.0, 'the command of 5')
+    ros.spin_for(0.1)
+    stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
+    assert stamps == [k * c.dt_ns for k in range(6)]
+    points = [np.array([pt.positions for pt in by_stamp(c.references, k * c.dt_ns).points]) for k in (3, 4)]
+    np.testing.assert_allclose(points[0], np.repeat(c.ik(wire(*measured)[None]), c.horizon, 0), atol=1e-12)
+    np.testing.assert_allclose(points[1], c.ik(np.array([wire(*a) for a in varying_forecast(4, c.horizon)])),
+                               atol=1e-12)
+
+
 def test_controller_drops_malformed_messages_and_unstampable_imu_samples(ros, params):
     stale_s = 0.3
     c = mpmpc_controller_probe(ros, params, stale_s)

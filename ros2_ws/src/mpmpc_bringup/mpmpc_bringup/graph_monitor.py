@@ -41,9 +41,11 @@ _COMPLETE = sum(_PART.values())
 # Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
 _ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
 _DRAIN_S = 0.5
-# Real time: a run starts once the plant has had this long of commands in a row, each within its
-# deadline: the first seconds after discovery carry its transients (stalls of ~150 ms were seen here).
+# Real time: after the handshake a run waits until the plant has had this long of commands in a row,
+# each within its deadline (the first moments after discovery carried stalls of 100-150 ms here), but
+# no longer than STEADY_WAIT_S: a graph that never gets there still runs and reports its misses.
 _STEADY_S = 1.0
+STEADY_WAIT_S = 5.0
 
 
 def header_stamp_ns(data: bytes) -> int:
@@ -99,7 +101,8 @@ class GraphMonitor(Node):
         self.node_values: dict[str, dict[str, str]] = {}
         self.plant_latency: dict[int, int] = {}    # real time: command stamp -> latency at the plant [ns]
         self.plant_report_ns = 0                   # header stamp of the plant's latest report
-        self.on_time_streak = 0                    # real time: commands in a row within their deadline
+        self.on_time_streak = 0                    # real time: commands in a row within their deadline,
+        self.streak_from_ns: int | None = None     # counted from samples stamped after the handshake
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
         self.started = False
@@ -112,18 +115,22 @@ class GraphMonitor(Node):
 
     # -- start-up -------------------------------------------------------------
     def ready(self) -> bool:
-        """True once every node reported all its publishers matched (and /clock is matched).
-
-        In real time the chain must also have run steadily for ``_STEADY_S`` (see there).
-        """
-        if not self.lockstep and self.on_time_streak < _STEADY_S / self.dt:
-            return False
+        """True once every node reported all its publishers matched (and /clock is matched)."""
         for node, topics in NODE_PUBLISHES.items():
             matched = self.matched.get(node)
             if matched is None or any(matched.get(t, 0) < ri.SUBSCRIBERS[t] + self.extra for t in topics):
                 return False
         # Each sim-time node's time source plus the ship's own /clock subscription.
         return self.clock_pub is None or self.clock_pub.get_subscription_count() >= len(NODE_PUBLISHES) + 1 + self.extra
+
+    def watch_steadiness(self) -> None:
+        """Real time, after the handshake: count on-time commands from the next sample on."""
+        self.streak_from_ns, self.on_time_streak = time.time_ns(), 0
+
+    @property
+    def steady(self) -> bool:
+        """Real time: the plant has had ``_STEADY_S`` of commands in a row within their deadline."""
+        return self.on_time_streak >= _STEADY_S / self.dt
 
     def start(self) -> None:
         self.started = True
@@ -205,7 +212,8 @@ class GraphMonitor(Node):
                 for pair in values.get('command_latencies_ns', '').split():
                     stamp, latency = pair.split(':')
                     self.plant_latency[int(stamp)] = int(latency)
-                    self.on_time_streak = self.on_time_streak + 1 if int(latency) <= self.dt_ns else 0
+                    if self.streak_from_ns is not None and int(stamp) >= self.streak_from_ns:
+                        self.on_time_streak = self.on_time_streak + 1 if int(latency) <= self.dt_ns else 0
                 self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}

@@ -23,7 +23,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from mpmpc_bringup.graph_monitor import GraphMonitor
+from mpmpc_bringup.graph_monitor import STEADY_WAIT_S, GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor, single_threaded_blas
 from mpmpc_controller.controller_node import ControllerNode
@@ -122,6 +122,14 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                     raise GraphError(what)
 
         spin_until(monitor.ready, startup_timeout_s, 'the graph did not come up: publishers not all matched')
+        if not lockstep:
+            monitor.watch_steadiness()
+            until = time.monotonic() + STEADY_WAIT_S
+            spin_until(lambda: monitor.steady or time.monotonic() > until, STEADY_WAIT_S + 5.0, 'the chain')
+            if not monitor.steady:
+                print(f'mpmpc: the chain did not answer 1 s of samples in a row within their deadline in '
+                      f'{STEADY_WAIT_S:g} s after discovery ({monitor.on_time_streak} in a row at the end); starting anyway',
+                      file=sys.stderr)
         monitor.start()
         last_step, last_change = -1, time.monotonic()
         while not monitor.done:

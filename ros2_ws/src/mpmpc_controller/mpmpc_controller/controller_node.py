@@ -9,10 +9,10 @@ samples still waiting for a forecast when a later one steps. In real time a
 forecast not in by ``controller.forecast_wait_s`` after its IMU stamp is not
 waited for: the sample runs as traditional MPC, so a slow or stalled predictor
 costs prediction, never the command's deadline. Likewise in real time an
-MPMPC step whose forecast is in does not wait for its IMU sample (which it
+MPMPC step whose forecast is usable does not wait for its IMU sample (which it
 needs only to fall back on): a reliable stream holds every later sample back
 until a lost one is repaired, ~100 ms here, and the command must not wait for
-that (``imu_late_steps``). A non-finite IMU sample is replaced by the last good
+that (``imu_late_steps``). Commands still go out in sample order. A non-finite IMU sample is replaced by the last good
 one and counted.
 """
 from __future__ import annotations
@@ -169,10 +169,12 @@ class ControllerNode(Node):
         if stamp <= self.done or stamp not in self.forecasts:
             return
         if stamp not in self.imu:
-            # Real time: a forecast answers its sample as MPMPC without the late IMU sample.
-            if self.lockstep or self.controller.mode != 'mpmpc' or self.forecasts[stamp] is None:
+            # Real time: a usable forecast answers its sample without the late IMU sample, unless an
+            # older sample waits that cannot be answered without its own (answers go out in order).
+            if self.lockstep or not self.controller.uses(self.forecasts[stamp]) or any(
+                    not self.controller.uses(f) for s, f in self.forecasts.items()
+                    if self.done < s < stamp and s not in self.imu):
                 return
-            self.imu_late_steps += 1
         if self.lockstep:
             if stamp not in self.legs:
                 return
@@ -184,7 +186,11 @@ class ControllerNode(Node):
             # Real time: samples still waiting for a forecast that will not come in time (a stalled
             # or silent predictor) are answered first, in order, as traditional MPC. The loops
             # step once per sample, and no sample goes without its command.
-            for waiting in sorted(s for s in self.imu if self.done < s < stamp):
+            # So are those whose usable forecast came without their IMU sample (an empty Path of a
+            # sample that never came, the predictor's stale mark, answers nothing).
+            for waiting in sorted({s for s in self.imu if self.done < s < stamp}
+                                  | {s for s, f in self.forecasts.items()
+                                     if self.done < s < stamp and self.controller.uses(f)}):
                 self.step(waiting, legs, self.forecasts.get(waiting))
         self.step(stamp, legs, self.forecasts[stamp])
         for book in (self.imu, self.forecasts, self.legs):     # forget what is older than this step
@@ -193,6 +199,7 @@ class ControllerNode(Node):
         self.schedule_forecast_deadline()
 
     def step(self, stamp: int, legs: np.ndarray, forecast: np.ndarray | None) -> None:
+        self.imu_late_steps += stamp not in self.imu
         start = time.perf_counter_ns()
         out = self.controller.step(legs, self.imu.get(stamp, self.last_good_attitude), forecast)
         self.step_ns.append(time.perf_counter_ns() - start)

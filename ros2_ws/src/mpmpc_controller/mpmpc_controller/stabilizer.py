@@ -92,6 +92,11 @@ class StabilizerController:
         legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth_m)
         return np.clip(legs.T, self.geometry.leg_min_m, self.geometry.leg_max_m)
 
+    def uses(self, forecast: np.ndarray | None) -> bool:
+        """Whether :meth:`step` would run on ``forecast``: MPMPC, and (N_d + N_p, 2) finite attitudes."""
+        return (self.mode == 'mpmpc' and forecast is not None
+                and forecast.shape == (self.horizon, 2) and bool(np.isfinite(forecast).all()))
+
     def step(self, leg_lengths_m: np.ndarray, measured_attitude: np.ndarray,
              forecast: np.ndarray | None) -> ControlOutput:
         """One 10 ms control step for all six legs.
@@ -110,8 +115,7 @@ class StabilizerController:
         -------
         ControlOutput
         """
-        use_forecast = (self.mode == 'mpmpc' and forecast is not None
-                        and forecast.shape == (self.horizon, 2) and bool(np.isfinite(forecast).all()))
+        use_forecast = self.uses(forecast)
         if use_forecast:
             trajectory = self._legs(forecast)
             reference = trajectory[:, self.delay_steps:]
