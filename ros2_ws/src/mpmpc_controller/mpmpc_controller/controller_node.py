@@ -12,8 +12,8 @@ costs prediction, never the command's deadline. Likewise in real time an
 MPMPC step whose forecast is usable does not wait for its IMU sample (which it
 needs only to fall back on): a reliable stream holds every later sample back
 until a lost one is repaired, ~100 ms here, and the command must not wait for
-that (``imu_late_steps``). Commands still go out in sample order. A non-finite IMU sample is replaced by the last good
-one and counted.
+that (``imu_late_steps``). Commands still go out in sample order. A
+non-finite IMU sample is replaced by the last good one and counted.
 """
 from __future__ import annotations
 
@@ -168,12 +168,15 @@ class ControllerNode(Node):
     def try_step(self, stamp: int) -> None:
         if stamp <= self.done or stamp not in self.forecasts:
             return
+        # Real time: older samples still waiting are answered first, in order. One without its IMU
+        # sample can be answered only on a usable forecast (an empty Path of a sample whose IMU
+        # sample never came, the predictor's stale mark, answers nothing).
+        waiting = {s for s in (*self.imu, *self.forecasts) if self.done < s < stamp}
+        needs_imu = {s for s in waiting if s not in self.imu and not self.controller.uses(self.forecasts[s])}
         if stamp not in self.imu:
-            # Real time: a usable forecast answers its sample without the late IMU sample, unless an
-            # older sample waits that cannot be answered without its own (answers go out in order).
-            if self.lockstep or not self.controller.uses(self.forecasts[stamp]) or any(
-                    not self.controller.uses(f) for s, f in self.forecasts.items()
-                    if self.done < s < stamp and s not in self.imu):
+            # A usable forecast answers its sample without the late IMU sample, unless an older one
+            # needs its own.
+            if self.lockstep or not self.controller.uses(self.forecasts[stamp]) or needs_imu:
                 return
         if self.lockstep:
             if stamp not in self.legs:
@@ -183,15 +186,11 @@ class ControllerNode(Node):
             return
         else:
             legs = self.latest_legs
-            # Real time: samples still waiting for a forecast that will not come in time (a stalled
-            # or silent predictor) are answered first, in order, as traditional MPC. The loops
-            # step once per sample, and no sample goes without its command.
-            # So are those whose usable forecast came without their IMU sample (an empty Path of a
-            # sample that never came, the predictor's stale mark, answers nothing).
-            for waiting in sorted({s for s in self.imu if self.done < s < stamp}
-                                  | {s for s, f in self.forecasts.items()
-                                     if self.done < s < stamp and self.controller.uses(f)}):
-                self.step(waiting, legs, self.forecasts.get(waiting))
+            # Those waiting for a forecast that will not come in time (a stalled or silent
+            # predictor) run as traditional MPC: the loops step once per sample, and no sample
+            # goes without its command.
+            for older in sorted(waiting - needs_imu):
+                self.step(older, legs, self.forecasts.get(older))
         self.step(stamp, legs, self.forecasts[stamp])
         for book in (self.imu, self.forecasts, self.legs):     # forget what is older than this step
             for old in [s for s in book if s <= stamp]:
