@@ -8,7 +8,7 @@ import gc
 import signal
 import sys
 import threading
-from typing import Callable, Iterable
+from typing import Callable, Iterable, TypeVar
 
 import numpy as np
 import rclpy
@@ -26,6 +26,7 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.parameters import ParameterError
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+T = TypeVar('T')
 
 
 class Diagnostics:
@@ -68,10 +69,14 @@ class Diagnostics:
         if worse:
             self.publish()
 
-    def malformed(self, exc: ValueError, what: str = 'message') -> None:
-        """Count a message that could not be read (it is dropped) and say so."""
-        self.bad_messages += 1
-        self.set(WARN, f'malformed {what} dropped: {exc}')
+    def read(self, reader: Callable[[bytes], T], data: bytes, what: str = 'message') -> T | None:
+        """``reader(data)``; bytes it refuses (ValueError) give None: dropped, counted and said."""
+        try:
+            return reader(data)
+        except ValueError as exc:
+            self.bad_messages += 1
+            self.set(WARN, f'malformed {what} dropped: {exc}')
+            return None
 
     def publish(self) -> None:
         """Send a report now (the timer's, and ``set``'s when a fault appears)."""

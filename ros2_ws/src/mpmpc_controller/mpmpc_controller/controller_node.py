@@ -75,11 +75,10 @@ class ControllerNode(Node):
     # -- inputs ---------------------------------------------------------------
     def on_imu(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/Imu``."""
-        try:
-            stamp, q = read_imu_orientation(data)
-        except ValueError as exc:
-            self.diagnostics.malformed(exc)
+        decoded = self.diagnostics.read(read_imu_orientation, data)
+        if decoded is None:
             return
+        stamp, q = decoded
         if not ri.stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
             self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
@@ -147,11 +146,10 @@ class ControllerNode(Node):
 
     def on_legs(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/JointState``: the six leg lengths [m]; anything else is dropped."""
-        try:
-            stamp, position, _, _ = read_joint_state(data)
-        except ValueError as exc:
-            self.diagnostics.malformed(exc)
+        decoded = self.diagnostics.read(read_joint_state, data)
+        if decoded is None:
             return
+        stamp, position, _, _ = decoded
         legs = np.array(position)
         if legs.shape != (6,) or not np.isfinite(legs).all():
             return

@@ -79,11 +79,10 @@ class PlantNode(Node):
 
     def on_ship_pose(self, data: bytes) -> None:
         """A serialized ``geometry_msgs/PoseStamped``: the ship's true pose."""
-        try:
-            stamp, pose = read_pose_stamped(data)
-        except ValueError as exc:
-            self.diagnostics.malformed(exc)
+        decoded = self.diagnostics.read(read_pose_stamped, data)
+        if decoded is None:
             return
+        stamp, pose = decoded
         roll, pitch, _ = rpy_from_quaternion(*pose[3:])
         if self.plant is None:
             legs0 = stabilizing_leg_lengths(self.geometry, roll, pitch, self.depth)
@@ -100,11 +99,10 @@ class PlantNode(Node):
         """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts."""
         if self.plant is None:
             return
-        try:
-            stamp, _, _, effort = read_joint_state(data)
-        except ValueError as exc:
-            self.diagnostics.malformed(exc)
+        decoded = self.diagnostics.read(read_joint_state, data)
+        if decoded is None:
             return
+        stamp, _, _, effort = decoded
         u = np.array(effort)
         if u.shape != (6,) or not np.isfinite(u).all():
             self.diagnostics.set(WARN, 'malformed valve command ignored')

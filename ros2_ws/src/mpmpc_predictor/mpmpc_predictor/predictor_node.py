@@ -70,11 +70,10 @@ class PredictorNode(Node):
 
     def on_imu(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/Imu``; one that cannot be read is dropped and counted."""
-        try:
-            stamp, q = read_imu_orientation(data)
-        except ValueError as exc:
-            self.diagnostics.malformed(exc, 'IMU message')
+        decoded = self.diagnostics.read(read_imu_orientation, data, 'IMU message')
+        if decoded is None:
             return
+        stamp, q = decoded
         # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
         if not (ri.stamp_is_valid(stamp) and ri.stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
             self.bad_stamps += 1
