@@ -210,10 +210,10 @@ class GraphMonitor(Node):
             self.node_values[node] = values
             if node == 'hdu_plant':
                 for pair in values.get('command_latencies_ns', '').split():
-                    stamp, latency = pair.split(':')
-                    self.plant_latency[int(stamp)] = int(latency)
-                    if self.streak_from_ns is not None and int(stamp) >= self.streak_from_ns:
-                        self.on_time_streak = self.on_time_streak + 1 if int(latency) <= self.dt_ns else 0
+                    stamp, latency = map(int, pair.split(':'))
+                    self.plant_latency[stamp] = latency
+                    if self.streak_from_ns is not None and stamp >= self.streak_from_ns:
+                        self.on_time_streak = self.on_time_streak + 1 if latency <= self.dt_ns else 0
                 self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}

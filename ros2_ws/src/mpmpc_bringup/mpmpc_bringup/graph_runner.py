@@ -109,7 +109,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         freeze_startup_heap()                # before the first sample: it collects once, ~60 ms
         stack.callback(gc.unfreeze)
 
-        def spin_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+        def spin_until(condition: Callable[[], bool], timeout_s: float, what: str | None) -> bool:
+            """Spin until ``condition``; past ``timeout_s``, GraphError(what), or False if ``what`` is None."""
             deadline = time.monotonic() + timeout_s
             while not condition():
                 executor.spin_once(timeout_sec=0.05)
@@ -119,17 +120,18 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                 if dead:
                     raise GraphError(f'node process {dead[0]} exited during the run')
                 if time.monotonic() > deadline:
+                    if what is None:
+                        return False
                     raise GraphError(what)
+            return True
 
         spin_until(monitor.ready, startup_timeout_s, 'the graph did not come up: publishers not all matched')
         if not lockstep:
             monitor.watch_steadiness()
-            until = time.monotonic() + STEADY_WAIT_S
-            spin_until(lambda: monitor.steady or time.monotonic() > until, STEADY_WAIT_S + 5.0, 'the chain')
-            if not monitor.steady:
+            if not spin_until(lambda: monitor.steady, STEADY_WAIT_S, None):
                 print(f'mpmpc: the chain did not answer 1 s of samples in a row within their deadline in '
-                      f'{STEADY_WAIT_S:g} s after discovery ({monitor.on_time_streak} in a row at the end); starting anyway',
-                      file=sys.stderr)
+                      f'{STEADY_WAIT_S:g} s after discovery ({monitor.on_time_streak} in a row at the end); '
+                      'starting anyway', file=sys.stderr)
         monitor.start()
         last_step, last_change = -1, time.monotonic()
         while not monitor.done:

@@ -3,8 +3,9 @@
 Publishes the measured (noisy) roll and pitch as ``sensor_msgs/Imu`` and the
 true pose of the lower platform in the inertial frame for evaluation.
 Real time: a wall-clock timer firing on the whole periods of the system
-clock, so samples fall on the same grid as the other nodes' timers. Lockstep (``use_sim_time``): one sample per
-``/clock`` step, sample k at t = k * dt.
+clock, so samples fall on the same grid as the other nodes' timers.
+Lockstep (``use_sim_time``): one sample per ``/clock`` step, sample k at
+t = k * dt.
 """
 from __future__ import annotations
 
