@@ -12,6 +12,10 @@ Beside each real-time run, a probe process measures the machine itself: how
 late a bare 100 Hz sleep loop wakes (no ROS, no work) and the share of CPU
 time the hypervisor stole (``/proc/stat``). A probe waking more than a period
 late means the machine, not the graph, stalled for that long.
+
+A second table runs the same configurations with the algorithms replaced by
+constants (``null_algorithms.py``): the nodes, messages, clocks and
+bookkeeping alone, the bound on what faster algorithm code could reach.
 """
 import argparse
 import json
@@ -61,13 +65,18 @@ def fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
     return f'{value:{width}.{digits}f}' if value is not None else '-'.rjust(width)
 
 
-def run_one(in_process: bool, lockstep: bool, duration: float) -> None:
+def run_one(in_process: bool, lockstep: bool, duration: float, null_algorithms: bool) -> None:
     from mpmpc_bringup.graph_runner import run_graph
     from mpmpc_common.parameters import load_parameters
+    node_command = [sys.executable]
+    if null_algorithms:
+        import null_algorithms as null
+        null.install()
+        node_command.append(null.__file__)
     machine = None if lockstep else subprocess.Popen([sys.executable, __file__, '--probe'], stdout=subprocess.PIPE,
                                                      text=True)
     try:
-        run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process)
+        run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process, node_command=node_command)
     finally:
         if machine is not None:
             machine.terminate()
@@ -86,6 +95,7 @@ def main() -> None:
     parser.add_argument('--realtime', type=float, default=60.0, help='wall seconds per real-time run')
     parser.add_argument('--lockstep', type=float, default=20.0, help='simulated seconds per lockstep run')
     parser.add_argument('--only', type=int, choices=range(len(CONFIGS)), help=argparse.SUPPRESS)
+    parser.add_argument('--null-algorithms', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.probe:
@@ -94,14 +104,16 @@ def main() -> None:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if args.only is not None:
         in_process, lockstep = CONFIGS[args.only]
-        run_one(in_process, lockstep, args.lockstep if lockstep else args.realtime)
+        run_one(in_process, lockstep, args.lockstep if lockstep else args.realtime, args.null_algorithms)
         return
-    print(f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
-          f"{'lat max':>8s} {'x real time':>11s} {'steal %':>7s} {'bare p99':>8s} {'bare max':>8s} "
-          f"{'stalls':>7s}", flush=True)
-    for i in range(len(CONFIGS)):
-        subprocess.run([sys.executable, __file__, '--only', str(i), '--realtime', str(args.realtime),
-                        '--lockstep', str(args.lockstep)], check=True)
+    header = (f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
+              f"{'lat max':>8s} {'x real time':>11s} {'steal %':>7s} {'bare p99':>8s} {'bare max':>8s} "
+              f"{'stalls':>7s}")
+    for title, flags in (('the graph', []), ('the same graph, algorithms replaced by constants', ['--null-algorithms'])):
+        print(title, header, sep='\n', flush=True)
+        for i in range(len(CONFIGS)):
+            subprocess.run([sys.executable, __file__, '--only', str(i), '--realtime', str(args.realtime),
+                            '--lockstep', str(args.lockstep), *flags], check=True)
     print('latencies in ms; goals: rate within 0.5 % of 100 Hz, 0 misses, p99 <= 2 ms, lockstep >= 20x')
     print('machine during each real-time run: CPU time stolen by the hypervisor, and how late a bare 100 Hz')
     print('sleep loop woke (p99, max in ms; stalls = wake-ups more than a period late)')

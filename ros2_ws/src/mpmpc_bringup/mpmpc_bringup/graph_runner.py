@@ -15,7 +15,7 @@ import threading
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import rclpy
 import yaml
@@ -69,7 +69,8 @@ def write_params_file(params: Mapping[str, Any], path: str, use_sim_time: bool) 
 def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep: bool, in_process: bool,
               startup_timeout_s: float = 60.0, stall_timeout_s: float = 10.0,
               extra_nodes: Callable[[Context], list[Node]] | None = None,
-              extra_subscribers: int = 0, stop: threading.Event | None = None) -> GraphRun:
+              extra_subscribers: int = 0, stop: threading.Event | None = None,
+              node_command: Sequence[str] = (sys.executable,)) -> GraphRun:
     """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
 
     Setting ``stop`` (a signal handler does) ends the run between callbacks with
@@ -77,7 +78,9 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
 
     ``extra_nodes`` adds nodes of the launcher's process (a recorder), which
     subscribe to every topic: ``extra_subscribers`` says how many per topic so
-    the start-up handshake waits for them too.
+    the start-up handshake waits for them too. ``node_command`` runs a node
+    process as ``node_command -m <module> --ros-args ...`` (a benchmark puts a
+    wrapper there).
     """
     params = dict(params, **{'controller.mode': mode})
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
@@ -101,7 +104,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         else:
             for _, module in NODES:
                 processes.append(subprocess.Popen(
-                    [sys.executable, '-m', module, '--ros-args', '--params-file', params_file],
+                    [*node_command, '-m', module, '--ros-args', '--params-file', params_file],
                     stdin=subprocess.DEVNULL, start_new_session=True))
         for node in nodes:
             executor.add_node(node)
@@ -116,7 +119,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                 executor.spin_once(timeout_sec=0.05)
                 if stop is not None and stop.is_set():
                     raise KeyboardInterrupt
-                dead = [p.args[2] for p in processes if p.poll() is not None]
+                dead = [p.args[p.args.index('-m') + 1] for p in processes if p.poll() is not None]
                 if dead:
                     raise GraphError(f'node process {dead[0]} exited during the run')
                 if time.monotonic() > deadline:
