@@ -9,6 +9,11 @@ roundoff (~1e-16) only.
 from __future__ import annotations
 
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -95,3 +100,39 @@ def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, p
                        timing={})
     assert math.isfinite(scores['controllers']['mpmpc']['error_max_mm'])
     assert all(math.isfinite(v) for v in scores['prediction']['mu_percent_vs_true'].values())
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for entry in os.listdir('/proc'):
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                ppid = int(f.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid:
+            found.append(int(entry))
+    return found
+
+
+def test_ctrl_c_ends_a_five_process_launch_cleanly(ros_domain):
+    """SIGINT (Ctrl-C) mid-run: exit code 130 within seconds, every node process gone, no traceback."""
+    launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--clock', 'realtime',
+                                 '--duration', '600'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(nodes := _children(launcher.pid)) < 4 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert len(nodes) == 4, 'the launcher did not start its four node processes'
+        time.sleep(5.0)                          # discovery, the handshake, then samples
+        assert launcher.poll() is None
+        launcher.send_signal(signal.SIGINT)
+        _, err = launcher.communicate(timeout=20.0)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 130, err
+    assert 'mpmpc-launch: interrupted' in err and 'Traceback' not in err, err
+    alive = [pid for pid in nodes if os.path.exists(f'/proc/{pid}')]
+    assert not alive, f'node processes {alive} outlived the launcher'
