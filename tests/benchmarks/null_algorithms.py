@@ -37,16 +37,23 @@ def _residual(*args, **kwargs) -> np.ndarray:
     return np.zeros(6)
 
 
+def _replace(owner, name: str, value) -> None:
+    """Set ``owner.name``, which must exist: a renamed algorithm would otherwise run on unnoticed."""
+    if not hasattr(owner, name):
+        raise AttributeError(f'{owner.__name__} has no {name} to replace')
+    setattr(owner, name, value)
+
+
 def install() -> None:
     """Replace the algorithms in this process (before the nodes are built)."""
-    ShipMotion.attitude = lambda self, t: _ATTITUDE
-    MotionPredictor.update = _forecast
-    StabilizerController.step = _control
-    HduBank.step = lambda self, u: None
-    mpmpc_common.kinematics.residual_motion = _residual
+    _replace(ShipMotion, 'attitude', lambda self, t: _ATTITUDE)
+    _replace(MotionPredictor, 'update', _forecast)
+    _replace(StabilizerController, 'step', _control)
+    _replace(HduBank, 'step', lambda self, u: None)
+    _replace(mpmpc_common.kinematics, 'residual_motion', _residual)
     plant_node = sys.modules.get('mpmpc_plant.plant_node')    # already imported by name
     if plant_node is not None:
-        plant_node.residual_motion = _residual
+        _replace(plant_node, 'residual_motion', _residual)
 
 
 if __name__ == '__main__':
