@@ -17,10 +17,16 @@ import time
 
 import numpy as np
 import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 from mpmpc_bringup import offline_sim
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_bringup.sim_cli import summarize
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.node_runtime import make_executor
 
 def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
     """Every number of two summarize() documents agrees to ``tol`` (relative, or absolute below 1)."""
@@ -116,23 +122,56 @@ def _children(pid: int) -> list[int]:
     return found
 
 
+def _first_command(timeout_s: float) -> bool:
+    """Whether a valve command comes on this domain within ``timeout_s``: the chain is running."""
+    context = Context()
+    rclpy.init(args=[], context=context)
+    try:
+        node = Node('ctrl_c_watch', context=context)
+        seen = []
+        node.create_subscription(JointState, ri.VALVE_COMMAND, seen.append, ri.DATA_QOS, raw=True)
+        executor = make_executor(context)
+        executor.add_node(node)
+        deadline = time.monotonic() + timeout_s
+        while not seen and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        executor.shutdown()
+        node.destroy_node()
+        return bool(seen)
+    finally:
+        rclpy.shutdown(context=context)
+
+
 def test_ctrl_c_ends_a_five_process_launch_cleanly(ros_domain):
-    """SIGINT (Ctrl-C) mid-run: exit code 130 within seconds, every node process gone, no traceback."""
+    """SIGINT (Ctrl-C) mid-run: code 130, every node process shut down within the launcher's grace, no traceback.
+
+    The launcher gives each node 5 s to shut down before it kills it, so an exit within that
+    time means no node had to be killed.
+    """
     launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--clock', 'realtime',
                                  '--duration', '600'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    nodes: list[int] = []
     try:
         deadline = time.monotonic() + 30.0
         while len(nodes := _children(launcher.pid)) < 4 and time.monotonic() < deadline:
             time.sleep(0.1)
         assert len(nodes) == 4, 'the launcher did not start its four node processes'
-        time.sleep(5.0)                          # discovery, the handshake, then samples
+        assert _first_command(60.0), 'no valve command within 60 s'
         assert launcher.poll() is None
         launcher.send_signal(signal.SIGINT)
-        _, err = launcher.communicate(timeout=20.0)
+        sent = time.monotonic()
+        _, err = launcher.communicate(timeout=30.0)
+        took_s = time.monotonic() - sent
+        alive = [pid for pid in nodes if os.path.exists(f'/proc/{pid}')]
     finally:
         if launcher.poll() is None:
             launcher.kill()
+        for pid in nodes:                      # each in a session of its own: nothing else ends them
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
     assert launcher.returncode == 130, err
     assert 'mpmpc-launch: interrupted' in err and 'Traceback' not in err, err
-    alive = [pid for pid in nodes if os.path.exists(f'/proc/{pid}')]
     assert not alive, f'node processes {alive} outlived the launcher'
+    assert took_s < 5.0, f'{took_s:.1f} s to stop: a node had to be killed'

@@ -80,7 +80,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     subscribe to every topic: ``extra_subscribers`` says how many per topic so
     the start-up handshake waits for them too. ``node_command`` runs a node
     process as ``node_command -m <module> --ros-args ...`` (a benchmark puts a
-    wrapper there).
+    wrapper there); a run in one process has none.
     """
     params = dict(params, **{'controller.mode': mode})
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
@@ -119,7 +119,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                 executor.spin_once(timeout_sec=0.05)
                 if stop is not None and stop.is_set():
                     raise KeyboardInterrupt
-                dead = [p.args[p.args.index('-m') + 1] for p in processes if p.poll() is not None]
+                dead = [module for (_, module), p in zip(NODES, processes) if p.poll() is not None]
                 if dead:
                     raise GraphError(f'node process {dead[0]} exited during the run')
                 if time.monotonic() > deadline:
@@ -159,10 +159,14 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
 
 
 def _stop(processes: list[subprocess.Popen]) -> None:
-    """SIGINT each node process (a clean rclpy shutdown), then kill what lingers."""
+    """SIGTERM each node process, then kill what lingers.
+
+    A node that is up shuts down cleanly on SIGTERM as on Ctrl-C (``run_node``);
+    one still starting ends at once, where SIGINT would print its traceback.
+    """
     for p in processes:
         if p.poll() is None:
-            os.killpg(p.pid, signal.SIGINT)
+            os.killpg(p.pid, signal.SIGTERM)
     for p in processes:
         try:
             p.wait(timeout=5)
