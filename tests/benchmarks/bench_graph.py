@@ -18,6 +18,7 @@ constants (``null_algorithms.py``): the nodes, messages, clocks and
 bookkeeping alone, the bound on what faster algorithm code could reach.
 """
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -65,18 +66,16 @@ def fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
     return f'{value:{width}.{digits}f}' if value is not None else '-'.rjust(width)
 
 
-def run_one(in_process: bool, lockstep: bool, duration: float, null_algorithms: bool) -> None:
+def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool) -> None:
     from mpmpc_bringup.graph_runner import run_graph
     from mpmpc_common.parameters import load_parameters
-    node_command = [sys.executable]
-    if null_algorithms:
-        import null_algorithms as null
-        null.install()
-        node_command.append(null.__file__)
+    import null_algorithms
+    node_command = [sys.executable, null_algorithms.__file__] if stand_ins else [sys.executable]
     machine = None if lockstep else subprocess.Popen([sys.executable, __file__, '--probe'], stdout=subprocess.PIPE,
                                                      text=True)
     try:
-        run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process, node_command=node_command)
+        with null_algorithms.replaced_algorithms() if stand_ins else contextlib.nullcontext():
+            run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process, node_command=node_command)
     finally:
         if machine is not None:
             machine.terminate()
