@@ -108,7 +108,8 @@ def main() -> None:
     header = (f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
               f"{'lat max':>8s} {'x real time':>11s} {'steal %':>7s} {'bare p99':>8s} {'bare max':>8s} "
               f"{'stalls':>7s}")
-    for title, flags in (('the graph', []), ('the same graph, algorithms replaced by constants', ['--null-algorithms'])):
+    tables = (('the graph', []), ('the same graph, algorithms replaced by constants', ['--null-algorithms']))
+    for title, flags in tables:
         print(title, header, sep='\n', flush=True)
         for i in range(len(CONFIGS)):
             subprocess.run([sys.executable, __file__, '--only', str(i), '--realtime', str(args.realtime),
