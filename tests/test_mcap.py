@@ -10,7 +10,6 @@ survives. Every test has its own ROS_DOMAIN_ID (discovery on this host only).
 from __future__ import annotations
 
 import io
-import itertools
 import json
 import os
 import signal
@@ -38,19 +37,10 @@ from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.recorder_node import RECORDED_TOPICS, type_name
 from mpmpc_bringup.recording import _effort, _imu, _path, _pose, _position
 from mpmpc_bringup.sim_cli import summarize
+from ros_domains import reserved_domain
 
 BIN = Path(sys.executable).parent
 SEED, DURATION = 3, 15.0
-# The module's one recording needs a domain before any test's ``ros_domain`` (conftest.py) exists:
-# drawn like it, from the same port-safe ids, offset so as not to meet this module's own tests.
-_DOMAINS = (*range(0, 102), *range(215, 233))
-_runs = itertools.count(len(_DOMAINS) // 2)
-
-
-def _domain() -> str:
-    return str(_DOMAINS[(os.getpid() * 7 + next(_runs)) % len(_DOMAINS)])
-
-
 def _env(domain: str) -> dict:
     return dict(os.environ, ROS_DOMAIN_ID=domain, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                 AMENT_PREFIX_PATH=os.environ.get('AMENT_PREFIX_PATH', sys.prefix))
@@ -63,7 +53,8 @@ def recorded(tmp_path_factory):
     cmd = [str(BIN / 'mpmpc-launch'), '--in-process', '--clock', 'lockstep', '--controller', 'both',
            '--duration', str(DURATION), '--seed', str(SEED), '--record', str(out / 'run.mcap'),
            '--json', str(out / 'launch.json')]
-    done = subprocess.run(cmd, env=_env(_domain()), capture_output=True, text=True, timeout=300)
+    with reserved_domain() as domain:       # module-scoped: before any test's ros_domain exists
+        done = subprocess.run(cmd, env=_env(str(domain)), capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     return {'mpc': out / 'run_mpc.mcap', 'mpmpc': out / 'run_mpmpc.mcap',
             'json': json.loads((out / 'launch.json').read_text()), 'dir': out}
