@@ -37,6 +37,12 @@ def _check_stamps(stamps_ns: np.ndarray, what: str) -> None:
         raise ValueError(f'{what} must lie in [0, 2^31) s, got {stamps_ns.min()} .. {stamps_ns.max()} ns')
 
 
+def _cdr_string(text: str) -> bytes:
+    """A CDR string: uint32 length with the NUL, the UTF-8 bytes, the NUL."""
+    data = text.encode() + b'\x00'
+    return struct.pack('<I', len(data)) + data
+
+
 class _Template:
     """A CDR body built once, remembering where the fields that change will go."""
 
@@ -68,10 +74,12 @@ class _Template:
         self.body += value
 
     def string(self, text: str) -> None:
-        """A CDR string: uint32 length with the NUL, the UTF-8 bytes, the NUL."""
-        data = text.encode() + b'\x00'
+        self.encoded_string(_cdr_string(text))
+
+    def encoded_string(self, data: bytes) -> None:
+        """A string already in CDR (:func:`_cdr_string`), at its uint32 alignment."""
         self._align(4)
-        self.body += struct.pack('<I', len(data)) + data
+        self.body += data
 
     def strings(self, texts: Sequence[str]) -> None:
         """A sequence of strings: their count, then each."""
@@ -280,7 +288,17 @@ class DiagnosticArrayWriter:
     """
 
     def __init__(self, name: str, hardware_id: str, keys: Sequence[str]):
-        self._name, self._hardware_id, self._keys = name, hardware_id, tuple(keys)
+        # Everything up to the message is fixed but for the stamp and the level byte; the strings
+        # after it are encoded once.
+        t = _Template()
+        self._stamp = t.header('')
+        t.u32(1)                                        # one status
+        self._level = len(t.body)
+        t.byte(b'\x00')
+        t.string(name)
+        self._prefix = bytes(t.body)
+        self._hardware_id = _cdr_string(hardware_id)
+        self._keys = [_cdr_string(key) for key in keys]
 
     def encode(self, stamp_ns: int, level: bytes, message: str, values: Sequence[str]) -> bytes:
         """One serialized message.
@@ -306,14 +324,14 @@ class DiagnosticArrayWriter:
         if len(values) != len(self._keys):
             raise ValueError(f'{len(self._keys)} keys, got {len(values)} values')
         t = _Template()
-        t.header('', stamp_ns)
-        t.u32(1)                                        # one status
-        t.byte(level)
-        for text in (self._name, message, self._hardware_id):
-            t.string(text)
+        t.body = bytearray(self._prefix)
+        struct.pack_into('<iI', t.body, self._stamp, stamp_ns // _NS, stamp_ns % _NS)
+        t.body[self._level] = level[0]
+        t.string(message)
+        t.encoded_string(self._hardware_id)
         t.u32(len(self._keys))
         for key, value in zip(self._keys, values):
-            t.string(key)
+            t.encoded_string(key)
             t.string(value)
         return bytes(_LITTLE_ENDIAN_HEADER + t.body)
 
