@@ -32,7 +32,7 @@ from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_controller.stabilizer import StabilizerController
-from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.motion_predictor import MotionPredictor
@@ -208,7 +208,7 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
     p, imu_pub, forecasts = predictor_under_test(ros, params, stale_s)
     dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
     warm = warm_up_samples(p)
-    horizon = p['hdu.delay_steps'] + p['controller.prediction_horizon']
+    horizon = p['controller.model.delay_steps'] + p['controller.prediction_horizon']
     samples = ship_samples(p, 2 * warm + 40)
 
     # Healthy stream: forecasts from the documented warm-up on; the last sample is a NaN (no forecast).
@@ -316,7 +316,7 @@ class ControllerProbe:
     def __init__(self, ros: Harness, params, mode: str = 'mpmpc'):
         self.ros = ros
         self.dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
-        self.horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
+        self.horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
         self.geometry = PlatformGeometry.from_params(params)
         self.depth = params['ship.rotation_centre_depth_m']
         self.imu_pub = ros.publisher(Imu, ri.IMU)
@@ -592,7 +592,7 @@ def plant_under_test(ros: Harness, values: dict | None = None, attitude=(0.0, 0.
 
 def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
     timeout_s = 0.3
-    _, command_pub, legs = plant_under_test(ros, {'hdu.command_timeout_s': timeout_s})
+    _, command_pub, legs = plant_under_test(ros, {'plant.command_timeout_s': timeout_s})
     home = np.array(legs[-1][1].position)
 
     def command(u):
@@ -653,11 +653,11 @@ def test_plant_reports_every_command_latency_and_counts_missed_deadlines(ros, pa
 
 def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros, params):
     """Real time: the ship samples on the system clock's whole periods and the plant advances
-    hdu.tick_lead_s before each sample, not at the random phases of their start times."""
+    plant.tick_lead_s before each sample, not at the random phases of their start times."""
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
     lead_ns = 3_000_000
     imu, legs = ros.record(Imu, ri.IMU), ros.record(JointState, ri.LEG_STATE)
-    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'hdu.tick_lead_s': lead_ns / 1e9})))
+    ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'plant.tick_lead_s': lead_ns / 1e9})))
     ros.add(ShipSimNode(context=ros.context))
     ros.spin_until(lambda: len(imu) > 50 and len(legs) > 50, 20.0, 'samples and leg states')
 
@@ -713,9 +713,9 @@ def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
     geometry = PlatformGeometry.from_params(params)
     legs0 = stabilizing_leg_lengths(geometry, *wire(*attitude), params['ship.rotation_centre_depth_m'])
     np.testing.assert_allclose(by_stamp(legs, 0).position, legs0, rtol=0, atol=1e-12)
-    mirror = HduBank(hdu_from_params(params), geometry.home_leg_length_m, legs0)
+    mirror = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0)
     rng = np.random.default_rng(3)
-    steps = params['hdu.delay_steps'] + 15
+    steps = params['controller.model.delay_steps'] + 15
     clipped = 0
     for k in range(steps):
         if k == 5:             # bytes that are no JointState or PoseStamped: dropped and counted

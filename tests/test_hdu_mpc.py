@@ -4,7 +4,7 @@ import pytest
 import scipy.signal
 
 from mpmpc_controller.mpc import DelayAwareMpc, incremental_augmented
-from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
 
 HOME = 0.905
@@ -36,7 +36,7 @@ def test_discrete_hdu_matches_continuous_transfer_function(params, model):
     # Independent implementation: scipy's continuous step response of eq. 10, shifted by 60 ms.
     y = step_response(model, n=200)
     t = np.arange(y.size) * 0.01
-    tf = scipy.signal.lti(params['hdu.numerator'], params['hdu.denominator'])
+    tf = scipy.signal.lti(params['controller.model.numerator'], params['controller.model.denominator'])
     _, y_cont = scipy.signal.step(tf, T=t)
     y_ref = np.concatenate([np.zeros(6), y_cont[:-6]])   # 60 ms = 6 samples later
     np.testing.assert_allclose(y, y_ref, rtol=1e-6, atol=1e-9)

@@ -23,7 +23,7 @@ def test_defaults_are_ros2_yaml_and_cover_the_schema():
     # The paper's numbers.
     assert params['sea.hs_m'] == 2.1 and params['sea.mean_period_s'] == 5.4
     assert params['controller.prediction_horizon'] == 10 and params['controller.du_weight'] == 0.5
-    assert params['hdu.delay_steps'] == 6 and params['hdu.denominator'] == [1.21e-4, 9.1e-3, 0.98, 0.01]
+    assert params['controller.model.delay_steps'] == 6 and params['controller.model.denominator'] == [1.21e-4, 9.1e-3, 0.98, 0.01]
 
 
 def test_partial_file_overrides_only_its_keys(tmp_path):
@@ -46,11 +46,11 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('sea: {wave_height: 2.0}', 'sea.wave_height', 'unknown'),
     ('sea: {hs_m: high}', 'sea.hs_m', 'not a number'),
     ('controller: {mode: pid}', 'controller.mode', 'mpc, mpmpc'),
-    ('hdu: {delay_steps: 2.5}', 'hdu.delay_steps', 'integer'),
+    ('controller: {model: {delay_steps: 2.5}}', 'controller.model.delay_steps', 'integer'),
     ('predictor: {filter_window: 4}', 'predictor.filter_window', 'odd'),
     ('controller: {forecast_wait_s: 0.009}', 'controller.forecast_wait_s',
-     'below timing.sample_time_s - hdu.tick_lead_s = 0.008'),
-    ('hdu: {tick_lead_s: 0.02}', 'hdu.tick_lead_s', 'below timing.sample_time_s = 0.01'),
+     'below timing.sample_time_s - plant.tick_lead_s = 0.008'),
+    ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
 ])
 def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')

@@ -224,7 +224,7 @@ def _run(predictor, roll, pitch):
 def test_warm_up_and_forecast_shape():
     params = load_parameters()
     predictor = MotionPredictor.from_params(params)
-    horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
+    horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
     m, max_order = params['predictor.lag_spacing'], params['predictor.max_order']
     # The first model comes once BIC can score every order on >= max_order + 1 rows.
     warm_up = params['predictor.filter_window'] - 1 + max_order * m + max_order + 1

@@ -8,7 +8,6 @@
   <license>Apache-2.0</license>
 
   <exec_depend>mpmpc_common</exec_depend>
-  <exec_depend>mpmpc_plant</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

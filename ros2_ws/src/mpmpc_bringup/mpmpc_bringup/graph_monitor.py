@@ -85,7 +85,7 @@ class GraphMonitor(Node):
         self.mode = mode
         self.params = params
         self.extra = extra_subscribers
-        horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
+        horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
         n = n_steps
         self.truth, self.measured = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
         self.filtered, self.orders = np.full((n, 2), np.nan), np.zeros((n, 2), dtype=int)

@@ -15,7 +15,7 @@ import numpy as np
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_controller.stabilizer import StabilizerController
-from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
 from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_ship_sim.imu import Imu
@@ -96,7 +96,7 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
     horizon = controller.horizon
 
     legs0 = stabilizing_leg_lengths(geometry, *attitude0, depth)
-    plant = HduBank(hdu_from_params(params), geometry.home_leg_length_m, legs0)
+    plant = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0)
     controller.reset(legs0)
 
     log = RunLog(mode, np.arange(n) * dt, np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),

@@ -226,7 +226,7 @@ def load_run(path: str) -> RecordedRun:
     index, n = _sample_index(rec, lockstep, dt_ns)
     expected = int(run_meta['n_steps']) if 'n_steps' in run_meta else None
 
-    horizon = params['hdu.delay_steps'] + params['controller.prediction_horizon']
+    horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
     truth, measured = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
     filtered, orders = np.full((n, 2), np.nan), np.zeros((n, 2), dtype=int)
     forecast = np.full((n, horizon, 2), np.nan)

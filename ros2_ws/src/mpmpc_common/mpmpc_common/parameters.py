@@ -103,12 +103,21 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('controller.forecast_wait_s', 0.0, 0.1,
        "real time: longest wait for a sample's forecast before it runs as traditional MPC [s]", open_low=True),
     _f('controller.valve_limit', 0.0, 1e3, 'valve command bound [eq. 10 input units]', open_low=True),
-    ParamSpec('hdu.numerator', 'float_list', 'eq. 10 numerator, highest power first', -1e9, 1e9),
-    ParamSpec('hdu.denominator', 'float_list', 'eq. 10 denominator, highest power first', -1e9, 1e9),
-    _f('hdu.command_timeout_s', 0.0, 10.0, 'command silence after which the HDUs hold (zero input) [s]',
+    ParamSpec('controller.model.numerator', 'float_list',
+              "controller's HDU model: numerator, valve input -> displacement [mm], highest power first", -1e9, 1e9),
+    ParamSpec('controller.model.denominator', 'float_list',
+              "controller's HDU model: denominator, highest power first [s^k]", -1e9, 1e9),
+    _i('controller.model.delay_steps', 0, 100, "controller's HDU model: transport delay = N_d [samples]"),
+    ParamSpec('plant.model', 'str', 'simulated plant: hydraulic physics or the linear eq. 10 reference',
+              choices=('hydraulic', 'linear')),
+    ParamSpec('plant.linear.numerator', 'float_list',
+              'linear plant: numerator, valve input -> displacement [mm], highest power first', -1e9, 1e9),
+    ParamSpec('plant.linear.denominator', 'float_list', 'linear plant: denominator, highest power first [s^k]',
+              -1e9, 1e9),
+    _i('plant.linear.delay_steps', 0, 100, 'linear plant: transport delay [samples]'),
+    _f('plant.command_timeout_s', 0.0, 10.0, 'command silence after which the HDUs hold (zero input) [s]',
        open_low=True),
-    _i('hdu.delay_steps', 0, 100, 'HDU transport delay = N_d [samples]'),
-    _f('hdu.tick_lead_s', 0.0, 0.1, 'real time: how long before each sample the HDUs advance [s]',
+    _f('plant.tick_lead_s', 0.0, 0.1, 'real time: how long before each sample the HDUs advance [s]',
        open_low=True),
     _f('platform.base_radius_m', 0.0, 10.0, 'lower platform joint circle radius [m]', open_low=True),
     _f('platform.base_short_side_m', 0.0, 10.0, 'lower platform short side [m]'),
@@ -211,22 +220,25 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
                              f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
     if p['sea.omega_min_rad_s'] >= p['sea.omega_max_rad_s']:
         raise ParameterError('sea.omega_min_rad_s', 'must be below sea.omega_max_rad_s')
-    den = p['hdu.denominator']
-    if len(den) < len(p['hdu.numerator']) or den[0] == 0.0:
-        raise ParameterError('hdu.denominator', 'must be proper with a non-zero leading coefficient')
+    for model in ('controller.model', 'plant.linear'):
+        den, num = p[f'{model}.denominator'], p[f'{model}.numerator']
+        if len(num) != 1 or len(den) < 2 or den[0] == 0.0 or num[0] == 0.0:
+            raise ParameterError(f'{model}.denominator',
+                                 f'{model}.numerator = {num} over {den}: allowed a non-zero constant numerator '
+                                 'over a denominator of order >= 1 with a non-zero leading coefficient')
     if not p['platform.leg_min_m'] < p['platform.home_leg_length_m'] < p['platform.leg_max_m']:
         raise ParameterError('platform.home_leg_length_m',
                              'must lie inside (platform.leg_min_m, platform.leg_max_m)')
-    if p['hdu.tick_lead_s'] >= p['timing.sample_time_s']:
-        raise ParameterError('hdu.tick_lead_s',
-                             f"{p['hdu.tick_lead_s']:g} s is a whole sample or more; allowed: below "
+    if p['plant.tick_lead_s'] >= p['timing.sample_time_s']:
+        raise ParameterError('plant.tick_lead_s',
+                             f"{p['plant.tick_lead_s']:g} s is a whole sample or more; allowed: below "
                              f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
     # A sample whose forecast is not waited for any longer must still reach the plant's tick.
-    tick_s = p['timing.sample_time_s'] - p['hdu.tick_lead_s']
+    tick_s = p['timing.sample_time_s'] - p['plant.tick_lead_s']
     if p['controller.forecast_wait_s'] >= tick_s:
         raise ParameterError('controller.forecast_wait_s',
                              f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
-                             f"timing.sample_time_s - hdu.tick_lead_s = {tick_s:g} s")
+                             f"timing.sample_time_s - plant.tick_lead_s = {tick_s:g} s")
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

@@ -9,7 +9,7 @@ change, y(k+N_d+1) ... y(k+N_d+N_p). That is exactly the split of eq. 25-26:
 the first N_d samples of a reference trajectory are already decided (they
 "cover the delay"), the next N_p are tracked.
 
-Everything runs in the model's millimetres (see ``mpmpc_plant.hdu_model``)
+Everything runs in the model's millimetres (see ``mpmpc_common.linear_hdu``)
 and is vectorised over the legs: one call advances all six loops.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Sequence
 import control
 import numpy as np
 
-from mpmpc_plant.hdu_model import DiscreteHdu
+from mpmpc_common.linear_hdu import DiscreteHdu
 
 
 def delay_augmented(model: DiscreteHdu, delay_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -17,7 +17,7 @@ import numpy as np
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_controller.mpc import DelayAwareMpc
-from mpmpc_plant.hdu_model import DiscreteHdu, hdu_from_params
+from mpmpc_common.linear_hdu import DiscreteHdu, hdu_from_params
 
 MODES = ('mpc', 'mpmpc')
 

@@ -5,7 +5,7 @@ from collections import deque
 
 import numpy as np
 
-from mpmpc_plant.hdu_model import DiscreteHdu
+from mpmpc_common.linear_hdu import DiscreteHdu
 
 
 class HduBank:

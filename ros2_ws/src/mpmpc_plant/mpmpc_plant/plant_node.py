@@ -3,11 +3,11 @@
 The legs start at rest, stabilising the ship's first true pose. Lockstep
 (``use_sim_time``): the command of sample k advances the HDUs to k+1. Real
 time: a 100 Hz wall-clock timer advances them with the latest command,
-``hdu.tick_lead_s`` before each sample (the ship samples on the whole periods
+``plant.tick_lead_s`` before each sample (the ship samples on the whole periods
 of the system clock): the command of sample k, in by then, moves the legs to
 k+1 as in lockstep, the leg state is ready for sample k+1, and the tick's
 forward kinematics stays out of the chain's way. After
-``hdu.command_timeout_s`` without a command the valves go to zero and the legs
+``plant.command_timeout_s`` without a command the valves go to zero and the legs
 hold.
 A command that arrives later than one sample after its IMU stamp is a missed
 deadline; one that meets it but comes after its tick is applied a sample late.
@@ -35,7 +35,7 @@ from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
-from mpmpc_plant.hdu_model import hdu_from_params
+from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
 
 
@@ -44,12 +44,12 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__('hdu_plant', **kwargs)
         p = ri.declare_parameters(self)
-        self.model = hdu_from_params(p)
+        self.model = hdu_from_params(p, 'plant.linear')
         self.geometry = PlatformGeometry.from_params(p)
         self.depth = p['ship.rotation_centre_depth_m']
         self.valve_limit = p['controller.valve_limit']
         self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
-        self.timeout_ns = int(p['hdu.command_timeout_s'] * 1e9)
+        self.timeout_ns = int(p['plant.command_timeout_s'] * 1e9)
         self.lockstep = self.get_parameter('use_sim_time').value
         self.legs_pub = self.create_publisher(JointState, ri.LEG_STATE, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.PLATFORM_POSE, ri.DATA_QOS)
@@ -74,7 +74,7 @@ class PlantNode(Node):
         self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
         if not self.lockstep:
-            lead_ns = int(round(p['hdu.tick_lead_s'] * 1e9))
+            lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))
             create_phase_locked_timer(self, self.dt_ns, self.dt_ns - lead_ns, self.on_tick)
 
     def on_ship_pose(self, data: bytes) -> None:

@@ -118,7 +118,7 @@ class MotionPredictor:
         return cls(filter_window=params['predictor.filter_window'],
                    data_window=params['predictor.data_window'],
                    max_order=params['predictor.max_order'],
-                   horizon=params['hdu.delay_steps'] + params['controller.prediction_horizon'],
+                   horizon=params['controller.model.delay_steps'] + params['controller.prediction_horizon'],
                    reselect_period_steps=params['predictor.reselect_period_steps'],
                    covariance_limit=params['predictor.covariance_limit'],
                    lag_spacing=params['predictor.lag_spacing'])

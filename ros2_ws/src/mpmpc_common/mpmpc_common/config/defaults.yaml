@@ -44,12 +44,18 @@
       observer_poles: [0.6, 0.62, 0.64, 0.66]  # discrete poles of the eq. 17 observer (pole placement)
       valve_limit: 10.0            # |u| bound of the valve command (eq. 10 input units)
       forecast_wait_s: 0.005       # real time: a sample whose forecast is later than this runs as traditional MPC, so its command still meets the deadline
-    hdu:
-      numerator: [79.216]                      # paper eq. 10: valve input -> displacement in mm
-      denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
-      delay_steps: 6                           # paper FIGURE 11: 6 samples = 60 ms; also N_d of MPMPC
-      command_timeout_s: 0.05                  # commands silent this long: valves to zero, legs hold
-      tick_lead_s: 0.002                       # real time: the HDUs advance 2 ms before each sample
+      model:                       # what the controller believes of the HDU (mpmpc-identify prints a drop-in replacement)
+        numerator: [79.216]                      # paper eq. 10: valve input -> displacement in mm
+        denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
+        delay_steps: 6                           # paper FIGURE 11: 6 samples = 60 ms; also N_d of MPMPC
+    plant:
+      model: linear                # hydraulic: valve-controlled asymmetric cylinders under the rigid platform; linear: eq. 10 itself (reference)
+      linear:                      # the linear reference plant: the controller's own model
+        numerator: [79.216]                      # paper eq. 10
+        denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
+        delay_steps: 6                           # paper FIGURE 11: 60 ms
+      command_timeout_s: 0.05      # commands silent this long: valves to zero, legs hold
+      tick_lead_s: 0.002           # real time: the HDUs advance 2 ms before each sample
     platform:
       base_radius_m: 0.600         # paper TABLE 5: R_a = 600 mm
       base_short_side_m: 0.075     # paper TABLE 5: l_a = 75 mm

@@ -1,4 +1,4 @@
-"""Identified hydraulic drive unit (HDU) model, paper eq. 10 plus its transport delay.
+"""Linear hydraulic drive unit (HDU) model, paper eq. 10 plus its transport delay.
 
 The identified transfer function maps the valve input ``u`` to the piston
 displacement in **millimetres**:
@@ -67,7 +67,7 @@ def continuous_state_space(numerator: Sequence[float],
         a_n ... a_0, highest power first.
     """
     if len(numerator) != 1:
-        raise ValueError('hdu.numerator: the physical-state form needs a constant numerator')
+        raise ValueError('the physical-state form needs a constant numerator')
     den = np.asarray(denominator, dtype=float)
     n = len(den) - 1
     a = den / den[0]
@@ -91,7 +91,10 @@ def discretize(numerator: Sequence[float], denominator: Sequence[float],
                        sample_time_s, int(delay_steps), holding_gain)
 
 
-def hdu_from_params(params: Mapping) -> DiscreteHdu:
-    """The HDU model of the parameter set (``hdu.*``, ``timing.sample_time_s``)."""
-    return discretize(params['hdu.numerator'], params['hdu.denominator'],
-                      params['timing.sample_time_s'], params['hdu.delay_steps'])
+def hdu_from_params(params: Mapping, prefix: str = 'controller.model') -> DiscreteHdu:
+    """The linear HDU model ``prefix.*`` of the parameter set at ``timing.sample_time_s``.
+
+    ``controller.model`` is what the controller believes; ``plant.linear`` is the linear reference plant.
+    """
+    return discretize(params[f'{prefix}.numerator'], params[f'{prefix}.denominator'],
+                      params['timing.sample_time_s'], params[f'{prefix}.delay_steps'])
