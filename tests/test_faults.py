@@ -726,6 +726,8 @@ def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
         msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
         msg.header.stamp = stamp_of(k * dt_ns)
         command_pub.publish(msg)
+        if k:                  # the step to k+1 needs the ship pose of k too, whichever comes first
+            pose_pub.publish(ship_pose(k * dt_ns, *attitude))
         ros.spin_until(lambda: by_stamp(legs, (k + 1) * dt_ns) is not None, 10.0, f'the leg state {k + 1}')
         expected = mirror.step(np.clip(u, -limit, limit))
         np.testing.assert_allclose(by_stamp(legs, (k + 1) * dt_ns).position, expected, rtol=0, atol=1e-12)

@@ -15,8 +15,7 @@ import numpy as np
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_controller.stabilizer import StabilizerController
-from mpmpc_common.linear_hdu import hdu_from_params
-from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.plants import make_plant
 from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_ship_sim.imu import Imu
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
@@ -95,9 +94,8 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
     depth = params['ship.rotation_centre_depth_m']
     horizon = controller.horizon
 
-    legs0 = stabilizing_leg_lengths(geometry, *attitude0, depth)
-    plant = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0)
-    controller.reset(legs0)
+    plant = make_plant(params, attitude0)
+    controller.reset(plant.lengths_m)
 
     log = RunLog(mode, np.arange(n) * dt, np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),
                  np.full((n, horizon, 2), np.nan), np.zeros((n, 2), dtype=int), np.empty((n, 6)),
@@ -116,7 +114,7 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
         out = controller.step(legs, measured, None if forecast is None else forecast.horizon)
         t2 = clock()
         log.legs[k] = legs
-        legs = plant.step(out.valve)
+        legs = plant.step(out.valve, (roll, pitch))
         t3 = clock()
         ns_pred[k], ns_ctrl[k], ns_plant[k] = t1 - t0, t2 - t1, t3 - t2
         log.truth[k] = roll, pitch

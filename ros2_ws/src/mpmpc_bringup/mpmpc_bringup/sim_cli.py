@@ -32,6 +32,7 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
         'scenario': {'hs_m': params['sea.hs_m'], 'period_s': params['sea.mean_period_s'],
                      'heading_deg': params['sea.heading_deg'], 'duration_s': duration_s, 'seed': seed,
                      'settle_s': params['sim.settle_s']},
+        'plant': {'model': params['plant.model']},
         'ship': metrics.ship_scores(first_log.truth),
         'prediction': metrics.prediction_scores(first_log.truth, first_log.filtered, first_log.forecast,
                                                 first_log.orders, first, lag),
@@ -50,7 +51,7 @@ def format_table(doc: dict) -> str:
     ctrl = doc['controllers']
     modes = list(ctrl)
     rows = [('max leg error [mm]', 'error_max_mm'), ('rms leg error [mm]', 'error_rms_mm')]
-    lines = [f"{'':28s}" + ''.join(f'{m:>12s}' for m in modes)]
+    lines = [f"plant: {doc['plant']['model']}", f"{'':28s}" + ''.join(f'{m:>12s}' for m in modes)]
     lines += [f'{label:28s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
     for key in metrics.RESIDUAL_KEYS:
         lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
@@ -86,6 +87,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
     parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
     parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
+    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
+                        help='simulated plant (default: plant.model of the parameters)')
     parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
     parser.add_argument('--json', help='write the metrics here')
 
@@ -93,7 +96,12 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
     """The validated parameters of a run, or None after printing why not (the caller exits 2)."""
     try:
-        params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})
+        overrides = {}
+        if args.seed is not None:
+            overrides['sea.seed'] = args.seed
+        if args.plant is not None:
+            overrides['plant.model'] = args.plant
+        params = load_parameters(args.params, overrides)
     except ParameterError as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return None

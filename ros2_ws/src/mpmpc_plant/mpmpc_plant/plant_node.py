@@ -1,8 +1,10 @@
-"""``mpmpc-plant``: six delayed HDUs and the upper platform they carry.
+"""``mpmpc-plant``: six HDUs and the upper platform they carry (``plant.model``).
 
-The legs start at rest, stabilising the ship's first true pose. Lockstep
-(``use_sim_time``): the command of sample k advances the HDUs to k+1. Real
-time: a 100 Hz wall-clock timer advances them with the latest command,
+The legs start at rest, stabilising the ship's first true pose. Each step takes
+the valve command and the ship's true attitude of one sample (the base moves
+the hydraulic plant). Lockstep (``use_sim_time``): the command of sample k
+advances the plant to k+1 once the ship pose of k is in too. Real
+time: a 100 Hz wall-clock timer advances it with the latest command and ship pose,
 ``plant.tick_lead_s`` before each sample (the ship samples on the whole periods
 of the system clock): the command of sample k, in by then, moves the legs to
 k+1 as in lockstep, the leg state is ready for sample k+1, and the tick's
@@ -31,12 +33,11 @@ from sensor_msgs.msg import JointState
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_state, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
+from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
-from mpmpc_common.linear_hdu import hdu_from_params
-from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.plants import Plant, make_plant
 
 
 class PlantNode(Node):
@@ -44,7 +45,7 @@ class PlantNode(Node):
     def __init__(self, **kwargs):
         super().__init__('hdu_plant', **kwargs)
         p = ri.declare_parameters(self)
-        self.model = hdu_from_params(p, 'plant.linear')
+        self.params = p
         self.geometry = PlatformGeometry.from_params(p)
         self.depth = p['ship.rotation_centre_depth_m']
         self.valve_limit = p['controller.valve_limit']
@@ -60,11 +61,13 @@ class PlantNode(Node):
         self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)
         self.legs_writer = JointStateWriter(ri.LEG_NAMES, ('position', 'velocity'))
         self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
-        self.plant: HduBank | None = None
+        self.plant: Plant | None = None
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
         self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
-        self.latest_ship_attitude: tuple[float, float] | None = None  # real time
+        self.pending_command: np.ndarray | None = None              # lockstep: command of stamp_ns
+        self.new_ship_attitude: tuple[float, float] | None = None   # real time: since the last tick
+        self.ship_attitude_now = (0.0, 0.0)                         # real time: the latest
         self.residual = np.zeros(6)
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
@@ -85,15 +88,15 @@ class PlantNode(Node):
         stamp, pose = decoded
         roll, pitch, _ = rpy_from_quaternion(*pose[3:])
         if self.plant is None:
-            legs0 = stabilizing_leg_lengths(self.geometry, roll, pitch, self.depth)
-            self.plant = HduBank(self.model, self.geometry.home_leg_length_m, legs0)
+            self.plant = make_plant(self.params, (roll, pitch))
             self.stamp_ns = stamp
             self.publish_legs()
         if self.lockstep:
             self.ship_attitude[stamp] = (roll, pitch)
             self.publish_platform(stamp)
-        else:             # the next tick's platform pose uses the latest ship pose
-            self.latest_ship_attitude = (roll, pitch)
+            self.step_lockstep()
+        else:             # the next tick steps with the latest ship pose
+            self.new_ship_attitude = self.ship_attitude_now = (roll, pitch)
 
     def on_command(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts."""
@@ -116,7 +119,19 @@ class PlantNode(Node):
             self.deadline_misses += int(now - stamp > self.dt_ns)
             self.command, self.command_arrival_ns, self.command_stamp_ns = clipped, now, stamp
         elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
-            self.advance(clipped, stamp + self.dt_ns)
+            self.pending_command = clipped
+            self.step_lockstep()
+
+    def step_lockstep(self) -> None:
+        """Command k and the ship pose of k make the step to k+1, whichever comes first."""
+        attitude = self.ship_attitude.get(self.stamp_ns)
+        if self.pending_command is None or attitude is None:
+            return
+        u, self.pending_command = self.pending_command, None
+        done = self.stamp_ns
+        self.advance(u, attitude, done + self.dt_ns)
+        for old in [s for s in self.ship_attitude if s <= done]:
+            del self.ship_attitude[old]
 
     def on_tick(self) -> None:
         if self.plant is None:
@@ -133,11 +148,11 @@ class PlantNode(Node):
             u = self.command
             # The tick before sample k+1 is due to apply command k, stamped less than a sample ago.
             self.late_ticks += int(now - self.command_stamp_ns >= self.dt_ns)
-        self.advance(u, now)
+        self.advance(u, self.ship_attitude_now, now)
 
-    def advance(self, u: np.ndarray, stamp_ns: int) -> None:
+    def advance(self, u: np.ndarray, ship_attitude: tuple[float, float], stamp_ns: int) -> None:
         start = time.perf_counter_ns()
-        self.plant.step(u)
+        self.plant.step(u, ship_attitude)
         self.step_ns.append(time.perf_counter_ns() - start)
         self.steps += 1
         self.stamp_ns = stamp_ns
@@ -146,7 +161,7 @@ class PlantNode(Node):
 
     def publish_legs(self) -> None:
         lengths = self.plant.lengths_m
-        rates = self.plant.state[:, 1] / self.model.MM_PER_M
+        rates = self.plant.leg_velocities_mps
         self.legs_pub.publish(self.legs_writer.encode(self.stamp_ns, np.concatenate((lengths, rates))))
         if self.lockstep:
             self.leg_lengths[self.stamp_ns] = lengths
@@ -163,14 +178,16 @@ class PlantNode(Node):
             if stamp_ns not in self.leg_lengths or stamp_ns not in self.ship_attitude:
                 return
             lengths, attitude = self.leg_lengths[stamp_ns], self.ship_attitude[stamp_ns]
-            for book in (self.leg_lengths, self.ship_attitude):    # this stamp and any older one are done
-                for old in [s for s in book if s <= stamp_ns]:
-                    del book[old]
-        elif self.latest_ship_attitude is None:      # no new ship pose since the last tick: no new pose
+            for old in [s for s in self.leg_lengths if s <= stamp_ns]:    # this stamp and older are done
+                del self.leg_lengths[old]
+            # The ship pose of this stamp is kept for the step from it (step_lockstep prunes it).
+            for old in [s for s in self.ship_attitude if s < stamp_ns]:
+                del self.ship_attitude[old]
+        elif self.new_ship_attitude is None:      # no new ship pose since the last tick: no new pose
             return
         else:
-            lengths, attitude = self.plant.lengths_m, self.latest_ship_attitude
-            self.latest_ship_attitude = None
+            lengths, attitude = self.plant.lengths_m, self.new_ship_attitude
+            self.new_ship_attitude = None
         self.residual = residual_motion(self.geometry, lengths, *attitude, self.depth, initial_pose=self.residual)
         x, y, z, roll, pitch, yaw = self.residual.tolist()
         pose = (x, y, z + self.geometry.home_height_m, *quaternion_xyzw(roll, pitch, yaw))
