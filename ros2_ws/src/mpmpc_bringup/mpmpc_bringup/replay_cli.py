@@ -144,7 +144,7 @@ def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: 
     return 0
 
 
-def rerun(path: str, mode: str, json_path: str | None) -> int:
+def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None) -> int:
     # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
     from mpmpc_bringup.offline_sim import run
     from mpmpc_bringup.recording import recorded_sea
@@ -156,10 +156,13 @@ def rerun(path: str, mode: str, json_path: str | None) -> int:
         raise RecordingError(f'{path}: {n * dt:.2f} s of sea recorded, too short to score '
                              f'(needs more than sim.settle_s + 1 = {params["sim.settle_s"] + 1:g} s)')
     params = dict(params, **{'controller.mode': mode})
+    if plant is not None:
+        params['plant.model'] = plant
     log = run(params, mode, n * dt, params['sea.seed'], sea=(truth, measured))
     doc = summarize(params, {mode: log}, n * dt, params['sea.seed'])
     doc['rerun'] = {'source': path, 'recorded_mode': recorded_mode, 'samples': n}
-    print(f'mpmpc-replay: {mode} rerun on the sea of {path} (recorded with {recorded_mode}, {n} samples)',
+    print(f"mpmpc-replay: {mode} rerun on the {params['plant.model']} plant and the sea of {path} "
+          f'(recorded with {recorded_mode}, {n} samples)',
           file=sys.stderr)
     print(format_table(doc))
     if json_path:
@@ -180,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='seconds to wait for subscribers before playing (default 1)')
     parser.add_argument('--rerun', choices=('mpc', 'mpmpc'),
                         help='rerun this controller offline on the recorded sea instead of playing')
+    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
+                        help='with --rerun: the plant to rerun on (default: the recorded plant.model)')
     parser.add_argument('--json', help='with --rerun: write the metrics here')
     args = parser.parse_args(argv)
     if not 0 < args.rate <= 1e4 or args.wait < 0:
@@ -187,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if args.rerun:
-            return rerun(args.file, args.rerun, args.json)
+            return rerun(args.file, args.rerun, args.json, args.plant)
         return replay(args.file, args.rate, args.topics, args.loop, not args.no_clock, args.wait)
     except (RecordingError, OSError) as exc:
         print(f'mpmpc-replay: {exc}', file=sys.stderr)

@@ -203,7 +203,7 @@ def markdown(doc: dict, runs: list[RecordedRun], figures: list[str]) -> str:
             cells += ' | '
         return f'| {label} | {cells} |'
     s = doc['scenario']
-    lines = ['# mpmpc report', '',
+    lines = ['# mpmpc report', '', f"Plant: {doc['plant']['model']}.", '',
              f"Sea: Hs {s['hs_m']} m, mean period {s['period_s']} s, heading {s['heading_deg']} deg, seed {s['seed']}; "
              f"{s['duration_s']:.2f} s per run, scored from t = {s['settle_s']} s on.", '',
              '## Recordings', '', '| file | controller | clock | samples | messages | state |', '|---|---|---|---|---|---|']
@@ -239,6 +239,28 @@ def markdown(doc: dict, runs: list[RecordedRun], figures: list[str]) -> str:
     return '\n'.join(lines) + '\n'
 
 
+def table6(doc: dict) -> list[str]:
+    """The TABLE 6 rows (maximum remaining motion) and the max leg error of one report, as markdown."""
+    ctrl = doc['controllers']
+    lines = ['| | ' + ' | '.join(f'{name} [{unit}]' for _, _, name, unit in RESIDUAL_FIGURES) + ' | max leg error [mm] |',
+             '|---' * (len(RESIDUAL_FIGURES) + 2) + '|']
+    for mode, scores in ctrl.items():
+        lines.append(f'| {LABELS.get(mode, mode)} | '
+                     + ' | '.join(f"{scores['residual_max'][key]:.4f}" for key, *_ in RESIDUAL_FIGURES)
+                     + f" | {scores['error_max_mm']:.3f} |")
+    return lines
+
+
+def index(docs: Mapping[str, dict]) -> str:
+    """The top ``report.md`` of several groups (other plants or seas): TABLE 6 of each, with its link."""
+    lines = ['# mpmpc reports', '']
+    for sub, doc in docs.items():
+        s = doc['scenario']
+        lines += [f"## [{sub}]({sub}/report.md): {doc['plant']['model']} plant, Hs {s['hs_m']} m, "
+                  f"T1 {s['period_s']} s, heading {s['heading_deg']} deg, seed {s['seed']}", '', *table6(doc), '']
+    return '\n'.join(lines)
+
+
 def report(runs: list[RecordedRun], out: str) -> dict:
     """Write one group's metrics.json, figures and report.md to ``out``; returns the metrics."""
     os.makedirs(out, exist_ok=True)
@@ -260,16 +282,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         runs = [load_run(path) for path in args.files]
         groups = group_runs(runs)
+        docs = {}
         for group in groups:
-            out = args.out if len(groups) == 1 else os.path.join(
-                args.out, os.path.splitext(os.path.basename(group[0].path))[0])
-            doc = report(group, out)
+            sub = os.path.splitext(os.path.basename(group[0].path))[0]
+            out = args.out if len(groups) == 1 else os.path.join(args.out, sub)
+            doc = docs[sub] = report(group, out)
             print(format_table(doc))
             for r in group:
                 if not r.recording.complete or r.unused_samples:
                     print(f'mpmpc-report: {r.path}: {r.loss_text()}', file=sys.stderr)
             print(f'mpmpc-report: wrote {os.path.join(out, "report.md")}, {os.path.join(out, "metrics.json")} '
                   f'and figures in {out}/', file=sys.stderr)
+        if len(groups) > 1:
+            with open(os.path.join(args.out, 'report.md'), 'w') as f:
+                f.write(index(docs))
+            print(f"mpmpc-report: wrote {os.path.join(args.out, 'report.md')} (TABLE 6 of every group)",
+                  file=sys.stderr)
     except RecordingError as exc:
         print(f'mpmpc-report: {exc}', file=sys.stderr)
         return 2
