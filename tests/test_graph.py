@@ -8,6 +8,7 @@ roundoff (~1e-16) only.
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -175,3 +176,84 @@ def test_ctrl_c_ends_a_five_process_launch_cleanly(ros_domain):
     assert 'mpmpc-launch: interrupted' in err and 'Traceback' not in err, err
     assert not alive, f'node processes {alive} outlived the launcher'
     assert took_s < 5.0, f'{took_s:.1f} s to stop: a node had to be killed'
+
+
+def _launch_until_commands(*extra: str) -> tuple[subprocess.Popen, list[int]]:
+    """A five-process real-time mpmpc-launch with its four node processes up and valve commands flowing."""
+    launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--clock', 'realtime',
+                                 '--duration', '600', *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    deadline = time.monotonic() + 30.0
+    while len(nodes := _children(launcher.pid)) < 4 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    if len(nodes) < 4 or not _first_command(60.0):
+        launcher.kill()
+        _reap(nodes)
+        pytest.fail('the launcher did not bring up its four node processes and the chain')
+    return launcher, nodes
+
+
+def _reap(nodes: list[int]) -> None:
+    for pid in nodes:                          # each in a session of its own: nothing else ends them
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def _alive(pids: list[int], within_s: float) -> list[int]:
+    """The processes of ``pids`` still running (not zombies) after waiting up to ``within_s``."""
+    deadline = time.monotonic() + within_s
+    while True:
+        alive = []
+        for pid in pids:
+            try:
+                with open(f'/proc/{pid}/stat') as f:
+                    if f.read().rsplit(')', 1)[1].split()[0] != 'Z':
+                        alive.append(pid)
+            except FileNotFoundError:
+                pass
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.1)
+
+
+def test_sigkill_of_the_launcher_leaves_no_node_process(ros_domain):
+    """The nodes die with their launcher even when it cannot clean up (a parent-death signal)."""
+    launcher, nodes = _launch_until_commands()
+    try:
+        launcher.kill()
+        launcher.wait(timeout=10.0)
+        alive = _alive(nodes, 10.0)
+    finally:
+        _reap(nodes)
+    assert not alive, f'node processes {alive} outlived a SIGKILLed launcher'
+
+
+def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_path):
+    """SIGKILL of the plant process: the launcher names it and the signal, exits 1, and writes its JSON."""
+    out = tmp_path / 'launch.json'
+    launcher, nodes = _launch_until_commands('--json', str(out))
+    try:
+        plant = next(pid for pid in nodes if 'mpmpc_plant.plant_node' in open(f'/proc/{pid}/cmdline').read())
+        os.kill(plant, signal.SIGKILL)
+        _, err = launcher.communicate(timeout=30.0)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        _reap(nodes)
+    assert launcher.returncode == 1, err
+    assert 'mpmpc_plant.plant_node' in err and 'SIGKILL' in err and 'Traceback' not in err, err
+    doc = json.loads(out.read_text())
+    assert doc['status'] == 'node_failed' and 'SIGKILL' in doc['error'] and doc['runs_completed'] == []
+
+
+def test_ctrl_c_ends_mpmpc_sim_with_130_and_no_partial_json(tmp_path):
+    out = tmp_path / 'sim.json'
+    sim = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', '3000', '--json', str(out)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)                            # imports done, the loop running
+    sim.send_signal(signal.SIGINT)
+    _, err = sim.communicate(timeout=30.0)
+    assert sim.returncode == 130 and 'Traceback' not in err, err
+    assert not out.exists() and not list(tmp_path.iterdir())

@@ -5,6 +5,7 @@ engine; ``mpmpc-launch`` and the integration tests both use it.
 """
 from __future__ import annotations
 
+import ctypes
 import gc
 import os
 import signal
@@ -37,6 +38,28 @@ NODES = ((ShipSimNode, 'mpmpc_ship_sim.ship_sim_node'), (PredictorNode, 'mpmpc_p
 
 class GraphError(RuntimeError):
     """The graph did not come up, stalled, or a node died."""
+
+
+class NodeFailed(GraphError):
+    """A node process ended during the run."""
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In a node process before exec: SIGTERM when the launcher dies, even by SIGKILL (Linux prctl)."""
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def ended_node(processes: Sequence[subprocess.Popen]) -> str | None:
+    """'<module> exited with code N' or '<module> was killed by SIGX' for the first ended node, else None."""
+    for (_, module), p in zip(NODES, processes):
+        code = p.poll()
+        if code is not None:
+            how = f'was killed by {signal.Signals(-code).name}' if code < 0 else f'exited with code {code}'
+            return f'node process {module} (pid {p.pid}) {how}'
+    return None
 
 
 @dataclass
@@ -105,7 +128,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
             for _, module in NODES:
                 processes.append(subprocess.Popen(
                     [*node_command, '-m', module, '--ros-args', '--params-file', params_file],
-                    stdin=subprocess.DEVNULL, start_new_session=True))
+                    stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent))
         for node in nodes:
             executor.add_node(node)
             stack.callback(node.destroy_node)
@@ -119,9 +142,9 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                 executor.spin_once(timeout_sec=0.05)
                 if stop is not None and stop.is_set():
                     raise KeyboardInterrupt
-                dead = [module for (_, module), p in zip(NODES, processes) if p.poll() is not None]
-                if dead:
-                    raise GraphError(f'node process {dead[0]} exited during the run')
+                ended = ended_node(processes)
+                if ended:
+                    raise NodeFailed(f'{ended} during the run')
                 if time.monotonic() > deadline:
                     if what is None:
                         return False
@@ -146,8 +169,9 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
                 last_step, last_change = progress, time.monotonic()
             elif time.monotonic() - last_change > stall_timeout_s:
                 raise GraphError(f'the chain stalled at sample {progress}')
-            if any(p.poll() is not None for p in processes):
-                raise GraphError('a node process exited during the run')
+            ended = ended_node(processes)
+            if ended:
+                raise NodeFailed(f'{ended} during the run')
         if not lockstep:
             # The plant's scores: a report stamped after the last sample's deadline lists every command
             # that met it (one that comes later is a miss either way).

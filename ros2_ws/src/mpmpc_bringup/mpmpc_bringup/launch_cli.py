@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import sys
@@ -10,10 +9,10 @@ import threading
 
 import numpy as np
 
-from mpmpc_bringup.graph_runner import GraphError, run_graph
+from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
-from mpmpc_bringup.sim_cli import add_run_arguments, format_table, run_parameters, summarize
+from mpmpc_bringup.sim_cli import add_run_arguments, format_table, run_parameters, summarize, write_json
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -68,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     runs = []
+    status, error = 'ok', None
     try:
         for mode in modes:
             print(f'mpmpc-launch: {mode}, {args.clock}, {"one process" if args.in_process else "5 processes"}, '
@@ -81,22 +81,34 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
                       file=sys.stderr)
     except GraphError as exc:
+        status, error = ('node_failed' if isinstance(exc, NodeFailed) else 'graph_failed'), str(exc)
         print(f'mpmpc-launch: {exc}', file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
+        status, error = 'interrupted', 'interrupted'
         print('mpmpc-launch: interrupted', file=sys.stderr)
-        return 130
-    logs = {r.log.mode: r.log for r in runs}
-    doc = summarize(params, logs, args.duration, params['sea.seed'], graph_timing(runs, args.duration * len(runs)))
-    doc['graph'] = pooled_graph(runs)
-    print(format_table(doc))
-    g = doc['graph']
-    print(f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz, "
-          f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
+    # The JSON holds what was measured (the runs that completed) and how the launch ended.
+    doc = {}
+    if runs:
+        logs = {r.log.mode: r.log for r in runs}
+        doc = summarize(params, logs, args.duration, params['sea.seed'],
+                        graph_timing(runs, args.duration * len(runs)))
+        doc['graph'] = pooled_graph(runs)
+        if status == 'ok':
+            print(format_table(doc))
+            g = doc['graph']
+            print(f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz, "
+                  f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
+    doc['status'] = status
+    doc['runs_completed'] = [r.log.mode for r in runs]
+    if error:
+        doc['error'] = error
     if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(doc, f, indent=2)
-    return 0
+        try:
+            write_json(args.json, doc)
+        except OSError as exc:
+            print(f'mpmpc-launch: cannot write {args.json}: {exc}', file=sys.stderr)
+            return 2
+    return {'ok': 0, 'interrupted': 130}.get(status, 1)
 
 
 if __name__ == '__main__':

@@ -148,7 +148,7 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None)
     # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
     from mpmpc_bringup.offline_sim import run
     from mpmpc_bringup.recording import recorded_sea
-    from mpmpc_bringup.sim_cli import format_table, summarize
+    from mpmpc_bringup.sim_cli import format_table, summarize, write_json
     params, recorded_mode, truth, measured = recorded_sea(path)
     dt = params['timing.sample_time_s']
     n = truth.shape[0]
@@ -166,8 +166,7 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None)
           file=sys.stderr)
     print(format_table(doc))
     if json_path:
-        with open(json_path, 'w') as f:
-            json.dump(doc, f, indent=2)
+        write_json(json_path, doc)
     return 0
 
 

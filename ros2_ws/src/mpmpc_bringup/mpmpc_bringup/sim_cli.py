@@ -4,7 +4,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+import tempfile
 from typing import Mapping
 
 import numpy as np
@@ -82,6 +84,19 @@ def _progress_bar(label: str):
     return show
 
 
+def write_json(path: str, doc: dict) -> None:
+    """Write ``doc`` to ``path`` whole or not at all (a temporary file renamed over it)."""
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.', dir=directory)
+    try:
+        with os.fdopen(fd, 'w') as f:
+            json.dump(doc, f, indent=2)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """The options ``mpmpc-sim`` and ``mpmpc-launch`` share."""
     parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
@@ -121,12 +136,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     seed = params['sea.seed']
-    logs = {m: run(params, m, args.duration, seed, _progress_bar(m)) for m in modes}
+    try:
+        logs = {m: run(params, m, args.duration, seed, _progress_bar(m)) for m in modes}
+    except KeyboardInterrupt:
+        print('\nmpmpc-sim: interrupted', file=sys.stderr)
+        return 130
     doc = summarize(params, logs, args.duration, seed)
     print(format_table(doc))
     if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(doc, f, indent=2)
+        try:
+            write_json(args.json, doc)
+        except OSError as exc:
+            print(f'mpmpc-sim: cannot write {args.json}: {exc}', file=sys.stderr)
+            return 2
     return 0
 
 
