@@ -81,3 +81,26 @@ def test_unreadable_file_is_a_clear_error(tmp_path):
     path = write(tmp_path, 'just text, no mapping')
     with pytest.raises(ParameterError, match='not a ROS 2 parameter file'):
         load_parameters(path)
+
+
+@pytest.mark.parametrize('text, reason', [
+    ('/**:\n  ros__parameters:\n\tsea: {hs_m: 2.0}\n', 'cannot read'),                    # a tab
+    ('- a\n- b\n', 'not a ROS 2 parameter file'),                                        # not a mapping
+    ('/**:\n  ros__parameters:\n    controller: {observer_poles: [0.6, "a", 0.62, 0.64]}\n',
+     'Sequence should be of same type'),                                                  # rcl refuses it
+    ('#' * (2 << 20), 'allowed: at most 1048576'),                                        # 2 MiB
+])
+def test_a_node_refuses_a_bad_parameter_file_in_one_line(tmp_path, text, reason):
+    """What rcl cannot parse, or what is too large to be a parameter file, ends a node with exit 2, no traceback."""
+    path = write(tmp_path, text)
+    proc = subprocess.run([sys.executable, '-m', 'mpmpc_plant.plant_node', '--ros-args', '--params-file', str(path)],
+                          capture_output=True, text=True, timeout=30)
+    ours = [line for line in proc.stderr.splitlines() if line.startswith('PlantNode: ')]
+    assert proc.returncode == 2 and len(ours) == 1 and reason in ours[0], proc.stderr
+    assert 'Traceback' not in proc.stderr
+
+
+def test_a_duration_beyond_the_memory_budget_is_refused_up_front():
+    proc = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', '1e5'],
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 2 and 'at most' in proc.stderr and 'Traceback' not in proc.stderr

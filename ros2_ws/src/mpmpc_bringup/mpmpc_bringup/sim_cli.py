@@ -12,7 +12,7 @@ from typing import Mapping
 import numpy as np
 
 from mpmpc_bringup import metrics
-from mpmpc_bringup.offline_sim import RunLog, run
+from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import ParameterError, load_parameters
 
@@ -108,6 +108,17 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', help='write the metrics here')
 
 
+# The per-sample record of a run (RunLog) is held in memory until it is scored.
+RUN_MEMORY_BUDGET_BYTES = 2 << 30
+
+
+def max_duration_s(params: Mapping) -> float:
+    """Longest run whose record fits ``RUN_MEMORY_BUDGET_BYTES`` with both controllers [s]."""
+    horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+    per_sample = 8 * (1 + 2 + 2 + 2 + 2 * horizon + 2 + 6 + 6 + 6 + len(STAGES)) + 1
+    return RUN_MEMORY_BUDGET_BYTES / (2 * per_sample) * params['timing.sample_time_s']
+
+
 def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
     """The validated parameters of a run, or None after printing why not (the caller exits 2)."""
     try:
@@ -120,9 +131,11 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
     except ParameterError as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return None
-    if not params['sim.settle_s'] + 1.0 < args.duration <= 1e5:
+    longest_s = max_duration_s(params)
+    if not params['sim.settle_s'] + 1.0 < args.duration <= longest_s:
         print(f"{prog}: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
-              f"{params['sim.settle_s'] + 1:g} s (and be at most 1e5 s)", file=sys.stderr)
+              f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's record is held in "
+              f"memory: {RUN_MEMORY_BUDGET_BYTES >> 20} MiB)", file=sys.stderr)
         return None
     return params
 

@@ -8,12 +8,13 @@ import gc
 import signal
 import sys
 import threading
-from typing import Callable, Iterable, TypeVar
+from typing import Callable, Iterable, Sequence, TypeVar
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -23,7 +24,7 @@ from rclpy.timer import Timer
 from threadpoolctl import threadpool_limits
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.parameters import ParameterError
+from mpmpc_common.parameters import ParameterError, check_params_file
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 T = TypeVar('T')
@@ -183,6 +184,11 @@ def make_executor(context: Context | None = None) -> EventsExecutor:
     return EventsExecutor(context=context)
 
 
+def params_files(argv: Sequence[str]) -> list[str]:
+    """The paths given to ``--params-file`` in a ROS argument list."""
+    return [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
+
+
 def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int:
     """Console-script body: init, build the node, spin until Ctrl-C / shutdown.
 
@@ -191,9 +197,20 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
     """
     argv = sys.argv if argv is None else argv
     single_threaded_blas()
+    try:
+        for path in params_files(argv):
+            check_params_file(path)
+    except ParameterError as exc:
+        print(f'{factory.__name__}: {exc}', file=sys.stderr)
+        return 2
     context = Context()
     # Our own handlers: stop between callbacks, never inside one (no KeyboardInterrupt mid-publish).
-    rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as exc:
+        # rcl's message ends with its C source locations; the first clause says what is wrong.
+        print(f"{factory.__name__}: {str(exc).split(', at /')[0]}", file=sys.stderr)
+        return 2
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

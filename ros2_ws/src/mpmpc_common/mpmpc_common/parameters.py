@@ -142,6 +142,18 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
+# Parameter files are a few kB; a larger one is a mistake, and parsing one of 50 MB takes minutes and GBs.
+MAX_PARAMS_FILE_BYTES = 1 << 20
+
+
+def check_params_file(path: str | Path) -> None:
+    """Refuse a parameter file that is missing, over ``MAX_PARAMS_FILE_BYTES`` or not ROS 2 parameter YAML.
+
+    Raises ParameterError with a one-line reason (the value checks come later, per key).
+    """
+    read_ros_yaml(path)
+
+
 def read_ros_yaml(path: str | Path) -> dict[str, Any]:
     """Read the ``ros__parameters`` of a ROS 2 parameter file as flat names.
 
@@ -150,9 +162,13 @@ def read_ros_yaml(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     try:
+        size = path.stat().st_size
+        if size > MAX_PARAMS_FILE_BYTES:
+            raise ParameterError('--params', f'{path} has {size} bytes; allowed: at most {MAX_PARAMS_FILE_BYTES}')
         doc = yaml.safe_load(path.read_text())
     except (OSError, yaml.YAMLError) as exc:
-        raise ParameterError('--params', f'cannot read {path}: {exc}') from None
+        reason = str(exc).replace('\n', ' ')
+        raise ParameterError('--params', f'cannot read {path}: {reason}') from None
     if not isinstance(doc, Mapping):
         raise ParameterError('--params', f'{path} is not a ROS 2 parameter file')
     flat: dict[str, Any] = {}
