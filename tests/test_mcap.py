@@ -310,17 +310,84 @@ def test_kill_9_of_a_realtime_recording(tmp_path, ros_domain):
     out = tmp_path / 'report'
     done = subprocess.run([str(BIN / 'mpmpc-report'), str(path), '--out', str(out)], env=env,
                           capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1, done.stderr                       # less than the run: not accepted silently
+    assert 'TRUNCATED' in done.stdout and 'not scored whole' in done.stderr and 'Traceback' not in done.stderr
+    done = subprocess.run([str(BIN / 'mpmpc-report'), str(path), '--out', str(out), '--allow-partial'], env=env,
+                          capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert 'TRUNCATED' in done.stderr and 'Traceback' not in done.stderr
     doc = json.loads((out / 'metrics.json').read_text())
     loss = doc['recording']['mpmpc']
     assert loss['complete'] is False and loss['expected_samples'] == 6000
-    assert 500 < loss['samples'] < 6000 and loss['lost_samples'] == 6000 - loss['samples']
+    assert 500 < loss['scored_samples'] < 6000 and loss['lost_samples'] == 6000 - loss['scored_samples']
+    assert f"scored {loss['scored_samples']} of 6000 samples" in done.stdout
     assert 'planned samples are missing' in (out / 'report.md').read_text()
     # The stand-alone recorder, stopped with SIGTERM, finished its file (summary and all).
     side = read_recording(str(standalone))
     assert side.complete and side.counts['/imu'] > 100
     assert json.loads(side.metadata['mpmpc.recording_end']['messages'])['/imu'] == side.counts['/imu']
+
+
+def _copy_without(src: Path, dst: Path, drop) -> None:
+    """Rewrite recording ``src`` to ``dst`` (channels, metadata, messages) leaving out ``drop(topic, stamp_ns)``."""
+    rec = read_recording(str(src))
+    log = McapLogWriter(str(dst), 'test')
+    for name, data in rec.metadata.items():
+        log.add_metadata(name, data)
+    for topic, t in rec.topics.items():
+        cid = log.add_channel(topic, t.type_name, rec.schemas[t.type_name], t.metadata.get('offered_qos_profiles', ''))
+        for data, log_ns, pub_ns in zip(t.data, t.log_time.tolist(), t.publish_time.tolist()):
+            if not drop(topic, header_stamp_ns(data) if topic in TOPIC_TYPES else None):
+                log.write(cid, log_ns, pub_ns, data)
+    log.close()
+
+
+def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, capsys):
+    """Leg states lost for samples 600-699 and one forecast at 1000: every other sample is scored, the gaps
+    are reported, and the report exits 1 unless --allow-partial; the scores equal the complete run's
+    scores over the same samples."""
+    dt_ns = 10_000_000
+    gapped = tmp_path / 'gapped.mcap'
+    _copy_without(recorded['mpmpc'], gapped, lambda topic, stamp: (
+        (topic == '/hdu/leg_state' and 600 <= stamp // dt_ns < 700) or (topic == '/forecast' and stamp == 1000 * dt_ns)))
+    out = tmp_path / 'report'
+    assert report_cli.main([str(gapped), '--out', str(out)]) == 1
+    captured = capsys.readouterr()
+    assert 'scored 1399 of 1500 samples' in captured.out and 'not scored whole' in captured.err
+    assert report_cli.main([str(gapped), '--out', str(out), '--allow-partial']) == 0
+    doc = json.loads((out / 'metrics.json').read_text())
+    loss = doc['recording']['mpmpc']
+    assert loss['scored_samples'] == 1399 and loss['lost_samples'] == 101
+    assert loss['gaps'] == [{'first_sample': 600, 'samples': 100}, {'first_sample': 1000, 'samples': 1}]
+    assert '2 gaps (100 from sample 600, 1 from sample 1000)' in (out / 'report.md').read_text()
+    # Against the whole recording, its legs blanked at the same samples: the same scores.
+    from mpmpc_bringup.recording import load_run
+    from mpmpc_bringup import metrics
+    whole = load_run(str(recorded['mpmpc']))
+    legs = whole.log.legs.copy()
+    legs[600:700] = legs[1000] = np.nan
+    p = whole.params
+    expected = metrics.controller_scores(report_cli.PlatformGeometry.from_params(p), legs, whole.log.reference,
+                                         whole.log.truth, p['ship.rotation_centre_depth_m'], 500)
+    _close(expected, doc['controllers']['mpmpc'], 'controllers')
+    assert doc['controllers']['mpmpc']['error_max_mm'] > 0.1       # something was scored
+
+
+def test_graph_topics_of_another_type_are_a_clear_error(tmp_path, capsys):
+    """std_msgs/String on /imu (a ros2 bag of something else): one line, exit 2, no struct.error."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+    path = tmp_path / 'strings.mcap'
+    log = McapLogWriter(str(path), 'test')
+    for topic in TOPIC_TYPES:
+        cid = log.add_channel(topic, 'std_msgs/msg/String', message_definition('std_msgs/msg/String'),
+                              qos_profiles_yaml([{'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
+                                                  'durability': 'volatile', 'liveliness': 'automatic'}]))
+        log.write(cid, 1, 1, serialize_message(String(data='x' * 40)))
+    log.close()
+    for main, argv in ((report_cli.main, [str(path), '--out', str(tmp_path / 'r')]),
+                       (replay_cli.main, [str(path), '--rerun', 'mpc'])):
+        assert main(argv) == 2
+        assert 'carries std_msgs/msg/String, not sensor_msgs/msg/Imu' in capsys.readouterr().err
 
 
 # -- 5: bad input ----------------------------------------------------------------------

@@ -18,7 +18,8 @@ def _deg(x: float) -> float:
 
 
 def ship_scores(truth: np.ndarray) -> dict:
-    """rms and max of the true roll and pitch, (n, 2) [rad] -> degrees."""
+    """rms and max of the true roll and pitch, (n, 2) [rad] -> degrees; samples without one (NaN) left out."""
+    truth = truth[np.isfinite(truth).all(axis=1)]
     return {'roll_deg_rms': _deg(np.sqrt(np.mean(truth[:, 0] ** 2))),
             'roll_deg_max': _deg(np.abs(truth[:, 0]).max()),
             'pitch_deg_rms': _deg(np.sqrt(np.mean(truth[:, 1] ** 2))),
@@ -38,6 +39,9 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
     ks = np.arange(first, last)
     ks = ks[np.isfinite(forecast[ks, 0, 0])]
     steps = ks[:, None] + 1 + np.arange(horizon)[None, :]
+    # A recording's gaps have no true attitude to score a forecast against.
+    scorable = np.isfinite(truth[steps]).all(axis=(1, 2))
+    ks, steps = ks[scorable], steps[scorable]
     pred = forecast[ks]                                   # (m, H, 2)
     target = filtered[steps + lag_samples]
     # A predictor restarted in a live run (IMU gap) has no filter output for a while.
@@ -52,9 +56,15 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
 
 def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: np.ndarray, truth: np.ndarray,
                       depth_m: float, first: int) -> dict:
-    """Leg errors (legs minus the IK of the true motion) and the platform's residual motion."""
-    error_mm = (legs[first:] - reference[first:]) * 1e3
-    residual = residual_motion(geometry, legs[first:], truth[first:, 0], truth[first:, 1], depth_m)
+    """Leg errors (legs minus the IK of the true motion) and the platform's residual motion.
+
+    Samples from ``first`` on; a sample whose legs or true attitude are missing (NaN: a gap of a
+    recording) is left out.
+    """
+    scored = np.isfinite(legs[first:]).all(axis=1) & np.isfinite(truth[first:]).all(axis=1)
+    legs, reference, truth = legs[first:][scored], reference[first:][scored], truth[first:][scored]
+    error_mm = (legs - reference) * 1e3
+    residual = residual_motion(geometry, legs, truth[:, 0], truth[:, 1], depth_m)
     residual_max = np.abs(residual).max(axis=0) * _RESIDUAL_SCALE
     return {'leg_error_max_mm': [float(v) for v in np.abs(error_mm).max(axis=0)],
             'error_max_mm': float(np.abs(error_mm).max()),

@@ -4,8 +4,10 @@ Samples are found by header stamp as the graph monitor files them: in lockstep
 sample k is stamped k * dt (the leg state of k is y(k)); in real time the IMU
 samples are numbered in order, the chain's answers carry their stamps, and the
 newest leg state received before the next IMU sample stands for the sample.
-The run is the stretch of complete samples from the first one on; what a
-truncated file lacks is reported against the planned length in the metadata.
+The run is every sample from the first complete one to the planned end (or the
+last recorded one); samples that lack a needed message are gaps, left out of
+the scores and reported, and what a truncated file lacks is reported against
+the planned length in the metadata.
 """
 from __future__ import annotations
 
@@ -18,10 +20,10 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 
-from mpmpc_bringup.graph_monitor import header_stamp_ns
+from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
 from mpmpc_bringup.mcap_log import Recording, RecordingError, read_recording
 from mpmpc_bringup.offline_sim import STAGES, RunLog
-from mpmpc_bringup.recorder_node import END, PARAMS, RUN
+from mpmpc_bringup.recorder_node import END, PARAMS, RUN, type_name
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import (read_imu_orientation, read_joint_state, read_path_orientations,
                                     read_pose_stamped)
@@ -43,11 +45,12 @@ class RecordedRun:
     Attributes
     ----------
     log : RunLog
-        The complete samples (sample 0 is the first complete one).
+        The samples from the first complete one on; those of a gap are NaN where a message is
+        missing, and their leg lengths are NaN, so no score counts them.
     expected_samples : int or None
         The planned length (metadata), when known.
-    unused_samples : int
-        Samples recorded after the first incomplete one, left out.
+    gaps : list of (int, int)
+        (first sample, length) of each stretch of incomplete samples inside the run, in log indices.
     node_values : dict
         Each node's last ``/diagnostics`` key values.
     wall_s : float or None
@@ -61,7 +64,7 @@ class RecordedRun:
     clock: str
     log: RunLog
     expected_samples: int | None
-    unused_samples: int
+    gaps: list[tuple[int, int]]
     recording: Recording
     node_values: dict = field(default_factory=dict)
     wall_s: float | None = None
@@ -69,17 +72,34 @@ class RecordedRun:
 
     @property
     def samples(self) -> int:
+        """Samples of the run, gaps included."""
         return self.log.t.size
+
+    @property
+    def scored_samples(self) -> int:
+        return self.samples - sum(length for _, length in self.gaps)
+
+    @property
+    def whole(self) -> bool:
+        """Every planned sample is there and complete (when the plan is known)."""
+        planned = self.expected_samples or self.samples
+        return not self.gaps and self.samples >= planned
 
     def loss(self) -> dict:
         """The ``recording`` entry of a report: file state and samples recovered vs planned."""
         rec = self.recording
         out = {'file': self.path, 'clock': self.clock, 'controller_mode': self.mode, **rec.loss(),
-               'samples': self.samples, 'expected_samples': self.expected_samples,
-               'unused_samples': self.unused_samples}
+               'samples': self.samples, 'scored_samples': self.scored_samples,
+               'expected_samples': self.expected_samples,
+               'gaps': [{'first_sample': self.gaps_start + k, 'samples': n} for k, n in self.gaps]}
         if self.expected_samples:
-            out['lost_samples'] = max(0, self.expected_samples - self.samples)
+            out['lost_samples'] = max(0, self.expected_samples - self.scored_samples)
         return out
+
+    @property
+    def gaps_start(self) -> int:
+        """Sample number of the run's first sample (log index 0)."""
+        return int(round(self.log.t[0] / self.params['timing.sample_time_s'])) if self.samples else 0
 
     def loss_text(self) -> str:
         """One paragraph: complete, or how the file ends and how much of the run was lost."""
@@ -103,8 +123,11 @@ class RecordedRun:
                     f'chunks, {total} messages, {rec.read_bytes} bytes; {tail}; recovered {got}')
             if self.expected_samples:
                 text += f'; {missing} planned samples are missing'
-        if self.unused_samples:
-            text += f'; {self.unused_samples} samples after the first incomplete one left out'
+        if self.gaps:
+            where = ', '.join(f'{n} from sample {self.gaps_start + k}' for k, n in self.gaps[:5])
+            more = f' and {len(self.gaps) - 5} more' if len(self.gaps) > 5 else ''
+            text += (f'; {self.samples - self.scored_samples} incomplete samples in {len(self.gaps)} gaps '
+                     f'({where}{more}) are not scored')
         return text + '.'
 
 
@@ -200,6 +223,15 @@ def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str,
     return index, imu.size
 
 
+def check_topic_types(rec: Recording) -> None:
+    """A RecordingError naming the first graph topic recorded with another message type than the graph's."""
+    for topic, log in rec.topics.items():
+        expected = TOPIC_TYPES.get(topic)
+        if expected is not None and log.type_name != type_name(expected):
+            raise RecordingError(f'{rec.path}: {topic} carries {log.type_name}, not {type_name(expected)}: '
+                                 'not a recording of the mpmpc graph')
+
+
 def load_run(path: str) -> RecordedRun:
     """Read ``path`` into a :class:`RecordedRun`.
 
@@ -209,6 +241,7 @@ def load_run(path: str) -> RecordedRun:
         Not MCAP, nothing recoverable, or a needed topic has no message.
     """
     rec = read_recording(path, NEEDED + (ri.DIAGNOSTICS,))
+    check_topic_types(rec)
     missing = [t for t in NEEDED if t not in rec.topics or not rec.topics[t].data]
     if missing:
         raise RecordingError(f'{path}: no messages on {", ".join(missing)} (a recording of the mpmpc graph '
@@ -265,9 +298,11 @@ def load_run(path: str) -> RecordedRun:
         raise RecordingError(f'{path}: no sample has all of {", ".join(NEEDED)}: nothing to score')
     first = int(np.argmax(complete))
     last = n if expected is None else min(n, first + expected)      # the planned run ends here
-    gap = np.flatnonzero(~complete[first:last])
-    end = first + int(gap[0]) if gap.size else last
-    unused = int(complete[end:last].sum())          # complete samples after a hole in the run
+    end = last - int(np.argmax(complete[first:last][::-1]))         # after the last complete sample
+    incomplete = ~complete[first:end]
+    legs[first:end][incomplete] = np.nan        # a sample that lacks a message is not scored
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], incomplete.astype(np.int8), [0]))))
+    gaps = [(int(a), int(b - a)) for a, b in zip(edges[::2], edges[1::2])]
     if first:
         notes.append(f'the first {first} samples lack some topics (the recorder joined late, or the chain was '
                      f'not running yet) and are not scored')
@@ -284,7 +319,7 @@ def load_run(path: str) -> RecordedRun:
     log = RunLog(mode, (first + np.arange(samples)) * dt, truth[window], measured[window], filtered[window], fc,
                  orders[window], legs[window], reference, valve[window],
                  (mode == 'mpmpc') & np.isfinite(fc[:, 0, 0]), {}, wall_s or 0.0)
-    return RecordedRun(path, params, mode, int(params['sea.seed']), clock, log, expected, unused, rec,
+    return RecordedRun(path, params, mode, int(params['sea.seed']), clock, log, expected, gaps, rec,
                        node_values, wall_s, notes)
 
 
@@ -312,6 +347,7 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
     both to the first without.
     """
     rec = read_recording(path, SEA_TOPICS + (ri.DIAGNOSTICS,))
+    check_topic_types(rec)
     missing = [t for t in SEA_TOPICS if t not in rec.topics or not rec.topics[t].data]
     if missing:
         raise RecordingError(f'{path}: no messages on {", ".join(missing)}: no sea to rerun')

@@ -157,10 +157,10 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
         err = (log.legs - log.reference) * 1e3
         scored = log.t >= settle
         axes[0].plot(log.t, err[:, 0], lw=0.7, color=COLOURS.get(mode),
-                     label=f'{LABELS.get(mode, mode)} (max {np.abs(err[scored, 0]).max():.2f} mm)')
+                     label=f'{LABELS.get(mode, mode)} (max {np.nanmax(np.abs(err[scored, 0])):.2f} mm)')
         worst = np.abs(err).max(axis=1)
         axes[1].plot(log.t, worst, lw=0.7, color=COLOURS.get(mode),
-                     label=f'{LABELS.get(mode, mode)} (max {worst[scored].max():.2f} mm)')
+                     label=f'{LABELS.get(mode, mode)} (max {np.nanmax(worst[scored]):.2f} mm)')
     axes[0].set_title('leg 1', fontsize=9, loc='left')
     axes[1].set_title('largest |error| of the six legs', fontsize=9, loc='left')
     for ax in axes:
@@ -171,19 +171,26 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
     # FIGURES 26-31: remaining motion of the upper platform in the inertial frame.
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
-    residual = {mode: residual_motion(geometry, log.legs, log.truth[:, 0], log.truth[:, 1], depth) * _RESIDUAL_SCALE
-                for mode, log in logs.items()}
+    residual = {mode: _residual(geometry, log, depth) * _RESIDUAL_SCALE for mode, log in logs.items()}
     for c, (key, number, name, unit) in enumerate(RESIDUAL_FIGURES):
         fig, (ax,) = _axes(f'FIGURE {number}. Remaining {name} motion of the stabilized platform', f'{name} [{unit}]')
         for mode, log in logs.items():
             scored = log.t >= settle
             ax.plot(log.t, residual[mode][:, c], lw=0.7, color=COLOURS.get(mode),
-                    label=f'{LABELS.get(mode, mode)} (max |{name}| {np.abs(residual[mode][scored, c]).max():.4g} '
+                    label=f'{LABELS.get(mode, mode)} (max |{name}| {np.nanmax(np.abs(residual[mode][scored, c])):.4g} '
                           f'{unit})')
         ax.axvline(settle, color='#777777', lw=0.8, ls=':', label='scored from here (sim.settle_s)')
         ax.legend(loc='best', fontsize=8)
         paths.append(_save(fig, os.path.join(out, f'fig{number}_residual_{name}.png')))
     return paths
+
+
+def _residual(geometry: PlatformGeometry, log, depth_m: float) -> np.ndarray:
+    """(n, 6) remaining motion of each sample (SI); NaN where a recording's gap has no legs or attitude."""
+    out = np.full((log.t.size, 6), np.nan)
+    ok = np.isfinite(log.legs).all(axis=1) & np.isfinite(log.truth).all(axis=1)
+    out[ok] = residual_motion(geometry, log.legs[ok], log.truth[ok, 0], log.truth[ok, 1], depth_m)
+    return out
 
 
 # -- the summary ------------------------------------------------------------------
@@ -206,11 +213,12 @@ def markdown(doc: dict, runs: list[RecordedRun], figures: list[str]) -> str:
     lines = ['# mpmpc report', '', f"Plant: {doc['plant']['model']}.", '',
              f"Sea: Hs {s['hs_m']} m, mean period {s['period_s']} s, heading {s['heading_deg']} deg, seed {s['seed']}; "
              f"{s['duration_s']:.2f} s per run, scored from t = {s['settle_s']} s on.", '',
-             '## Recordings', '', '| file | controller | clock | samples | messages | state |', '|---|---|---|---|---|---|']
+             '## Recordings', '', '| file | controller | clock | samples scored | messages | state |',
+             '|---|---|---|---|---|---|']
     for r in runs:
         state = 'complete' if r.recording.complete else '**truncated**'
-        expected = f' of {r.expected_samples}' if r.expected_samples else ''
-        lines.append(f'| {os.path.basename(r.path)} | {r.mode} | {r.clock} | {r.samples}{expected} | '
+        expected = f' of {r.expected_samples or r.samples}'
+        lines.append(f'| {os.path.basename(r.path)} | {r.mode} | {r.clock} | {r.scored_samples}{expected} | '
                      f'{sum(r.recording.counts.values())} | {state} |')
     lines.append('')
     for r in runs:
@@ -278,7 +286,10 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('files', nargs='+', metavar='FILE.mcap', help='recordings (mpmpc-launch --record, mpmpc-record)')
     parser.add_argument('--out', required=True, metavar='DIR', help='where to write the report')
+    parser.add_argument('--allow-partial', action='store_true',
+                        help='exit 0 even when a recording is not scored whole (gaps, truncation, lost samples)')
     args = parser.parse_args(argv)
+    partial = []
     try:
         runs = [load_run(path) for path in args.files]
         groups = group_runs(runs)
@@ -289,8 +300,11 @@ def main(argv: list[str] | None = None) -> int:
             doc = docs[sub] = report(group, out)
             print(format_table(doc))
             for r in group:
-                if not r.recording.complete or r.unused_samples:
-                    print(f'mpmpc-report: {r.path}: {r.loss_text()}', file=sys.stderr)
+                planned = r.expected_samples or r.samples
+                print(f'{os.path.basename(r.path)}: scored {r.scored_samples} of {planned} samples'
+                      + ('' if r.whole else f' -- {r.loss_text()}'))
+                if not r.whole or not r.recording.complete:
+                    partial.append(r.path)
             print(f'mpmpc-report: wrote {os.path.join(out, "report.md")}, {os.path.join(out, "metrics.json")} '
                   f'and figures in {out}/', file=sys.stderr)
         if len(groups) > 1:
@@ -304,6 +318,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f'mpmpc-report: cannot write the report: {exc}', file=sys.stderr)
         return 2
+    if partial and not args.allow_partial:
+        print(f'mpmpc-report: {len(partial)} recording(s) not scored whole: {", ".join(partial)} '
+              '(--allow-partial to accept)', file=sys.stderr)
+        return 1
     return 0
 
 
