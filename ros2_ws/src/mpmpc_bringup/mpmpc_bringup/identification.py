@@ -1,0 +1,583 @@
+"""System identification of one HDU, as the paper's section III.B did it.
+
+The experiment drives one leg of a plant (any :class:`mpmpc_plant.plants.Plant`,
+ship still) with a seeded white-noise valve input and records the applied
+input and the leg displacement (FIGURE 9). From an estimation record the
+transport delay is found by comparing ARX fits over candidate delays (like
+MATLAB ``delayest``; FIGURE 11), then a third-order continuous model like
+eq. 10,
+
+    X_p(s) / U(s) = b0 / (a3 s^3 + a2 s^2 + a1 s + a0) * exp(-s d T),
+
+is fitted: an ARX model converted to continuous time (ZOH ``d2c``) is the
+initial guess, refined by output-error least squares on the ZOH simulation
+(like ``tfest`` / ``oe``). A separate validation record scores it (FIGURE 10):
+the NRMSE fit of MATLAB ``compare`` and the paper's eq. 11 error.
+
+Units: valve input in eq. 10's input units, displacement in mm, time in s.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Mapping
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import scipy.signal
+
+from mpmpc_plant.plants import Plant, make_plant
+
+MM_PER_M = 1000.0
+
+
+class IdentificationError(RuntimeError):
+    """The data do not support a model (no excitation, no continuous equivalent, fit failed)."""
+
+
+@dataclass(frozen=True)
+class HduModel:
+    """A third-order HDU model ``b0 / (a3 s^3 + a2 s^2 + a1 s + a0)`` behind an input delay.
+
+    Attributes
+    ----------
+    numerator : float
+        b0 [mm per input unit, times the denominator's units].
+    denominator : (4,) tuple of float
+        a3 [s^3], a2 [s^2], a1 [s], a0 [-], highest power first.
+    delay_steps : int
+        Input delay d in whole samples: u(k) first moves the output at k + d + 1.
+    sample_time_s : float
+        Sample time T the delay is counted in [s].
+    """
+
+    numerator: float
+    denominator: tuple[float, float, float, float]
+    delay_steps: int
+    sample_time_s: float
+
+    @property
+    def delay_s(self) -> float:
+        """The input delay d T [s]."""
+        return self.delay_steps * self.sample_time_s
+
+    def normalized(self, a1: float) -> HduModel:
+        """The same model with numerator and denominator scaled so the s^1 coefficient is ``a1``."""
+        scale = a1 / self.denominator[2]
+        return replace(self, numerator=self.numerator * scale,
+                       denominator=tuple(float(a * scale) for a in self.denominator))
+
+    def poles(self) -> np.ndarray:
+        """Poles [rad/s], shape (3,)."""
+        return np.roots(self.denominator)
+
+    def characteristics(self) -> dict[str, float]:
+        """What eq. 10 is compared by: gain, the dominant pole pair, the slow pole, the delay.
+
+        Returns
+        -------
+        dict
+            ``velocity_gain_mm_s`` b0 / a1 [mm/s per input unit] (the rate the leg moves at per
+            unit of steady input), ``natural_frequency_rad_s`` and ``damping_ratio`` of the fast
+            pole pair (two real poles give zeta >= 1), ``slow_pole_rad_s`` (the near-integrator,
+            negative when stable), ``delay_steps`` and ``delay_ms``.
+        """
+        poles = self.poles()
+        order = np.argsort(np.abs(poles))
+        slow, pair = poles[order[0]], poles[order[1:]]
+        natural_frequency = math.sqrt(abs(np.prod(pair)))
+        return {
+            'velocity_gain_mm_s': self.numerator / self.denominator[2],
+            'natural_frequency_rad_s': natural_frequency,
+            'damping_ratio': float(-np.sum(pair).real / (2.0 * natural_frequency)),
+            'slow_pole_rad_s': float(slow.real),
+            'delay_steps': self.delay_steps,
+            'delay_ms': self.delay_s * 1e3,
+        }
+
+
+#: Paper eq. 10 with FIGURE 11's delay of 6 samples at 10 ms.
+EQ10 = HduModel(79.216, (1.21e-4, 9.1e-3, 0.98, 0.01), 6, 0.01)
+
+
+@dataclass(frozen=True)
+class ExperimentRecord:
+    """One identification experiment on one leg, sampled at T, from rest at sample 0.
+
+    Attributes
+    ----------
+    valve_input : (N,) ndarray
+        Input applied to the identified leg over sample k, minus its holding input
+        [input units]: the white noise plus the weak position feedback.
+    excitation : (N,) ndarray
+        The white-noise part of ``valve_input`` [input units].
+    displacement_mm : (N,) ndarray
+        Leg displacement y(k) from its length at sample 0 [mm].
+    onset : int
+        First sample of the noise (before it the leg rests).
+    holding_input : float
+        The input that held the leg at rest before the record [input units].
+    other_legs_max_mm : float
+        Largest displacement of the other legs during the record [mm].
+    sample_time_s : float
+    leg : int
+        Index of the identified leg, 0..5.
+    seed : int
+        Seed of the white noise.
+    """
+
+    valve_input: np.ndarray
+    excitation: np.ndarray
+    displacement_mm: np.ndarray
+    onset: int
+    holding_input: float
+    other_legs_max_mm: float
+    sample_time_s: float
+    leg: int
+    seed: int
+
+    @property
+    def time_s(self) -> np.ndarray:
+        """Sample times kT [s], shape (N,)."""
+        return np.arange(self.valve_input.size) * self.sample_time_s
+
+
+def white_noise(n_samples: int, amplitude: float, seed: int, lead_in_samples: int = 0) -> np.ndarray:
+    """Uniform white noise in [-amplitude, amplitude], one value held per sample, after a rest.
+
+    Parameters
+    ----------
+    n_samples : int
+        Length N of the sequence, the lead-in included.
+    amplitude : float
+        Bound of the noise [input units].
+    seed : int
+    lead_in_samples : int
+        Leading zeros (the paper starts its noise 0.3 s into the record, FIGURE 9).
+
+    Returns
+    -------
+    (N,) ndarray
+    """
+    noise = np.random.default_rng(seed).uniform(-amplitude, amplitude, n_samples)
+    noise[:lead_in_samples] = 0.0
+    return noise
+
+
+def run_experiment(plant: Plant, sample_time_s: float, leg: int = 0, duration_s: float = 20.0,
+                   amplitude: float = 2.0, seed: int = 0, position_gain_per_mm: float = 0.02,
+                   lead_in_s: float = 0.3, settle_s: float = 2.0) -> ExperimentRecord:
+    """Drive one leg of ``plant`` (ship still) with white noise and record input and displacement.
+
+    The HDU integrates, so noise alone would walk the leg off its stroke: every leg gets a
+    weak proportional feedback towards its starting length, u = -K_p (y - y_start), which
+    holds the other legs and keeps the identified one near where it started. At the default
+    K_p = 0.02 per mm and eq. 10's 81 mm/s per unit the position loop crosses over near
+    1.6 rad/s, two decades below the 90 rad/s pole pair. The feedback correlates the input
+    with the output, but the simulation is noise-free, so an output-error fit from the
+    *applied* input stays consistent. The feedback alone runs for ``settle_s`` first, so a
+    loaded leg that needs a valve offset to stay put has found it (the holding input) when
+    the record starts.
+
+    Parameters
+    ----------
+    plant : mpmpc_plant.plants.Plant
+        A fresh plant (``make_plant``).
+    sample_time_s : float
+        Its sample time T [s].
+    leg : int
+        Leg to identify, 0..5.
+    duration_s : float
+        Length of the record [s].
+    amplitude : float
+        White-noise bound [input units].
+    seed : int
+        Seed of the white noise.
+    position_gain_per_mm : float
+        K_p [input units per mm].
+    lead_in_s : float
+        Rest at the start of the record, before the noise [s].
+    settle_s : float
+        Feedback-only time before the record [s].
+
+    Returns
+    -------
+    ExperimentRecord
+
+    Raises
+    ------
+    IdentificationError
+        When the plant reports lengths that are not finite numbers.
+    """
+    n_settle = int(round(settle_s / sample_time_s))
+    n = int(round(duration_s / sample_time_s))
+    onset = int(round(lead_in_s / sample_time_s))
+    excitation = np.r_[np.zeros(n_settle), white_noise(n, amplitude, seed, onset)]
+    still = (0.0, 0.0)
+    start = np.array(plant.lengths_m, dtype=float)
+    lengths = start.copy()
+    applied = np.empty(n_settle + n)
+    displacement = np.empty((n_settle + n, start.size))
+    for k in range(n_settle + n):
+        if not np.all(np.isfinite(lengths)):
+            raise IdentificationError(f'the plant reported leg lengths {lengths} at sample {k}')
+        displacement[k] = (lengths - start) * MM_PER_M
+        u = -position_gain_per_mm * displacement[k]
+        u[leg] += excitation[k]
+        applied[k] = u[leg]
+        lengths = plant.step(u, still)
+    holding = float(-position_gain_per_mm * displacement[n_settle, leg])
+    record = displacement[n_settle:]
+    others = np.delete(record - record[0], leg, axis=1)
+    return ExperimentRecord(applied[n_settle:] - holding, excitation[n_settle:], record[:, leg] - record[0, leg],
+                            onset, holding, float(np.abs(others).max(initial=0.0)), float(sample_time_s), leg, seed)
+
+
+# -- ARX and the delay ------------------------------------------------------------
+def arx_fit(u: np.ndarray, y: np.ndarray, delay_steps: int, bias_from: int | None = None, na: int = 3,
+            nb: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
+    """Least-squares ARX fit y(k) + a_1 y(k-1) + .. + a_na y(k-na) = b_1 u(k-d-1) + .. + b_nb u(k-d-nb).
+
+    Parameters
+    ----------
+    u, y : (N,) ndarray
+        Input [input units] and output [mm].
+    delay_steps : int
+        Input delay d [samples].
+    bias_from : int, optional
+        Also fit a constant input bias from this sample on (see :func:`fit_output_error`); it
+        enters the regression as one step, delayed like the input.
+    na, nb : int
+        Orders.
+
+    Returns
+    -------
+    num : (nb + 1,) ndarray
+        0, b_1 .. b_nb (powers of z^-1, the delay not included).
+    den : (na + 1,) ndarray
+        1, a_1 .. a_na (powers of z^-1).
+    loss : float
+        Residual sum of squares over the output's, on the rows every delay can use.
+    """
+    start = max(na, 15 + nb)        # the same rows for every candidate delay of estimate_delay
+    rows = np.arange(start, y.size)
+    columns = [-y[rows - i] for i in range(1, na + 1)] + [u[rows - delay_steps - j] for j in range(1, nb + 1)]
+    if bias_from is not None:
+        columns.append((rows - delay_steps - 1 >= bias_from).astype(float))
+    regressors = np.column_stack(columns)
+    theta, *_ = np.linalg.lstsq(regressors, y[rows], rcond=None)
+    residual = y[rows] - regressors @ theta
+    loss = float(residual @ residual / (y[rows] @ y[rows]))
+    return np.r_[0.0, theta[na:na + nb]], np.r_[1.0, theta[:na]], loss
+
+
+def estimate_delay(u: np.ndarray, y: np.ndarray, bias_from: int | None = None,
+                   max_delay_steps: int = 15) -> tuple[int, np.ndarray]:
+    """The input delay whose third-order ARX fit leaves the least residual (MATLAB ``delayest``).
+
+    Parameters
+    ----------
+    u, y : (N,) ndarray
+        Input [input units] and output [mm].
+    bias_from : int, optional
+        As :func:`arx_fit`.
+    max_delay_steps : int
+        Candidates are 0 .. max_delay_steps samples (at most 15).
+
+    Returns
+    -------
+    delay_steps : int
+    losses : (max_delay_steps + 1,) ndarray
+        Normalised ARX loss of each candidate.
+    """
+    if not 0 <= max_delay_steps <= 15:
+        raise ValueError(f'max_delay_steps must be in 0..15, got {max_delay_steps}')
+    losses = np.array([arx_fit(u, y, d, bias_from)[2] for d in range(max_delay_steps + 1)])
+    return int(np.argmin(losses)), losses
+
+
+def d2c_zoh(num: np.ndarray, den: np.ndarray, sample_time_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The continuous system whose zero-order-hold discretisation is ``num / den`` (MATLAB ``d2c``).
+
+    Inverts ``expm([[A, B], [0, 0]] T) = [[A_d, B_d], [0, I]]`` with the matrix logarithm.
+
+    Parameters
+    ----------
+    num, den : ndarray
+        Discrete transfer function in powers of z^-1 (equal lengths), den[0] = 1.
+    sample_time_s : float
+
+    Returns
+    -------
+    num, den : ndarray
+        Continuous numerator and monic denominator, highest power of s first.
+
+    Raises
+    ------
+    IdentificationError
+        When a discrete pole on the negative real axis leaves no real continuous equivalent.
+    """
+    a_d, b_d, c_d, d_d = scipy.signal.tf2ss(np.trim_zeros(num, 'f'), den)
+    n, m = a_d.shape[0], b_d.shape[1]
+    augmented = np.block([[a_d, b_d], [np.zeros((m, n)), np.eye(m)]])
+    log = scipy.linalg.logm(augmented) / sample_time_s
+    if np.iscomplexobj(log):
+        if np.abs(log.imag).max() > 1e-6 * max(np.abs(log.real).max(), 1.0):
+            raise IdentificationError('the ARX model has a pole on the negative real axis: '
+                                      'no continuous equivalent')
+        log = log.real
+    num_c, den_c = scipy.signal.ss2tf(log[:n, :n], log[:n, n:], c_d, d_d)
+    return num_c[0], den_c
+
+
+def model_from_arx(num: np.ndarray, den: np.ndarray, delay_steps: int, sample_time_s: float) -> HduModel:
+    """The third-order continuous model of a discrete ARX fit: ``d2c``, then the constant numerator.
+
+    The ZOH of b0 / den(s) has a discrete numerator of degree two whose ``d2c`` is b0 exactly;
+    an ARX fit to other data leaves small s and s^2 terms, and the constant term keeps the
+    low-frequency (velocity) gain.
+    """
+    num_c, den_c = d2c_zoh(num, den, sample_time_s)
+    return HduModel(float(num_c[-1]), tuple(float(a) for a in den_c), int(delay_steps), float(sample_time_s))
+
+
+def stabilized(model: HduModel) -> HduModel:
+    """``model`` with its unstable poles mirrored into the left half-plane, velocity gain kept.
+
+    An ARX fit to a nonlinear plant can put the near-integrator pole slightly right of the
+    origin; simulating that over a whole record grows without bound, and the output-error
+    fit cannot start from it.
+    """
+    poles = model.poles()
+    if np.all(poles.real < 0.0):
+        return model
+    mirrored = np.where(poles.real < 0.0, poles, -poles.conj())
+    den = np.real(np.poly(mirrored)) * model.denominator[0]
+    gain = model.numerator / model.denominator[2]
+    return replace(model, numerator=float(gain * den[2]), denominator=tuple(float(a) for a in den))
+
+
+# -- output error ------------------------------------------------------------------
+def simulate(model: HduModel, u: np.ndarray) -> np.ndarray:
+    """Output of ``model`` from rest for the input ``u`` held over each sample (ZOH).
+
+    Parameters
+    ----------
+    model : HduModel
+    u : (N,) ndarray
+        Input [input units].
+
+    Returns
+    -------
+    (N,) ndarray
+        y(k) [mm]; y(0) = 0.
+    """
+    num_d, den_d, _ = scipy.signal.cont2discrete(([model.numerator], list(model.denominator)),
+                                                 model.sample_time_s, method='zoh')
+    delayed = np.r_[np.zeros(model.delay_steps), u[:u.size - model.delay_steps]]
+    return scipy.signal.lfilter(np.ravel(num_d), den_d, delayed)
+
+
+def _from_parameters(theta: np.ndarray, delay_steps: int, sample_time_s: float) -> HduModel:
+    # theta = (b0, ln w_n, ln zeta, p) of b0 / ((s + p)(s^2 / w_n^2 + 2 zeta s / w_n + 1)): the pole
+    # pair stays in the left half-plane whatever step the optimiser takes, and every parameter
+    # moves the output on a scale of its own (the raw coefficients span eight decades).
+    gain, natural_frequency, damping, slow = theta[0], math.exp(theta[1]), math.exp(theta[2]), theta[3]
+    w2 = natural_frequency * natural_frequency
+    denominator = (1.0 / w2, 2.0 * damping / natural_frequency + slow / w2,
+                   1.0 + 2.0 * damping * slow / natural_frequency, slow)
+    return HduModel(float(gain), tuple(float(a) for a in denominator), delay_steps, sample_time_s)
+
+
+def simulate_with_bias(model: HduModel, u: np.ndarray, bias_from: int | None,
+                       y: np.ndarray | None = None, bias: float | None = None) -> tuple[np.ndarray, float]:
+    """Output of ``model`` for ``u`` plus a constant input bias from sample ``bias_from`` on.
+
+    An asymmetric cylinder moves faster one way than the other, so zero-mean noise alone
+    drives it on average, as a constant input would while the noise runs; the bias is that
+    input. It enters linearly, so for a given model its best value is a projection.
+
+    Parameters
+    ----------
+    model : HduModel
+    u : (N,) ndarray
+        Input [input units].
+    bias_from : int or None
+        First sample of the bias; None: no bias.
+    y : (N,) ndarray, optional
+        Measured output [mm] to fit the bias to, when ``bias`` is not given.
+    bias : float, optional
+        The bias [input units].
+
+    Returns
+    -------
+    simulated : (N,) ndarray
+        [mm]
+    bias : float
+        [input units]; 0 without ``bias_from``.
+    """
+    simulated = simulate(model, u)
+    if bias_from is None:
+        return simulated, 0.0
+    step_response = simulate(model, (np.arange(u.size) >= bias_from).astype(float))
+    if bias is None:
+        energy = step_response @ step_response
+        bias = float((y - simulated) @ step_response / energy) if energy > 0.0 else 0.0
+    return simulated + bias * step_response, bias
+
+
+def fit_output_error(u: np.ndarray, y: np.ndarray, initial: HduModel,
+                     bias_from: int | None = None) -> tuple[HduModel, float, float]:
+    """Refine ``initial`` by least squares on the simulated output (MATLAB ``oe`` / ``tfest``).
+
+    Parameters
+    ----------
+    u, y : (N,) ndarray
+        Input [input units] and measured output from rest [mm].
+    initial : HduModel
+        A stable starting point; its delay is kept.
+    bias_from : int, optional
+        Fit a constant input bias from this sample on (:func:`simulate_with_bias`).
+
+    Returns
+    -------
+    model : HduModel
+        The fit, with the pole pair's factor normalised to 1 at s = 0 (a3 = 1 / w_n^2).
+    bias : float
+        The input bias [input units]; 0 without ``bias_from``.
+    cost : float
+        Residual sum of squares over the output's.
+    """
+    c = initial.characteristics()
+    w_n = c['natural_frequency_rad_s']
+    theta0 = np.array([initial.numerator / (initial.denominator[0] * w_n * w_n), math.log(w_n),
+                       math.log(c['damping_ratio']), -c['slow_pole_rad_s']])
+    nyquist = math.pi / initial.sample_time_s
+    bounds = ([-np.inf, math.log(1e-3 * nyquist), math.log(1e-3), -nyquist],
+              [np.inf, math.log(10.0 * nyquist), math.log(1e3), nyquist])
+
+    def model_of(theta: np.ndarray) -> HduModel:
+        return _from_parameters(theta, initial.delay_steps, initial.sample_time_s)
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        return simulate_with_bias(model_of(theta), u, bias_from, y)[0] - y
+
+    solution = scipy.optimize.least_squares(residual, np.clip(theta0, *bounds), bounds=bounds, x_scale='jac',
+                                            ftol=1e-14, xtol=1e-14, gtol=1e-14, max_nfev=400)
+    if not np.all(np.isfinite(solution.fun)):
+        raise IdentificationError('the output-error fit diverged')
+    model = model_of(solution.x)
+    bias = simulate_with_bias(model, u, bias_from, y)[1]
+    return model, bias, float(solution.fun @ solution.fun / (y @ y))
+
+
+# -- scores ------------------------------------------------------------------------
+def nrmse_fit_percent(measured: np.ndarray, simulated: np.ndarray) -> float:
+    """MATLAB ``compare`` fit: 100 (1 - ||y - y_hat|| / ||y - mean(y)||) [%]."""
+    return float(100.0 * (1.0 - np.linalg.norm(measured - simulated)
+                          / np.linalg.norm(measured - measured.mean())))
+
+
+def eq11_error_percent(measured: np.ndarray, simulated: np.ndarray) -> float:
+    """Paper eq. 11: sum |y_hat - y| / sum |y| over the record [%] (the sample time cancels)."""
+    return float(100.0 * np.abs(simulated - measured).sum() / np.abs(measured).sum())
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    """A model identified on one record and scored on another.
+
+    Attributes
+    ----------
+    model : HduModel
+        The output-error fit, normalised to eq. 10's a1 = 0.98.
+    initial : HduModel
+        The ARX initial guess after ``d2c`` (same normalisation).
+    input_bias : float
+        Constant input bias while the noise runs [input units] (:func:`simulate_with_bias`);
+        0 for a linear plant.
+    arx_delay_steps : int
+        The delay ``estimate_delay`` chose [samples]; the model's may differ by one where
+        the output-error fit is better there.
+    delay_losses : (16,) ndarray
+        ARX loss of each candidate delay 0..15.
+    estimation_fit_percent, validation_fit_percent : float
+        NRMSE fit of the model on the estimation and the validation record.
+    validation_eq11_percent : float
+        Eq. 11 error on the validation record.
+    validation_simulated_mm : (N,) ndarray
+        The model's output on the validation input, with the estimated bias [mm].
+    estimation, validation : ExperimentRecord
+    """
+
+    model: HduModel
+    initial: HduModel
+    input_bias: float
+    arx_delay_steps: int
+    delay_losses: np.ndarray
+    estimation_fit_percent: float
+    validation_fit_percent: float
+    validation_eq11_percent: float
+    validation_simulated_mm: np.ndarray
+    estimation: ExperimentRecord
+    validation: ExperimentRecord
+
+
+def identify(estimation: ExperimentRecord, validation: ExperimentRecord) -> IdentificationResult:
+    """Delay, ARX initial guess, output-error model, and its validation.
+
+    The ARX delay is the starting point; the output-error fit is also tried one sample on
+    either side of it (the ZOH of a dead time that is not a whole number of samples, or a fast
+    valve lag, can look like either) and the lowest output error is kept. The validation
+    record is simulated with the model and the bias of the estimation record.
+
+    Parameters
+    ----------
+    estimation, validation : ExperimentRecord
+        Records of the same leg and sample time, from different noise seeds.
+
+    Returns
+    -------
+    IdentificationResult
+    """
+    u, y, onset, dt = estimation.valve_input, estimation.displacement_mm, estimation.onset, estimation.sample_time_s
+    if not np.any(y) or not np.any(validation.displacement_mm):
+        raise IdentificationError('the leg did not move: nothing to identify')
+    arx_delay, losses = estimate_delay(u, y, onset)
+    initial = stabilized(model_from_arx(*arx_fit(u, y, arx_delay, onset)[:2], arx_delay, dt))
+    fits = [fit_output_error(u, y, replace(initial, delay_steps=d), onset)
+            for d in range(max(arx_delay - 1, 0), arx_delay + 2)]
+    model, bias, _ = min(fits, key=lambda fit: fit[2])
+    a1 = EQ10.denominator[2]
+    model = model.normalized(a1)
+    estimated = simulate_with_bias(model, u, onset, bias=bias)[0]
+    simulated = simulate_with_bias(model, validation.valve_input, validation.onset, bias=bias)[0]
+    return IdentificationResult(
+        model=model, initial=initial.normalized(a1), input_bias=bias, arx_delay_steps=arx_delay,
+        delay_losses=losses, estimation_fit_percent=nrmse_fit_percent(y, estimated),
+        validation_fit_percent=nrmse_fit_percent(validation.displacement_mm, simulated),
+        validation_eq11_percent=eq11_error_percent(validation.displacement_mm, simulated),
+        validation_simulated_mm=simulated, estimation=estimation, validation=validation)
+
+
+def identify_plant(params: Mapping, leg: int = 0, duration_s: float = 20.0, amplitude: float = 2.0,
+                   seed: int = 0, position_gain_per_mm: float = 0.02) -> IdentificationResult:
+    """Identify leg ``leg`` of the plant of ``params`` (``plant.model``), as :func:`identify` does.
+
+    The estimation record uses ``seed``, the validation record ``seed + 1``, each on a fresh
+    plant from ``make_plant`` with the ship still and the platform at home.
+
+    Parameters
+    ----------
+    params : mapping
+        Validated flat parameters.
+    leg : int
+        Leg 0..5.
+    duration_s, amplitude, position_gain_per_mm
+        As :func:`run_experiment` [s, input units, input units per mm].
+    seed : int
+    """
+    records = [run_experiment(make_plant(params, (0.0, 0.0)), params['timing.sample_time_s'], leg, duration_s,
+                              amplitude, s, position_gain_per_mm) for s in (seed, seed + 1)]
+    return identify(*records)
