@@ -23,6 +23,7 @@ setup(
             'mpmpc-record = mpmpc_bringup.recorder_node:main',
             'mpmpc-replay = mpmpc_bringup.replay_cli:main',
             'mpmpc-report = mpmpc_bringup.report_cli:main',
+            'mpmpc-identify = mpmpc_bringup.identify_cli:main',
         ],
     },
 )

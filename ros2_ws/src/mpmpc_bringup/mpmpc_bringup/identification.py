@@ -227,7 +227,7 @@ def run_experiment(plant: Plant, sample_time_s: float, leg: int = 0, duration_s:
         u[leg] += excitation[k]
         applied[k] = u[leg]
         lengths = plant.step(u, still)
-    holding = float(-position_gain_per_mm * displacement[n_settle, leg])
+    holding = float(0.0 - position_gain_per_mm * displacement[n_settle, leg])     # 0.0 - : no -0
     record = displacement[n_settle:]
     others = np.delete(record - record[0], leg, axis=1)
     return ExperimentRecord(applied[n_settle:] - holding, excitation[n_settle:], record[:, leg] - record[0, leg],
