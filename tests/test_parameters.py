@@ -23,6 +23,7 @@ def test_defaults_are_ros2_yaml_and_cover_the_schema():
     # The paper's numbers.
     assert params['sea.hs_m'] == 2.1 and params['sea.mean_period_s'] == 5.4
     assert params['controller.prediction_horizon'] == 10 and params['controller.du_weight'] == 0.5
+    assert params['controller.constraints'] == 'clip' and params['controller.leg_speed_limit_mps'] == 0.5
     assert params['controller.model.delay_steps'] == 6 and params['controller.model.denominator'] == [1.21e-4, 9.1e-3, 0.98, 0.01]
 
 
@@ -51,6 +52,10 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('controller: {forecast_wait_s: 0.009}', 'controller.forecast_wait_s',
      'below timing.sample_time_s - plant.tick_lead_s = 0.008'),
     ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
+    ('controller: {constraints: osqp}', 'controller.constraints', 'one of none, clip, qp'),
+    ('controller: {constraints: true}', 'controller.constraints', 'one of none, clip, qp'),
+    ('controller: {leg_speed_limit_mps: 0.0}', 'controller.leg_speed_limit_mps', '(0, 10]'),
+    ('controller: {leg_speed_limit_mps: fast}', 'controller.leg_speed_limit_mps', 'not a number'),
 ])
 def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')

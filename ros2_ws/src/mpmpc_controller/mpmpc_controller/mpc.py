@@ -11,6 +11,10 @@ the first N_d samples of a reference trajectory are already decided (they
 
 Everything runs in the model's millimetres (see ``mpmpc_common.linear_hdu``)
 and is vectorised over the legs: one call advances all six loops.
+
+Constraints (``CONSTRAINT_MODES``): ``none`` applies the unconstrained first
+move, ``clip`` clips the command to the valve limit, ``qp`` solves eq. 15 under
+the valve, stroke and leg-speed limits (``constrained_mpc``).
 """
 from __future__ import annotations
 
@@ -20,6 +24,8 @@ import control
 import numpy as np
 
 from mpmpc_common.linear_hdu import DiscreteHdu
+
+CONSTRAINT_MODES = ('none', 'clip', 'qp')
 
 
 def delay_augmented(model: DiscreteHdu, delay_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -83,6 +89,17 @@ def prediction_matrices(A: np.ndarray, B: np.ndarray, C: np.ndarray, first: int,
     return F, Phi
 
 
+def sequence_gain(Phi: np.ndarray, weight: float) -> np.ndarray:
+    """Eq. 16: the unconstrained optimum dU = K (R - F x), K = (Phi' Phi + weight I)^-1 Phi'.
+
+    Returns
+    -------
+    K : (N_c, N_p) ndarray
+    """
+    H = Phi.T @ Phi + weight * np.eye(Phi.shape[1])
+    return np.linalg.solve(H, Phi.T)
+
+
 def first_move_gain(F: np.ndarray, Phi: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 16-19: du(k) = K_y R - K_mpc x(k), the first row of the unconstrained optimum.
 
@@ -93,8 +110,7 @@ def first_move_gain(F: np.ndarray, Phi: np.ndarray, weight: float) -> tuple[np.n
     K_mpc : (n,) ndarray
         State-feedback gain.
     """
-    H = Phi.T @ Phi + weight * np.eye(Phi.shape[1])
-    K_y = np.linalg.solve(H, Phi.T)[0]
+    K_y = sequence_gain(Phi, weight)[0]
     return K_y, K_y @ F
 
 
@@ -121,25 +137,50 @@ class DelayAwareMpc:
     observer_poles : sequence of 4 floats
         Discrete poles of the observer.
     valve_limit : float
-        Commands are clipped to [-valve_limit, valve_limit].
+        Bound on |u| (hard): the command is clipped to it (``clip``) or the
+        planned inputs respect it (``qp``); ``none`` ignores it.
     n_legs : int
     model_delay_steps : int, optional
         Delay the controller assumes; defaults to the model's. Zero gives the
         literal (delay-free) reading of the paper, kept for comparison.
+    constraints : {'none', 'clip', 'qp'}
+    stroke_mm : (float, float)
+        ``qp``: soft bounds on the predicted displacement [mm, relative to home].
+    speed_limit_mm_s : float
+        ``qp``: soft bound on the predicted leg speed [mm/s], taken per sample as
+        |y(k+j) - y(k+j-1)| / dt (the incremental state carries displacement
+        increments, not the absolute velocity).
     """
 
     def __init__(self, model: DiscreteHdu, prediction_horizon: int, control_horizon: int, weight: float,
                  observer_poles: Sequence[float], valve_limit: float, n_legs: int = 6,
-                 model_delay_steps: int | None = None):
+                 model_delay_steps: int | None = None, constraints: str = 'clip',
+                 stroke_mm: tuple[float, float] = (-np.inf, np.inf), speed_limit_mm_s: float = np.inf):
+        if constraints not in CONSTRAINT_MODES:
+            raise ValueError(f"controller.constraints: {constraints!r} is not one of {', '.join(CONSTRAINT_MODES)}")
         d = model.delay_steps if model_delay_steps is None else int(model_delay_steps)
         self.model = model
         self.delay_steps = d
         self.prediction_horizon = prediction_horizon
         self.valve_limit = float(valve_limit)
+        self.constraints = constraints
         A, B, C = incremental_augmented(*delay_augmented(model, d))
         self.A, self.B, self.C = A, B, C
         F, Phi = prediction_matrices(A, B, C, d, prediction_horizon, control_horizon)
+        self.F, self.Phi = F, Phi
         self.K_y, self.K_mpc = first_move_gain(F, Phi, weight)
+        self.move = None
+        if constraints == 'qp':
+            # Imported here: numba's import and the kernel's compilation are paid by ``qp`` alone.
+            from mpmpc_controller.constrained_mpc import ConstrainedMove
+            # The incremental state's first element is the displacement increment of the last sample.
+            increment = np.zeros((1, A.shape[0]))
+            increment[0, 0] = 1.0
+            F_inc, Phi_inc = prediction_matrices(A, B, increment, d, prediction_horizon, control_horizon)
+            self._F_free_t = np.hstack([F.T, F_inc.T])
+            self._K_t = sequence_gain(Phi, weight).T.copy()
+            self.move = ConstrainedMove(Phi, Phi_inc, weight, valve_limit, stroke_mm,
+                                        speed_limit_mm_s * model.sample_time_s, n_legs)
         # Observer on the cylinder's incremental model (dx_p, y); its input is du(k - d).
         A4, B4, C4 = incremental_augmented(model.A, model.B[:, None], model.C[None, :])
         self.K_ob = observer_gain(A4, C4, observer_poles)
@@ -175,12 +216,22 @@ class DelayAwareMpc:
         Returns
         -------
         (n_legs,) ndarray
-            Valve commands u(k), clipped to the valve limit.
+            Valve commands u(k).
         """
         state = np.concatenate([self._xhat[:, :3], self._du_line, self._xhat[:, 3:]], axis=1)
-        du = reference_mm @ self.K_y - state @ self.K_mpc
-        u = np.clip(self._u + du, -self.valve_limit, self.valve_limit)
-        du = u - self._u
+        if self.move is None:
+            du = reference_mm @ self.K_y - state @ self.K_mpc
+        else:
+            free = state @ self._F_free_t
+            y_free, dy_free = free[:, :self.prediction_horizon], free[:, self.prediction_horizon:]
+            error = reference_mm - y_free
+            du = self.move.solve(error @ self._K_t, error, self._u, y_free, dy_free)[:, 0]
+        if self.constraints == 'none':
+            u = self._u + du
+        else:
+            # qp: a no-op but for the solver's roundoff, which must not reach the valve.
+            u = np.clip(self._u + du, -self.valve_limit, self.valve_limit)
+            du = u - self._u
         # Eq. 17: the estimate for k+1 from y(k) and the increment reaching the cylinder now.
         du_in = self._du_line[:, 0] if self.delay_steps else du
         innovation = displacement_mm - self._xhat[:, 3]

@@ -56,11 +56,16 @@ class StabilizerController:
     observer_poles : sequence of float
     valve_limit : float
     rotation_centre_depth_m : float
+    constraints : {'none', 'clip', 'qp'}
+        How the MPC meets its limits (see ``mpmpc_controller.mpc``); ``qp``
+        bounds the predicted legs to the stroke and their speed to ``leg_speed_limit_mps``.
+    leg_speed_limit_mps : float
+        Leg-speed bound of ``qp`` [m/s].
     """
 
     def __init__(self, geometry: PlatformGeometry, model: DiscreteHdu, mode: str, prediction_horizon: int,
                  control_horizon: int, weight: float, observer_poles, valve_limit: float,
-                 rotation_centre_depth_m: float):
+                 rotation_centre_depth_m: float, constraints: str = 'clip', leg_speed_limit_mps: float = np.inf):
         if mode not in MODES:
             raise ValueError(f"controller.mode: {mode!r} is not one of {', '.join(MODES)}")
         self.geometry = geometry
@@ -69,10 +74,12 @@ class StabilizerController:
         self.prediction_horizon = prediction_horizon
         self.horizon = self.delay_steps + prediction_horizon
         self.depth_m = rotation_centre_depth_m
-        self.mpc = DelayAwareMpc(model, prediction_horizon, control_horizon, weight, observer_poles,
-                                 valve_limit, n_legs=6)
         self._mm = model.MM_PER_M
         self._home = geometry.home_leg_length_m
+        stroke_mm = ((geometry.leg_min_m - self._home) * self._mm, (geometry.leg_max_m - self._home) * self._mm)
+        self.mpc = DelayAwareMpc(model, prediction_horizon, control_horizon, weight, observer_poles,
+                                 valve_limit, n_legs=6, constraints=constraints, stroke_mm=stroke_mm,
+                                 speed_limit_mm_s=leg_speed_limit_mps * self._mm)
 
     @classmethod
     def from_params(cls, params: Mapping, mode: str | None = None) -> 'StabilizerController':
@@ -81,7 +88,8 @@ class StabilizerController:
                    mode or params['controller.mode'], params['controller.prediction_horizon'],
                    params['controller.control_horizon'], params['controller.du_weight'],
                    params['controller.observer_poles'], params['controller.valve_limit'],
-                   params['ship.rotation_centre_depth_m'])
+                   params['ship.rotation_centre_depth_m'], params['controller.constraints'],
+                   params['controller.leg_speed_limit_mps'])
 
     def reset(self, leg_lengths_m: np.ndarray) -> None:
         """Start with the legs at rest at ``leg_lengths_m`` (6,)."""
