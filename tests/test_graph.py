@@ -82,6 +82,13 @@ def test_lockstep_graph_one_process_per_node_is_the_offline_simulation(ros_domai
     check_lockstep_run(params, 'mpmpc', 10.0, False)
 
 
+def test_lockstep_graph_with_the_constrained_qp_is_the_offline_simulation(ros_domain, params):
+    # A sea and limits where the QP is solved at many samples (tests/test_constrained_mpc.py).
+    binding = {'sea.hs_m': 4.0, 'sea.mean_period_s': 7.0, 'controller.constraints': 'qp',
+               'controller.valve_limit': 1.0, 'controller.leg_speed_limit_mps': 0.08}
+    check_lockstep_run(dict(params, **binding), 'mpmpc', 10.0, True)
+
+
 def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, params):
     duration_s = 3.0
     dt = params['timing.sample_time_s']

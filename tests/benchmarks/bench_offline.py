@@ -11,6 +11,10 @@ from mpmpc_bringup.offline_sim import STAGES, run
 from mpmpc_common.parameters import load_parameters
 
 GOALS_US = {'predictor': 100.0, 'controller': 200.0}
+QP_GOAL_US = 300.0
+# Where the constraints bind: a rougher sea, and limits the QP has to meet (README: constrained MPC).
+BINDING = {'sea.hs_m': 4.0, 'sea.mean_period_s': 7.0, 'controller.valve_limit': 1.0,
+           'controller.leg_speed_limit_mps': 0.08}
 
 
 def main() -> None:
@@ -30,6 +34,17 @@ def main() -> None:
                   f"{us.max():9.1f} {'<= %.0f' % goal if goal else '':>9s}")
         print(f'{mode:10s} real-time factor {args.duration / log.wall_s:.0f}x (goal >= 100x), '
               f'loop {log.wall_s:.2f} s wall')
+    print('controller step (IK of the poses + six MPC loops) per controller.constraints')
+    print(f"{'sea':8s} {'controller':10s} {'constraints':11s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>9s} "
+          f"{'goal p99':>9s}")
+    for sea, overrides in (('default', {}), ('binding', BINDING)):
+        for mode in ('mpc', 'mpmpc'):
+            for constraints in ('none', 'clip', 'qp'):
+                p = load_parameters(None, dict(overrides, **{'controller.constraints': constraints}))
+                us = run(p, mode, args.duration, args.seed).step_ns['controller'] / 1e3
+                goal = f'<= {QP_GOAL_US:.0f}' if constraints == 'qp' else ''
+                print(f'{sea:8s} {mode:10s} {constraints:11s} {np.percentile(us, 50):8.1f} '
+                      f'{np.percentile(us, 99):8.1f} {us.max():9.1f} {goal:>9s}')
 
 
 if __name__ == '__main__':

@@ -208,13 +208,15 @@ class ConstrainedMove:
     """Eq. 15's input sequence under valve, stroke and leg-speed limits, for ``n_legs`` legs.
 
     Legs whose unconstrained optimum already meets every limit keep it (it is
-    then the QP's solution exactly); only the others are solved.
+    then the QP's solution exactly); only the others are solved. That test is
+    one matrix product: the unconstrained moves and every constraint row are
+    affine in (R, x, u(k-1)).
 
     Parameters
     ----------
-    Phi : (N_p, N_c) ndarray
-        Output prediction matrix over y(k+N_d+1) ... y(k+N_d+N_p) [mm per input unit].
-    Phi_increment : (N_p, N_c) ndarray
+    F, Phi : (N_p, n), (N_p, N_c) ndarray
+        Output prediction over y(k+N_d+1) ... y(k+N_d+N_p) (eq. 14) [mm].
+    F_increment, Phi_increment : (N_p, n), (N_p, N_c) ndarray
         Same for the increments y(k+j) - y(k+j-1) over the same outputs.
     weight : float
         Q = weight * I on the input increments.
@@ -230,23 +232,44 @@ class ConstrainedMove:
     TOLERANCE = 1e-9
     """Feasibility and zero-step tolerance of the active-set method [mm, input units]."""
 
-    def __init__(self, Phi: np.ndarray, Phi_increment: np.ndarray, weight: float, valve_limit: float,
-                 stroke_mm: tuple[float, float], step_limit_mm: float, n_legs: int):
+    def __init__(self, F: np.ndarray, Phi: np.ndarray, F_increment: np.ndarray, Phi_increment: np.ndarray,
+                 weight: float, valve_limit: float, stroke_mm: tuple[float, float], step_limit_mm: float,
+                 n_legs: int):
         n_p, n_c = Phi.shape
-        self.n_c = n_c
+        self.n_c, self.n_p = n_c, n_p
         self.valve_limit = float(valve_limit)
         self.Phi = np.ascontiguousarray(Phi)
         self.P = np.zeros((n_c + 2, n_c + 2))
         self.P[:n_c, :n_c] = Phi.T @ Phi + weight * np.eye(n_c)
         self.P[n_c:, n_c:] = SLACK_PENALTY * np.eye(2)
+        self.K = np.linalg.solve(self.P[:n_c, :n_c], Phi.T)           # eq. 16: dU = K (R - F x)
         self.G = constraint_rows(Phi, Phi_increment)
-        self._G_moves_t = self.G[:-2, :n_c].T.copy()
+        G_moves = self.G[:-2, :n_c]
+        self._G_moves_t = G_moves.T.copy()
         # h without u(k-1) and the free response, which are subtracted at every sample.
         self._h_fixed = np.concatenate([np.full(2 * n_c, self.valve_limit), np.full(n_p, stroke_mm[1]),
                                         np.full(n_p, -stroke_mm[0]), np.full(2 * n_p, step_limit_mm),
                                         np.zeros(2)])
+        # z = (R, x, u(k-1)) -> (dU_free, G_moves dU_free + the part of h that depends on z).
+        n = F.shape[1]
+        free_rows = np.zeros((2 * n_c + 4 * n_p, n + 1))
+        free_rows[:n_c, n] = 1.0
+        free_rows[n_c:2 * n_c, n] = -1.0
+        for i, block in enumerate((F, -F, F_increment, -F_increment)):
+            free_rows[2 * n_c + i * n_p:2 * n_c + (i + 1) * n_p, :n] = block
+        du_of_z = np.hstack([self.K, -self.K @ F, np.zeros((n_c, 1))])
+        free_of_z = np.hstack([np.zeros((free_rows.shape[0], n_p)), free_rows])
+        self._z_map_t = np.vstack([du_of_z, G_moves @ du_of_z + free_of_z]).T.copy()
+        self._F_t = F.T.copy()
+        self._F_increment_t = F_increment.T.copy()
         self._working = np.full((n_legs, n_c + 2), -1, dtype=np.int64)
         self.last_iterations = np.zeros(n_legs, dtype=np.int64)
+        # Load (or compile) the kernel now, not inside the first sample that needs it.
+        idle = np.zeros((n_legs, n_p))
+        self.solve(np.full((n_legs, n_c), 2.0 * self.valve_limit), idle, np.zeros(n_legs), idle, idle)
+        self._working[:] = -1
+        self.last_iterations[:] = 0
+        self._solved_last = False
 
     def bounds(self, u_prev: np.ndarray, y_free: np.ndarray, dy_free: np.ndarray) -> np.ndarray:
         """h of ``G w <= h``, (n_legs, m), from u(k-1) (n_legs,) and the free responses (n_legs, N_p) [mm]."""
@@ -254,9 +277,45 @@ class ConstrainedMove:
         zeros = np.zeros((u_prev.size, 2))
         return self._h_fixed - np.concatenate([u_rows, -u_rows, y_free, -y_free, dy_free, -dy_free, zeros], axis=1)
 
+    def step(self, reference_mm: np.ndarray, state: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """The constrained increments dU of every leg from the reference, the state and u(k-1).
+
+        Parameters
+        ----------
+        reference_mm : (n_legs, N_p) ndarray
+            R [mm].
+        state : (n_legs, n) ndarray
+            Incremental state x(k) of the prediction model.
+        u_prev : (n_legs,) ndarray
+            u(k-1), inside the valve limit.
+
+        Returns
+        -------
+        (n_legs, N_c) ndarray
+        """
+        mapped = np.concatenate([reference_mm, state, u_prev[:, None]], axis=1) @ self._z_map_t
+        du_free = mapped[:, :self.n_c]
+        excess = mapped[:, self.n_c:] - self._h_fixed[:-2]
+        if excess.max() <= 0.0:          # the common case, kept to a single reduction
+            if self._solved_last:
+                self._working[:] = -1
+                self.last_iterations[:] = 0
+                self._solved_last = False
+            return du_free
+        violated = excess.max(axis=1) > 0.0
+        self.last_iterations[:] = 0
+        self._working[~violated] = -1
+        self._solved_last = True
+        legs = np.flatnonzero(violated)
+        y_free = state[legs] @ self._F_t
+        dy_free = state[legs] @ self._F_increment_t
+        du = du_free.copy()
+        du[legs] = self._solve(legs, du_free[legs], reference_mm[legs] - y_free, u_prev[legs], y_free, dy_free)
+        return du
+
     def solve(self, du_free: np.ndarray, error: np.ndarray, u_prev: np.ndarray, y_free: np.ndarray,
               dy_free: np.ndarray) -> np.ndarray:
-        """The constrained increments dU of every leg.
+        """The constrained increments dU of every leg, from the free responses.
 
         Parameters
         ----------
@@ -277,11 +336,20 @@ class ConstrainedMove:
         violated = np.any(du_free @ self._G_moves_t > h[:, :-2], axis=1)
         self.last_iterations[:] = 0
         self._working[~violated] = -1
-        if not violated.any():
-            return du_free
-        legs = np.flatnonzero(violated)
         du = du_free.copy()
-        self.last_iterations[legs] = _solve_legs(self.P, self.Phi, self.G, h, np.ascontiguousarray(error), du,
-                                                 u_prev, legs, self._working, self.valve_limit,
+        legs = np.flatnonzero(violated)
+        if legs.size:
+            du[legs] = self._solve(legs, du_free[legs], error[legs], u_prev[legs], y_free[legs], dy_free[legs])
+        return du
+
+    def _solve(self, legs: np.ndarray, du_free: np.ndarray, error: np.ndarray, u_prev: np.ndarray,
+               y_free: np.ndarray, dy_free: np.ndarray) -> np.ndarray:
+        """The QP of the legs ``legs``; the other arguments are theirs alone."""
+        du = du_free.copy()
+        working = self._working[legs]
+        self.last_iterations[legs] = _solve_legs(self.P, self.Phi, self.G, self.bounds(u_prev, y_free, dy_free),
+                                                 np.ascontiguousarray(error), du, u_prev,
+                                                 np.arange(legs.size), working, self.valve_limit,
                                                  self.TOLERANCE, MAX_ITERATIONS)
+        self._working[legs] = working
         return du

@@ -177,9 +177,7 @@ class DelayAwareMpc:
             increment = np.zeros((1, A.shape[0]))
             increment[0, 0] = 1.0
             F_inc, Phi_inc = prediction_matrices(A, B, increment, d, prediction_horizon, control_horizon)
-            self._F_free_t = np.hstack([F.T, F_inc.T])
-            self._K_t = sequence_gain(Phi, weight).T.copy()
-            self.move = ConstrainedMove(Phi, Phi_inc, weight, valve_limit, stroke_mm,
+            self.move = ConstrainedMove(F, Phi, F_inc, Phi_inc, weight, valve_limit, stroke_mm,
                                         speed_limit_mm_s * model.sample_time_s, n_legs)
         # Observer on the cylinder's incremental model (dx_p, y); its input is du(k - d).
         A4, B4, C4 = incremental_augmented(model.A, model.B[:, None], model.C[None, :])
@@ -222,10 +220,7 @@ class DelayAwareMpc:
         if self.move is None:
             du = reference_mm @ self.K_y - state @ self.K_mpc
         else:
-            free = state @ self._F_free_t
-            y_free, dy_free = free[:, :self.prediction_horizon], free[:, self.prediction_horizon:]
-            error = reference_mm - y_free
-            du = self.move.solve(error @ self._K_t, error, self._u, y_free, dy_free)[:, 0]
+            du = self.move.step(reference_mm, state, self._u)[:, 0]
         if self.constraints == 'none':
             u = self._u + du
         else:
