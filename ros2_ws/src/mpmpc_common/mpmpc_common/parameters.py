@@ -16,6 +16,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from .geometry import PlatformGeometry
+
 DEFAULTS_PATH = Path(str(resources.files('mpmpc_common') / 'config' / 'defaults.yaml'))
 
 
@@ -119,6 +121,56 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
        open_low=True),
     _f('plant.tick_lead_s', 0.0, 0.1, 'real time: how long before each sample the HDUs advance [s]',
        open_low=True),
+    _f('plant.hydraulic.dead_time_s', 0.0, 1.0, 'hydraulic plant: transport delay of the valve command [s]'),
+    _i('plant.hydraulic.substeps', 1, 10000, 'hydraulic plant: RK4 steps per sample'),
+    _f('plant.hydraulic.supply_pressure_pa', 0.0, 1e8, 'hydraulic plant: supply pressure, absolute [Pa]',
+       open_low=True),
+    _f('plant.hydraulic.tank_pressure_pa', 0.0, 1e8, 'hydraulic plant: return-line pressure, absolute [Pa]',
+       open_low=True),
+    _f('plant.hydraulic.vapour_pressure_pa', 0.0, 1e8, 'hydraulic plant: cavitation pressure, absolute [Pa]',
+       open_low=True),
+    _f('plant.hydraulic.relief_pressure_pa', 0.0, 1e9, 'hydraulic plant: chamber relief cracking pressure [Pa]',
+       open_low=True),
+    _f('plant.hydraulic.relief_conductance_m3_s_pa', 0.0, 1e-3,
+       'hydraulic plant: relief flow per pascal above cracking [m^3/(s Pa)]', open_low=True),
+    _f('plant.hydraulic.bulk_modulus_pa', 0.0, 1e13, 'hydraulic plant: effective bulk modulus [Pa]', open_low=True),
+    _f('plant.hydraulic.bore_diameter_m', 0.0, 1.0, 'hydraulic plant: piston (bore) diameter [m]', open_low=True),
+    _f('plant.hydraulic.rod_diameter_m', 0.0, 1.0, 'hydraulic plant: rod diameter [m]', open_low=True),
+    _f('plant.hydraulic.dead_volume_a_m3', 0.0, 1.0, 'hydraulic plant: bore-side volume at full retraction [m^3]',
+       open_low=True),
+    _f('plant.hydraulic.dead_volume_b_m3', 0.0, 1.0, 'hydraulic plant: rod-side volume at full extension [m^3]',
+       open_low=True),
+    _f('plant.hydraulic.valve_rated_flow_m3_s', 0.0, 1.0,
+       'hydraulic plant: flow of one metering edge fully open at the rated drop [m^3/s]', open_low=True),
+    _f('plant.hydraulic.valve_rated_drop_pa', 0.0, 1e8, 'hydraulic plant: pressure drop per edge of the rated flow [Pa]',
+       open_low=True),
+    _f('plant.hydraulic.valve_laminar_pressure_pa', 0.0, 1e7,
+       'hydraulic plant: laminar-turbulent transition drop of the orifice law [Pa]', open_low=True),
+    _f('plant.hydraulic.spool_natural_freq_rad_s', 0.0, 1e5, 'hydraulic plant: spool natural frequency [rad/s]',
+       open_low=True),
+    _f('plant.hydraulic.spool_damping_ratio', 0.0, 10.0, 'hydraulic plant: spool damping ratio [-]', open_low=True),
+    _f('plant.hydraulic.internal_leakage_m3_s_pa', 0.0, 1e-6,
+       'hydraulic plant: leakage across the piston [m^3/(s Pa)]'),
+    _f('plant.hydraulic.external_leakage_m3_s_pa', 0.0, 1e-6,
+       'hydraulic plant: leakage from each chamber to the drain [m^3/(s Pa)]'),
+    _f('plant.hydraulic.viscous_friction_n_s_m', 0.0, 1e7, 'hydraulic plant: cylinder viscous friction [N s/m]'),
+    _f('plant.hydraulic.coulomb_friction_n', 0.0, 1e6, 'hydraulic plant: cylinder Coulomb friction [N]'),
+    _f('plant.hydraulic.friction_smoothing_mps', 0.0, 1.0,
+       'hydraulic plant: velocity of the tanh that smooths Coulomb friction [m/s]', open_low=True),
+    _f('plant.hydraulic.end_stop_stiffness_n_m', 0.0, 1e12, 'hydraulic plant: stroke-end stop stiffness [N/m]',
+       open_low=True),
+    _f('plant.hydraulic.end_stop_damping_n_s_m', 0.0, 1e9, 'hydraulic plant: stroke-end stop damping [N s/m]'),
+    _f('plant.platform.upper_mass_kg', 0.0, 1e5, 'hydraulic plant: upper platform mass [kg]', open_low=True),
+    _f('plant.platform.upper_com_height_m', -10.0, 10.0,
+       'hydraulic plant: upper platform centre of mass above the {p} origin [m]'),
+    ParamSpec('plant.platform.upper_inertia_kgm2', 'float_list',
+              'hydraulic plant: upper platform principal inertia about its centre of mass, {p} x, y, z [kg m^2]',
+              0.0, 1e6, open_low=True, length=3),
+    _f('plant.platform.hdu_moving_mass_kg', 0.0, 1e4,
+       'hydraulic plant: part of an HDU moving with its upper joint (rod, piston, rod-end joint) [kg]'),
+    _f('plant.platform.payload_mass_kg', 0.0, 1e5, 'hydraulic plant: payload mass on the upper platform [kg]'),
+    _f('plant.platform.payload_com_height_m', -10.0, 10.0,
+       'hydraulic plant: payload centre of mass above the {p} origin [m]'),
     _f('platform.base_radius_m', 0.0, 10.0, 'lower platform joint circle radius [m]', open_low=True),
     _f('platform.base_short_side_m', 0.0, 10.0, 'lower platform short side [m]'),
     _f('platform.top_radius_m', 0.0, 10.0, 'upper platform joint circle radius [m]', open_low=True),
@@ -239,9 +291,51 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
         raise ParameterError('controller.forecast_wait_s',
                              f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
                              f"timing.sample_time_s - plant.tick_lead_s = {tick_s:g} s")
+    _check_hydraulic_plant(p)
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')
+
+
+def _check_hydraulic_plant(p: Mapping[str, Any]) -> None:
+    """The hydraulic plant's parameters: physically ordered and able to carry the platform."""
+    hyd = 'plant.hydraulic.'
+    bore, rod = p[hyd + 'bore_diameter_m'], p[hyd + 'rod_diameter_m']
+    if rod >= bore:
+        raise ParameterError(hyd + 'rod_diameter_m', f'{rod:g} m is not below {hyd}bore_diameter_m = {bore:g} m; '
+                                                     'allowed: a rod thinner than the bore')
+    supply, tank, vapour = p[hyd + 'supply_pressure_pa'], p[hyd + 'tank_pressure_pa'], p[hyd + 'vapour_pressure_pa']
+    if supply <= tank:
+        raise ParameterError(hyd + 'supply_pressure_pa', f'{supply:g} Pa is not above {hyd}tank_pressure_pa = '
+                                                         f'{tank:g} Pa; allowed: supply > tank')
+    if vapour >= tank:
+        raise ParameterError(hyd + 'vapour_pressure_pa', f'{vapour:g} Pa is not below {hyd}tank_pressure_pa = '
+                                                         f'{tank:g} Pa; allowed: vapour < tank')
+    if p[hyd + 'relief_pressure_pa'] <= supply:
+        raise ParameterError(hyd + 'relief_pressure_pa', f"{p[hyd + 'relief_pressure_pa']:g} Pa is not above "
+                                                         f'{hyd}supply_pressure_pa = {supply:g} Pa; allowed: relief '
+                                                         '> supply')
+    samples = p[hyd + 'dead_time_s'] / p['timing.sample_time_s']
+    if abs(samples - round(samples)) > 1e-9:
+        raise ParameterError(hyd + 'dead_time_s', f"{p[hyd + 'dead_time_s']:g} s is not a whole number of "
+                                                  f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
+    moving = p['plant.platform.hdu_moving_mass_kg']
+    # At home on a level base the weight acts along the symmetry axis, so every leg carries
+    # m g / (6 cos), cos = h0 / l0, whatever the height of the centre of mass.
+    try:
+        geometry = PlatformGeometry.from_params(p)
+    except ValueError as exc:
+        raise ParameterError('platform.home_leg_length_m', str(exc)) from None
+    mass = p['plant.platform.upper_mass_kg'] + p['plant.platform.payload_mass_kg'] + 6 * moving
+    leg_force = mass * 9.80665 * geometry.home_leg_length_m / (6.0 * geometry.home_height_m)
+    bore_area = math.pi / 4.0 * bore ** 2
+    annulus_area = bore_area - math.pi / 4.0 * rod ** 2
+    capacity = supply * bore_area - tank * annulus_area
+    if leg_force > capacity:
+        raise ParameterError('plant.platform.payload_mass_kg',
+                             f"{p['plant.platform.payload_mass_kg']:g} kg needs {leg_force:.0f} N a leg at home, "
+                             f'more than the cylinders give at supply pressure (p_supply A1 - p_tank A2 = '
+                             f'{capacity:.0f} N); allowed: a lighter payload, a larger bore or a higher supply')
 
 
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.hydraulic_plant import HydraulicPlant
 
 PLANT_MODELS = ('hydraulic', 'linear')
 
@@ -94,6 +95,8 @@ def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> Plant:
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
     model = params['plant.model']
+    if model == 'hydraulic':
+        return HydraulicPlant.from_params(params, initial_attitude)
     if model == 'linear':
         legs0 = stabilizing_leg_lengths(geometry, *initial_attitude, depth)
         bank = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0)

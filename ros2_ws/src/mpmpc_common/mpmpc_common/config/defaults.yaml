@@ -54,6 +54,38 @@
         numerator: [79.216]                      # paper eq. 10
         denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
         delay_steps: 6                           # paper FIGURE 11: 60 ms
+      hydraulic:                   # the hydraulic plant (mpmpc_plant.hydraulics): one 40/20 mm cylinder, 200 mm stroke, and its valve per leg; absolute pressures
+        dead_time_s: 0.06                        # paper FIGURE 11: 60 ms from command to motion (signal path, amplifier); a whole number of samples
+        substeps: 40                             # RK4 steps per 10 ms sample (0.25 ms): stable with margin for the fastest modes (orifices near zero drop and the oil columns at the stroke ends, a few thousand 1/s)
+        supply_pressure_pa: 10.0e+6              # 100 bar constant-pressure supply, usual for a small servo-proportional unit
+        tank_pressure_pa: 0.2e+6                 # 1 bar gauge back-pressure of the return line (2 bar absolute)
+        vapour_pressure_pa: 5.0e+3               # cavitation (air release) pressure of mineral oil, 0.05 bar absolute
+        relief_pressure_pa: 14.0e+6              # chamber relief valves crack at 140 bar, 40 % above supply
+        relief_conductance_m3_s_pa: 5.0e-10      # 1 L/s (the valve's full flow and more) at 20 bar above cracking: a direct relief's override
+        bulk_modulus_pa: 1.2e+9                  # effective: mineral oil 1.6 GPa softened by hoses and entrained air (1.0-1.4 GPa usual)
+        bore_diameter_m: 0.040                   # 40 mm bore: a standard size; 12.6 kN at supply, far above the ~240 N static leg load, so the speed is set by the valve, not the load
+        rod_diameter_m: 0.020                    # 20 mm rod: area ratio n = A2/A1 = 0.75; extension then ~1.15x faster than retraction at one opening
+        dead_volume_a_m3: 1.0e-4                 # 100 cm3: valve passages, manifold and ~1 m of 10 mm hose per side; keeps the oil column above 800 rad/s at mid-stroke
+        dead_volume_b_m3: 1.0e-4
+        valve_rated_flow_m3_s: 7.75e-4          # per metering edge fully open at 35 bar (46.5 L/min, an NG6 servo-proportional valve): sized so the mean of the extension and retraction small-signal speeds under the static load is eq. 10's 79.216 / 0.98 = 80.8 mm/s per input unit
+        valve_rated_drop_pa: 3.5e+6              # rating drop per edge (70 bar across the valve), the servo-valve convention
+        valve_laminar_pressure_pa: 3.0e+5        # the orifice law turns laminar below 3 bar drop (SimHydraulics-style regularisation); the working drops are 30-70 bar
+        spool_natural_freq_rad_s: 90.0           # eq. 10's complex pole pair: s^2 + 75.2 s + 8099 (14.3 Hz, a proportional valve's bandwidth); the oil column (~850 rad/s) is far above it
+        spool_damping_ratio: 0.418                # eq. 10: the pair s^2 + 75.2 s + 8098 has w = 89.99 rad/s, zeta = 0.4178
+        internal_leakage_m3_s_pa: 2.0e-13        # across the piston: 0.12 L/min at 100 bar (low-friction servo seals)
+        external_leakage_m3_s_pa: 1.0e-14        # rod seal to the drain: practically tight
+        viscous_friction_n_s_m: 800.0            # seals and joints, B_p of eq. 8: 65 N at 80 mm/s
+        coulomb_friction_n: 60.0                 # breakaway of low-friction servo seals on a 40 mm bore
+        friction_smoothing_mps: 0.002            # Coulomb friction reaches 76 % at 2 mm/s (tanh); numerics, not physics
+        end_stop_stiffness_n_m: 1.0e+8           # stroke-end stops: 0.13 mm deflection at the full 12.6 kN cylinder force
+        end_stop_damping_n_s_m: 2.0e+4           # about 0.3 of critical damping with the platform's mass per leg
+      platform:                    # moving body of the hydraulic plant (mpmpc_plant.platform_dynamics); the lower platform (TABLE 5: 65 kg) is fixed to the ship and does not enter
+        upper_mass_kg: 75.0                      # paper TABLE 5
+        upper_com_height_m: 0.025                # a 50 mm thick plate on the upper joints
+        upper_inertia_kgm2: [5.69, 5.69, 11.34]  # uniform disc of 75 kg, 0.55 m radius, 50 mm thick: m (3 r^2 + t^2) / 12 and m r^2 / 2
+        hdu_moving_mass_kg: 5.0                  # of TABLE 5's 25 kg HDU: rod (20 mm x 0.5 m steel, 1.2 kg), piston 0.6 kg, rod eye and upper joint 3 kg, lumped at b_i; barrel, valve and manifold (20 kg) ride on the base
+        payload_mass_kg: 0.0                     # nothing on the platform, as the paper's rig
+        payload_com_height_m: 0.2                # a point mass this far above {p} when a payload is set
       command_timeout_s: 0.05      # commands silent this long: valves to zero, legs hold
       tick_lead_s: 0.002           # real time: the HDUs advance 2 ms before each sample
     platform:
