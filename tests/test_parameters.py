@@ -51,6 +51,16 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('controller: {forecast_wait_s: 0.009}', 'controller.forecast_wait_s',
      'below timing.sample_time_s - plant.tick_lead_s = 0.008'),
     ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
+    ('plant: {hydraulic: {rod_diameter_m: 0.04}}', 'plant.hydraulic.rod_diameter_m', 'thinner than the bore'),
+    ('plant: {hydraulic: {bore_diameter_m: 0.0}}', 'plant.hydraulic.bore_diameter_m', '(0, 1]'),
+    ('plant: {hydraulic: {rod_diameter_m: -0.01}}', 'plant.hydraulic.rod_diameter_m', 'out of range'),
+    ('plant: {hydraulic: {supply_pressure_pa: 2.0e+5}}', 'plant.hydraulic.supply_pressure_pa', 'supply > tank'),
+    ('plant: {hydraulic: {vapour_pressure_pa: 3.0e+5}}', 'plant.hydraulic.vapour_pressure_pa', 'vapour < tank'),
+    ('plant: {hydraulic: {relief_pressure_pa: 9.0e+6}}', 'plant.hydraulic.relief_pressure_pa', 'relief > supply'),
+    ('plant: {hydraulic: {bulk_modulus_pa: 0.0}}', 'plant.hydraulic.bulk_modulus_pa', 'out of range'),
+    ('plant: {hydraulic: {dead_time_s: 0.055}}', 'plant.hydraulic.dead_time_s', 'whole number'),
+    ('plant: {platform: {payload_mass_kg: 20000.0}}', 'plant.platform.payload_mass_kg', 'p_supply A1 - p_tank A2'),
+    ('plant: {platform: {upper_inertia_kgm2: [1.0, 1.0]}}', 'plant.platform.upper_inertia_kgm2', '3 numbers'),
 ])
 def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')

@@ -4,13 +4,37 @@ Run with ``make bench``. Figures are printed, not asserted: timing on a shared
 2-core machine is noisy, so compare ratios within one run.
 """
 import argparse
+import time
 
 import numpy as np
 
 from mpmpc_bringup.offline_sim import STAGES, run
 from mpmpc_common.parameters import load_parameters
+from mpmpc_plant.hydraulic_plant import HydraulicPlant
 
 GOALS_US = {'predictor': 100.0, 'controller': 200.0}
+HYDRAULIC_GOAL_P99_US = 1000.0
+
+
+def bench_hydraulic_plant(params, steps: int = 5000) -> None:
+    """Step time of the hydraulic plant (six HDUs and the platform, one sample) on a rolling ship."""
+    start = time.perf_counter()
+    plant = HydraulicPlant.from_params(params, (0.0, 0.0))
+    plant.step(np.zeros(6), (0.0, 0.0))
+    first_s = time.perf_counter() - start
+    rng = np.random.default_rng(0)
+    commands = rng.normal(0.0, 1.0, (steps, 6))
+    ns = np.empty(steps)
+    clock = time.perf_counter_ns
+    for k in range(steps):
+        attitude = (0.03 * np.sin(0.8 * k * 0.01), 0.02 * np.sin(0.6 * k * 0.01))
+        t0 = clock()
+        plant.step(commands[k], attitude)
+        ns[k] = clock() - t0
+    us = ns / 1e3
+    print(f"hydraulic plant step ({params['plant.hydraulic.substeps']} RK4 steps): p50 {np.percentile(us, 50):.1f} us, "
+          f'p99 {np.percentile(us, 99):.1f} us (goal p99 <= {HYDRAULIC_GOAL_P99_US:.0f}); first build and step '
+          f'{first_s:.2f} s (JIT compile, or the numba cache)')
 
 
 def main() -> None:
@@ -19,6 +43,7 @@ def main() -> None:
     parser.add_argument('--seed', type=int, default=0)
     args = parser.parse_args()
     params = load_parameters()
+    bench_hydraulic_plant(params)
     print(f'offline simulator, {args.duration:g} s simulated per controller, seed {args.seed}')
     print(f"{'controller':10s} {'stage':11s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>9s} {'goal p99':>9s}")
     for mode in ('mpc', 'mpmpc'):
