@@ -3,7 +3,7 @@
 <package format="3">
   <name>mpmpc_plant</name>
   <version>0.1.0</version>
-  <description>Hydraulic drive unit model (identified transfer function plus transport delay).</description>
+  <description>The simulated plant: six hydraulic drive units under the upper platform, as the nonlinear hydraulic and rigid-body model or the identified linear transfer function plus transport delay.</description>
   <maintainer email="maintainers@mpmpc.dev">mpmpc maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -29,10 +29,11 @@ at tau = (t - t_k) / T, at most theta''' T^3 (~3e-8 rad for 1.5 deg of roll at
 base jumps by that much at the samples.
 
 Integration: classical RK4, ``substeps`` fixed steps per sample, in a numba
-kernel on preallocated arrays. The fastest modes are the oil columns at the
-stroke ends and the orifices near zero drop (a few thousand 1/s), so the
-default 40 steps of 0.25 ms keep |lambda h| below RK4's stability limit with
-margin.
+kernel on preallocated arrays. The fastest modes are real: an orifice fully
+open near zero drop into a stroke-end chamber (a leg stalled on its stop),
+lambda = beta / V_dead K / sqrt(p_tr) ~ -9100 1/s at the defaults; the oil
+columns sit near -875 +- 160j 1/s at mid-stroke. The default 40 steps of
+0.25 ms give |lambda h| <= 2.3, inside RK4's real-axis limit 2.79.
 """
 from __future__ import annotations
 

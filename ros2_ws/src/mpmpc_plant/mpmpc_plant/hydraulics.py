@@ -104,11 +104,9 @@ class HydraulicParameters:
     end_stop_damping_n_s_m: float
 
     @classmethod
-    def from_params(cls, params: Mapping, **overrides) -> 'HydraulicParameters':
-        """From the flat ``plant.hydraulic.*`` parameters; keyword overrides replace single fields."""
-        values = {f.name: params[f'plant.hydraulic.{f.name}'] for f in fields(cls)}
-        values.update(overrides)
-        return cls(**values)
+    def from_params(cls, params: Mapping) -> 'HydraulicParameters':
+        """From the flat ``plant.hydraulic.*`` parameters."""
+        return cls(**{f.name: params[f'plant.hydraulic.{f.name}'] for f in fields(cls)})
 
     @property
     def bore_area_m2(self) -> float:
