@@ -16,6 +16,7 @@ from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.hydraulic_plant import HydraulicPlant
 
 PLANT_MODELS = ('hydraulic', 'linear')
 
@@ -77,6 +78,8 @@ def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> Plant:
         True ship attitude at sample 0 [rad].
     """
     model = params['plant.model']
+    if model == 'hydraulic':
+        return HydraulicPlant.from_params(params, initial_attitude)
     if model == 'linear':
         geometry = PlatformGeometry.from_params(params)
         legs0 = stabilizing_leg_lengths(geometry, *initial_attitude, params['ship.rotation_centre_depth_m'])
