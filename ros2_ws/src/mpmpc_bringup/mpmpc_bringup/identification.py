@@ -125,6 +125,8 @@ class ExperimentRecord:
         Index of the identified leg, 0..5.
     seed : int
         Seed of the white noise.
+    position_gain_per_mm : float
+        The weak position feedback K_p of the experiment [input units per mm].
     """
 
     valve_input: np.ndarray
@@ -136,6 +138,7 @@ class ExperimentRecord:
     sample_time_s: float
     leg: int
     seed: int
+    position_gain_per_mm: float
 
     @property
     def time_s(self) -> np.ndarray:
@@ -231,7 +234,8 @@ def run_experiment(plant: Plant, sample_time_s: float, leg: int = 0, duration_s:
     record = displacement[n_settle:]
     others = np.delete(record - record[0], leg, axis=1)
     return ExperimentRecord(applied[n_settle:] - holding, excitation[n_settle:], record[:, leg] - record[0, leg],
-                            onset, holding, float(np.abs(others).max(initial=0.0)), float(sample_time_s), leg, seed)
+                            onset, holding, float(np.abs(others).max(initial=0.0)), float(sample_time_s), leg, seed,
+                            float(position_gain_per_mm))
 
 
 # -- ARX and the delay ------------------------------------------------------------
@@ -472,6 +476,35 @@ def fit_output_error(u: np.ndarray, y: np.ndarray, initial: HduModel,
     return model, bias, float(solution.fun @ solution.fun / (y @ y))
 
 
+def simulate_in_loop(model: HduModel, record: ExperimentRecord, bias: float) -> np.ndarray:
+    """The model in the experiment's own loop: u = noise - K_p y + bias, driven by the record's noise.
+
+    A record of an integrating plant is compared in the loop that made it: open loop, a
+    model's small velocity error (and an asymmetric cylinder's mean drift, which the bias
+    only approximates) integrates over the whole record, while the experiment's feedback
+    held the leg; in the loop both are held alike, and what remains is the dynamics.
+
+    Returns
+    -------
+    (N,) ndarray
+        y(k) of the model [mm] (from rest at the record's start).
+    """
+    num_d, den_d, _ = scipy.signal.cont2discrete(([model.numerator], list(model.denominator)),
+                                                 model.sample_time_s, method='zoh')
+    b = np.ravel(num_d) / den_d[0]
+    a = np.asarray(den_d, dtype=float) / den_d[0]
+    n, d, gain = record.excitation.size, model.delay_steps, record.position_gain_per_mm
+    u = np.zeros(n + d)                       # u[k + d]: the input made at k; the d before the record are rest
+    y = np.zeros(n)
+    for k in range(n):
+        # Difference equation a(q) y = b(q) u(k - d), the input fed back as the loop makes it.
+        acc = sum(b[i] * u[k - i] for i in range(len(b)) if k - i >= 0)
+        acc -= sum(a[i] * y[k - i] for i in range(1, len(a)) if k - i >= 0)
+        y[k] = acc
+        u[k + d] = record.excitation[k] - gain * y[k] + (bias if k >= record.onset else 0.0)
+    return y
+
+
 # -- scores ------------------------------------------------------------------------
 def nrmse_fit_percent(measured: np.ndarray, simulated: np.ndarray) -> float:
     """MATLAB ``compare`` fit: 100 (1 - ||y - y_hat|| / ||y - mean(y)||) [%]."""
@@ -530,7 +563,8 @@ def identify(estimation: ExperimentRecord, validation: ExperimentRecord) -> Iden
     The ARX delay is the starting point; the output-error fit is also tried one sample on
     either side of it (the ZOH of a dead time that is not a whole number of samples, or a fast
     valve lag, can look like either) and the lowest output error is kept. The validation
-    record is simulated with the model and the bias of the estimation record.
+    record is simulated with the model and the bias of the estimation record, in the experiment's own
+    loop (:func:`simulate_in_loop`), and so is the estimation record for its fit.
 
     Parameters
     ----------
@@ -551,8 +585,8 @@ def identify(estimation: ExperimentRecord, validation: ExperimentRecord) -> Iden
     model, bias, _ = min(fits, key=lambda fit: fit[2])
     a1 = EQ10.denominator[2]
     model = model.normalized(a1)
-    estimated = simulate_with_bias(model, u, onset, bias=bias)[0]
-    simulated = simulate_with_bias(model, validation.valve_input, validation.onset, bias=bias)[0]
+    estimated = simulate_in_loop(model, estimation, bias)
+    simulated = simulate_in_loop(model, validation, bias)
     return IdentificationResult(
         model=model, initial=initial.normalized(a1), input_bias=bias, arx_delay_steps=arx_delay,
         delay_losses=losses, estimation_fit_percent=nrmse_fit_percent(y, estimated),

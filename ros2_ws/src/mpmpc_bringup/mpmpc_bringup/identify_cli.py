@@ -103,7 +103,7 @@ def format_table(doc: dict) -> str:
     f = doc['fit']
     lines.append(f"input bias while the noise runs: {doc['input_bias']:.4g} input units; "
                  f"holding input {e['holding_input']:.4g}")
-    lines.append(f"fit (NRMSE, MATLAB compare): validation {f['validation_nrmse_percent']:.2f} %, "
+    lines.append(f"fit (NRMSE as MATLAB compare, the model in the experiment's loop): validation {f['validation_nrmse_percent']:.2f} %, "
                  f"estimation {f['estimation_nrmse_percent']:.2f} %; "
                  f"eq. 11 error on validation {f['validation_eq11_error_percent']:.3f} %")
     lines.append(f"identified in {doc['wall_s']:.2f} s")
