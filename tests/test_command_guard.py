@@ -45,4 +45,4 @@ def test_commands_toward_a_stroke_end_taper_to_zero_there():
     # Away from the end a command is never limited.
     back = g.apply(np.array([-10.0, -10.0, 0.0, 10.0, 10.0, -10.0]), lengths)
     np.testing.assert_allclose(back, [-10.0, -10.0, 0.0, 10.0, 10.0, -10.0])
-    assert g.counts.stroke_limited == 5
+    assert g.counts.stroke_limited == 1              # one sample changed, the other not

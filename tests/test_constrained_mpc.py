@@ -156,8 +156,10 @@ def test_warm_start_gives_the_cold_solution(params, model):
     np.testing.assert_allclose(warm, cold, rtol=0, atol=1e-12)
 
 
+# Limits that bind on a rough sea, on the linear reference plant (the controller's own model): the QP's
+# predictions are then the legs' motion, so its limits hold on the legs themselves.
 TIGHT = {'sea.hs_m': 4.0, 'sea.mean_period_s': 7.0, 'controller.valve_limit': 1.0,
-         'controller.leg_speed_limit_mps': 0.08}
+         'controller.leg_speed_limit_mps': 0.08, 'plant.model': 'linear', 'controller.model.extension_gain_ratio': 1.0}
 
 
 @pytest.mark.parametrize('mode', ['mpc', 'mpmpc'])

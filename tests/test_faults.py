@@ -32,8 +32,7 @@ from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_controller.stabilizer import StabilizerController
-from mpmpc_common.linear_hdu import hdu_from_params
-from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.plants import make_plant
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_predictor.predictor_node import PredictorNode
@@ -703,36 +702,37 @@ def test_plant_counts_ticks_that_apply_a_command_older_than_a_sample(ros, params
     assert late_ticks() - old >= 50                    # 100 ticks from one report to the next
 
 
-def test_plant_clips_commands_beyond_the_valve_limit(ros, params):
-    """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror fed the clipped
-    commands; malformed messages on the way are dropped and counted."""
+def test_plant_guards_commands_beyond_its_limits(ros, params):
+    """Lockstep plant (command of sample k moves it to k+1): the legs follow a mirror plant of the same
+    parameters fed the same commands, wild ones among them, which the plant's guard bounds and counts;
+    malformed messages on the way are dropped and counted."""
     attitude = (0.02, -0.01)
     pose_pub, command_pub, legs = plant_under_test(ros, {'use_sim_time': True}, attitude)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
-    limit = params['controller.valve_limit']
+    limit = params['plant.guard.valve_limit']
     geometry = PlatformGeometry.from_params(params)
     legs0 = stabilizing_leg_lengths(geometry, *wire(*attitude), params['ship.rotation_centre_depth_m'])
     np.testing.assert_allclose(by_stamp(legs, 0).position, legs0, rtol=0, atol=1e-12)
-    mirror = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0)
+    mirror = make_plant(params, wire(*attitude))
     rng = np.random.default_rng(3)
     steps = params['controller.model.delay_steps'] + 15
-    clipped = 0
     for k in range(steps):
         if k == 5:             # bytes that are no JointState or PoseStamped: dropped and counted
             for pub in (command_pub, pose_pub):
                 pub.publish(b'\x00\x01\x00\x00' + bytes(6))
         u = rng.uniform(-100 * limit, 100 * limit, 6) if k % 3 else rng.uniform(-limit, limit, 6)
-        clipped += int(np.any(np.abs(u) > limit))
         msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
         msg.header.stamp = stamp_of(k * dt_ns)
         command_pub.publish(msg)
         if k:                  # the step to k+1 needs the ship pose of k too, whichever comes first
             pose_pub.publish(ship_pose(k * dt_ns, *attitude))
         ros.spin_until(lambda: by_stamp(legs, (k + 1) * dt_ns) is not None, 10.0, f'the leg state {k + 1}')
-        expected = mirror.step(np.clip(u, -limit, limit))
+        expected = mirror.step(u, wire(*attitude))
         np.testing.assert_allclose(by_stamp(legs, (k + 1) * dt_ns).position, expected, rtol=0, atol=1e-12)
-    assert clipped == steps - len(range(0, steps, 3))
-    ros.wait_status('hdu_plant', values={'clipped_commands': str(clipped), 'steps': str(steps), 'bad_messages': '2'})
+    counts = mirror.guard.counts
+    assert counts.clipped == steps - len(range(0, steps, 3)) and counts.rate_limited > 0
+    ros.wait_status('hdu_plant', values={'clipped_commands': str(counts.clipped), 'steps': str(steps),
+                                         'rate_limited_commands': str(counts.rate_limited), 'bad_messages': '2'})
 
 
 # --- the graph ---------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from mpmpc_common.kinematics import base_pose_in_inertial, euler_from_matrix, le
 from mpmpc_common.parameters import load_parameters
 from mpmpc_plant import hydraulic_plant as hp
 from mpmpc_plant.hydraulic_plant import HydraulicPlant
+from mpmpc_plant.command_guard import CommandGuard
 from mpmpc_plant.plants import LinearPlant, make_plant
 
 G = 9.80665
@@ -36,9 +37,10 @@ def moving_mass(params):
 
 def test_make_plant_builds_the_hydraulic_plant_at_the_stabilised_pose():
     params = hydraulic_params()
-    plant = make_plant(params, TILT)
-    assert isinstance(plant, HydraulicPlant)
-    assert isinstance(make_plant(load_parameters(), TILT), LinearPlant)
+    guarded = make_plant(params, TILT)
+    plant = guarded.plant
+    assert isinstance(plant, HydraulicPlant) and isinstance(guarded.guard, CommandGuard)
+    assert isinstance(make_plant(load_parameters(overrides={'plant.model': 'linear'}), TILT).plant, LinearPlant)
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
     np.testing.assert_allclose(plant.lengths_m, stabilizing_leg_lengths(geometry, *TILT, depth), atol=1e-12)

@@ -1,5 +1,6 @@
 """mpmpc-identify: the HDU identification of paper III.B on the plants behind make_plant."""
 import json
+import math
 import subprocess
 import sys
 import time
@@ -10,10 +11,21 @@ import pytest
 from mpmpc_bringup.identification import (EQ10, HduModel, arx_fit, d2c_zoh, estimate_delay, identify_plant,
                                           run_experiment, simulate)
 from mpmpc_bringup.identify_cli import parameter_yaml
-from mpmpc_common.parameters import load_parameters
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters
+from mpmpc_plant.platform_dynamics import MassProperties, static_leg_forces
 from mpmpc_plant.plants import make_plant
 
 CHARACTERISTICS = ('velocity_gain_mm_s', 'natural_frequency_rad_s', 'damping_ratio', 'slow_pole_rad_s')
+
+
+LINEAR_REFERENCE = DEFAULTS_PATH.parent / 'linear_reference.yaml'
+
+
+@pytest.fixture(scope='module')
+def params():
+    """The linear reference plant: eq. 10 itself, so its identification is known exactly."""
+    return load_parameters(LINEAR_REFERENCE)
 
 
 @pytest.fixture(scope='module')
@@ -87,7 +99,7 @@ def test_a_known_third_order_system_with_another_delay_is_recovered(params):
 def test_parameter_yaml_loads_as_the_controller_model(tmp_path, linear_result):
     result, _ = linear_result
     path = tmp_path / 'model.yaml'
-    path.write_text(parameter_yaml(result.model))
+    path.write_text(parameter_yaml(result.model, result.extension_gain_ratio))
     loaded = load_parameters(path)
     assert loaded['controller.model.delay_steps'] == 6
     assert loaded['controller.model.numerator'] == pytest.approx([79.216], rel=1e-5)
@@ -96,16 +108,26 @@ def test_parameter_yaml_loads_as_the_controller_model(tmp_path, linear_result):
 
 def test_hydraulic_plant_is_identified_near_eq10():
     hydraulic = load_parameters(overrides={'plant.model': 'hydraulic'})
-    try:
-        make_plant(hydraulic, (0.0, 0.0))
-    except ValueError as exc:
-        pytest.skip(f'make_plant cannot build plant.model: hydraulic yet ({exc})')
     result = identify_plant(hydraulic)
     ident, ref = result.model.characteristics(), EQ10.characteristics()
     assert ident['delay_ms'] == pytest.approx(60.0, abs=10.0)
     assert result.validation_fit_percent >= 90.0
     for key in ('velocity_gain_mm_s', 'natural_frequency_rad_s', 'damping_ratio'):
         assert ident[key] == pytest.approx(ref[key], rel=0.2), key
+    # The two directions: steady speeds at one opening of a critical-centre valve on a differential
+    # cylinder under its static load F, q = K x sqrt(dp) on both edges and p1 A1 - p2 A2 = F.
+    geometry = PlatformGeometry.from_params(hydraulic)
+    load = static_leg_forces(geometry, MassProperties.from_params(hydraulic, geometry), 0.0, 0.0,
+                             hydraulic['ship.rotation_centre_depth_m'])[0]
+    a1 = math.pi / 4 * hydraulic['plant.hydraulic.bore_diameter_m'] ** 2
+    a2 = a1 - math.pi / 4 * hydraulic['plant.hydraulic.rod_diameter_m'] ** 2
+    ps, pt = hydraulic['plant.hydraulic.supply_pressure_pa'], hydraulic['plant.hydraulic.tank_pressure_pa']
+    expected = math.sqrt((ps * a1 - pt * a2 - load) / (ps * a2 - pt * a1 + load))
+    assert result.extension_gain_ratio == pytest.approx(expected, rel=0.02)     # friction shifts it a little
+
+
+def test_the_linear_plant_extends_and_retracts_alike(linear_result):
+    assert linear_result[0].extension_gain_ratio == pytest.approx(1.0, abs=0.01)
 
 
 def _cli(*args):
@@ -115,7 +137,8 @@ def _cli(*args):
 
 def test_cli_prints_writes_json_and_the_figure(tmp_path):
     out_json, out_png = tmp_path / 'id.json', tmp_path / 'fig10.png'
-    proc = _cli('--json', str(out_json), '--plot', str(out_png), '--duration', '10')
+    proc = _cli('--params', str(LINEAR_REFERENCE), '--json', str(out_json), '--plot', str(out_png),
+                '--duration', '10')
     assert proc.returncode == 0, proc.stderr
     assert 'delay_steps: 6' in proc.stdout and 'numerator: [79.216]' in proc.stdout
     doc = json.loads(out_json.read_text())

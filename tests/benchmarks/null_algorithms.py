@@ -22,7 +22,7 @@ import numpy as np
 
 import mpmpc_common.kinematics
 from mpmpc_controller.stabilizer import ControlOutput, StabilizerController
-from mpmpc_plant.hdu_plant import HduBank
+from mpmpc_plant.plants import GuardedPlant
 from mpmpc_predictor.motion_predictor import Forecast, MotionPredictor
 from mpmpc_ship_sim.ship_motion import ShipMotion
 
@@ -46,8 +46,9 @@ def _control(controller: StabilizerController, legs: np.ndarray, attitude: np.nd
     return ControlOutput(np.zeros(6), np.tile(legs[:, None], (1, controller.horizon)), controller.uses(forecast))
 
 
-def _hold(bank: HduBank, u: np.ndarray) -> None:
-    """Stands for HduBank.step: the legs stay where they are."""
+def _hold(plant: GuardedPlant, u: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:
+    """Stands for GuardedPlant.step (guard, HDUs, platform): the legs stay where they are."""
+    return plant.lengths_m
 
 
 def _residual(*args: Any, **kwargs: Any) -> np.ndarray:
@@ -70,7 +71,7 @@ def replaced_algorithms() -> Iterator[None]:
         _replace(stack, ShipMotion, 'attitude', _attitude)
         _replace(stack, MotionPredictor, 'update', _forecast)
         _replace(stack, StabilizerController, 'step', _control)
-        _replace(stack, HduBank, 'step', _hold)
+        _replace(stack, GuardedPlant, 'step', _hold)
         _replace(stack, mpmpc_common.kinematics, 'residual_motion', _residual)
         plant_node = sys.modules.get('mpmpc_plant.plant_node')    # it imports residual_motion by name
         if plant_node is not None:

@@ -238,6 +238,40 @@ def run_experiment(plant: Plant, sample_time_s: float, leg: int = 0, duration_s:
                             float(position_gain_per_mm))
 
 
+def extension_gain_ratio(plant: Plant, sample_time_s: float, leg: int = 0, valve_input: float = 0.5,
+                         hold_s: float = 0.6, position_gain_per_mm: float = 0.02, settle_s: float = 2.0) -> float:
+    """Steady extension speed over steady retraction speed of one leg at the same valve opening.
+
+    The leg (the others held by the weak position feedback, ship still) gets +``valve_input``
+    for ``hold_s``, then -``valve_input`` as long; each speed is the slope of its last half,
+    when the valve and the oil have settled. A linear model such as eq. 10 has one gain for
+    both directions (ratio 1); a valve-controlled differential cylinder does not.
+
+    Returns
+    -------
+    float
+        v_extend / |v_retract| [-].
+    """
+    n_settle, n_hold = int(round(settle_s / sample_time_s)), int(round(hold_s / sample_time_s))
+    start = np.array(plant.lengths_m, dtype=float)
+    lengths = start.copy()
+    speeds = []
+    for phase, u_leg in enumerate((None, valve_input, -valve_input)):
+        trace = []
+        for _ in range(n_settle if u_leg is None else n_hold):
+            u = -position_gain_per_mm * (lengths - start) * MM_PER_M
+            if u_leg is not None:
+                u[leg] = u_leg
+            lengths = plant.step(u, (0.0, 0.0))
+            trace.append(lengths[leg])
+        if u_leg is not None:
+            half = np.asarray(trace[n_hold // 2:])
+            speeds.append(np.polyfit(np.arange(half.size) * sample_time_s, half, 1)[0])
+    if not speeds[0] > 0.0 > speeds[1]:
+        raise IdentificationError(f'the leg did not extend and retract under +-{valve_input} (speeds {speeds} m/s)')
+    return float(speeds[0] / -speeds[1])
+
+
 # -- ARX and the delay ------------------------------------------------------------
 def arx_fit(u: np.ndarray, y: np.ndarray, delay_steps: int, bias_from: int | None = None, na: int = 3,
             nb: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
@@ -542,6 +576,8 @@ class IdentificationResult:
     validation_simulated_mm : (N,) ndarray
         The model's output on the validation input, with the estimated bias [mm].
     estimation, validation : ExperimentRecord
+    extension_gain_ratio : float
+        Steady extension over retraction speed at one valve opening (:func:`extension_gain_ratio`).
     """
 
     model: HduModel
@@ -555,6 +591,7 @@ class IdentificationResult:
     validation_simulated_mm: np.ndarray
     estimation: ExperimentRecord
     validation: ExperimentRecord
+    extension_gain_ratio: float = 1.0
 
 
 def identify(estimation: ExperimentRecord, validation: ExperimentRecord) -> IdentificationResult:
@@ -612,6 +649,8 @@ def identify_plant(params: Mapping, leg: int = 0, duration_s: float = 20.0, ampl
         As :func:`run_experiment` [s, input units, input units per mm].
     seed : int
     """
-    records = [run_experiment(make_plant(params, (0.0, 0.0)), params['timing.sample_time_s'], leg, duration_s,
-                              amplitude, s, position_gain_per_mm) for s in (seed, seed + 1)]
-    return identify(*records)
+    dt = params['timing.sample_time_s']
+    records = [run_experiment(make_plant(params, (0.0, 0.0)), dt, leg, duration_s, amplitude, s,
+                              position_gain_per_mm) for s in (seed, seed + 1)]
+    ratio = extension_gain_ratio(make_plant(params, (0.0, 0.0)), dt, leg, position_gain_per_mm=position_gain_per_mm)
+    return replace(identify(*records), extension_gain_ratio=ratio)

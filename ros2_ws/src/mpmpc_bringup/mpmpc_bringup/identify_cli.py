@@ -31,11 +31,12 @@ def _significant(x: float) -> float:
     return float(f'{x:.6g}')
 
 
-def parameter_yaml(model: HduModel) -> str:
-    """A ROS 2 parameter file that makes ``model`` the controller's HDU model."""
+def parameter_yaml(model: HduModel, extension_gain_ratio: float) -> str:
+    """A ROS 2 parameter file that makes ``model`` and the direction ratio the controller's HDU model."""
     section = {'controller': {'model': {'numerator': [_significant(model.numerator)],
                                         'denominator': [_significant(a) for a in model.denominator],
-                                        'delay_steps': model.delay_steps}}}
+                                        'delay_steps': model.delay_steps,
+                                        'extension_gain_ratio': round(extension_gain_ratio, 4)}}}
     body = yaml.safe_dump(section, default_flow_style=None, sort_keys=False)
     return '/**:\n  ros__parameters:\n' + ''.join(f'    {line}\n' for line in body.splitlines())
 
@@ -70,7 +71,8 @@ def summarize(result: IdentificationResult, plant_model: str, wall_s: float) -> 
         'fit': {'estimation_nrmse_percent': result.estimation_fit_percent,
                 'validation_nrmse_percent': result.validation_fit_percent,
                 'validation_eq11_error_percent': result.validation_eq11_percent},
-        'parameters_yaml': parameter_yaml(result.model),
+        'extension_gain_ratio': result.extension_gain_ratio,
+        'parameters_yaml': parameter_yaml(result.model, result.extension_gain_ratio),
         'wall_s': wall_s,
     }
 
@@ -106,6 +108,8 @@ def format_table(doc: dict) -> str:
     lines.append(f"fit (NRMSE as MATLAB compare, the model in the experiment's loop): validation {f['validation_nrmse_percent']:.2f} %, "
                  f"estimation {f['estimation_nrmse_percent']:.2f} %; "
                  f"eq. 11 error on validation {f['validation_eq11_error_percent']:.3f} %")
+    lines.append(f"extension / retraction speed at the same valve opening: {doc['extension_gain_ratio']:.4f} "
+                 '(eq. 10: one model for both directions, 1)')
     lines.append(f"identified in {doc['wall_s']:.2f} s")
     lines.append('controller model as a --params file:')
     lines.append(doc['parameters_yaml'].rstrip('\n'))

@@ -61,11 +61,16 @@ class StabilizerController:
         bounds the predicted legs to the stroke and their speed to ``leg_speed_limit_mps``.
     leg_speed_limit_mps : float
         Leg-speed bound of ``qp`` [m/s].
+    extension_gain_ratio : float
+        Velocity gain of extension over retraction the controller assumes (1: eq. 10's one
+        model for both directions); the commands are scaled by direction so that the model's
+        mean gain holds both ways (:func:`valve_command`).
     """
 
     def __init__(self, geometry: PlatformGeometry, model: DiscreteHdu, mode: str, prediction_horizon: int,
                  control_horizon: int, weight: float, observer_poles, valve_limit: float,
-                 rotation_centre_depth_m: float, constraints: str = 'clip', leg_speed_limit_mps: float = np.inf):
+                 rotation_centre_depth_m: float, constraints: str = 'clip', leg_speed_limit_mps: float = np.inf,
+                 extension_gain_ratio: float = 1.0):
         if mode not in MODES:
             raise ValueError(f"controller.mode: {mode!r} is not one of {', '.join(MODES)}")
         self.geometry = geometry
@@ -77,9 +82,11 @@ class StabilizerController:
         self._mm = model.MM_PER_M
         self._home = geometry.home_leg_length_m
         stroke_mm = ((geometry.leg_min_m - self._home) * self._mm, (geometry.leg_max_m - self._home) * self._mm)
+        self.direction_scale = direction_scales(extension_gain_ratio)
+        # The MPC's input is the model's; its limit is the one whose scaled command stays in the valve's.
         self.mpc = DelayAwareMpc(model, prediction_horizon, control_horizon, weight, observer_poles,
-                                 valve_limit, n_legs=6, constraints=constraints, stroke_mm=stroke_mm,
-                                 speed_limit_mm_s=leg_speed_limit_mps * self._mm)
+                                 valve_limit / max(self.direction_scale), n_legs=6, constraints=constraints,
+                                 stroke_mm=stroke_mm, speed_limit_mm_s=leg_speed_limit_mps * self._mm)
 
     @classmethod
     def from_params(cls, params: Mapping, mode: str | None = None) -> 'StabilizerController':
@@ -89,7 +96,7 @@ class StabilizerController:
                    params['controller.control_horizon'], params['controller.du_weight'],
                    params['controller.observer_poles'], params['controller.valve_limit'],
                    params['ship.rotation_centre_depth_m'], params['controller.constraints'],
-                   params['controller.leg_speed_limit_mps'])
+                   params['controller.leg_speed_limit_mps'], params['controller.model.extension_gain_ratio'])
 
     def reset(self, leg_lengths_m: np.ndarray) -> None:
         """Start with the legs at rest at ``leg_lengths_m`` (6,)."""
@@ -132,5 +139,22 @@ class StabilizerController:
             trajectory = np.repeat(current, self.horizon, axis=1)
             reference = trajectory[:, :self.prediction_horizon]
         y_mm = (np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm
-        valve = self.mpc.step(y_mm, (reference - self._home) * self._mm)
-        return ControlOutput(valve, trajectory, use_forecast)
+        u = self.mpc.step(y_mm, (reference - self._home) * self._mm)
+        return ControlOutput(valve_command(u, self.direction_scale), trajectory, use_forecast)
+
+
+def direction_scales(extension_gain_ratio: float) -> tuple[float, float]:
+    """Command scales (extension, retraction) that give a cylinder of ``extension_gain_ratio`` its mean gain.
+
+    A valve-controlled differential cylinder extends faster than it retracts at the same
+    opening (about sqrt(A1 / A2) under a light load); with gains K_ext = 2 r K / (1 + r) and
+    K_ret = 2 K / (1 + r) about the mean K of a one-direction model such as eq. 10, scaling
+    the command by (1 + r) / (2 r) when extending and (1 + r) / 2 when retracting makes both K.
+    """
+    r = float(extension_gain_ratio)
+    return (1.0 + r) / (2.0 * r), (1.0 + r) / 2.0
+
+
+def valve_command(model_input: np.ndarray, scales: tuple[float, float]) -> np.ndarray:
+    """The valve command of the linear model's input (positive extends), scaled by direction."""
+    return model_input * np.where(model_input > 0.0, scales[0], scales[1])

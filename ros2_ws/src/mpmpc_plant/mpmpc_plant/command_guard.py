@@ -17,7 +17,7 @@ import numpy as np
 
 @dataclass
 class GuardCounts:
-    """Commands (per leg and sample) the guard changed, by reason."""
+    """Samples whose commands the guard changed (on any leg), by reason."""
 
     clipped: int = 0            # beyond the valve limit
     rate_limited: int = 0       # changed faster than the slew limit
@@ -69,14 +69,14 @@ class CommandGuard:
         """
         u = np.asarray(valve_input, dtype=float)
         out = np.clip(u, -self.valve_limit, self.valve_limit)
-        self.counts.clipped += int(np.count_nonzero(out != u))
+        self.counts.clipped += int(np.any(out != u))
         if self._last is not None:
             slewed = np.clip(out, self._last - self.slew_limit, self._last + self.slew_limit)
-            self.counts.rate_limited += int(np.count_nonzero(slewed != out))
+            self.counts.rate_limited += int(np.any(slewed != out))
             out = slewed
         room_out = np.clip((self.leg_max_m - lengths_m) / self.taper_m, 0.0, 1.0) * self.valve_limit
         room_in = np.clip((lengths_m - self.leg_min_m) / self.taper_m, 0.0, 1.0) * self.valve_limit
         tapered = np.clip(out, -room_in, room_out)
-        self.counts.stroke_limited += int(np.count_nonzero(tapered != out))
+        self.counts.stroke_limited += int(np.any(tapered != out))
         self._last = tapered
         return tapered

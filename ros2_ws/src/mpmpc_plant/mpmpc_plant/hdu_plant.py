@@ -23,9 +23,12 @@ class HduBank:
     initial_lengths_m : (n,) array_like
         Leg lengths at sample 0 [m]; the legs start at rest there, held by the
         holding input, which also fills the delay line.
+    stroke_m : (float, float), optional
+        End stops (shortest, longest leg) [m]: a leg that reaches one stops there, at rest.
     """
 
-    def __init__(self, model: DiscreteHdu, home_length_m: float, initial_lengths_m: np.ndarray):
+    def __init__(self, model: DiscreteHdu, home_length_m: float, initial_lengths_m: np.ndarray,
+                 stroke_m: tuple[float, float] = (-np.inf, np.inf)):
         self.model = model
         self.home_length_m = float(home_length_m)
         y0 = (np.asarray(initial_lengths_m, dtype=float) - self.home_length_m) * model.MM_PER_M
@@ -33,6 +36,8 @@ class HduBank:
         self._x[:, 0] = y0
         hold = model.holding_input(y0)
         self._pending = deque(hold.copy() for _ in range(model.delay_steps))
+        self._stops_mm = ((stroke_m[0] - self.home_length_m) * model.MM_PER_M,
+                          (stroke_m[1] - self.home_length_m) * model.MM_PER_M)
         self._At = model.A.T.copy()
         self._B = model.B
         self._C = model.C
@@ -67,4 +72,9 @@ class HduBank:
             self._pending.append(u.copy())
             u = self._pending.popleft()
         self._x = self._x @ self._At + np.outer(u, self._B)
+        displacement = self._x[:, 0]
+        stopped = (displacement < self._stops_mm[0]) | (displacement > self._stops_mm[1])
+        if stopped.any():                # an end stop takes the leg's momentum
+            self._x[stopped] = 0.0
+            self._x[stopped, 0] = np.clip(displacement[stopped], *self._stops_mm)
         return self.lengths_m

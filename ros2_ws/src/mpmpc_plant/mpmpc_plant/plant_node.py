@@ -17,7 +17,7 @@ A tick that applies a command stamped a sample or more before it (its sample's
 command came after the tick, or the tick itself was late) counts in
 ``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
-Commands are clipped to ``controller.valve_limit`` here too.
+Every command passes the plant's own guard (``plant.guard.*``: bound, slew limit, stroke taper).
 """
 from __future__ import annotations
 
@@ -37,7 +37,8 @@ from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
-from mpmpc_plant.plants import Plant, make_plant
+from mpmpc_plant.command_guard import GuardCounts
+from mpmpc_plant.plants import GuardedPlant, make_plant
 
 
 class PlantNode(Node):
@@ -48,7 +49,6 @@ class PlantNode(Node):
         self.params = p
         self.geometry = PlatformGeometry.from_params(p)
         self.depth = p['ship.rotation_centre_depth_m']
-        self.valve_limit = p['controller.valve_limit']
         self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
         self.timeout_ns = int(p['plant.command_timeout_s'] * 1e9)
         self.lockstep = self.get_parameter('use_sim_time').value
@@ -61,7 +61,7 @@ class PlantNode(Node):
         self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)
         self.legs_writer = JointStateWriter(ri.LEG_NAMES, ('position', 'velocity'))
         self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
-        self.plant: Plant | None = None
+        self.plant: GuardedPlant | None = None
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
         self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
@@ -72,7 +72,7 @@ class PlantNode(Node):
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
         self.command_stamp_ns = 0
-        self.steps = self.deadline_misses = self.holds = self.clipped = self.late_ticks = 0
+        self.steps = self.deadline_misses = self.holds = self.late_ticks = 0
         self.latency_ns: deque[int] = deque(maxlen=1000)
         self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
@@ -110,16 +110,14 @@ class PlantNode(Node):
         if u.shape != (6,) or not np.isfinite(u).all():
             self.diagnostics.set(WARN, 'malformed valve command ignored')
             return
-        clipped = np.clip(u, -self.valve_limit, self.valve_limit)
-        self.clipped += int(np.any(clipped != u))
         now = self.get_clock().now().nanoseconds
         if not self.lockstep:
             self.latency_ns.append(now - stamp)
             self.arrivals.append((stamp, now - stamp))
             self.deadline_misses += int(now - stamp > self.dt_ns)
-            self.command, self.command_arrival_ns, self.command_stamp_ns = clipped, now, stamp
+            self.command, self.command_arrival_ns, self.command_stamp_ns = u, now, stamp
         elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
-            self.pending_command = clipped
+            self.pending_command = u
             self.step_lockstep()
 
     def step_lockstep(self) -> None:
@@ -197,9 +195,11 @@ class PlantNode(Node):
         lat = np.fromiter(self.latency_ns, dtype=float, count=len(self.latency_ns)) if self.latency_ns else [0.0]
         p50, p99 = np.percentile(lat, (50, 99)) / 1e6
         arrivals, self.arrivals = self.arrivals, []
+        guard_counts = (self.plant.guard.counts if self.plant else GuardCounts()).as_dict()
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
                 'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
-                'hold_steps': self.holds, 'clipped_commands': self.clipped, 'late_ticks': self.late_ticks,
+                'hold_steps': self.holds, 'late_ticks': self.late_ticks,
+                **{f'{reason}_commands': n for reason, n in guard_counts.items()},
                 'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 
 

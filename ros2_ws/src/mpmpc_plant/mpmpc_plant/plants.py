@@ -15,6 +15,7 @@ import numpy as np
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.linear_hdu import hdu_from_params
+from mpmpc_plant.command_guard import CommandGuard
 from mpmpc_plant.hdu_plant import HduBank
 from mpmpc_plant.hydraulic_plant import HydraulicPlant
 
@@ -67,8 +68,29 @@ class LinearPlant:
         return self.bank.step(valve_input)
 
 
-def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> Plant:
-    """The plant of ``plant.model``, at rest with the platform stabilised for ``initial_attitude``.
+class GuardedPlant:
+    """A plant behind its :class:`CommandGuard`: every command is bounded before the valves get it."""
+
+    def __init__(self, plant: Plant, guard: CommandGuard):
+        self.plant = plant
+        self.guard = guard
+        guard.reset(np.zeros(6))
+
+    @property
+    def lengths_m(self) -> np.ndarray:
+        return self.plant.lengths_m
+
+    @property
+    def leg_velocities_mps(self) -> np.ndarray:
+        return self.plant.leg_velocities_mps
+
+    def step(self, valve_input: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:
+        return self.plant.step(self.guard.apply(valve_input, self.plant.lengths_m), ship_attitude)
+
+
+def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> GuardedPlant:
+    """The plant of ``plant.model`` behind its command guard, at rest with the platform stabilised for
+    ``initial_attitude``.
 
     Parameters
     ----------
@@ -78,10 +100,13 @@ def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> Plant:
         True ship attitude at sample 0 [rad].
     """
     model = params['plant.model']
+    guard = CommandGuard.from_params(params)
     if model == 'hydraulic':
-        return HydraulicPlant.from_params(params, initial_attitude)
+        return GuardedPlant(HydraulicPlant.from_params(params, initial_attitude), guard)
     if model == 'linear':
         geometry = PlatformGeometry.from_params(params)
         legs0 = stabilizing_leg_lengths(geometry, *initial_attitude, params['ship.rotation_centre_depth_m'])
-        return LinearPlant(HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0))
+        bank = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0,
+                       (geometry.leg_min_m, geometry.leg_max_m))
+        return GuardedPlant(LinearPlant(bank), guard)
     raise ValueError(f'plant.model: {model!r} is not one of {", ".join(PLANT_MODELS)}')

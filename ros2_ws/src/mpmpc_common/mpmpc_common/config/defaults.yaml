@@ -50,8 +50,9 @@
         numerator: [79.216]                      # paper eq. 10: valve input -> displacement in mm
         denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
         delay_steps: 6                           # paper FIGURE 11: 6 samples = 60 ms; also N_d of MPMPC
+        extension_gain_ratio: 1.15               # extension / retraction velocity gain: sqrt(A1/A2) = sqrt(1/0.75) of the 40/20 mm cylinder's nameplate, the textbook ratio of a valve-controlled differential cylinder (paper III.B: the two directions differ); mpmpc-identify measures it (1.0 = eq. 10 alone for both)
     plant:
-      model: linear                # hydraulic: valve-controlled asymmetric cylinders under the rigid platform; linear: eq. 10 itself (reference)
+      model: hydraulic             # hydraulic: valve-controlled asymmetric cylinders under the rigid platform; linear: eq. 10 itself (reference)
       linear:                      # the linear reference plant: the controller's own model
         numerator: [79.216]                      # paper eq. 10
         denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
@@ -88,6 +89,10 @@
         hdu_moving_mass_kg: 5.0                  # of TABLE 5's 25 kg HDU: rod (20 mm x 0.5 m steel, 1.2 kg), piston 0.6 kg, rod eye and upper joint 3 kg, lumped at b_i; barrel, valve and manifold (20 kg) ride on the base
         payload_mass_kg: 0.0                     # nothing on the platform, as the paper's rig
         payload_com_height_m: 0.2                # a point mass this far above {p} when a payload is set
+      guard:                       # the plant's own envelope, whatever it is sent (a wrong controller, a foreign publisher)
+        valve_limit: 10.0          # the valve's input range (eq. 7: u = K_v x_v, full spool opening at 10)
+        slew_limit: 5.0            # per 10 ms sample: full range in 40 ms; nominal runs change by <= 2.9 (MPMPC warm-up, Hs 4 m), ~0.2 otherwise
+        taper_m: 0.005             # last 5 mm before a stroke end: commands toward it taper to zero (nominal legs stay >= 7.8 mm away at Hs 4 m)
       command_timeout_s: 0.05      # commands silent this long: valves to zero, legs hold
       tick_lead_s: 0.002           # real time: the HDUs advance 2 ms before each sample
     platform:
