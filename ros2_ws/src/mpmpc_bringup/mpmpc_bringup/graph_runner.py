@@ -26,7 +26,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from mpmpc_bringup.graph_monitor import STEADY_WAIT_S, GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_common.node_runtime import freeze_startup_heap, make_executor, single_threaded_blas
+from mpmpc_common.blas import single_threaded_blas
+from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode

@@ -12,6 +12,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_controller.stabilizer import StabilizerController
@@ -69,6 +70,12 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
     measured)``, each (m, 2) roll and pitch [rad] of samples k = 0 .. m-1; the
     run then lasts at most m samples and ``seed`` is not used.
     """
+    with single_threaded_blas():        # small matrices, step by step: BLAS threads only cost
+        return _run(params, mode, duration_s, seed, progress, sea)
+
+
+def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Callable[[float], None] | None,
+         sea: tuple[np.ndarray, np.ndarray] | None) -> RunLog:
     dt = params['timing.sample_time_s']
     n = int(round(duration_s / dt))
     if sea is None:

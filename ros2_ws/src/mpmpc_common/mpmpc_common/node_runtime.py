@@ -21,9 +21,9 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.timer import Timer
-from threadpoolctl import threadpool_limits
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import ParameterError, check_params_file
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -148,18 +148,6 @@ def step_time_values(step_ns) -> dict:
         return {}
     p50, p99 = np.percentile(np.fromiter(step_ns, dtype=float, count=len(step_ns)), (50, 99)) / 1e3
     return {'step_us_p50': float(p50), 'step_us_p99': float(p99)}
-
-
-def single_threaded_blas() -> threadpool_limits:
-    """Run numpy's BLAS/LAPACK on the calling thread only.
-
-    Our matrices are small (at most the predictor's 1360 x 13 BIC regression), where
-    OpenBLAS threads gain nothing; on a loaded machine waking them cost ~10 ms, a
-    missed control deadline at every AR order re-selection. One thread also keeps
-    results independent of the core count. Returns the limiter: used as a
-    context manager it restores the previous limits on exit.
-    """
-    return threadpool_limits(limits=1, user_api='blas')
 
 
 def freeze_startup_heap() -> None:
