@@ -367,7 +367,8 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     legs[600:700] = legs[1000] = np.nan
     p = whole.params
     expected = metrics.controller_scores(report_cli.PlatformGeometry.from_params(p), legs, whole.log.reference,
-                                         whole.log.truth, p['ship.rotation_centre_depth_m'], 500)
+                                         whole.log.truth, p['ship.rotation_centre_depth_m'], 500, whole.log.valve,
+                                         p['timing.sample_time_s'])
     _close(expected, doc['controllers']['mpmpc'], 'controllers')
     assert doc['controllers']['mpmpc']['error_max_mm'] > 0.1       # something was scored
 

@@ -5,19 +5,23 @@ Run with ``make bench``. Figures are printed, not asserted: timing on a shared
 """
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 
 from mpmpc_bringup.offline_sim import STAGES, run
-from mpmpc_common.parameters import load_parameters
+from mpmpc_common.blas import single_threaded_blas
+from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters
 from mpmpc_plant.hydraulic_plant import HydraulicPlant
 
 GOALS_US = {'predictor': 100.0, 'controller': 200.0}
 QP_GOAL_US = 300.0
-# Where the constraints bind: a rougher sea, and limits the QP has to meet (README: constrained MPC).
-BINDING = {'sea.hs_m': 4.0, 'sea.mean_period_s': 7.0, 'controller.valve_limit': 1.0,
-           'controller.leg_speed_limit_mps': 0.08}
 HYDRAULIC_GOAL_P99_US = 1000.0
+OFFLINE_GOAL = {'hydraulic': 30.0, 'linear': 100.0}           # real-time factors
+REPO = Path(__file__).resolve().parents[2]
+# Where the constraints bind: a rougher sea, and limits the QP has to meet (README: constrained MPC).
+BINDING = REPO / 'config' / 'examples' / 'rough_sea_tight_limits.yaml'
+LINEAR_REFERENCE = DEFAULTS_PATH.parent / 'linear_reference.yaml'
 
 
 def bench_hydraulic_plant(params, steps: int = 5000) -> None:
@@ -47,25 +51,28 @@ def main() -> None:
     parser.add_argument('--seed', type=int, default=0)
     args = parser.parse_args()
     params = load_parameters()
-    bench_hydraulic_plant(params)
+    with single_threaded_blas():
+        bench_hydraulic_plant(params)
     print(f'offline simulator, {args.duration:g} s simulated per controller, seed {args.seed}')
-    print(f"{'controller':10s} {'stage':11s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>9s} {'goal p99':>9s}")
-    for mode in ('mpc', 'mpmpc'):
-        log = run(params, mode, args.duration, args.seed)
-        for stage in STAGES:
-            us = log.step_ns[stage] / 1e3
-            goal = GOALS_US.get(stage)
-            print(f'{mode:10s} {stage:11s} {np.percentile(us, 50):8.1f} {np.percentile(us, 99):8.1f} '
-                  f"{us.max():9.1f} {'<= %.0f' % goal if goal else '':>9s}")
-        print(f'{mode:10s} real-time factor {args.duration / log.wall_s:.0f}x (goal >= 100x), '
-              f'loop {log.wall_s:.2f} s wall')
+    print(f"{'plant':10s} {'controller':10s} {'stage':11s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>9s} "
+          f"{'goal p99':>9s}")
+    for plant, p in (('hydraulic', params), ('linear', load_parameters(LINEAR_REFERENCE))):
+        for mode in ('mpc', 'mpmpc'):
+            log = run(p, mode, args.duration, args.seed)
+            for stage in STAGES:
+                us = log.step_ns[stage] / 1e3
+                goal = GOALS_US.get(stage)
+                print(f'{plant:10s} {mode:10s} {stage:11s} {np.percentile(us, 50):8.1f} {np.percentile(us, 99):8.1f} '
+                      f"{us.max():9.1f} {'<= %.0f' % goal if goal else '':>9s}")
+            print(f'{plant:10s} {mode:10s} real-time factor {args.duration / log.wall_s:.0f}x '
+                  f'(goal >= {OFFLINE_GOAL[plant]:.0f}x), loop {log.wall_s:.2f} s wall')
     print('controller step (IK of the poses + six MPC loops) per controller.constraints')
     print(f"{'sea':8s} {'controller':10s} {'constraints':11s} {'p50 us':>8s} {'p99 us':>8s} {'max us':>9s} "
           f"{'goal p99':>9s}")
-    for sea, overrides in (('default', {}), ('binding', BINDING)):
+    for sea, path in (('default', None), ('binding', BINDING)):
         for mode in ('mpc', 'mpmpc'):
             for constraints in ('none', 'clip', 'qp'):
-                p = load_parameters(None, dict(overrides, **{'controller.constraints': constraints}))
+                p = load_parameters(path, {'controller.constraints': constraints})
                 us = run(p, mode, args.duration, args.seed).step_ns['controller'] / 1e3
                 goal = f'<= {QP_GOAL_US:.0f}' if constraints == 'qp' else ''
                 print(f'{sea:8s} {mode:10s} {constraints:11s} {np.percentile(us, 50):8.1f} '

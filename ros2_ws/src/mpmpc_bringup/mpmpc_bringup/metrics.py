@@ -55,12 +55,16 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
 
 
 def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: np.ndarray, truth: np.ndarray,
-                      depth_m: float, first: int) -> dict:
-    """Leg errors (legs minus the IK of the true motion) and the platform's residual motion.
+                      depth_m: float, first: int, valve: np.ndarray, sample_time_s: float) -> dict:
+    """Leg errors (legs minus the IK of the true motion), the platform's residual motion, and how hard
+    the legs were driven: the largest valve command and leg speed.
 
     Samples from ``first`` on; a sample whose legs or true attitude are missing (NaN: a gap of a
-    recording) is left out.
+    recording) is left out (and a speed needs both its samples).
     """
+    speed_mm_s = np.abs(np.diff(legs[first:], axis=0)) * 1e3 / sample_time_s
+    drive = {'valve_command_max': float(np.nanmax(np.abs(valve[first:]))),
+             'leg_speed_max_mm_s': float(np.nanmax(speed_mm_s)) if np.isfinite(speed_mm_s).any() else float('nan')}
     scored = np.isfinite(legs[first:]).all(axis=1) & np.isfinite(truth[first:]).all(axis=1)
     legs, reference, truth = legs[first:][scored], reference[first:][scored], truth[first:][scored]
     error_mm = (legs - reference) * 1e3
@@ -69,7 +73,7 @@ def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: n
     return {'leg_error_max_mm': [float(v) for v in np.abs(error_mm).max(axis=0)],
             'error_max_mm': float(np.abs(error_mm).max()),
             'error_rms_mm': float(np.sqrt(np.mean(error_mm ** 2))),
-            'residual_max': {k: float(v) for k, v in zip(RESIDUAL_KEYS, residual_max)}}
+            'residual_max': {k: float(v) for k, v in zip(RESIDUAL_KEYS, residual_max)}, **drive}
 
 
 def timing_scores(step_ns: Mapping[str, np.ndarray], simulated_s: float, wall_s: float) -> dict:

@@ -38,7 +38,8 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
         'ship': metrics.ship_scores(first_log.truth),
         'prediction': metrics.prediction_scores(first_log.truth, first_log.filtered, first_log.forecast,
                                                 first_log.orders, first, lag),
-        'controllers': {mode: metrics.controller_scores(geometry, log.legs, log.reference, log.truth, depth, first)
+        'controllers': {mode: metrics.controller_scores(geometry, log.legs, log.reference, log.truth, depth, first,
+                                                        log.valve, dt)
                         for mode, log in logs.items()},
     }
     if timing is None:
@@ -57,6 +58,8 @@ def format_table(doc: dict) -> str:
     lines += [f'{label:28s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
     for key in metrics.RESIDUAL_KEYS:
         lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
+    lines.append(f'{"max |valve command|":28s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
+    lines.append(f'{"max leg speed [mm/s]":28s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']

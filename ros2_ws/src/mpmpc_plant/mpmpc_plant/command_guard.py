@@ -67,16 +67,26 @@ class CommandGuard:
 
         Positive u extends a leg (eq. 10's gain is positive).
         """
-        u = np.asarray(valve_input, dtype=float)
-        out = np.clip(u, -self.valve_limit, self.valve_limit)
-        self.counts.clipped += int(np.any(out != u))
-        if self._last is not None:
-            slewed = np.clip(out, self._last - self.slew_limit, self._last + self.slew_limit)
-            self.counts.rate_limited += int(np.any(slewed != out))
-            out = slewed
-        room_out = np.clip((self.leg_max_m - lengths_m) / self.taper_m, 0.0, 1.0) * self.valve_limit
-        room_in = np.clip((lengths_m - self.leg_min_m) / self.taper_m, 0.0, 1.0) * self.valve_limit
-        tapered = np.clip(out, -room_in, room_out)
-        self.counts.stroke_limited += int(np.any(tapered != out))
-        self._last = tapered
-        return tapered
+        # Six numbers each sample: plain floats are several times faster than numpy's small-array calls.
+        limit, slew, taper = self.valve_limit, self.slew_limit, self.taper_m
+        last = self._last.tolist() if self._last is not None else None
+        out = []
+        clipped = slewed = tapered = False
+        for i, (u, length) in enumerate(zip(np.asarray(valve_input, dtype=float).tolist(),
+                                            np.asarray(lengths_m, dtype=float).tolist())):
+            v = min(max(u, -limit), limit)
+            clipped |= v != u
+            if last is not None:
+                w = min(max(v, last[i] - slew), last[i] + slew)
+                slewed |= w != v
+                v = w
+            room_out = min(max((self.leg_max_m - length) / taper, 0.0), 1.0) * limit
+            room_in = min(max((length - self.leg_min_m) / taper, 0.0), 1.0) * limit
+            w = min(max(v, -room_in), room_out)
+            tapered |= w != v
+            out.append(w)
+        self.counts.clipped += clipped
+        self.counts.rate_limited += slewed
+        self.counts.stroke_limited += tapered
+        self._last = np.array(out)
+        return self._last.copy()

@@ -43,7 +43,7 @@
       du_weight: 0.5               # paper TABLE 4: weight on the input increments, with y in mm (eq. 10's unit)
       observer_poles: [0.6, 0.62, 0.64, 0.66]  # discrete poles of the eq. 17 observer (pole placement)
       valve_limit: 10.0            # |u| bound of the valve command (eq. 10 input units)
-      constraints: clip            # none: raw unconstrained move; clip: command clipped to valve_limit (paper: no constraints stated); qp: eq. 15 under valve (hard), stroke and leg-speed (soft) limits
+      constraints: qp              # none: raw unconstrained move; clip: command clipped to valve_limit (paper: no constraints stated); qp: eq. 15 under valve (hard), stroke and leg-speed (soft) limits, equal to the unconstrained move when nothing binds
       leg_speed_limit_mps: 0.5     # qp: rated piston speed of standard industrial cylinders with end cushioning (ISO 6020/2 mill-type data sheets: 0.5 m/s); the default sea needs ~0.1 m/s, eq. 10 at the valve limit gives 0.8 m/s
       forecast_wait_s: 0.005       # real time: a sample whose forecast is later than this runs as traditional MPC, so its command still meets the deadline
       model:                       # what the controller believes of the HDU (mpmpc-identify prints a drop-in replacement)
