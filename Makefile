@@ -19,14 +19,22 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py)
 	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e ros2_ws/src/$(p))
 	touch $@
 
-# The lockstep graph, both controllers on the default sea, recorded to MCAP, then the report.
+# The lockstep graph, both controllers on the default sea, on the hydraulic plant and on the linear
+# reference, each recorded to MCAP; the report of all four; the identification of the hydraulic HDU.
+LINEAR_REFERENCE := ros2_ws/src/mpmpc_common/mpmpc_common/config/linear_reference.yaml
 demo: venv
-	mkdir -p out
+	mkdir -p out/report
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/mpmpc-launch --in-process --clock lockstep \
-		--controller both --duration 200 --seed 0 --record out/demo.mcap --json out/launch.json
-	$(VENV)/bin/mpmpc-report out/demo_mpc.mcap out/demo_mpmpc.mcap --out out/report
-	@echo "recordings: out/demo_mpc.mcap out/demo_mpmpc.mcap (open them in Foxglove or ros2 bag)"
-	@echo "report:     out/report/report.md, metrics out/report/metrics.json, figures out/report/*.png"
+		--controller both --duration 200 --seed 0 --record out/hydraulic.mcap --json out/launch_hydraulic.json
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/mpmpc-launch --in-process --clock lockstep \
+		--controller both --duration 200 --seed 0 --params $(LINEAR_REFERENCE) --record out/linear.mcap \
+		--json out/launch_linear.json
+	$(VENV)/bin/mpmpc-report out/hydraulic_mpc.mcap out/hydraulic_mpmpc.mcap out/linear_mpc.mcap \
+		out/linear_mpmpc.mcap --out out/report
+	$(VENV)/bin/mpmpc-identify --json out/report/identification.json --plot out/report/fig10_identification.png
+	@echo "recordings: out/{hydraulic,linear}_{mpc,mpmpc}.mcap (open them in Foxglove or ros2 bag)"
+	@echo "report:     out/report/report.md (TABLE 6 of both plants), out/report/hydraulic_mpc/ and linear_mpc/"
+	@echo "            (metrics.json, report.md, figures), out/report/fig10_identification.png"
 
 test: venv
 	$(PY) -m pytest -q tests

@@ -617,7 +617,7 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
     velocity = np.array([m.velocity for m in late])
     assert np.all(np.abs(velocity) < 0.02 * peak), (velocity, peak)
     drift = np.abs(np.array(late[-1].position) - np.array(late[0].position))
-    assert np.all(drift < 0.01 * moved)
+    assert np.all(drift < 0.03 * moved)          # closed valves: the loaded cylinders creep by leakage only
     holds = int(kv(ros.status('hdu_plant'))['hold_steps'])
     assert holds > 0
 

@@ -23,7 +23,7 @@ def test_defaults_are_ros2_yaml_and_cover_the_schema():
     # The paper's numbers.
     assert params['sea.hs_m'] == 2.1 and params['sea.mean_period_s'] == 5.4
     assert params['controller.prediction_horizon'] == 10 and params['controller.du_weight'] == 0.5
-    assert params['controller.constraints'] == 'clip' and params['controller.leg_speed_limit_mps'] == 0.5
+    assert params['controller.constraints'] == 'qp' and params['controller.leg_speed_limit_mps'] == 0.5
     assert params['controller.model.delay_steps'] == 6 and params['controller.model.denominator'] == [1.21e-4, 9.1e-3, 0.98, 0.01]
 
 
