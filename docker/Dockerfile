@@ -5,7 +5,7 @@
 FROM ros:jazzy-ros-base
 
 RUN apt-get update && apt-get install -y --no-install-recommends \
-        python3-numpy python3-scipy python3-threadpoolctl python3-yaml python3-matplotlib python3-pip \
+        python3-numpy python3-scipy python3-numba python3-threadpoolctl python3-yaml python3-matplotlib python3-pip \
     && rm -rf /var/lib/apt/lists/*
 # python-control and the MCAP writer are not packaged for Ubuntu 24.04.
 RUN pip3 install --no-cache-dir --break-system-packages control mcap mcap-ros2-support
