@@ -357,14 +357,29 @@ class CdrReader:
 
     def header(self) -> int:
         """std_msgs/Header: its stamp [ns]; the frame id is skipped."""
+        return self.header_frame()[0]
+
+    def header_frame(self) -> tuple[int, bytes]:
+        """std_msgs/Header: its stamp [ns] and its frame id's bytes (without the terminating NUL)."""
         self.off += -(self.off - 4) % 4
         sec, nanosec = struct.unpack_from(self.order + 'iI', self.buf, self.off)
         if nanosec >= _NS:
             raise ValueError(f'header stamp with {nanosec} ns beyond a second')
         self.off += 8
-        length = self.u32()                            # frame_id: length (with its NUL), bytes
+        return sec * _NS + nanosec, self.string()
+
+    def string(self) -> bytes:
+        """A CDR string's bytes (length with its NUL, then the bytes), without the NUL."""
+        length = self.u32()
+        start = self.off
         self.off += length
-        return sec * _NS + nanosec
+        if self.off > len(self.buf):
+            raise struct.error(f'string of {length} bytes beyond the message')
+        return bytes(self.buf[start:start + max(length - 1, 0)])
+
+    def strings(self) -> tuple[bytes, ...]:
+        """A sequence of CDR strings (``string[]``), each without its NUL."""
+        return tuple(self.string() for _ in range(self.u32()))
 
     def doubles(self, count: int) -> tuple:
         if not count:                                  # no elements, no padding
