@@ -602,12 +602,14 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
         return send
 
     u = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2])
-    ros.spin_for(0.6, each=command(u))                  # commands flow: the legs move
+    ros.spin_for(0.1, each=command(u))                  # commands flow: the legs move; the start-up WARN
+    flowing = time.monotonic()                          # (no key file: not authenticated) is cleared
+    ros.spin_for(0.5, each=command(u))
     moving = np.array([m.velocity for _, m in legs])
     peak = np.abs(moving).max(axis=0)
     assert np.all(peak > 0) and np.all(np.sign(moving[-1]) == np.sign(u))
     moved = np.abs(np.array(legs[-1][1].position) - home)
-    assert ros.status('hdu_plant', level=WARN) is None
+    assert ros.status('hdu_plant', since=flowing, level=WARN) is None
 
     silent_from = time.monotonic()                     # silence: zero input, the legs hold
     ros.wait_status('hdu_plant', since=silent_from, level=WARN, contains='held')
@@ -668,38 +670,46 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
     assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 1.0    # the first comes with the first ship pose
 
 
-def test_plant_counts_ticks_that_apply_a_command_older_than_a_sample(ros, params):
+def test_plant_counts_late_ticks_and_drops_commands_for_samples_it_has_passed(ros, params):
     """Real time: the tick before sample k+1 is due to apply command k; one that has only an older
-    command (it came after the tick) counts in late_ticks."""
+    command counts in late_ticks. A command that comes after its tick is stale: dropped and counted,
+    never applied a sample late (CommandGate)."""
     _, command_pub, _ = plant_under_test(ros)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
 
-    def commands(age_ns: int):
-        # Every 2 ms (a flood would starve the plant's ticks), a command stamped age_ns ago.
+    def commands(stamp):
+        # Every 2 ms (a flood would starve the plant's ticks), a command stamped stamp(now).
         sent = [0]
 
         def send():
             now = ros.probe.get_clock().now().nanoseconds
             if now - sent[0] >= 2_000_000:
                 msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
-                msg.header.stamp = stamp_of(now - age_ns)
+                msg.header.stamp = stamp_of(stamp(now))
                 command_pub.publish(msg)
                 sent[0] = now
         return send
 
-    def late_ticks() -> int:
-        status = ros.wait_status('hdu_plant', since=time.monotonic(), timeout_s=5.0, each=send)
-        return int(kv(status)['late_ticks'])
-    send = commands(0)                                 # fresh commands: every tick has its sample's
-    ros.spin_for(0.5, each=send)
-    fresh = late_ticks()
-    ros.spin_for(0.5, each=send)
-    assert late_ticks() - fresh <= 2                   # a stall of this machine may make one late
-    send = commands(3 * dt_ns // 2)                    # each a sample and a half old: every tick is late
-    ros.spin_for(0.5, each=send)
-    old = late_ticks()
-    ros.spin_for(0.5, each=send)
-    assert late_ticks() - old >= 50                    # 100 ticks from one report to the next
+    def counts(send) -> np.ndarray:
+        """late_ticks, dropped_commands_stale, hold_steps of the next report."""
+        values = kv(ros.wait_status('hdu_plant', since=time.monotonic(), timeout_s=5.0, each=send))
+        return np.array([int(values[k]) for k in ('late_ticks', 'dropped_commands_stale', 'hold_steps')])
+
+    def over_a_report(stamp) -> np.ndarray:
+        """How each count grows from one report to the next (100 ticks) with these commands."""
+        send = commands(stamp)
+        ros.spin_for(0.5, each=send)
+        before = counts(send)
+        ros.spin_for(0.5, each=send)
+        return counts(send) - before
+    late, _, holds = over_a_report(lambda now: now)                 # fresh: every tick has its sample's
+    assert late <= 2 and holds <= 2                                 # a stall of this machine may make one late
+    # Stamped at every second sample: the ticks before the odd samples have only the even one.
+    late, stale, holds = over_a_report(lambda now: now // (2 * dt_ns) * (2 * dt_ns))
+    assert late >= 35 and stale > 0 and holds <= 2
+    # Each a sample and a half old: after its tick, so none is applied; the legs hold.
+    late, stale, holds = over_a_report(lambda now: now - 3 * dt_ns // 2)
+    assert late == 0 and stale >= 150 and holds >= 95
 
 
 def test_plant_guards_commands_beyond_its_limits(ros, params):

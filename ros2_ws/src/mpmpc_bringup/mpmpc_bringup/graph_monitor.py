@@ -3,7 +3,9 @@
 It subscribes to every graph topic and files each message under its sample
 index, so a run of the graph yields the same ``RunLog`` the offline simulator
 does (and the same metrics). In lockstep it owns ``/clock``: sample k+1 starts
-only when every message of sample k has arrived here.
+only when every message of sample k has arrived here. With the run's command
+key it files only valve commands whose MAC holds: what another publisher
+sends on the topic is neither the run's record nor a sample's completion.
 """
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import read_joint_command
+from mpmpc_common.command_auth import load_command_key
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 
@@ -85,6 +89,7 @@ class GraphMonitor(Node):
         self.mode = mode
         self.params = params
         self.extra = extra_subscribers
+        self.command_key = load_command_key(params)
         horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
         n = n_steps
         self.truth, self.measured = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
@@ -154,6 +159,8 @@ class GraphMonitor(Node):
     # them by the header stamp read straight from the CDR bytes (every graph message
     # starts with std_msgs/Header); decoding waits until the run is over.
     def on_raw(self, topic: str, data: bytes) -> None:
+        if topic == ri.VALVE_COMMAND and self.command_key is not None and not self.authentic(data):
+            return
         ns = header_stamp_ns(data)
         part = _PART[topic]
         if topic == ri.IMU:
@@ -202,6 +209,14 @@ class GraphMonitor(Node):
                     self.end_wall = time.perf_counter()
                 else:
                     self.publish_clock(self.step)
+
+    def authentic(self, data: bytes) -> bool:
+        """Whether a serialized valve command carries a MAC of the run's key."""
+        try:
+            stamp, tag, _, effort = read_joint_command(data)
+        except ValueError:
+            return False
+        return self.command_key.verify(tag, stamp, effort) is not None
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:

@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from mpmpc_bringup.graph_monitor import STEADY_WAIT_S, GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.blas import single_threaded_blas
+from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
@@ -105,12 +106,20 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     the start-up handshake waits for them too. ``node_command`` runs a node
     process as ``node_command -m <module> --ros-args ...`` (a benchmark puts a
     wrapper there); a run in one process has none.
+
+    Each run has a new random key that signs the valve commands, in a file
+    (mode 0600) in the run's private temporary directory; the parameter file
+    names it in ``safety.command_key_file`` (whatever ``params`` said), and it
+    is gone with the directory when the run ends.
     """
     params = dict(params, **{'controller.mode': mode})
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
         stack.enter_context(single_threaded_blas())    # for the nodes composed here (see node_runtime)
-        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))    # mode 0700
+        key_file = os.path.join(tmp, 'command.key')
+        write_key_file(key_file)
+        params[KEY_PARAMETER] = key_file
         params_file = os.path.join(tmp, 'params.yaml')
         write_params_file(params, params_file, lockstep)
         context = Context()

@@ -16,7 +16,7 @@ Pure Python + numpy: no rclpy import.
 from __future__ import annotations
 
 import struct
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -122,13 +122,16 @@ class StampedWriter:
         ValueError
             A stamp below zero or from 2^31 s on, or not ``size`` values.
         """
+        self._fill(stamp_ns, values)
+        return bytes(self._buffer)
+
+    def _fill(self, stamp_ns: int, values) -> None:
         _check_stamp(stamp_ns)
         values = np.asarray(values, dtype=float).ravel()
         if values.size != self.size:
             raise ValueError(f'{type(self).__name__} takes {self.size} values, got {values.size}')
         self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
         self._doubles[self._slots] = values
-        return bytes(self._buffer)
 
 
 class ImuWriter(StampedWriter):
@@ -176,16 +179,21 @@ class JointStateWriter(StampedWriter):
     fields : sequence of str
         Which of 'position', 'velocity', 'effort' are filled, in that order;
         the others are sent empty.
+    frame_id_width : int
+        0: an empty frame id. Otherwise every message's frame id has this many
+        ASCII bytes, which ``encode`` takes from its ``tag`` (a command's
+        signature: :mod:`mpmpc_common.command_auth`), written in place.
     """
 
     FIELDS = ('position', 'velocity', 'effort')
 
-    def __init__(self, joint_names: Sequence[str], fields: Sequence[str]):
+    def __init__(self, joint_names: Sequence[str], fields: Sequence[str], frame_id_width: int = 0):
         unknown = set(fields) - set(self.FIELDS)
         if unknown or list(fields) != [f for f in self.FIELDS if f in fields]:
             raise ValueError(f'fields are some of {self.FIELDS} in that order, got {tuple(fields)}')
         t = _Template()
-        header = t.header('')
+        header = t.header('0' * frame_id_width)
+        self._frame = slice(4 + header + 12, 4 + header + 12 + frame_id_width)   # after sec, nanosec, length
         t.strings(joint_names)
         slots = []
         for field in self.FIELDS:
@@ -193,6 +201,33 @@ class JointStateWriter(StampedWriter):
             t.u32(count)
             slots += [t.f64() for _ in range(count)]
         super().__init__(t, header, slots)
+        self.frame_id_width = frame_id_width
+        # The filled values' bytes (contiguous when one field is filled), as a tag signs them.
+        first, last = (slots[0], slots[-1] + 8) if slots else (0, 0)
+        self._values_view = memoryview(self._buffer)[4 + first:4 + last]
+
+    def encode(self, stamp_ns: int, values, tag: Callable[[int, memoryview], bytes] | None = None) -> bytes:
+        """One serialized message; with a frame id width, ``tag(stamp_ns, values' bytes)`` gives the frame id.
+
+        The values' bytes are the message's from the first filled value to the
+        last (little-endian float64; with one field filled, exactly its values).
+
+        Raises
+        ------
+        ValueError
+            A stamp below zero or from 2^31 s on, not ``size`` values, a tag
+            given or missing against the frame id width, or a tag of another width.
+        """
+        if (tag is None) != (self.frame_id_width == 0):
+            raise ValueError(f'a frame id of {self.frame_id_width} bytes needs a tag, and only then')
+        if tag is None:
+            return super().encode(stamp_ns, values)
+        self._fill(stamp_ns, values)
+        frame_id = tag(stamp_ns, self._values_view)
+        if len(frame_id) != self.frame_id_width:
+            raise ValueError(f'tag of {len(frame_id)} bytes for a frame id of {self.frame_id_width}')
+        self._buffer[self._frame] = frame_id
+        return bytes(self._buffer)
 
 
 class JointTrajectoryWriter(StampedWriter):
@@ -453,6 +488,36 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, 
         stamp = cdr.header()
         cdr.skip_strings()
         return stamp, cdr.double_sequence(), cdr.double_sequence(), cdr.double_sequence()
+    return _decode(data, 'JointState', read)
+
+
+def read_joint_command(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], bytes]:
+    """What the plant checks of a serialized ``sensor_msgs/JointState`` valve command.
+
+    Returns
+    -------
+    stamp_ns : int
+    frame_id : bytes
+        The header's frame id (a signed command's tag).
+    names : tuple of bytes
+        The joint names.
+    effort : bytes
+        The efforts as on the wire (little-endian float64), for the MAC and ``np.frombuffer``.
+
+    Raises
+    ------
+    ValueError
+        Bytes that are not a complete little-endian serialized JointState.
+    """
+    def read(cdr: CdrReader):
+        stamp, frame_id = cdr.header_frame()
+        names = cdr.strings()
+        cdr.double_sequence()                          # positions and velocities: a command has none,
+        cdr.double_sequence()                          # but they must be there
+        count = cdr.u32()
+        start = cdr.off + (-(cdr.off - 4) % 8 if count else 0)
+        cdr.doubles(count)
+        return stamp, frame_id, names, bytes(data[start:cdr.off])
     return _decode(data, 'JointState', read)
 
 

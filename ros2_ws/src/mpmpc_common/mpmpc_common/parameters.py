@@ -29,11 +29,16 @@ class ParameterError(ValueError):
         self.name = name
 
 
+# A free string (a file path) is one line of printable text, at most this long.
+MAX_TEXT_CHARS = 4096
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     """Type and allowed range of one parameter.
 
-    ``kind`` is 'float', 'int', 'str', 'bool' or 'float_list'. ``low``/``high``
+    ``kind`` is 'float', 'int', 'str' (one of ``choices``), 'text' (any one-line
+    string up to ``MAX_TEXT_CHARS``), 'bool' or 'float_list'. ``low``/``high``
     bound numbers (and list elements); ``open_low`` makes the lower bound strict.
     """
 
@@ -51,6 +56,8 @@ class ParamSpec:
             return 'one of ' + ', '.join(self.choices)
         if self.kind == 'bool':
             return 'true or false'
+        if self.kind == 'text':
+            return f'a string of at most {MAX_TEXT_CHARS} characters, no control characters'
         lo = '(' if self.open_low else '['
         text = f'{lo}{self.low:g}, {self.high:g}]'
         if self.kind == 'int':
@@ -192,6 +199,9 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('platform.leg_min_m', 0.0, 20.0, 'shortest leg length of the stroke [m]', open_low=True),
     _f('platform.leg_max_m', 0.0, 20.0, 'longest leg length of the stroke [m]', open_low=True),
     _f('sim.settle_s', 0.0, 1e4, 'settling time excluded from the scores [s]'),
+    ParamSpec('safety.command_key_file', 'text',
+              'file holding the key that signs valve commands (mpmpc-launch writes one per run); '
+              'empty: commands are not authenticated'),
 )}
 
 
@@ -263,6 +273,10 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
     if spec.kind == 'str':
         if value not in spec.choices:
             raise ParameterError(name, f'{value!r} is not allowed; allowed: {spec.range_text()}')
+        return value
+    if spec.kind == 'text':
+        if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS or not value.isprintable():
+            raise ParameterError(name, f'{value!r:.80} is not allowed; allowed: {spec.range_text()}')
         return value
     if spec.kind == 'bool':
         if not isinstance(value, bool):

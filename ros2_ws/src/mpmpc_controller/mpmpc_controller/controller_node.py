@@ -13,7 +13,10 @@ MPMPC step whose forecast is usable does not wait for its IMU sample (which it
 needs only to fall back on): a reliable stream holds every later sample back
 until a lost one is repaired, ~100 ms here, and the command must not wait for
 that (``imu_late_steps``). Commands still go out in sample order. A
-non-finite IMU sample is replaced by the last good one and counted.
+non-finite IMU sample is replaced by the last good one and counted. With a
+key file (``safety.command_key_file``) every command is signed in its frame
+id with this controller's epoch (random per start), a sequence number and a
+MAC (:mod:`mpmpc_common.command_auth`), which the plant checks.
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ from trajectory_msgs.msg import JointTrajectory
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, read_imu_orientation,
                                     read_joint_state, read_path_orientations)
+from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_controller.stabilizer import StabilizerController
@@ -52,7 +56,9 @@ class ControllerNode(Node):
         # Every message as bytes, without rclpy's message objects (3-10x faster, see cdr_codec).
         self.trajectory_writer = JointTrajectoryWriter(
             ri.LEG_NAMES, [j * self.dt_ns for j in range(1, self.controller.horizon + 1)])
-        self.command_writer = JointStateWriter(ri.LEG_NAMES, ('effort',))
+        key = load_command_key(p)
+        self.signer = None if key is None else CommandSigner(key)
+        self.command_writer = JointStateWriter(ri.LEG_NAMES, ('effort',), 0 if key is None else TAG_BYTES)
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
         self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS, raw=True)
         self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS, raw=True)
@@ -211,7 +217,7 @@ class ControllerNode(Node):
                 self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
 
     def publish(self, stamp: int, out) -> None:
-        self.command_pub.publish(self.command_writer.encode(stamp, out.valve))
+        self.command_pub.publish(self.command_writer.encode(stamp, out.valve, self.signer))
         self.reference_pub.publish(self.trajectory_writer.encode(stamp, out.reference_m.T))
 
     def diagnostic_values(self) -> dict:

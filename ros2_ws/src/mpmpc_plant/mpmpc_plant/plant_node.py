@@ -18,6 +18,21 @@ command came after the tick, or the tick itself was late) counts in
 ``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
 Every command passes the plant's own guard (``plant.guard.*``: bound, slew limit, stroke taper).
+
+One command source (:class:`mpmpc_common.command_auth.CommandGate`): a command
+is used only with the joint names leg_1..leg_6 and, with a key file
+(``safety.command_key_file``, set by ``mpmpc-launch``), a valid MAC of the
+accepted controller's epoch and a new sequence number; a restarted controller
+takes over after ``plant.command_timeout_s`` of silence of the old one. A
+command for a sample the plant has passed is stale: lockstep, a stamp other
+than the present leg state's; real time, one stamped before the newest
+command used, or that comes after the tick due to apply it. Every dropped
+command is counted by reason (``dropped_commands_<reason>``); all but stale
+ones raise a WARN, at most once a second. Latencies and deadline misses are
+measured on the authentic commands, stale ones included. Without a key file
+(a node run by hand) commands are not authenticated, which the plant says at
+start. Once a second, off the chain, it counts the publishers of the command
+topic and warns if another than the controller's is there.
 """
 from __future__ import annotations
 
@@ -27,11 +42,13 @@ from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_state, read_pose_stamped
+from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_command, read_pose_stamped
+from mpmpc_common.command_auth import ACCEPTED, DROP_REASONS, CommandGate, load_command_key
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
@@ -52,6 +69,12 @@ class PlantNode(Node):
         self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
         self.timeout_ns = int(p['plant.command_timeout_s'] * 1e9)
         self.lockstep = self.get_parameter('use_sim_time').value
+        lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))
+        key = load_command_key(p)
+        self.gate = CommandGate(key, [name.encode() for name in ri.LEG_NAMES], self.timeout_ns, self.dt_ns,
+                                lead_ns, self.lockstep)
+        self.drop_warned_ns: int | None = None           # monotonic time of the last drop said on /diagnostics
+        self.extra_publishers = 0
         self.legs_pub = self.create_publisher(JointState, ri.LEG_STATE, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.PLATFORM_POSE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values,
@@ -77,8 +100,14 @@ class PlantNode(Node):
         self.arrivals: list[tuple[int, int]] = []  # (stamp, latency) [ns] of the commands since the last report
         self.step_ns: deque[int] = deque(maxlen=1000)
         if not self.lockstep:
-            lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))
             create_phase_locked_timer(self, self.dt_ns, self.dt_ns - lead_ns, self.on_tick)
+        # The graph watch: half a second away from the diagnostics report, half a sample after a sample.
+        create_phase_locked_timer(self, 1_000_000_000, 500_000_000 + self.dt_ns // 2, self.watch_command_publishers,
+                                  Clock(clock_type=ClockType.STEADY_TIME if self.lockstep else ClockType.SYSTEM_TIME))
+        if key is None:
+            message = 'valve commands not authenticated: safety.command_key_file is empty'
+            self.get_logger().warning(message)
+            self.diagnostics.set(WARN, message)
 
     def on_ship_pose(self, data: bytes) -> None:
         """A serialized ``geometry_msgs/PoseStamped``: the ship's true pose."""
@@ -99,26 +128,47 @@ class PlantNode(Node):
             self.new_ship_attitude = self.ship_attitude_now = (roll, pitch)
 
     def on_command(self, data: bytes) -> None:
-        """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts."""
+        """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts, signed in the frame id."""
         if self.plant is None:
             return
-        decoded = self.diagnostics.read(read_joint_state, data)
+        decoded = self.diagnostics.read(read_joint_command, data)
         if decoded is None:
             return
-        stamp, _, _, effort = decoded
-        u = np.array(effort)
+        stamp, tag, names, effort = decoded
+        u = np.frombuffer(effort, dtype='<f8')
         if u.shape != (6,) or not np.isfinite(u).all():
             self.diagnostics.set(WARN, 'malformed valve command ignored')
             return
+        verdict = self.gate.admit(names, tag, stamp, effort, time.monotonic_ns())
         now = self.get_clock().now().nanoseconds
-        if not self.lockstep:
+        if not self.lockstep and verdict in (ACCEPTED, 'stale'):       # the chain's own commands
             self.latency_ns.append(now - stamp)
             self.arrivals.append((stamp, now - stamp))
             self.deadline_misses += int(now - stamp > self.dt_ns)
+        if verdict != ACCEPTED:
+            if verdict != 'stale':
+                self.warn_drop(f'valve command dropped: {verdict.replace("_", " ")}')
+            return
+        if not self.lockstep:
             self.command, self.command_arrival_ns, self.command_stamp_ns = u, now, stamp
-        elif stamp == self.stamp_ns:            # lockstep: command k moves the legs to k+1
+        else:                                    # lockstep: command k moves the legs to k+1
             self.pending_command = u
             self.step_lockstep()
+
+    def warn_drop(self, message: str) -> None:
+        """A WARN for a dropped command, at most once a second (a flood must not flood /diagnostics)."""
+        now = time.monotonic_ns()
+        if self.drop_warned_ns is None or now - self.drop_warned_ns >= 1_000_000_000:
+            self.drop_warned_ns = now
+            self.diagnostics.set(WARN, message)
+
+    def watch_command_publishers(self) -> None:
+        """Once a second: the command topic should have one publisher, the controller."""
+        publishers = self.get_publishers_info_by_topic(ri.VALVE_COMMAND)
+        self.extra_publishers = max(len(publishers) - 1, 0)
+        if self.extra_publishers:
+            nodes = ', '.join(sorted(f'{p.node_namespace.rstrip("/")}/{p.node_name}' for p in publishers))
+            self.diagnostics.set(WARN, f'{len(publishers)} publishers on {ri.VALVE_COMMAND}: {nodes}')
 
     def step_lockstep(self) -> None:
         """Command k and the ship pose of k make the step to k+1, whichever comes first."""
@@ -135,6 +185,7 @@ class PlantNode(Node):
         if self.plant is None:
             return
         now = self.get_clock().now().nanoseconds
+        self.gate.ticked(now)                    # commands due at this tick or before are stale from now
         if self.command_arrival_ns is None or now - self.command_arrival_ns > self.timeout_ns:
             if self.command_arrival_ns is not None and self.diagnostics.level == OK:
                 self.diagnostics.set(WARN, 'valve commands silent: legs held (zero input)')
@@ -163,6 +214,7 @@ class PlantNode(Node):
         self.legs_pub.publish(self.legs_writer.encode(self.stamp_ns, np.concatenate((lengths, rates))))
         if self.lockstep:
             self.leg_lengths[self.stamp_ns] = lengths
+            self.gate.stepped_to(self.stamp_ns)
 
     def publish_platform(self, stamp_ns: int) -> None:
         """Pose of the upper platform in {g} at ``stamp_ns``, once its legs and ship pose are known.
@@ -199,6 +251,10 @@ class PlantNode(Node):
         return {'steps': self.steps, 'deadline_misses': self.deadline_misses,
                 'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
                 'hold_steps': self.holds, 'late_ticks': self.late_ticks,
+                'command_auth': 'off' if self.gate.key is None else 'on',
+                'accepted_commands': self.gate.counts[ACCEPTED],
+                **{f'dropped_commands_{reason}': self.gate.counts[reason] for reason in DROP_REASONS},
+                'command_handovers': self.gate.handovers, 'extra_command_publishers': self.extra_publishers,
                 **{f'{reason}_commands': n for reason, n in guard_counts.items()},
                 'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
 

@@ -105,3 +105,5 @@
       leg_max_m: 1.005
     sim:
       settle_s: 5.0                # errors are scored after this settling time
+    safety:
+      command_key_file: ''         # the plant uses only valve commands signed with the key in this file (mode 0600); mpmpc-launch writes a new one per run and sets this; empty (a node run by hand): no authentication, the plant warns
