@@ -17,8 +17,8 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, JointTrajectoryWriter,
-                                    PathWriter, PoseStampedWriter, read_imu_orientation, read_joint_state,
-                                    read_path_orientations, read_pose_stamped)
+                                    PathWriter, PoseStampedWriter, read_imu_orientation, read_joint_command,
+                                    read_joint_state, read_path_orientations, read_pose_stamped)
 from mpmpc_common.quaternion import (quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion,
                                      rpy_from_quaternions)
 
@@ -222,6 +222,47 @@ def test_joint_state_reader_reads_what_rclpy_writes(seed):
     stamp, position, velocity, effort = read_joint_state(serialize_message(msg))
     assert stamp == stamp_ns(msg.header.stamp)
     assert [position, velocity, effort] == [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
+
+
+@pytest.mark.parametrize('width', [1, 66])
+def test_joint_state_writer_fills_a_fixed_width_frame_id_from_its_tag(width):
+    """The tag sees the stamp and exactly the efforts' bytes, and its bytes are the frame id rclpy reads."""
+    rng = np.random.default_rng(width)
+    writer = JointStateWriter([f'leg_{i}' for i in range(1, 7)], ('effort',), width)
+    seen = []
+
+    def tag(stamp_ns, effort):
+        seen.append((stamp_ns, bytes(effort)))
+        return bytes(rng.integers(0x30, 0x7b, width, dtype=np.uint8))
+    for _ in range(3):
+        stamp, u = random_stamp(rng), rng.normal(size=6)
+        data = writer.encode(stamp, u, tag)
+        msg = deserialize_message(data, JointState)
+        assert seen[-1] == (stamp, u.astype('<f8').tobytes())
+        assert msg.header.frame_id == data[16:16 + width].decode() and len(msg.header.frame_id) == width
+        assert msg.effort.tolist() == u.tolist() and stamp_ns(msg.header.stamp) == stamp
+    with pytest.raises(ValueError, match='needs a tag'):
+        writer.encode(0, np.zeros(6))
+    with pytest.raises(ValueError, match='needs a tag'):
+        JointStateWriter(['a'], ('effort',)).encode(0, [0.0], tag)
+    with pytest.raises(ValueError, match='tag of 2 bytes'):
+        writer.encode(0, np.zeros(6), lambda *_: b'xx' * (width != 2) or b'xxx')
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_joint_command_reader_reads_what_rclpy_writes(seed):
+    rng = np.random.default_rng(seed)
+    msg = JointState(name=['j' * int(rng.integers(0, 9)) for _ in range(int(rng.integers(0, 8)))])
+    msg.header.stamp = Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS)))
+    msg.header.frame_id = 'f' * int(rng.integers(0, 70))
+    for field in JointStateWriter.FIELDS:            # efforts last and never empty: truncation cuts into them
+        setattr(msg, field, rng.normal(size=int(rng.integers(field == 'effort', 8))).tolist())
+    stamp, frame_id, names, effort = read_joint_command(serialize_message(msg))
+    assert (stamp, frame_id) == (stamp_ns(msg.header.stamp), msg.header.frame_id.encode())
+    assert names == tuple(n.encode() for n in msg.name)
+    assert np.frombuffer(effort, '<f8').tolist() == msg.effort.tolist()
+    with pytest.raises(ValueError, match='truncated JointState'):
+        read_joint_command(serialize_message(msg)[:-8])
 
 
 def test_readers_refuse_what_is_not_their_message():
