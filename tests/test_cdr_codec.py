@@ -255,14 +255,14 @@ def test_joint_command_reader_reads_what_rclpy_writes(seed):
     msg = JointState(name=['j' * int(rng.integers(0, 9)) for _ in range(int(rng.integers(0, 8)))])
     msg.header.stamp = Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS)))
     msg.header.frame_id = 'f' * int(rng.integers(0, 70))
-    for field in JointStateWriter.FIELDS:            # efforts last and never empty: truncation cuts into them
-        setattr(msg, field, rng.normal(size=int(rng.integers(field == 'effort', 8))).tolist())
+    for field in JointStateWriter.FIELDS:
+        setattr(msg, field, rng.normal(size=int(rng.integers(0, 8))).tolist())
     stamp, frame_id, names, effort = read_joint_command(serialize_message(msg))
     assert (stamp, frame_id) == (stamp_ns(msg.header.stamp), msg.header.frame_id.encode())
     assert names == tuple(n.encode() for n in msg.name)
     assert np.frombuffer(effort, '<f8').tolist() == msg.effort.tolist()
     with pytest.raises(ValueError, match='truncated JointState'):
-        read_joint_command(serialize_message(msg)[:-8])
+        read_joint_command(JointStateWriter(['a'], ('effort',)).encode(0, [1.0])[:-1])    # ends in its efforts
 
 
 def test_readers_refuse_what_is_not_their_message():
