@@ -27,6 +27,8 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import JointStateWriter
+from mpmpc_common.command_auth import KEY_PARAMETER, TAG_BYTES, CommandSigner, load_command_key, write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import make_executor
@@ -743,6 +745,86 @@ def test_plant_guards_commands_beyond_its_limits(ros, params):
     assert counts.clipped == steps - len(range(0, steps, 3)) and counts.rate_limited > 0
     ros.wait_status('hdu_plant', values={'clipped_commands': str(counts.clipped), 'steps': str(steps),
                                          'rate_limited_commands': str(counts.rate_limited), 'bad_messages': '2'})
+
+
+@pytest.fixture
+def key_file(tmp_path) -> str:
+    """A command key file as mpmpc-launch writes one (mode 0600)."""
+    path = str(tmp_path / 'command.key')
+    write_key_file(path)
+    return path
+
+
+def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, params, key_file):
+    """Real time, with a key: unsigned, wrongly signed, tampered, misnamed and replayed commands (names
+    and stamps valid otherwise) move no leg and are counted by reason; signed ones move the legs. The
+    second publisher on the command topic is flagged."""
+    _, command_pub, legs = plant_under_test(ros, {KEY_PARAMETER: key_file})
+    foreign_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
+    ros.matched([foreign_pub])
+    signer = CommandSigner(load_command_key({KEY_PARAMETER: key_file}))
+    writer = JointStateWriter(ri.LEG_NAMES, ('effort',), TAG_BYTES)
+    misnamed = JointStateWriter([f'leg_{i}' for i in range(6, 0, -1)], ('effort',), TAG_BYTES)
+    u = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2])
+    recorded: list[bytes] = []
+
+    def now() -> int:
+        return ros.probe.get_clock().now().nanoseconds
+
+    sent = dict.fromkeys(('bad_mac', 'wrong_names', 'genuine'), 0)
+
+    def every_2_ms(make, reason):
+        last = [0]
+
+        def send():
+            if now() - last[0] >= 2_000_000:
+                last[0] = now()
+                foreign_pub.publish(make(last[0]))
+                sent[reason] += 1
+        return send
+
+    def unsigned(stamp):
+        msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
+        msg.header.stamp = stamp_of(stamp)
+        return msg
+
+    def genuine(stamp):
+        recorded.append(writer.encode(stamp, u, signer))
+        return recorded[-1]
+
+    def tampered(stamp):             # a genuine tag on other efforts
+        data = bytearray(writer.encode(stamp, u, signer))
+        data[-48:] = np.full(6, 1e9).tobytes()
+        return bytes(data)
+    foreign = {'bad_mac': [unsigned, lambda t: writer.encode(t, u, lambda *_: b'0' * TAG_BYTES), tampered],
+               'wrong_names': [lambda t: misnamed.encode(t, u, signer)]}
+
+    def velocities(since: float) -> np.ndarray:
+        return np.array([m.velocity for t, m in legs if t > since])
+    start = time.monotonic()
+    for reason, makers in foreign.items():
+        for make in makers:
+            ros.spin_for(0.3, each=every_2_ms(make, reason))
+    still = np.abs(velocities(start)).max()
+    flow = time.monotonic()
+    ros.spin_for(0.5, each=every_2_ms(genuine, 'genuine'))                   # the controller's: the legs move
+    peak = np.abs(velocities(flow)).max(axis=0)
+    assert np.all(peak > 0) and still < 0.01 * peak.min(), (still, peak)
+    ros.spin_for(0.5)                                             # silence: the legs hold
+    replay = time.monotonic()
+    for data in list(recorded[-50:]):
+        foreign_pub.publish(data)
+        ros.spin_for(0.002)
+    ros.spin_for(0.2)
+    assert np.abs(velocities(replay)).max() < 0.03 * peak.min()       # the closed valves' creep only
+    status = kv(ros.wait_status('hdu_plant', since=replay, values={'dropped_commands_replayed': '50'}))
+    assert int(status['accepted_commands']) + int(status['dropped_commands_stale']) == sent['genuine']
+    assert [int(status[f'dropped_commands_{r}']) for r in ('bad_mac', 'wrong_names')] == [sent['bad_mac'],
+                                                                                         sent['wrong_names']]
+    assert status['dropped_commands_foreign_epoch'] == '0' and status['command_auth'] == 'on'
+    assert status['extra_command_publishers'] == '1'
+    assert any(s.name == '/hdu_plant' and s.level == WARN and 'bad mac' in s.message for _, s in ros.diagnostics)
+    assert any(s.name == '/hdu_plant' and s.level == WARN and '2 publishers' in s.message for _, s in ros.diagnostics)
 
 
 # --- the graph ---------------------------------------------------------------------------------
