@@ -862,6 +862,52 @@ def test_a_restarted_controller_rejoins_the_running_graph(ros, params):
     ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
 
 
+def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over_time(ros, params, key_file):
+    """Real time, all four nodes in one executor, commands signed: the controller is destroyed and a new
+    one (a new epoch, the same key) started; the plant takes it once the old one has been silent for
+    plant.command_timeout_s, and the legs follow it."""
+    keyed = overrides({KEY_PARAMETER: key_file})
+    nodes = {cls.__name__: ros.add(cls(context=ros.context, **({'parameter_overrides': keyed} if keyed_node else {})))
+             for cls, keyed_node in ((ShipSimNode, False), (PredictorNode, False), (ControllerNode, True),
+                                     (PlantNode, True))}
+    commands = ros.record(JointState, ri.VALVE_COMMAND)
+    legs = ros.record(JointState, ri.LEG_STATE)
+    truth = ros.record(PoseStamped, ri.SHIP_TRUE_POSE)
+    geometry, depth = PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m']
+
+    def tracking_error_mm(since: float) -> float:
+        """Largest |leg - stabilising leg length of the latest true ship pose| after ``since`` [mm]."""
+        events = sorted([(t, 'legs', m) for t, m in legs if t > since] + [(t, 'truth', m) for t, m in truth])
+        worst, attitude = 0.0, None
+        for _, kind, msg in events:
+            if kind == 'truth':
+                attitude = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
+            elif attitude is not None:
+                target = stabilizing_leg_lengths(geometry, *attitude, depth)
+                worst = max(worst, float(np.abs(np.array(msg.position) - target).max()) * 1e3)
+        return worst
+
+    ros.spin_until(lambda: len(commands) >= 200, 30.0, 'commands of the running graph')
+    before = tracking_error_mm(time.monotonic() - 1.0)
+    first_epoch = commands[-1][1].header.frame_id[:16]
+    ros.remove(nodes['ControllerNode'])
+    down = time.monotonic()
+    ros.wait_status('hdu_plant', since=down, level=WARN, contains='held')
+    ros.add(ControllerNode(context=ros.context, parameter_overrides=keyed))
+    up = time.monotonic()
+    ros.spin_until(lambda: sum(t > up for t, _ in commands) >= 200, 30.0, 'commands of the new controller')
+    assert commands[-1][1].header.frame_id[:16] != first_epoch
+    status = kv(ros.wait_status('hdu_plant', since=time.monotonic(), level=OK, contains='flowing',
+                                values={'command_handovers': '1'}))
+    assert status['dropped_commands_foreign_epoch'] == '0' and status['dropped_commands_bad_mac'] == '0'
+    holds = int(status['hold_steps'])
+    ros.spin_for(1.0)
+    after = tracking_error_mm(time.monotonic() - 1.0)
+    assert int(kv(ros.status('hdu_plant'))['hold_steps']) == holds       # no hold since: its commands are used
+    assert after < 2.0 * max(before, 1.5), (before, after)      # ~1.5 mm both; legs held a second: >10 mm
+    ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
+
+
 def test_an_invalid_parameter_ends_the_node_with_code_2_and_names_it(ros_domain):
     bin_dir = os.path.dirname(sys.executable)
     cases = [('mpmpc-plant', 'sea.hs_m:=-1.0', 'sea.hs_m'),
