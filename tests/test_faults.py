@@ -904,7 +904,7 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
     ros.spin_for(1.0)
     after = tracking_error_mm(time.monotonic() - 1.0)
     assert int(kv(ros.status('hdu_plant'))['hold_steps']) == holds       # no hold since: its commands are used
-    assert after < 2.0 * max(before, 1.5), (before, after)      # ~1.5 mm both; legs held a second: >10 mm
+    assert after < 2.0 * max(before, 1.5), (before, after)      # ~1.5 mm both here; 3.4 mm over the 50 ms hold
     ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
 
 

@@ -90,6 +90,76 @@ def test_lockstep_graph_with_the_constrained_qp_is_the_offline_simulation(ros_do
     check_lockstep_run(dict(params, **binding), 'mpmpc', 10.0, True)
 
 
+# A foreign process on the domain: on each leg state it sends an unsigned command of that stamp (the
+# present sample's), and on each genuine command a tampered copy (1e9 efforts, the genuine tag) and an
+# exact replay. It says how many it sent when it ends.
+_FOREIGN = """
+import signal, sys, numpy as np, rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import read_joint_command
+from mpmpc_common.node_runtime import make_executor
+context = Context()
+rclpy.init(args=[], context=context)
+node = Node('intruder', context=context)
+pub = node.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
+sent, seen = [0], set()
+def on_legs(data):
+    msg = JointState(name=list(ri.LEG_NAMES), effort=[1e9] * 6)
+    msg.header.stamp.sec = int.from_bytes(data[4:8], 'little', signed=True)
+    msg.header.stamp.nanosec = int.from_bytes(data[8:12], 'little')
+    pub.publish(msg)
+    sent[0] += 1
+def on_command(data):
+    tag = read_joint_command(data)[1]
+    if not tag or tag in seen:                   # its own (it hears itself)
+        return
+    seen.add(tag)
+    pub.publish(data[:-48] + np.full(6, 1e9).tobytes())
+    pub.publish(bytes(data))
+    sent[0] += 2
+node.create_subscription(JointState, ri.LEG_STATE, on_legs, ri.DATA_QOS, raw=True)
+node.create_subscription(JointState, ri.VALVE_COMMAND, on_command, ri.DATA_QOS, raw=True)
+executor = make_executor(context)
+executor.add_node(node)
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print('ready', flush=True)
+while not stop:
+    executor.spin_once(timeout_sec=0.1)
+print(sent[0], flush=True)
+"""
+
+
+def test_a_foreign_publisher_moves_no_leg_of_a_five_process_graph(ros_domain, params):
+    """Lockstep, one process per node, signed commands: a foreign process publishes 1e9 efforts with
+    valid names and the present stamps (unsigned, and tampered copies of the genuine commands) and
+    replays the genuine ones; the legs are still exactly the offline simulation's."""
+    intruder = subprocess.Popen([sys.executable, '-c', _FOREIGN], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    try:
+        assert intruder.stdout.readline().strip() == 'ready'
+        duration_s = 5.0
+        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=False)
+    finally:
+        intruder.terminate()
+        out, err = intruder.communicate(timeout=30)
+    sent = int(out.split()[-1])
+    n = int(round(duration_s / params['timing.sample_time_s']))
+    offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
+    np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.log.valve, offline.valve, rtol=0, atol=1e-9)     # the monitor files only signed
+    assert sent > n, (sent, err)
+    # The plant's last report (up to a second before the end): unsigned and tampered commands failed
+    # the MAC; an exact replay is a replay, or (if it beat the original there) the original is.
+    plant = run.node_values['hdu_plant']
+    assert plant['command_auth'] == 'on' and 0 < int(plant['accepted_commands']) <= n
+    assert int(plant['dropped_commands_bad_mac']) > 0 and int(plant['dropped_commands_replayed']) > 0
+    assert plant['dropped_commands_foreign_epoch'] == '0' and plant['extra_command_publishers'] == '1'
+
+
 def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, params):
     duration_s = 3.0
     dt = params['timing.sample_time_s']
