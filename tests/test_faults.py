@@ -911,7 +911,9 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
 def test_an_invalid_parameter_ends_the_node_with_code_2_and_names_it(ros_domain):
     bin_dir = os.path.dirname(sys.executable)
     cases = [('mpmpc-plant', 'sea.hs_m:=-1.0', 'sea.hs_m'),
-             ('mpmpc-plant', 'sea.no_such_parameter:=1.0', 'sea.no_such_parameter')]
+             ('mpmpc-plant', 'sea.no_such_parameter:=1.0', 'sea.no_such_parameter'),
+             ('mpmpc-plant', f'{KEY_PARAMETER}:=/nonexistent/command.key', KEY_PARAMETER),
+             ('mpmpc-controller', f'{KEY_PARAMETER}:=/nonexistent/command.key', KEY_PARAMETER)]
     procs = [subprocess.Popen([os.path.join(bin_dir, exe), '--ros-args', '-p', arg], stdin=subprocess.DEVNULL,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for exe, arg, _ in cases]

@@ -36,6 +36,15 @@ from mpmpc_ship_sim.ship_sim_node import ShipSimNode
 
 NODES = ((ShipSimNode, 'mpmpc_ship_sim.ship_sim_node'), (PredictorNode, 'mpmpc_predictor.predictor_node'),
          (ControllerNode, 'mpmpc_controller.controller_node'), (PlantNode, 'mpmpc_plant.plant_node'))
+# SROS2 (ROS_SECURITY_ENABLE=true, the docker image's docker/sros2 keystore): each process its enclave.
+ENCLAVES = {'mpmpc_ship_sim.ship_sim_node': '/mpmpc/ship_sim', 'mpmpc_predictor.predictor_node': '/mpmpc/predictor',
+            'mpmpc_controller.controller_node': '/mpmpc/stabilizer_controller',
+            'mpmpc_plant.plant_node': '/mpmpc/hdu_plant', 'launcher': '/mpmpc/launcher'}
+
+
+def enclave_args(process: str) -> list[str]:
+    """``--enclave`` of ``process`` (a node module, or 'launcher') when SROS2 is on, else nothing."""
+    return ['--enclave', ENCLAVES[process]] if os.environ.get('ROS_SECURITY_ENABLE') == 'true' else []
 
 
 class GraphError(RuntimeError):
@@ -112,6 +121,9 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     names it in ``safety.command_key_file`` (whatever ``params`` said), and it
     is gone with the directory when the run ends.
     """
+    if in_process and enclave_args('launcher'):
+        raise GraphError('SROS2 (ROS_SECURITY_ENABLE=true) gives each node process its own enclave: '
+                         'run without --in-process')
     params = dict(params, **{'controller.mode': mode})
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
@@ -123,7 +135,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         params_file = os.path.join(tmp, 'params.yaml')
         write_params_file(params, params_file, lockstep)
         context = Context()
-        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
+        rclpy.init(args=['--ros-args', *enclave_args('launcher'), '--params-file', params_file], context=context,
                    signal_handler_options=SignalHandlerOptions.NO)
         stack.callback(lambda: context.ok() and rclpy.shutdown(context=context))
         executor = make_executor(context)
@@ -137,7 +149,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         else:
             for _, module in NODES:
                 processes.append(subprocess.Popen(
-                    [*node_command, '-m', module, '--ros-args', '--params-file', params_file],
+                    [*node_command, '-m', module, '--ros-args', *enclave_args(module), '--params-file', params_file],
                     stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent))
         for node in nodes:
             executor.add_node(node)
