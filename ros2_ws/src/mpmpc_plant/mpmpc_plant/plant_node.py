@@ -12,10 +12,10 @@ forward kinematics stays out of the chain's way. After
 ``plant.command_timeout_s`` without a command the valves go to zero and the legs
 hold.
 A command that arrives later than one sample after its IMU stamp is a missed
-deadline; one that meets it but comes after its tick is applied a sample late.
-A tick that applies a command stamped a sample or more before it (its sample's
-command came after the tick, or the tick itself was late) counts in
-``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
+deadline; one that comes after its tick is stale and dropped (applied a sample
+late it would only make a late tick). A tick that applies a command stamped a
+sample or more before it (its sample's command came after the tick, or the
+tick itself was late) counts in ``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
 Every command passes the plant's own guard (``plant.guard.*``: bound, slew limit, stroke taper).
 
