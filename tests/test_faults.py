@@ -27,6 +27,8 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import JointStateWriter
+from mpmpc_common.command_auth import KEY_PARAMETER, TAG_BYTES, CommandSigner, load_command_key, write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import make_executor
@@ -602,12 +604,14 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
         return send
 
     u = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2])
-    ros.spin_for(0.6, each=command(u))                  # commands flow: the legs move
+    ros.spin_for(0.1, each=command(u))                  # commands flow: the legs move; the start-up WARN
+    flowing = time.monotonic()                          # (no key file: not authenticated) is cleared
+    ros.spin_for(0.5, each=command(u))
     moving = np.array([m.velocity for _, m in legs])
     peak = np.abs(moving).max(axis=0)
     assert np.all(peak > 0) and np.all(np.sign(moving[-1]) == np.sign(u))
     moved = np.abs(np.array(legs[-1][1].position) - home)
-    assert ros.status('hdu_plant', level=WARN) is None
+    assert ros.status('hdu_plant', since=flowing, level=WARN) is None
 
     silent_from = time.monotonic()                     # silence: zero input, the legs hold
     ros.wait_status('hdu_plant', since=silent_from, level=WARN, contains='held')
@@ -668,38 +672,46 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
     assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 1.0    # the first comes with the first ship pose
 
 
-def test_plant_counts_ticks_that_apply_a_command_older_than_a_sample(ros, params):
+def test_plant_counts_late_ticks_and_drops_commands_for_samples_it_has_passed(ros, params):
     """Real time: the tick before sample k+1 is due to apply command k; one that has only an older
-    command (it came after the tick) counts in late_ticks."""
+    command counts in late_ticks. A command that comes after its tick is stale: dropped and counted,
+    never applied a sample late (CommandGate)."""
     _, command_pub, _ = plant_under_test(ros)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
 
-    def commands(age_ns: int):
-        # Every 2 ms (a flood would starve the plant's ticks), a command stamped age_ns ago.
+    def commands(stamp):
+        # Every 2 ms (a flood would starve the plant's ticks), a command stamped stamp(now).
         sent = [0]
 
         def send():
             now = ros.probe.get_clock().now().nanoseconds
             if now - sent[0] >= 2_000_000:
                 msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
-                msg.header.stamp = stamp_of(now - age_ns)
+                msg.header.stamp = stamp_of(stamp(now))
                 command_pub.publish(msg)
                 sent[0] = now
         return send
 
-    def late_ticks() -> int:
-        status = ros.wait_status('hdu_plant', since=time.monotonic(), timeout_s=5.0, each=send)
-        return int(kv(status)['late_ticks'])
-    send = commands(0)                                 # fresh commands: every tick has its sample's
-    ros.spin_for(0.5, each=send)
-    fresh = late_ticks()
-    ros.spin_for(0.5, each=send)
-    assert late_ticks() - fresh <= 2                   # a stall of this machine may make one late
-    send = commands(3 * dt_ns // 2)                    # each a sample and a half old: every tick is late
-    ros.spin_for(0.5, each=send)
-    old = late_ticks()
-    ros.spin_for(0.5, each=send)
-    assert late_ticks() - old >= 50                    # 100 ticks from one report to the next
+    def counts(send) -> np.ndarray:
+        """late_ticks, dropped_commands_stale, hold_steps of the next report."""
+        values = kv(ros.wait_status('hdu_plant', since=time.monotonic(), timeout_s=5.0, each=send))
+        return np.array([int(values[k]) for k in ('late_ticks', 'dropped_commands_stale', 'hold_steps')])
+
+    def over_a_report(stamp) -> np.ndarray:
+        """How each count grows from one report to the next (100 ticks) with these commands."""
+        send = commands(stamp)
+        ros.spin_for(0.5, each=send)
+        before = counts(send)
+        ros.spin_for(0.5, each=send)
+        return counts(send) - before
+    late, _, holds = over_a_report(lambda now: now)                 # fresh: every tick has its sample's
+    assert late <= 2 and holds <= 2                                 # a stall of this machine may make one late
+    # Stamped at every second sample: the ticks before the odd samples have only the even one.
+    late, stale, holds = over_a_report(lambda now: now // (2 * dt_ns) * (2 * dt_ns))
+    assert late >= 35 and stale > 0 and holds <= 2
+    # Each a sample and a half old: after its tick, so none is applied; the legs hold.
+    late, stale, holds = over_a_report(lambda now: now - 3 * dt_ns // 2)
+    assert late == 0 and stale >= 150 and holds >= 95
 
 
 def test_plant_guards_commands_beyond_its_limits(ros, params):
@@ -733,6 +745,86 @@ def test_plant_guards_commands_beyond_its_limits(ros, params):
     assert counts.clipped == steps - len(range(0, steps, 3)) and counts.rate_limited > 0
     ros.wait_status('hdu_plant', values={'clipped_commands': str(counts.clipped), 'steps': str(steps),
                                          'rate_limited_commands': str(counts.rate_limited), 'bad_messages': '2'})
+
+
+@pytest.fixture
+def key_file(tmp_path) -> str:
+    """A command key file as mpmpc-launch writes one (mode 0600)."""
+    path = str(tmp_path / 'command.key')
+    write_key_file(path)
+    return path
+
+
+def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, params, key_file):
+    """Real time, with a key: unsigned, wrongly signed, tampered, misnamed and replayed commands (names
+    and stamps valid otherwise) move no leg and are counted by reason; signed ones move the legs. The
+    second publisher on the command topic is flagged."""
+    _, command_pub, legs = plant_under_test(ros, {KEY_PARAMETER: key_file})
+    foreign_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
+    ros.matched([foreign_pub])
+    signer = CommandSigner(load_command_key({KEY_PARAMETER: key_file}))
+    writer = JointStateWriter(ri.LEG_NAMES, ('effort',), TAG_BYTES)
+    misnamed = JointStateWriter([f'leg_{i}' for i in range(6, 0, -1)], ('effort',), TAG_BYTES)
+    u = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2])
+    recorded: list[bytes] = []
+
+    def now() -> int:
+        return ros.probe.get_clock().now().nanoseconds
+
+    sent = dict.fromkeys(('bad_mac', 'wrong_names', 'genuine'), 0)
+
+    def every_2_ms(make, reason):
+        last = [0]
+
+        def send():
+            if now() - last[0] >= 2_000_000:
+                last[0] = now()
+                foreign_pub.publish(make(last[0]))
+                sent[reason] += 1
+        return send
+
+    def unsigned(stamp):
+        msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
+        msg.header.stamp = stamp_of(stamp)
+        return msg
+
+    def genuine(stamp):
+        recorded.append(writer.encode(stamp, u, signer))
+        return recorded[-1]
+
+    def tampered(stamp):             # a genuine tag on other efforts
+        data = bytearray(writer.encode(stamp, u, signer))
+        data[-48:] = np.full(6, 1e9).tobytes()
+        return bytes(data)
+    foreign = {'bad_mac': [unsigned, lambda t: writer.encode(t, u, lambda *_: b'0' * TAG_BYTES), tampered],
+               'wrong_names': [lambda t: misnamed.encode(t, u, signer)]}
+
+    def velocities(since: float) -> np.ndarray:
+        return np.array([m.velocity for t, m in legs if t > since])
+    start = time.monotonic()
+    for reason, makers in foreign.items():
+        for make in makers:
+            ros.spin_for(0.3, each=every_2_ms(make, reason))
+    still = np.abs(velocities(start)).max()
+    flow = time.monotonic()
+    ros.spin_for(0.5, each=every_2_ms(genuine, 'genuine'))                   # the controller's: the legs move
+    peak = np.abs(velocities(flow)).max(axis=0)
+    assert np.all(peak > 0) and still < 0.01 * peak.min(), (still, peak)
+    ros.spin_for(0.5)                                             # silence: the legs hold
+    replay = time.monotonic()
+    for data in list(recorded[-50:]):
+        foreign_pub.publish(data)
+        ros.spin_for(0.002)
+    ros.spin_for(0.2)
+    assert np.abs(velocities(replay)).max() < 0.03 * peak.min()       # the closed valves' creep only
+    status = kv(ros.wait_status('hdu_plant', since=replay, values={'dropped_commands_replayed': '50'}))
+    assert int(status['accepted_commands']) + int(status['dropped_commands_stale']) == sent['genuine']
+    assert [int(status[f'dropped_commands_{r}']) for r in ('bad_mac', 'wrong_names')] == [sent['bad_mac'],
+                                                                                         sent['wrong_names']]
+    assert status['dropped_commands_foreign_epoch'] == '0' and status['command_auth'] == 'on'
+    assert status['extra_command_publishers'] == '1'
+    assert any(s.name == '/hdu_plant' and s.level == WARN and 'bad mac' in s.message for _, s in ros.diagnostics)
+    assert any(s.name == '/hdu_plant' and s.level == WARN and '2 publishers' in s.message for _, s in ros.diagnostics)
 
 
 # --- the graph ---------------------------------------------------------------------------------
@@ -770,10 +862,58 @@ def test_a_restarted_controller_rejoins_the_running_graph(ros, params):
     ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
 
 
+def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over_time(ros, params, key_file):
+    """Real time, all four nodes in one executor, commands signed: the controller is destroyed and a new
+    one (a new epoch, the same key) started; the plant takes it once the old one has been silent for
+    plant.command_timeout_s, and the legs follow it."""
+    keyed = overrides({KEY_PARAMETER: key_file})
+    nodes = {cls.__name__: ros.add(cls(context=ros.context, **({'parameter_overrides': keyed} if keyed_node else {})))
+             for cls, keyed_node in ((ShipSimNode, False), (PredictorNode, False), (ControllerNode, True),
+                                     (PlantNode, True))}
+    commands = ros.record(JointState, ri.VALVE_COMMAND)
+    legs = ros.record(JointState, ri.LEG_STATE)
+    truth = ros.record(PoseStamped, ri.SHIP_TRUE_POSE)
+    geometry, depth = PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m']
+
+    def tracking_error_mm(since: float) -> float:
+        """Largest |leg - stabilising leg length of the latest true ship pose| after ``since`` [mm]."""
+        events = sorted([(t, 'legs', m) for t, m in legs if t > since] + [(t, 'truth', m) for t, m in truth])
+        worst, attitude = 0.0, None
+        for _, kind, msg in events:
+            if kind == 'truth':
+                attitude = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
+            elif attitude is not None:
+                target = stabilizing_leg_lengths(geometry, *attitude, depth)
+                worst = max(worst, float(np.abs(np.array(msg.position) - target).max()) * 1e3)
+        return worst
+
+    ros.spin_until(lambda: len(commands) >= 200, 30.0, 'commands of the running graph')
+    before = tracking_error_mm(time.monotonic() - 1.0)
+    first_epoch = commands[-1][1].header.frame_id[:16]
+    ros.remove(nodes['ControllerNode'])
+    down = time.monotonic()
+    ros.wait_status('hdu_plant', since=down, level=WARN, contains='held')
+    ros.add(ControllerNode(context=ros.context, parameter_overrides=keyed))
+    up = time.monotonic()
+    ros.spin_until(lambda: sum(t > up for t, _ in commands) >= 200, 30.0, 'commands of the new controller')
+    assert commands[-1][1].header.frame_id[:16] != first_epoch
+    status = kv(ros.wait_status('hdu_plant', since=time.monotonic(), level=OK, contains='flowing',
+                                values={'command_handovers': '1'}))
+    assert status['dropped_commands_foreign_epoch'] == '0' and status['dropped_commands_bad_mac'] == '0'
+    holds = int(status['hold_steps'])
+    ros.spin_for(1.0)
+    after = tracking_error_mm(time.monotonic() - 1.0)
+    assert int(kv(ros.status('hdu_plant'))['hold_steps']) == holds       # no hold since: its commands are used
+    assert after < 2.0 * max(before, 1.5), (before, after)      # ~1.5 mm both here; 3.4 mm over the 50 ms hold
+    ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
+
+
 def test_an_invalid_parameter_ends_the_node_with_code_2_and_names_it(ros_domain):
     bin_dir = os.path.dirname(sys.executable)
     cases = [('mpmpc-plant', 'sea.hs_m:=-1.0', 'sea.hs_m'),
-             ('mpmpc-plant', 'sea.no_such_parameter:=1.0', 'sea.no_such_parameter')]
+             ('mpmpc-plant', 'sea.no_such_parameter:=1.0', 'sea.no_such_parameter'),
+             ('mpmpc-plant', f'{KEY_PARAMETER}:=/nonexistent/command.key', KEY_PARAMETER),
+             ('mpmpc-controller', f'{KEY_PARAMETER}:=/nonexistent/command.key', KEY_PARAMETER)]
     procs = [subprocess.Popen([os.path.join(bin_dir, exe), '--ros-args', '-p', arg], stdin=subprocess.DEVNULL,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for exe, arg, _ in cases]

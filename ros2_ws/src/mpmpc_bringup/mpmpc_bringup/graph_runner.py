@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from mpmpc_bringup.graph_monitor import STEADY_WAIT_S, GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.blas import single_threaded_blas
+from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
@@ -35,6 +36,15 @@ from mpmpc_ship_sim.ship_sim_node import ShipSimNode
 
 NODES = ((ShipSimNode, 'mpmpc_ship_sim.ship_sim_node'), (PredictorNode, 'mpmpc_predictor.predictor_node'),
          (ControllerNode, 'mpmpc_controller.controller_node'), (PlantNode, 'mpmpc_plant.plant_node'))
+# SROS2 (ROS_SECURITY_ENABLE=true, the docker image's docker/sros2 keystore): each process its enclave.
+ENCLAVES = {'mpmpc_ship_sim.ship_sim_node': '/mpmpc/ship_sim', 'mpmpc_predictor.predictor_node': '/mpmpc/predictor',
+            'mpmpc_controller.controller_node': '/mpmpc/stabilizer_controller',
+            'mpmpc_plant.plant_node': '/mpmpc/hdu_plant', 'launcher': '/mpmpc/launcher'}
+
+
+def enclave_args(process: str) -> list[str]:
+    """``--enclave`` of ``process`` (a node module, or 'launcher') when SROS2 is on, else nothing."""
+    return ['--enclave', ENCLAVES[process]] if os.environ.get('ROS_SECURITY_ENABLE') == 'true' else []
 
 
 class GraphError(RuntimeError):
@@ -105,16 +115,27 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     the start-up handshake waits for them too. ``node_command`` runs a node
     process as ``node_command -m <module> --ros-args ...`` (a benchmark puts a
     wrapper there); a run in one process has none.
+
+    Each run has a new random key that signs the valve commands, in a file
+    (mode 0600) in the run's private temporary directory; the parameter file
+    names it in ``safety.command_key_file`` (whatever ``params`` said), and it
+    is gone with the directory when the run ends.
     """
+    if in_process and enclave_args('launcher'):
+        raise GraphError('SROS2 (ROS_SECURITY_ENABLE=true) gives each node process its own enclave: '
+                         'run without --in-process')
     params = dict(params, **{'controller.mode': mode})
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
         stack.enter_context(single_threaded_blas())    # for the nodes composed here (see node_runtime)
-        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))    # mode 0700
+        key_file = os.path.join(tmp, 'command.key')
+        write_key_file(key_file)
+        params[KEY_PARAMETER] = key_file
         params_file = os.path.join(tmp, 'params.yaml')
         write_params_file(params, params_file, lockstep)
         context = Context()
-        rclpy.init(args=['--ros-args', '--params-file', params_file], context=context,
+        rclpy.init(args=['--ros-args', *enclave_args('launcher'), '--params-file', params_file], context=context,
                    signal_handler_options=SignalHandlerOptions.NO)
         stack.callback(lambda: context.ok() and rclpy.shutdown(context=context))
         executor = make_executor(context)
@@ -128,7 +149,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         else:
             for _, module in NODES:
                 processes.append(subprocess.Popen(
-                    [*node_command, '-m', module, '--ros-args', '--params-file', params_file],
+                    [*node_command, '-m', module, '--ros-args', *enclave_args(module), '--params-file', params_file],
                     stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent))
         for node in nodes:
             executor.add_node(node)
