@@ -17,8 +17,8 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, JointTrajectoryWriter,
-                                    PathWriter, PoseStampedWriter, read_imu_orientation, read_joint_state,
-                                    read_path_orientations, read_pose_stamped)
+                                    PathWriter, PoseStampedWriter, read_imu_orientation, read_joint_positions,
+                                    read_joint_state, read_path_orientations, read_pose_stamped)
 from mpmpc_common.quaternion import (quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion,
                                      rpy_from_quaternions)
 
@@ -67,8 +67,8 @@ def random_path(rng: np.random.Generator, n_poses: int, frame_length: int | None
 def test_path_reader_reads_what_rclpy_writes(seed, frame_length):
     rng = np.random.default_rng(seed)
     msg = random_path(rng, int(rng.integers(0, 20)), frame_length)
-    stamp, orientations = read_path_orientations(serialize_message(msg))
-    assert stamp == stamp_ns(msg.header.stamp)
+    stamp, frame, orientations = read_path_orientations(serialize_message(msg))
+    assert stamp == stamp_ns(msg.header.stamp) and frame == msg.header.frame_id.encode()
     expected = [[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w]
                 for p in msg.poses]
     assert orientations.shape == (len(msg.poses), 4) and orientations.tolist() == expected
@@ -92,8 +92,8 @@ def test_path_round_trip_through_both_codecs():
     rng = np.random.default_rng(3)
     orientations = rng.normal(size=(16, 4))
     data = PathWriter(16, 'world').encode(42, 42 + np.arange(16), orientations)
-    stamp, back = read_path_orientations(data)
-    assert stamp == 42 and np.array_equal(back, orientations)
+    stamp, frame, back = read_path_orientations(data)
+    assert stamp == 42 and frame == b'world' and np.array_equal(back, orientations)
 
 
 @pytest.mark.parametrize('joints,points,frame_id', [(6, 16, ''), (2, 1, 'map'), (3, 0, 'abc')])
@@ -180,9 +180,10 @@ def test_imu_reader_reads_what_rclpy_writes(seed):
               orientation=Quaternion(x=rng.normal(), y=rng.normal(), z=rng.normal(), w=rng.normal()))
     msg.orientation_covariance = rng.normal(size=9)
     msg.angular_velocity.x = rng.normal()
-    stamp, q = read_imu_orientation(serialize_message(msg))
+    stamp, frame, q = read_imu_orientation(serialize_message(msg))
     o = msg.orientation
     assert stamp == stamp_ns(msg.header.stamp) and q == (o.x, o.y, o.z, o.w)
+    assert frame == msg.header.frame_id.encode()
 
 
 @pytest.mark.parametrize('frame_id', ['', 'world', 'map_frame'])
@@ -195,7 +196,8 @@ def test_pose_stamped_codec_against_rclpy(frame_id):
     assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == values.tolist()
     msg.header.frame_id += 'xyz'                       # any frame id from any publisher
     msg.pose.position.y = 4.5
-    assert read_pose_stamped(serialize_message(msg)) == (stamp, (p.x, 4.5, p.z, o.x, o.y, o.z, o.w))
+    assert read_pose_stamped(serialize_message(msg)) == (stamp, frame_id.encode() + b'xyz',
+                                                         (p.x, 4.5, p.z, o.x, o.y, o.z, o.w))
 
 
 @pytest.mark.parametrize('fields', [('position', 'velocity'), ('effort',), ('position', 'velocity', 'effort'), ()])
@@ -222,6 +224,8 @@ def test_joint_state_reader_reads_what_rclpy_writes(seed):
     stamp, position, velocity, effort = read_joint_state(serialize_message(msg))
     assert stamp == stamp_ns(msg.header.stamp)
     assert [position, velocity, effort] == [tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)]
+    assert read_joint_positions(serialize_message(msg)) == (
+        stamp, msg.header.frame_id.encode(), tuple(n.encode() for n in msg.name), tuple(msg.position))
 
 
 def test_readers_refuse_what_is_not_their_message():
@@ -231,15 +235,16 @@ def test_readers_refuse_what_is_not_their_message():
     count = legs.rindex((2).to_bytes(4, 'little'))                     # of the positions (names come first)
     many = legs[:count] + (2**30).to_bytes(4, 'little') + legs[count + 4:]   # claims 2^30 positions
     for read, good, name in [(read_joint_state, legs, 'JointState'), (read_imu_orientation, imu, 'Imu'),
-                             (read_pose_stamped, pose, 'PoseStamped')]:
+                             (read_pose_stamped, pose, 'PoseStamped'), (read_joint_positions, legs, 'JointState')]:
         read(good)
         for bad, why in [(b'', 'encapsulation'), (b'\x00\x00' + good[2:], 'little-endian'),
                          (good[:len(good) - 8], 'truncated'), (good[:10], 'truncated')]:
             with pytest.raises(ValueError, match=why) as err:
                 read(bad)
             assert name in str(err.value)
-    with pytest.raises(ValueError, match='truncated JointState'):
-        read_joint_state(many)
+    for read in (read_joint_state, read_joint_positions):
+        with pytest.raises(ValueError, match='truncated JointState'):
+            read(many)
     bad_nanosec = pose[:8] + NS.to_bytes(4, 'little') + pose[12:]       # (0 s, 1e9 ns) is no stamp
     with pytest.raises(ValueError, match='beyond a second'):
         read_pose_stamped(bad_nanosec)

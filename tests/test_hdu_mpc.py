@@ -1,4 +1,6 @@
 """HDU model and delay-aware MPC: delay, stability, tracking (paper III.B and IV)."""
+import copy
+
 import numpy as np
 import pytest
 import scipy.signal
@@ -148,3 +150,24 @@ def test_commands_are_clipped_to_the_valve_limit(params, model):
     err, u = track(model, params, step, preview=False, n=600, valve_limit=0.3)
     assert np.abs(u).max() <= 0.3 + 1e-12
     assert abs(err[-1, 0]) < 1e-3              # still gets there, just slower
+
+
+@pytest.mark.parametrize('constraints', ['clip', 'qp'])
+def test_holding_a_skipped_sample_equals_a_step_with_a_zero_increment(params, model, constraints):
+    """A skipped sample (the plant held its command) advances the loops as a step whose move is du = 0:
+    one whose command is already at the valve limit and whose reference pushes it further, so the
+    clip makes du exactly 0."""
+    limit = 0.3
+    mpc = DelayAwareMpc(model, 10, 3, 0.5, params['controller.observer_poles'], limit, n_legs=2,
+                        constraints=constraints)
+    y, far = np.array([0.5, -0.2]), np.full((2, 10), 80.0)
+    for _ in range(5):
+        u = mpc.step(y, far)
+    assert np.all(u == limit)                          # saturated: a step on ``far`` moves by du = 0
+    held, stepped = mpc, copy.deepcopy(mpc)
+    held.hold(y + 0.1)
+    assert np.all(stepped.step(y + 0.1, far) == limit)
+    for name in ('_xhat', '_du_line', '_u'):
+        np.testing.assert_array_equal(getattr(held, name), getattr(stepped, name))
+    ref = np.zeros((2, 10))
+    np.testing.assert_array_equal(held.step(y, ref), stepped.step(y, ref))

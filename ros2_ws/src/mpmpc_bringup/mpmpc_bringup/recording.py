@@ -152,17 +152,17 @@ def _roll_pitch(xyzw) -> tuple[float, float]:
 
 def _imu(data: bytes) -> tuple[float, float]:
     """sensor_msgs/Imu -> measured (roll, pitch)."""
-    return _roll_pitch(read_imu_orientation(data)[1])
+    return _roll_pitch(read_imu_orientation(data)[2])
 
 
 def _pose(data: bytes) -> tuple[float, float]:
     """geometry_msgs/PoseStamped -> (roll, pitch)."""
-    return _roll_pitch(read_pose_stamped(data)[1][3:])
+    return _roll_pitch(read_pose_stamped(data)[2][3:])
 
 
 def _path(data: bytes) -> list[tuple[float, float]]:
     """nav_msgs/Path -> (roll, pitch) of each pose."""
-    return [_roll_pitch(q) for q in read_path_orientations(data)[1].tolist()]
+    return [_roll_pitch(q) for q in read_path_orientations(data)[2].tolist()]
 
 
 def _position(data: bytes) -> tuple:

@@ -413,8 +413,8 @@ def _decode(data: bytes, what: str, read):
         raise ValueError(f'truncated {what} message: {exc}') from None
 
 
-def read_imu_orientation(data: bytes) -> tuple[int, tuple[float, float, float, float]]:
-    """Header stamp [ns] and orientation (x, y, z, w) of a serialized ``sensor_msgs/Imu``.
+def read_imu_orientation(data: bytes) -> tuple[int, bytes, tuple[float, float, float, float]]:
+    """Header stamp [ns], frame id (bytes) and orientation (x, y, z, w) of a serialized ``sensor_msgs/Imu``.
 
     Raises
     ------
@@ -422,21 +422,23 @@ def read_imu_orientation(data: bytes) -> tuple[int, tuple[float, float, float, f
         Bytes that are not a complete little-endian serialized Imu.
     """
     def read(cdr: CdrReader):
-        stamp, orientation = cdr.header(), cdr.doubles(4)
+        stamp, frame = cdr.header_frame()
+        orientation = cdr.doubles(4)
         cdr.doubles(9 + 3 + 9 + 3 + 9)                # the rest must be there too
-        return stamp, orientation
+        return stamp, frame, orientation
     return _decode(data, 'Imu', read)
 
 
-def read_pose_stamped(data: bytes) -> tuple[int, tuple[float, ...]]:
-    """Header stamp [ns] and pose (x, y, z, qx, qy, qz, qw) of a serialized ``geometry_msgs/PoseStamped``.
+def read_pose_stamped(data: bytes) -> tuple[int, bytes, tuple[float, ...]]:
+    """Header stamp [ns], frame id (bytes) and pose (x, y, z, qx, qy, qz, qw) of a serialized
+    ``geometry_msgs/PoseStamped``.
 
     Raises
     ------
     ValueError
         Bytes that are not a complete little-endian serialized PoseStamped.
     """
-    return _decode(data, 'PoseStamped', lambda cdr: (cdr.header(), cdr.doubles(7)))
+    return _decode(data, 'PoseStamped', lambda cdr: (*cdr.header_frame(), cdr.doubles(7)))
 
 
 def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
@@ -474,14 +476,16 @@ def _read_like_the_first(data: bytes, first: int, stride: int, out: np.ndarray) 
     return True
 
 
-def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
-    """Header stamp and pose orientations of a serialized ``nav_msgs/Path``.
+def read_path_orientations(data: bytes) -> tuple[int, bytes, np.ndarray]:
+    """Header stamp, frame id and pose orientations of a serialized ``nav_msgs/Path``.
 
     Reads any little-endian Path (frame ids of any length).
 
     Returns
     -------
     stamp_ns : int
+    frame_id : bytes
+        The path's (the poses' own are not read).
     orientations : ndarray, shape (n_poses, 4)
         Quaternions (x, y, z, w).
 
@@ -491,7 +495,7 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
         Bytes that are not a complete little-endian serialized Path.
     """
     def read(cdr: CdrReader):
-        stamp = cdr.header()
+        stamp, frame = cdr.header_frame()
         n = cdr.u32()
         if n * 72 > len(data) - cdr.off:            # each pose takes at least 72 bytes
             raise ValueError(f'Path claims {n} poses in {len(data)} bytes')
@@ -502,5 +506,24 @@ def read_path_orientations(data: bytes) -> tuple[int, np.ndarray]:
             out[i] = cdr.doubles(7)[3:]              # position, then the orientation
             if i == 0 and n > 1 and _read_like_the_first(data, first, cdr.off - first, out):
                 break
-        return stamp, out
+        return stamp, frame, out
     return _decode(data, 'Path', read)
+
+
+def read_joint_positions(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tuple[float, ...]]:
+    """Header stamp [ns], frame id, joint names and positions of a serialized ``sensor_msgs/JointState``.
+
+    The velocities and efforts are skipped, but must be there.
+
+    Raises
+    ------
+    ValueError
+        Bytes that are not a complete little-endian serialized JointState.
+    """
+    def read(cdr: CdrReader):
+        stamp, frame = cdr.header_frame()
+        names, position = cdr.strings(), cdr.double_sequence()
+        cdr.double_sequence()
+        cdr.double_sequence()
+        return stamp, frame, names, position
+    return _decode(data, 'JointState', read)

@@ -192,6 +192,14 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('platform.leg_min_m', 0.0, 20.0, 'shortest leg length of the stroke [m]', open_low=True),
     _f('platform.leg_max_m', 0.0, 20.0, 'longest leg length of the stroke [m]', open_low=True),
     _f('sim.settle_s', 0.0, 1e4, 'settling time excluded from the scores [s]'),
+    _f('safety.stamp_future_s', 0.0, 3600.0, "inputs stamped further ahead of the receiver's clock are dropped [s]"),
+    _f('safety.stamp_past_s', 0.0, 3600.0, "inputs stamped further behind the receiver's clock are dropped [s]"),
+    _f('safety.quaternion_tolerance', 0.0, 0.5, 'largest | |q| - 1 | of an input orientation [-]', open_low=True),
+    _f('safety.attitude_limit_deg', 0.0, 90.0, 'largest |roll| and |pitch| of an input attitude [deg]',
+       open_low=True),
+    _f('safety.forecast_jump_deg', 0.0, 90.0,
+       "largest difference of a forecast's first roll or pitch from the last IMU sample [deg]", open_low=True),
+    _f('safety.leg_margin_m', 0.0, 1.0, 'leg states beyond the stroke by more than this are dropped [m]'),
 )}
 
 

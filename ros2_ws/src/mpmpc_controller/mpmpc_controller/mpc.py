@@ -227,6 +227,21 @@ class DelayAwareMpc:
             # qp: a no-op but for the solver's roundoff, which must not reach the valve.
             u = np.clip(self._u + du, -self.valve_limit, self.valve_limit)
             du = u - self._u
+        self._advance(displacement_mm, du, u)
+        return u
+
+    def hold(self, displacement_mm: np.ndarray) -> None:
+        """A sample without a step: the plant held the last command, so the model advances with du = 0.
+
+        Parameters
+        ----------
+        displacement_mm : (n_legs,) ndarray
+            The latest measured displacement [mm], for the observer.
+        """
+        self._advance(displacement_mm, np.zeros(self.n_legs), self._u)
+
+    def _advance(self, displacement_mm: np.ndarray, du: np.ndarray, u: np.ndarray) -> None:
+        """Observer and delay line from k to k+1 with the increment ``du`` (u(k) = ``u``)."""
         # Eq. 17: the estimate for k+1 from y(k) and the increment reaching the cylinder now.
         du_in = self._du_line[:, 0] if self.delay_steps else du
         innovation = displacement_mm - self._xhat[:, 3]
@@ -234,4 +249,3 @@ class DelayAwareMpc:
         if self.delay_steps:
             self._du_line = np.concatenate([self._du_line[:, 1:], du[:, None]], axis=1)
         self._u = u
-        return u

@@ -102,6 +102,13 @@ class StabilizerController:
         """Start with the legs at rest at ``leg_lengths_m`` (6,)."""
         self.mpc.reset((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
 
+    def hold(self, leg_lengths_m: np.ndarray) -> None:
+        """A sample skipped (its command would be late): the loops advance with a zero increment.
+
+        The plant held the last command over it; ``leg_lengths_m`` (6,) [m] is the latest measurement.
+        """
+        self.mpc.hold((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
+
     def _legs(self, attitudes: np.ndarray) -> np.ndarray:
         """(m, 2) roll/pitch [rad] -> (6, m) stroke-limited leg lengths [m]."""
         legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth_m)

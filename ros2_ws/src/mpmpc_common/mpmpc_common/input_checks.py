@@ -1,0 +1,177 @@
+"""Which input messages a node may use: stamp window, frame, plausible values, one sample once.
+
+ROS-free: every check takes the stamps, the receiver's clock ``now_ns`` and the
+values as arguments and returns None (use it) or the reason it is dropped,
+which the node counts as ``dropped_<topic>_<reason>`` on ``/diagnostics``.
+
+Reasons, checked in this order (the first that applies is the one counted):
+
+``future`` / ``past``
+    The stamp lies more than ``safety.stamp_future_s`` ahead of, or
+    ``safety.stamp_past_s`` behind, the receiver's clock (the sim clock in
+    lockstep): a sample from a broken clock would hold or restart the chain.
+``frame``
+    Not the frame the topic carries (``ros_interface``).
+``not_newer``
+    Not newer than the last message of the topic used: a duplicate, a re-sent
+    or a reordered sample is used once, never stepped again.
+``not_finite``, ``not_unit``, ``envelope``, ``jump``, ``names``, ``stroke``
+    Values: non-finite, a quaternion whose norm is off 1 by more than
+    ``safety.quaternion_tolerance``, roll or pitch beyond
+    ``safety.attitude_limit_deg``, a forecast whose first pose is more than
+    ``safety.forecast_jump_deg`` from the last IMU sample, leg states not of
+    leg_1 ... leg_6, or lengths beyond the stroke by ``safety.leg_margin_m``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
+
+STAMP_REASONS = ('future', 'past', 'frame', 'not_newer')
+ATTITUDE_REASONS = ('not_finite', 'not_unit', 'envelope')
+REASONS = {
+    'imu': STAMP_REASONS + ATTITUDE_REASONS,
+    'ship_pose': STAMP_REASONS + ATTITUDE_REASONS,
+    'forecast': STAMP_REASONS + ATTITUDE_REASONS + ('jump',),
+    'leg_state': STAMP_REASONS + ('names', 'not_finite', 'stroke'),
+}
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """The bounds of the checks.
+
+    Attributes
+    ----------
+    future_ns, past_ns : int
+        Stamp window around the receiver's clock [ns].
+    quaternion_tolerance : float
+        Largest | |q| - 1 | of an orientation [-].
+    attitude_limit_rad : float
+        Largest |roll| and |pitch| [rad].
+    forecast_jump_rad : float
+        Largest difference of a forecast's first roll or pitch from the last IMU sample [rad].
+    leg_min_m, leg_max_m : float
+        Accepted leg lengths [m]: the stroke widened by the margin.
+    """
+
+    future_ns: int
+    past_ns: int
+    quaternion_tolerance: float
+    attitude_limit_rad: float
+    forecast_jump_rad: float
+    leg_min_m: float
+    leg_max_m: float
+
+    @classmethod
+    def from_params(cls, params: Mapping) -> 'InputLimits':
+        margin = params['safety.leg_margin_m']
+        return cls(int(round(params['safety.stamp_future_s'] * 1e9)), int(round(params['safety.stamp_past_s'] * 1e9)),
+                   params['safety.quaternion_tolerance'], math.radians(params['safety.attitude_limit_deg']),
+                   math.radians(params['safety.forecast_jump_deg']),
+                   params['platform.leg_min_m'] - margin, params['platform.leg_max_m'] + margin)
+
+
+def check_stamp(limits: InputLimits, stamp_ns: int, now_ns: int, frame: bytes, expected_frame: bytes,
+                last_used_ns: int | None) -> str | None:
+    """The reason a message of this stamp [ns] and frame id is dropped, or None.
+
+    ``last_used_ns`` is the stamp of the topic's last message used (None: none yet).
+    """
+    if stamp_ns > now_ns + limits.future_ns:
+        return 'future'
+    if stamp_ns < now_ns - limits.past_ns:
+        return 'past'
+    if frame != expected_frame:
+        return 'frame'
+    if last_used_ns is not None and stamp_ns <= last_used_ns:
+        return 'not_newer'
+    return None
+
+
+def check_orientation(limits: InputLimits, q: Sequence[float]) -> tuple[str | None, float, float]:
+    """(reason or None, roll, pitch [rad]) of an orientation (x, y, z, w).
+
+    Every component is checked: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
+    """
+    x, y, z, w = q
+    norm = math.hypot(x, y, z, w)                   # no overflow: 1e200 components are not unit, not inf
+    if not math.isfinite(norm):
+        return 'not_finite', math.nan, math.nan
+    if abs(norm - 1.0) > limits.quaternion_tolerance:
+        return 'not_unit', math.nan, math.nan
+    roll, pitch, _ = rpy_from_quaternion(x, y, z, w)
+    if abs(roll) > limits.attitude_limit_rad or abs(pitch) > limits.attitude_limit_rad:
+        return 'envelope', roll, pitch
+    return None, roll, pitch
+
+
+def check_pose(limits: InputLimits, pose: Sequence[float]) -> tuple[str | None, float, float]:
+    """:func:`check_orientation` of a pose (x, y, z, qx, qy, qz, qw), whose position must be finite too."""
+    if not all(map(math.isfinite, pose[:3])):
+        return 'not_finite', math.nan, math.nan
+    return check_orientation(limits, pose[3:])
+
+
+def check_forecast(limits: InputLimits, orientations: np.ndarray,
+                   last_attitude: np.ndarray | None) -> tuple[str | None, np.ndarray | None]:
+    """(reason or None, (n, 2) roll/pitch [rad]) of a forecast's (n, 4) orientations (x, y, z, w).
+
+    An empty forecast (the predictor's "none") passes with None attitudes. ``last_attitude``
+    is the last IMU sample used, (roll, pitch) [rad]; None skips the jump check.
+    """
+    if not len(orientations):
+        return None, None
+    if not np.isfinite(orientations).all():
+        return 'not_finite', None
+    norms = np.sqrt(np.einsum('ij,ij->i', orientations, orientations))     # an overflow is inf: not unit
+    if not (np.abs(norms - 1.0) <= limits.quaternion_tolerance).all():
+        return 'not_unit', None
+    attitudes = rpy_from_quaternions(orientations)[:, :2]
+    if np.abs(attitudes).max() > limits.attitude_limit_rad:
+        return 'envelope', None
+    if last_attitude is not None and np.abs(attitudes[0] - last_attitude).max() > limits.forecast_jump_rad:
+        return 'jump', None
+    return None, attitudes
+
+
+def check_leg_state(limits: InputLimits, names: Sequence[bytes], expected_names: Sequence[bytes],
+                    positions: Sequence[float]) -> str | None:
+    """The reason a leg state (joint names, lengths [m]) is dropped, or None."""
+    if tuple(names) != tuple(expected_names) or len(positions) != len(expected_names):
+        return 'names'
+    if not all(map(math.isfinite, positions)):
+        return 'not_finite'
+    if min(positions) < limits.leg_min_m or max(positions) > limits.leg_max_m:
+        return 'stroke'
+    return None
+
+
+def is_stale(stamp_ns: int, now_ns: int, sample_ns: int) -> bool:
+    """Real time: a sample whose command would be late, its deadline (stamp + one sample) past."""
+    return now_ns > stamp_ns + sample_ns
+
+
+class DropCounts:
+    """Dropped messages by topic and reason, as ``/diagnostics`` values ``dropped_<topic>_<reason>``.
+
+    Parameters
+    ----------
+    topics : iterable of str
+        Keys of :data:`REASONS` the node subscribes to; all their counters are reported, zeros too.
+    """
+
+    def __init__(self, topics: Iterable[str]):
+        self.counts = {f'dropped_{topic}_{reason}': 0 for topic in topics for reason in REASONS[topic]}
+
+    def drop(self, topic: str, reason: str) -> None:
+        self.counts[f'dropped_{topic}_{reason}'] += 1
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
