@@ -1,0 +1,110 @@
+"""The input policy (mpmpc_common.input_checks): each reason and its boundaries, ROS-free."""
+import math
+
+import numpy as np
+import pytest
+
+from mpmpc_common.input_checks import (REASONS, DropCounts, InputLimits, check_forecast, check_leg_state,
+                                       check_orientation, check_pose, check_stamp, is_stale)
+from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
+
+LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
+
+
+@pytest.fixture
+def limits(params):
+    return InputLimits.from_params(params)
+
+
+def test_limits_come_from_the_parameters(params, limits):
+    assert limits.future_ns == round(params['safety.stamp_future_s'] * 1e9)
+    assert limits.past_ns == round(params['safety.stamp_past_s'] * 1e9)
+    assert limits.attitude_limit_rad == pytest.approx(math.radians(params['safety.attitude_limit_deg']))
+    assert limits.leg_max_m == pytest.approx(params['platform.leg_max_m'] + params['safety.leg_margin_m'])
+    assert limits.leg_min_m == pytest.approx(params['platform.leg_min_m'] - params['safety.leg_margin_m'])
+
+
+def test_stamp_window_frame_and_order(limits):
+    now, f, p = 10**12, limits.future_ns, limits.past_ns
+    ok = dict(frame=b'base_link', expected_frame=b'base_link', last_used_ns=None)
+    assert check_stamp(limits, now + f, now, **ok) is None            # the bounds themselves are inside
+    assert check_stamp(limits, now + f + 1, now, **ok) == 'future'
+    assert check_stamp(limits, now - p, now, **ok) is None
+    assert check_stamp(limits, now - p - 1, now, **ok) == 'past'
+    assert check_stamp(limits, now + 3 * 10**9, now, **ok) == 'future'
+    assert check_stamp(limits, now, now, b'world', b'base_link', None) == 'frame'
+    assert check_stamp(limits, now, now, b'', b'base_link', None) == 'frame'
+    assert check_stamp(limits, now, now, b'base_link', b'base_link', now) == 'not_newer'   # a duplicate
+    assert check_stamp(limits, now - 1, now, b'base_link', b'base_link', now) == 'not_newer'
+    assert check_stamp(limits, now + 1, now, b'base_link', b'base_link', now) is None
+    # The stamp is judged first: a future message of a foreign frame counts as future.
+    assert check_stamp(limits, now + f + 1, now, b'x', b'base_link', now) == 'future'
+
+
+def test_orientation_finite_unit_and_in_the_envelope(limits):
+    lim = limits.attitude_limit_rad
+    q = quaternion_from_rpy(0.1, -0.05, 0.3)
+    reason, roll, pitch = check_orientation(limits, q)
+    assert reason is None and roll == pytest.approx(0.1) and pitch == pytest.approx(-0.05)
+    for bad, why in [((math.nan, 0, 0, 1), 'not_finite'), ((0, math.inf, 0, 1), 'not_finite'),
+                     ((0, 0, 0, 0), 'not_unit'), ((1e9, 1e9, 1e9, 1e9), 'not_unit'),
+                     ((1e200, 0, 0, 1e200), 'not_unit'),
+                     (tuple(1.01 * c for c in q), 'not_unit'),
+                     (quaternion_from_rpy(math.radians(30), 0), 'envelope'),
+                     (quaternion_from_rpy(0, -math.radians(30)), 'envelope')]:
+        assert check_orientation(limits, bad)[0] == why, bad
+    tol = limits.quaternion_tolerance
+    assert check_orientation(limits, tuple((1 + 0.9 * tol) * c for c in q))[0] is None
+    assert check_orientation(limits, tuple((1 + 1.1 * tol) * c for c in q))[0] == 'not_unit'
+    assert check_orientation(limits, quaternion_from_rpy(lim - 1e-9, -(lim - 1e-9)))[0] is None
+    assert check_orientation(limits, quaternion_from_rpy(lim + 1e-9, 0))[0] == 'envelope'
+    assert check_pose(limits, (0, 0, 0.3, *q))[0] is None
+    assert check_pose(limits, (0, math.nan, 0.3, *q))[0] == 'not_finite'
+
+
+def test_forecast_values_and_its_start(limits):
+    lim, jump = limits.attitude_limit_rad, limits.forecast_jump_rad
+    attitudes = np.column_stack([np.linspace(0.01, 0.02, 16), np.linspace(-0.01, 0.0, 16)])
+    q = quaternions_from_rpy(attitudes[:, 0], attitudes[:, 1])
+    reason, back = check_forecast(limits, q, np.array([0.01, -0.01]))
+    assert reason is None and np.allclose(back, attitudes)
+    assert check_forecast(limits, q, None)[0] is None                       # no IMU sample yet
+    assert check_forecast(limits, np.empty((0, 4)), np.zeros(2)) == (None, None)    # the predictor's "none"
+    assert check_forecast(limits, np.full((16, 4), 1e9), None)[0] == 'not_unit'
+    bad = q.copy()
+    bad[7, 2] = math.nan
+    assert check_forecast(limits, bad, None)[0] == 'not_finite'
+    bad = q.copy()
+    bad[15] = quaternion_from_rpy(lim + 1e-6, 0.0)                          # any pose, not only the first
+    assert check_forecast(limits, bad, None)[0] == 'envelope'
+    start = attitudes[0]
+    assert check_forecast(limits, q, start + [jump - 1e-9, 0.0])[0] is None
+    assert check_forecast(limits, q, start + [0.0, -(jump + 1e-9)])[0] == 'jump'
+
+
+def test_leg_state_names_values_and_stroke(limits):
+    mid = [0.905] * 6
+    assert check_leg_state(limits, LEGS, LEGS, mid) is None
+    assert check_leg_state(limits, LEGS[::-1], LEGS, mid) == 'names'
+    assert check_leg_state(limits, LEGS[:5], LEGS, mid[:5]) == 'names'
+    assert check_leg_state(limits, LEGS, LEGS, mid[:5]) == 'names'
+    assert check_leg_state(limits, LEGS, LEGS, [*mid[:5], math.nan]) == 'not_finite'
+    assert check_leg_state(limits, LEGS, LEGS, [*mid[:5], limits.leg_max_m]) is None
+    assert check_leg_state(limits, LEGS, LEGS, [*mid[:5], limits.leg_max_m + 1e-9]) == 'stroke'
+    assert check_leg_state(limits, LEGS, LEGS, [limits.leg_min_m - 1e-9, *mid[1:]]) == 'stroke'
+
+
+def test_a_sample_is_stale_once_its_deadline_has_passed():
+    assert not is_stale(100, 110, 10)
+    assert is_stale(100, 111, 10)
+
+
+def test_drop_counts_list_every_reason_of_the_topics():
+    counts = DropCounts(['imu', 'forecast'])
+    assert set(counts.counts) == {f'dropped_{t}_{r}' for t in ('imu', 'forecast') for r in REASONS[t]}
+    counts.drop('imu', 'future')
+    counts.drop('imu', 'future')
+    counts.drop('forecast', 'jump')
+    assert counts.counts['dropped_imu_future'] == 2 and counts.total == 3
+    with pytest.raises(KeyError):
+        counts.drop('leg_state', 'names')
