@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from mpmpc_common.input_checks import (REASONS, DropCounts, InputLimits, check_forecast, check_leg_state,
-                                       check_orientation, check_pose, check_stamp, is_stale)
+                                       check_orientation, check_pose, check_stamp, held_periods,
+                                       is_stale, MAX_HELD_PERIODS)
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
 
 LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
@@ -97,6 +98,12 @@ def test_leg_state_names_values_and_stroke(limits):
 def test_a_sample_is_stale_once_its_deadline_has_passed():
     assert not is_stale(100, 110, 10)
     assert is_stale(100, 111, 10)
+
+
+def test_held_periods_count_the_samples_between_two_steps():
+    dt = 10_000_000
+    assert [held_periods(g, dt) for g in (dt, dt - 4_000_000, dt + 4_000_000, 2 * dt, 3 * dt + 3_000_000)] == [0, 0, 0, 1, 2]
+    assert held_periods(60 * 10**9, dt) == MAX_HELD_PERIODS
 
 
 def test_drop_counts_list_every_reason_of_the_topics():

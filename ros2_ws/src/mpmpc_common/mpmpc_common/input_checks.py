@@ -157,6 +157,18 @@ def is_stale(stamp_ns: int, now_ns: int, sample_ns: int) -> bool:
     return now_ns > stamp_ns + sample_ns
 
 
+MAX_HELD_PERIODS = 100      # 1 s of holds (~1 ms of work): a longer gap is the IMU gone, not a hiccup
+
+
+def held_periods(gap_ns: int, sample_ns: int) -> int:
+    """Real time: sample periods without a step between two steps ``gap_ns`` [ns] apart.
+
+    Over each the plant held its last command. Stamps jitter by a fraction of a
+    sample, so the gap is rounded to whole samples; at most ``MAX_HELD_PERIODS``.
+    """
+    return min(max(round(gap_ns / sample_ns) - 1, 0), MAX_HELD_PERIODS)
+
+
 class DropCounts:
     """Dropped messages by topic and reason, as ``/diagnostics`` values ``dropped_<topic>_<reason>``.
 

@@ -12,12 +12,22 @@ costs prediction, never the command's deadline. Likewise in real time an
 MPMPC step whose forecast is usable does not wait for its IMU sample (which it
 needs only to fall back on): a reliable stream holds every later sample back
 until a lost one is repaired, ~100 ms here, and the command must not wait for
-that (``imu_late_steps``). Commands still go out in sample order. A
-non-finite IMU sample is replaced by the last good one and counted.
+that (``imu_late_steps``). Commands still go out in sample order.
+
+Every input passes ``mpmpc_common.input_checks`` first (stamp window around the
+node's clock, frame, finite and plausible values, newer than the last used);
+the others are dropped, counted by reason, and never make a step, so the loops
+step exactly once per valid sample stamp. A forecast whose stamp and frame
+pass but whose poses do not is no forecast: its sample runs as traditional MPC.
+In real time a sample whose deadline (stamp + one sample) has passed when it
+would be answered is skipped (``stale_samples``): after a stall only the
+present samples are answered, never a burst of late ones. Over every sample
+period without a step (skipped, dropped or lost) the plant held its last
+command, so the loops' model advances over each with a zero input increment
+before the next step.
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from collections import deque
@@ -30,8 +40,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, read_imu_orientation,
-                                    read_joint_state, read_path_orientations)
-from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
+                                    read_joint_positions, read_path_orientations)
+from mpmpc_common.input_checks import (DropCounts, InputLimits, check_forecast, check_leg_state, check_orientation,
+                                       check_stamp, held_periods, is_stale)
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_controller.stabilizer import StabilizerController
 
@@ -60,10 +71,17 @@ class ControllerNode(Node):
         self.forecasts: dict[int, np.ndarray | None] = {}
         self.legs: dict[int, np.ndarray] = {}
         self.latest_legs: np.ndarray | None = None
-        self.last_good_attitude = np.zeros(2)
+        self.last_attitude: np.ndarray | None = None  # of the last IMU sample used
         self.last_forecast_arrival: int | None = None
-        self.done = -1                                 # stamp of the last step run
-        self.steps = self.fallback_steps = self.bad_imu = self.bad_forecasts = self.bad_stamps = 0
+        self.limits = InputLimits.from_params(p)
+        self.dropped = DropCounts(['imu', 'forecast', 'leg_state'])
+        self.imu_frame, self.forecast_frame = ri.SHIP_FRAME.encode(), ri.WORLD_FRAME.encode()
+        self.leg_names = tuple(name.encode() for name in ri.LEG_NAMES)
+        self.last_imu_stamp = self.last_forecast_stamp = self.last_legs_stamp = -1    # of the last used
+        self.done = -1                                 # stamp of the last sample answered or skipped
+        self.last_stepped: int | None = None           # stamp of the last step run
+        self.steps = self.fallback_steps = self.bad_forecasts = self.bad_stamps = 0
+        self.stale_samples = self.held_samples = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         self.late_forecasts = self.imu_late_steps = 0
         # Real time: a sample's command is due before the next sample, so its forecast is waited for
@@ -78,19 +96,21 @@ class ControllerNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data)
         if decoded is None:
             return
-        stamp, q = decoded
+        stamp, frame, q = decoded
         if not ri.stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
             self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
             return
-        roll, pitch, _ = rpy_from_quaternion(*q)
-        attitude = np.array([roll, pitch])
-        # Every component: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
-        if not all(map(math.isfinite, (*q, roll, pitch))):
-            self.bad_imu += 1
-            attitude = self.last_good_attitude
-        self.last_good_attitude = attitude
-        self.imu[stamp] = attitude
+        now = self.get_clock().now().nanoseconds
+        # Newer than the last sample used and than the last answered (on its forecast alone).
+        reason = check_stamp(self.limits, stamp, now, frame, self.imu_frame, max(self.last_imu_stamp, self.done))
+        if reason is None:
+            reason, roll, pitch = check_orientation(self.limits, q)
+        if reason is not None:
+            self.dropped.drop('imu', reason)
+            return
+        self.last_imu_stamp = stamp
+        self.last_attitude = self.imu[stamp] = np.array([roll, pitch])
         now = self.get_clock().now().nanoseconds
         predictor_silent = (self.last_forecast_arrival is None and not self.lockstep) or (
             self.last_forecast_arrival is not None and now - self.last_forecast_arrival > self.stale_ns)
@@ -133,26 +153,41 @@ class ControllerNode(Node):
         A malformed one is dropped and counted; a stream of them reads as a silent predictor.
         """
         try:
-            stamp, orientations = read_path_orientations(data)
+            stamp, frame, orientations = read_path_orientations(data)
         except ValueError as exc:
             self.bad_forecasts += 1
             self.diagnostics.set(WARN, f'malformed forecast ignored: {exc}')
             return
-        self.last_forecast_arrival = self.get_clock().now().nanoseconds
-        if stamp <= self.done:
+        now = self.get_clock().now().nanoseconds
+        reason = check_stamp(self.limits, stamp, now, frame, self.forecast_frame,
+                             max(self.last_forecast_stamp, self.done))
+        if reason is not None:
+            self.dropped.drop('forecast', reason)
+            if reason == 'not_newer':          # a late forecast: the predictor is alive all the same
+                self.last_forecast_arrival = now
             return
-        self.forecasts[stamp] = rpy_from_quaternions(orientations)[:, :2] if len(orientations) else None
+        self.last_forecast_arrival = now
+        self.last_forecast_stamp = stamp
+        reason, attitudes = check_forecast(self.limits, orientations, self.imu.get(stamp, self.last_attitude))
+        if reason is not None:                 # no forecast for this sample: traditional MPC at once
+            self.dropped.drop('forecast', reason)
+        self.forecasts[stamp] = attitudes
         self.try_step(stamp)
 
     def on_legs(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/JointState``: the six leg lengths [m]; anything else is dropped."""
-        decoded = self.diagnostics.read(read_joint_state, data)
+        decoded = self.diagnostics.read(read_joint_positions, data)
         if decoded is None:
             return
-        stamp, position, _, _ = decoded
-        legs = np.array(position)
-        if legs.shape != (6,) or not np.isfinite(legs).all():
+        stamp, frame, names, position = decoded
+        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, b'', self.last_legs_stamp)
+        if reason is None:
+            reason = check_leg_state(self.limits, names, self.leg_names, position)
+        if reason is not None:
+            self.dropped.drop('leg_state', reason)
             return
+        self.last_legs_stamp = stamp
+        legs = np.array(position)
         first = self.latest_legs is None
         if first:
             self.controller.reset(legs)
@@ -196,12 +231,18 @@ class ControllerNode(Node):
         self.schedule_forecast_deadline()
 
     def step(self, stamp: int, legs: np.ndarray, forecast: np.ndarray | None) -> None:
+        if not self.lockstep:
+            if is_stale(stamp, self.get_clock().now().nanoseconds, self.dt_ns):
+                self.stale_samples += 1        # its command could only be late: the plant holds the last
+                self.done = stamp
+                return
+            self.hold_over_gap(stamp, legs)
         self.imu_late_steps += stamp not in self.imu
         start = time.perf_counter_ns()
-        out = self.controller.step(legs, self.imu.get(stamp, self.last_good_attitude), forecast)
+        out = self.controller.step(legs, self.imu.get(stamp, self.last_attitude), forecast)
         self.step_ns.append(time.perf_counter_ns() - start)
         self.publish(stamp, out)
-        self.done = stamp
+        self.done = self.last_stepped = stamp
         self.steps += 1
         if self.controller.mode == 'mpmpc':
             if out.used_forecast:
@@ -210,15 +251,25 @@ class ControllerNode(Node):
                 self.fallback_steps += 1
                 self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
 
+    def hold_over_gap(self, stamp: int, legs: np.ndarray) -> None:
+        """Real time: advance the loops with du = 0 over the sample periods since the last step."""
+        if self.last_stepped is None:
+            return
+        held = held_periods(stamp - self.last_stepped, self.dt_ns)
+        for _ in range(held):
+            self.controller.hold(legs)
+        self.held_samples += held
+
     def publish(self, stamp: int, out) -> None:
         self.command_pub.publish(self.command_writer.encode(stamp, out.valve))
         self.reference_pub.publish(self.trajectory_writer.encode(stamp, out.reference_m.T))
 
     def diagnostic_values(self) -> dict:
         return {'mode': self.controller.mode, 'steps': self.steps,
-                'fallback_steps': self.fallback_steps, 'bad_imu_samples': self.bad_imu,
+                'fallback_steps': self.fallback_steps,
                 'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
                 'late_forecasts': self.late_forecasts, 'imu_late_steps': self.imu_late_steps,
+                'stale_samples': self.stale_samples, 'held_samples': self.held_samples, **self.dropped.counts,
                 **step_time_values(self.step_ns)}
 
 

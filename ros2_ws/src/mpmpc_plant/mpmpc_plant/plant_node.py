@@ -18,6 +18,9 @@ command came after the tick, or the tick itself was late) counts in
 ``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
 Every command passes the plant's own guard (``plant.guard.*``: bound, slew limit, stroke taper).
+A ship pose is used only if it passes ``mpmpc_common.input_checks`` (stamp window, ``world``
+frame, finite, a unit quaternion in the attitude envelope, newer than the last); the others are
+dropped and counted by reason.
 """
 from __future__ import annotations
 
@@ -33,9 +36,9 @@ from sensor_msgs.msg import JointState
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_state, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp
 from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
-from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
 from mpmpc_plant.command_guard import GuardCounts
 from mpmpc_plant.plants import GuardedPlant, make_plant
@@ -62,6 +65,10 @@ class PlantNode(Node):
         self.legs_writer = JointStateWriter(ri.LEG_NAMES, ('position', 'velocity'))
         self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
         self.plant: GuardedPlant | None = None
+        self.limits = InputLimits.from_params(p)
+        self.pose_frame = ri.WORLD_FRAME.encode()
+        self.last_pose_stamp_ns: int | None = None
+        self.dropped = DropCounts(['ship_pose'])
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
         self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
@@ -85,8 +92,15 @@ class PlantNode(Node):
         decoded = self.diagnostics.read(read_pose_stamped, data)
         if decoded is None:
             return
-        stamp, pose = decoded
-        roll, pitch, _ = rpy_from_quaternion(*pose[3:])
+        stamp, frame, pose = decoded
+        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.pose_frame,
+                             self.last_pose_stamp_ns)
+        if reason is None:
+            reason, roll, pitch = check_pose(self.limits, pose)
+        if reason is not None:           # the base never moves by a pose that is not the ship's
+            self.dropped.drop('ship_pose', reason)
+            return
+        self.last_pose_stamp_ns = stamp
         if self.plant is None:
             self.plant = make_plant(self.params, (roll, pitch))
             self.stamp_ns = stamp
@@ -200,7 +214,8 @@ class PlantNode(Node):
                 'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
                 'hold_steps': self.holds, 'late_ticks': self.late_ticks,
                 **{f'{reason}_commands': n for reason, n in guard_counts.items()},
-                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
+                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **self.dropped.counts,
+                **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:

@@ -2,8 +2,12 @@
 
 Every IMU sample k is answered by one ``nav_msgs/Path`` stamped like it: the
 predicted attitude at k+1 ... k+N_d+N_p, or no poses when there is no usable
-forecast (warming up, a rejected sample, or a stale IMU). A NaN/inf sample is
-dropped and counted by the predictor and never reaches the AR model. A gap in
+forecast (warming up, a rejected sample, or a stale IMU). A NaN/inf sample, one
+outside the attitude envelope or whose quaternion is not a unit one
+(``mpmpc_common.input_checks``) is dropped, counted by reason and never reaches
+the AR model; a message of a foreign frame, stamped outside the window around
+the node's clock or not newer than the last sample is not answered at all, and
+neither restarts the predictor nor keeps it alive. A gap in
 the IMU stream longer than ``predictor.stale_timeout_s`` marks the forecast
 stale and restarts the predictor: a window with a hole in it predicts nothing
 sensible. In real time the periodic AR order re-selections (~0.6 ms, every
@@ -27,7 +31,8 @@ from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
-from mpmpc_common.quaternion import quaternions_from_rpy, rpy_from_quaternion
+from mpmpc_common.input_checks import DropCounts, InputLimits, check_orientation, check_stamp
+from mpmpc_common.quaternion import quaternions_from_rpy
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
@@ -42,6 +47,9 @@ class PredictorNode(Node):
         self.dt_ns = int(round(self.dt * 1e9))
         self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
         self.predictor = MotionPredictor.from_params(p)
+        self.limits = InputLimits.from_params(p)
+        self.frame = ri.SHIP_FRAME.encode()
+        self.dropped = DropCounts(['imu'])
         self.pub = self.create_publisher(Path, ri.FORECAST, ri.DATA_QOS)
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
         self.path_writer = PathWriter(self.predictor.horizon, ri.WORLD_FRAME)
@@ -73,11 +81,23 @@ class PredictorNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data, 'IMU message')
         if decoded is None:
             return
-        stamp, q = decoded
+        stamp, frame, q = decoded
         # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
         if not (ri.stamp_is_valid(stamp) and ri.stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
             self.bad_stamps += 1
             self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
+            return
+        # Not a new sample of this IMU (a foreign frame, a broken clock, a duplicate or an old one):
+        # dropped unanswered, and it neither restarts the predictor nor counts as the IMU alive.
+        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.frame,
+                             self.last_stamp_ns)
+        if reason is None:
+            reason, roll, pitch = check_orientation(self.limits, q)
+            if reason is not None:     # a sample of the IMU, but implausible: answered, never fed to the AR model
+                self.dropped.drop('imu', reason)
+                roll = pitch = math.nan            # counted and dropped inside the predictor too
+        else:
+            self.dropped.drop('imu', reason)
             return
         if self.last_stamp_ns is not None and stamp - self.last_stamp_ns > self.stale_ns:
             self.retired_rejected += self.predictor.rejected_samples
@@ -90,10 +110,6 @@ class PredictorNode(Node):
         if self.stale:
             self.stale = False
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
-        roll, pitch, _ = rpy_from_quaternion(*q)
-        # Every component: an inf in x, y or z can still give finite angles (atan2(inf, -inf)).
-        if not all(map(math.isfinite, (*q, roll, pitch))):
-            roll = pitch = math.nan            # counted and dropped inside the predictor
         start = time.perf_counter_ns()
         forecast = self.predictor.update(roll, pitch)
         self.step_ns.append(time.perf_counter_ns() - start)
@@ -137,7 +153,7 @@ class PredictorNode(Node):
         return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
-                'stale': self.stale, **step_time_values(self.step_ns)}
+                'stale': self.stale, **self.dropped.counts, **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:
