@@ -23,11 +23,13 @@ from nav_msgs.msg import Path
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.input_checks import held_periods
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_controller.controller_node import ControllerNode
@@ -175,6 +177,23 @@ def warm_up_samples(params) -> int:
             + params['predictor.max_order'] * (params['predictor.lag_spacing'] + 1) + 1)
 
 
+class ProbeStamps:
+    """Sample stamps from the probe's clock, which the nodes under test run on (their input checks drop
+    messages stamped outside a window around it): sample k's is set at its first use, ``lead_ns`` ahead
+    of the clock and at least ``spacing_ns`` after the previous one."""
+
+    def __init__(self, ros: Harness, lead_ns: int = 0, spacing_ns: int = 1):
+        self.clock = ros.probe.get_clock()
+        self.lead_ns, self.spacing_ns = lead_ns, spacing_ns
+        self.ns: dict[int, int] = {}
+        self.last = -spacing_ns
+
+    def __call__(self, k: int) -> int:
+        if k not in self.ns:
+            self.ns[k] = self.last = max(self.clock.now().nanoseconds + self.lead_ns, self.last + self.spacing_ns)
+        return self.ns[k]
+
+
 def by_stamp(records: list, stamp_ns: int):
     for _, msg in records:
         if ri.stamp_ns(msg.header.stamp) == stamp_ns:
@@ -205,19 +224,19 @@ def predictor_under_test(ros: Harness, params, stale_s: float):
 def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
     stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
     p, imu_pub, forecasts = predictor_under_test(ros, params, stale_s)
-    dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
     warm = warm_up_samples(p)
     horizon = p['controller.model.delay_steps'] + p['controller.prediction_horizon']
     samples = ship_samples(p, 2 * warm + 40)
+    stamp = ProbeStamps(ros)
 
     # Healthy stream: forecasts from the documented warm-up on; the last sample is a NaN (no forecast).
     first_run = warm + 10
     for k in range(first_run - 1):
-        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, *samples[k]))
+        path = feed_predictor(ros, imu_pub, forecasts, stamp(k), imu_msg(stamp(k), *samples[k]))
         assert len(path.poses) == (horizon if k >= warm - 1 else 0), k
     k = first_run - 1
     silent_from = time.monotonic()                 # before the last sample is sent, so before it arrives
-    assert not feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, math.nan, 0.0)).poses
+    assert not feed_predictor(ros, imu_pub, forecasts, stamp(k), imu_msg(stamp(k), math.nan, 0.0)).poses
 
     # Silence: an empty Path and a WARN, not before the timeout has passed (the node runs on the system clock).
     n_before = len(forecasts)
@@ -226,13 +245,13 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
     assert arrival - silent_from >= 0.99 * stale_s
     ros.wait_status('predictor', since=silent_from, level=WARN, contains='stale', values={'stale': 'True'})
 
-    # The IMU comes back (its stamps jumped over the gap): a restart from scratch.
+    # The IMU comes back (its stamps jumped over the silence): a restart from scratch.
     back = time.monotonic()
     mirror = MotionPredictor.from_params(p)        # what a freshly started predictor does
     start = first_run + 200
     for i, k in enumerate(range(start, start + warm + 5)):
         roll, pitch = samples[first_run + i]
-        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, roll, pitch))
+        path = feed_predictor(ros, imu_pub, forecasts, stamp(k), imu_msg(stamp(k), roll, pitch))
         expected = mirror.update(*wire(roll, pitch))
         assert len(path.poses) == (horizon if i >= warm - 1 else 0), i
         if expected is not None:
@@ -244,7 +263,7 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
     def keep_streaming():
         nonlocal k_next, send_at
         if time.monotonic() >= send_at:
-            imu_pub.publish(imu_msg(k_next * dt_ns, 0.01, 0.0))
+            imu_pub.publish(imu_msg(stamp(k_next), 0.01, 0.0))
             k_next, send_at = k_next + 1, send_at + 0.05
     ros.wait_status('predictor', since=back, level=OK, values={'stale': 'False', 'restarts': '1',
                                                                'rejected_samples': '1'}, each=keep_streaming)
@@ -280,9 +299,9 @@ def test_predictor_runs_due_re_selections_between_samples_and_forecasts_as_offli
 def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
     stale_s = 5.0                      # this test is about bad values, never about silence
     p, imu_pub, forecasts = predictor_under_test(ros, params, stale_s)
-    dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
     warm = warm_up_samples(p)
     samples = ship_samples(p, warm + 60)
+    stamp = ProbeStamps(ros)
     # x = inf alone still gives finite angles (roll = atan2(inf, -inf)): it must be caught too.
     bad = {warm + 10: Quaternion(w=math.nan), warm + 11: Quaternion(x=math.inf, w=1.0),
            warm + 30: Quaternion(x=0.1, y=-math.inf, w=1.0), warm + 31: Quaternion(z=math.nan, w=1.0)}
@@ -290,10 +309,10 @@ def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
     compared = 0
     for k in range(len(samples)):
         if k in bad:
-            path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, orientation=bad[k]))
+            path = feed_predictor(ros, imu_pub, forecasts, stamp(k), imu_msg(stamp(k), orientation=bad[k]))
             assert not path.poses, f'a forecast answered the non-finite sample {k}'
             continue
-        path = feed_predictor(ros, imu_pub, forecasts, k * dt_ns, imu_msg(k * dt_ns, *samples[k]))
+        path = feed_predictor(ros, imu_pub, forecasts, stamp(k), imu_msg(stamp(k), *samples[k]))
         expected = mirror.update(*wire(*samples[k]))
         assert (expected is None) == (not path.poses), k
         if expected is not None:
@@ -312,9 +331,12 @@ def test_predictor_drops_and_counts_non_finite_imu_samples(ros, params):
 class ControllerProbe:
     """Drives a ControllerNode with legs, IMU and forecasts; mirrors it with a StabilizerController."""
 
-    def __init__(self, ros: Harness, params, mode: str = 'mpmpc'):
+    def __init__(self, ros: Harness, params, mode: str = 'mpmpc', lead_s: float = 0.02):
         self.ros = ros
         self.dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+        # Sample k is stamped ahead of the clock by lead_s when first used (within safety.stamp_future_s):
+        # its command is due a sample later, so a loaded machine's hiccup does not make it stale.
+        self.stamp = ProbeStamps(ros, int(lead_s * 1e9))
         self.horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
         self.geometry = PlatformGeometry.from_params(params)
         self.depth = params['ship.rotation_centre_depth_m']
@@ -325,9 +347,12 @@ class ControllerProbe:
         self.references = ros.record(JointTrajectory, ri.LEG_REFERENCE)
         ros.matched([self.imu_pub, self.forecast_pub, self.legs_pub], ros.probe.subscriptions)
         self.legs = stabilizing_leg_lengths(self.geometry, 0.0, 0.0, self.depth)
-        self.legs_pub.publish(JointState(name=list(ri.LEG_NAMES), position=self.legs.tolist()))
+        legs = JointState(name=list(ri.LEG_NAMES), position=self.legs.tolist())
+        legs.header.stamp = ros.probe.get_clock().now().to_msg()
+        self.legs_pub.publish(legs)
         self.mirror = StabilizerController.from_params(params, mode)
         self.mirror.reset(self.legs)
+        self.mirrored: int | None = None            # stamp of the last command the mirror stepped for
 
     def ik(self, attitudes: np.ndarray) -> np.ndarray:
         """(m, 2) attitudes -> (m, 6) stroke-limited legs: the reference the controller should publish."""
@@ -337,18 +362,18 @@ class ControllerProbe:
     def forecast(self, k: int, attitudes: np.ndarray | None) -> None:
         """Publish the forecast of sample k: (H, 2) attitudes, or None for an empty (stale) Path."""
         path = Path()
-        path.header.stamp = stamp_of(k * self.dt_ns)
+        path.header.stamp = stamp_of(self.stamp(k))
         path.header.frame_id = ri.WORLD_FRAME
         for j, (roll, pitch) in enumerate(attitudes if attitudes is not None else [], start=1):
             pose = PoseStamped()
-            pose.header.stamp = stamp_of((k + j) * self.dt_ns)
+            pose.header.stamp = stamp_of(self.stamp(k) + j * self.dt_ns)
             pose.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
             path.poses.append(pose)
         self.forecast_pub.publish(path)
 
     def imu(self, k: int, attitude) -> tuple[JointState, JointTrajectory]:
         """Publish IMU sample k and spin until its command and reference (stamped k) are in."""
-        stamp = k * self.dt_ns
+        stamp = self.stamp(k)
         self.imu_pub.publish(imu_msg(stamp, *attitude))
         self.ros.spin_until(lambda: by_stamp(self.commands, stamp) is not None
                             and by_stamp(self.references, stamp) is not None, 10.0, f'the command of sample {k}')
@@ -360,7 +385,8 @@ class ControllerProbe:
         On the forecast the reference is the IK of the forecast; as traditional
         MPC it is the IK of the IMU sample over the whole horizon. The command
         must equal the mirror's, stepped on the same inputs (so a fallback
-        carries the MPC state on, and a forecast step after it too).
+        carries the MPC state on, and a forecast step after it too) after holding
+        over the sample periods since its last command, as the node does.
         """
         fc = None if forecast is None else np.array([wire(*a) for a in forecast])
         points = np.array([pt.positions for pt in reference.points])
@@ -368,6 +394,11 @@ class ControllerProbe:
         traditional = np.repeat(self.ik(wire(*measured)[None]), self.horizon, 0)
         used = fc is not None and np.allclose(points, self.ik(fc), rtol=0, atol=1e-12)
         np.testing.assert_allclose(points, self.ik(fc) if used else traditional, rtol=0, atol=1e-12)
+        stamp = ri.stamp_ns(command.header.stamp)
+        if self.mirrored is not None:
+            for _ in range(held_periods(stamp - self.mirrored, self.dt_ns)):
+                self.mirror.hold(self.legs)
+        self.mirrored = stamp
         out = self.mirror.step(self.legs, wire(*measured), fc if used else None)
         assert out.used_forecast == used
         np.testing.assert_allclose(command.effort, out.valve, rtol=0, atol=1e-9)
@@ -380,12 +411,13 @@ def varying_forecast(k: int, horizon: int) -> np.ndarray:
     return np.column_stack([0.02 * np.sin(t), 0.01 * np.cos(2 * t)]) + 0.005
 
 
-def mpmpc_controller_probe(ros: Harness, params, stale_s: float) -> ControllerProbe:
-    """An MPMPC ControllerNode that counts the predictor silent after ``stale_s``, and its probe."""
-    p = dict(params, **{'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})
-    ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(
-        {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'})))
-    return ControllerProbe(ros, p)
+def mpmpc_controller_probe(ros: Harness, params, stale_s: float, lead_s: float = 0.02,
+                           values: dict | None = None) -> ControllerProbe:
+    """An MPMPC ControllerNode that counts the predictor silent after ``stale_s`` (and parameters ``values``),
+    and its probe, stamping samples ``lead_s`` ahead of the clock."""
+    values = {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc', **(values or {})}
+    ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(values)))
+    return ControllerProbe(ros, dict(params, **values), lead_s=lead_s)
 
 
 def test_controller_falls_back_to_traditional_mpc_on_a_stale_or_missing_forecast(ros, params):
@@ -439,14 +471,14 @@ def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, par
         used.append(c.check(*c.imu(k, measured), measured, varying_forecast(k, c.horizon)))
     assert all(used[1:])
     for k in (5, 6, 7):                                # a predictor stall: no forecasts for these
-        c.imu_pub.publish(imu_msg(k * c.dt_ns, *measured))
-    ros.spin_until(lambda: by_stamp(c.commands, 7 * c.dt_ns) is not None
-                   and by_stamp(c.references, 7 * c.dt_ns) is not None, 10.0, 'the command of sample 7')
+        c.imu_pub.publish(imu_msg(c.stamp(k), *measured))
+    ros.spin_until(lambda: by_stamp(c.commands, c.stamp(7)) is not None
+                   and by_stamp(c.references, c.stamp(7)) is not None, 10.0, 'the command of sample 7')
     stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
-    assert stamps[-3:] == [k * c.dt_ns for k in (5, 6, 7)]
+    assert stamps[-3:] == [c.stamp(k) for k in (5, 6, 7)]
     for k in (5, 6, 7):                                # each as traditional MPC, the loops stepped in order
-        command = by_stamp(c.commands, k * c.dt_ns)
-        assert not c.check(command, by_stamp(c.references, k * c.dt_ns), measured, None)
+        command = by_stamp(c.commands, c.stamp(k))
+        assert not c.check(command, by_stamp(c.references, c.stamp(k)), measured, None)
     for k in (5, 6, 7):                                # the late forecasts change nothing
         c.forecast(k, varying_forecast(k, c.horizon))
     c.forecast(8, varying_forecast(8, c.horizon))
@@ -465,7 +497,7 @@ def test_controller_answers_a_forecast_without_waiting_for_its_late_imu_sample(r
 
     def sample(k: int, send_imu: bool = True) -> bool:
         """IMU sample k (unless late) then its forecast, as the predictor answers; True if on the forecast."""
-        stamp = k * c.dt_ns
+        stamp = c.stamp(k)
         if send_imu:
             c.imu_pub.publish(imu_msg(stamp, *measured))
         c.forecast(k, varying_forecast(k, c.horizon))
@@ -476,9 +508,9 @@ def test_controller_answers_a_forecast_without_waiting_for_its_late_imu_sample(r
     used = [sample(k) for k in range(5)]         # before the first forecast the predictor counts as silent
     assert all(used[1:])
     assert sample(5, send_imu=False)             # IMU sample 5 held back: answered on its forecast
-    c.imu_pub.publish(imu_msg(5 * c.dt_ns, *measured))          # then it comes: no second command
+    c.imu_pub.publish(imu_msg(c.stamp(5), *measured))          # then it comes: no second command
     assert sample(6)
-    assert sum(ri.stamp_ns(m.header.stamp) == 5 * c.dt_ns for _, m in c.commands) == 1
+    assert sum(ri.stamp_ns(m.header.stamp) == c.stamp(5) for _, m in c.commands) == 1
     status = kv(ros.wait_status('stabilizer_controller', values={'steps': '7'}))
     assert int(status['imu_late_steps']) >= 1                   # sample 5 (in one process events may reorder)
 
@@ -486,24 +518,25 @@ def test_controller_answers_a_forecast_without_waiting_for_its_late_imu_sample(r
 def test_controller_answers_held_back_samples_in_order_when_an_older_one_needs_its_imu(ros, params):
     """Real time: IMU samples 3-5 held back, forecast 3 empty, 4 and 5 usable: 4 is not answered before
     3, which needs its IMU sample; when they come, 3, 4 and 5 are answered once each, in order."""
-    c = mpmpc_controller_probe(ros, params, stale_s=5.0)
+    # Samples 3-5 are held back for 0.2 s and must still be in time when they come: stamped 0.5 s ahead.
+    c = mpmpc_controller_probe(ros, params, stale_s=5.0, lead_s=0.5, values={'safety.stamp_future_s': 1.0})
     measured = (0.01, -0.004)
     for k in range(3):
-        c.imu_pub.publish(imu_msg(k * c.dt_ns, *measured))
+        c.imu_pub.publish(imu_msg(c.stamp(k), *measured))
         c.forecast(k, varying_forecast(k, c.horizon))
-        ros.spin_until(lambda: by_stamp(c.commands, k * c.dt_ns) is not None, 10.0, f'the command of {k}')
+        ros.spin_until(lambda: by_stamp(c.commands, c.stamp(k)) is not None, 10.0, f'the command of {k}')
     c.forecast(3, None)
     c.forecast(4, varying_forecast(4, c.horizon))
     c.forecast(5, varying_forecast(5, c.horizon))
     ros.spin_for(0.2)
-    assert by_stamp(c.commands, 3 * c.dt_ns) is None and by_stamp(c.commands, 4 * c.dt_ns) is None
+    assert by_stamp(c.commands, c.stamp(3)) is None and by_stamp(c.commands, c.stamp(4)) is None
     for k in (3, 4, 5):
-        c.imu_pub.publish(imu_msg(k * c.dt_ns, *measured))
-    ros.spin_until(lambda: by_stamp(c.commands, 5 * c.dt_ns) is not None, 10.0, 'the command of 5')
+        c.imu_pub.publish(imu_msg(c.stamp(k), *measured))
+    ros.spin_until(lambda: by_stamp(c.commands, c.stamp(5)) is not None, 10.0, 'the command of 5')
     ros.spin_for(0.1)
     stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
-    assert stamps == [k * c.dt_ns for k in range(6)]
-    points = [np.array([pt.positions for pt in by_stamp(c.references, k * c.dt_ns).points]) for k in (3, 4)]
+    assert stamps == [c.stamp(k) for k in range(6)]
+    points = [np.array([pt.positions for pt in by_stamp(c.references, c.stamp(k)).points]) for k in (3, 4)]
     np.testing.assert_allclose(points[0], np.repeat(c.ik(wire(*measured)[None]), c.horizon, 0), atol=1e-12)
     np.testing.assert_allclose(points[1], c.ik(np.array([wire(*a) for a in varying_forecast(4, c.horizon)])),
                                atol=1e-12)
@@ -548,7 +581,7 @@ def test_controller_keeps_the_leg_reference_in_the_stroke_for_an_extreme_forecas
         {'controller.mode': 'mpmpc', 'predictor.stale_timeout_s': 5.0})))
     c = ControllerProbe(ros, p)
     lo, hi, limit = p['platform.leg_min_m'], p['platform.leg_max_m'], p['controller.valve_limit']
-    extreme = math.radians(30.0)
+    extreme = math.radians(20.0)          # inside safety.attitude_limit_deg, far beyond the stroke
     ramp = np.linspace(0.0, 1.0, c.horizon)[:, None]
     cases = [(np.hstack([extreme * ramp, -extreme * ramp]), (extreme, 0.0)),
              (np.hstack([-extreme * ramp, extreme * ramp]), (-extreme, extreme)),
@@ -584,7 +617,9 @@ def plant_under_test(ros: Harness, values: dict | None = None, attitude=(0.0, 0.
     command_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
     legs = ros.record(JointState, ri.LEG_STATE)
     ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
-    pose_pub.publish(ship_pose(0, *attitude))
+    # Stamped on the plant's clock: the sim clock starts at 0, the system clock is now.
+    lockstep = (values or {}).get('use_sim_time', False)
+    pose_pub.publish(ship_pose(0 if lockstep else ros.probe.get_clock().now().nanoseconds, *attitude))
     ros.spin_until(lambda: legs, 10.0, 'the first leg state')
     return pose_pub, command_pub, legs
 
@@ -707,6 +742,7 @@ def test_plant_guards_commands_beyond_its_limits(ros, params):
     parameters fed the same commands, wild ones among them, which the plant's guard bounds and counts;
     malformed messages on the way are dropped and counted."""
     attitude = (0.02, -0.01)
+    clock_pub = ros.probe.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS)      # as the launcher's monitor
     pose_pub, command_pub, legs = plant_under_test(ros, {'use_sim_time': True}, attitude)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
     limit = params['plant.guard.valve_limit']
@@ -717,6 +753,7 @@ def test_plant_guards_commands_beyond_its_limits(ros, params):
     rng = np.random.default_rng(3)
     steps = params['controller.model.delay_steps'] + 15
     for k in range(steps):
+        clock_pub.publish(Clock(clock=stamp_of(k * dt_ns)))
         if k == 5:             # bytes that are no JointState or PoseStamped: dropped and counted
             for pub in (command_pub, pose_pub):
                 pub.publish(b'\x00\x01\x00\x00' + bytes(6))
