@@ -823,3 +823,78 @@ def test_an_invalid_parameter_ends_the_node_with_code_2_and_names_it(ros_domain)
         assert proc.returncode == 2, (exe, arg, proc.returncode, err)
         assert f"'{name}'" in err, err
         assert 'Traceback' not in out + err
+
+
+# --- input checks ------------------------------------------------------------------------------
+
+def test_controller_drops_and_counts_bad_inputs_and_steps_once_per_sample(ros, params):
+    """Real time: future-stamped, duplicate, re-sent, NaN and implausible IMU samples and forecasts are
+    dropped and counted by reason; every valid sample gets exactly one command, the same as the mirror's."""
+    c = mpmpc_controller_probe(ros, params, stale_s=5.0)
+    measured = (0.01, -0.004)
+    for k in range(3):
+        c.forecast(k, varying_forecast(k, c.horizon))
+        c.check(*c.imu(k, measured), measured, varying_forecast(k, c.horizon))
+    later = c.stamp(2) + 3 * 10**9                         # 3 s ahead: once stopped all commands for 3 s
+    c.imu_pub.publish(imu_msg(later, *measured))
+    path = Path()
+    path.header.stamp, path.header.frame_id = stamp_of(later), ri.WORLD_FRAME
+    c.forecast_pub.publish(path)
+    bad = [imu_msg(c.stamp(2), *measured),                 # a duplicate of an answered sample
+           imu_msg(0, orientation=Quaternion(x=1e9, y=1e9, z=1e9, w=1e9)),
+           imu_msg(0, orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=0.0)),
+           imu_msg(0, math.radians(30.0), 0.0), imu_msg(0, orientation=Quaternion(x=math.nan, w=1.0))]
+    foreign = imu_msg(0, *measured)
+    foreign.header.frame_id = 'camera'
+    c.imu_pub.publish(bad[0])
+    for k in range(3, 10):
+        forecast = None if k == 5 else varying_forecast(k, c.horizon)
+        # Finite-invalid, NaN and foreign copies of sample 4, before its forecast (which answers it at once).
+        for msg in (bad[1:] + [foreign]) if k == 4 else []:
+            msg.header.stamp = stamp_of(c.stamp(k))
+            c.imu_pub.publish(msg)
+        if k == 5:                                           # a forecast of 16 poses at 1e9: no forecast
+            c.forecast_pub.publish(path_at(c.stamp(k), c.horizon, 1e9))
+        else:
+            c.forecast(k, forecast)
+        command, reference = c.imu(k, measured)
+        c.imu_pub.publish(imu_msg(c.stamp(k), *measured))      # re-sent: dropped, no second step
+        assert c.check(command, reference, measured, forecast) == (k != 5), k    # 5 as traditional MPC
+        lo, hi = params['platform.leg_min_m'], params['platform.leg_max_m']
+        assert all(lo <= pt <= hi for point in reference.points for pt in point.positions)
+    ros.spin_for(0.2)
+    stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
+    assert stamps == [c.stamp(k) for k in range(10)]          # one command per sample, none for the others
+    status = kv(ros.wait_status('stabilizer_controller', values={'steps': '10', 'dropped_imu_future': '1'}))
+    assert status['dropped_forecast_future'] == '1' and status['dropped_imu_frame'] == '1'
+    assert int(status['dropped_imu_not_unit']) == 2 and status['dropped_imu_envelope'] == '1'
+    assert status['dropped_imu_not_finite'] == '1'
+    # The duplicate, each re-sent sample, and each sample that came after its forecast had answered it.
+    assert 8 <= int(status['dropped_imu_not_newer']) <= 8 + int(status['imu_late_steps'])
+    assert status['dropped_forecast_not_unit'] == '1'
+
+
+def path_at(stamp_ns: int, n: int, value: float) -> Path:
+    """A Path of ``n`` poses whose quaternion components are all ``value``."""
+    path = Path()
+    path.header.stamp, path.header.frame_id = stamp_of(stamp_ns), ri.WORLD_FRAME
+    for j in range(1, n + 1):
+        pose = PoseStamped()
+        pose.header.stamp = stamp_of(stamp_ns + j * 10_000_000)
+        pose.pose.orientation = Quaternion(x=value, y=value, z=value, w=value)
+        path.poses.append(pose)
+    return path
+
+
+def test_past_stamped_imu_samples_do_not_restart_the_predictor(ros, params):
+    p, imu_pub, forecasts = predictor_under_test(ros, params, 5.0)
+    stamp = ProbeStamps(ros)
+    samples = ship_samples(p, 60)
+    for k in range(60):
+        feed_predictor(ros, imu_pub, forecasts, stamp(k), imu_msg(stamp(k), *samples[k]))
+        if k % 10 == 5:                                  # an old sample and one from 2 s ago: no answer
+            for old in (stamp(k - 3), stamp(k) - 2 * 10**9):
+                imu_pub.publish(imu_msg(old, *samples[k]))
+    ros.wait_status('predictor', values={'restarts': '0', 'dropped_imu_not_newer': '6',
+                                         'dropped_imu_past': '6', 'rejected_samples': '0'})
+    assert len(forecasts) == 60
