@@ -6,7 +6,7 @@ import pytest
 
 from mpmpc_common.input_checks import (REASONS, DropCounts, InputLimits, check_forecast, check_leg_state,
                                        check_orientation, check_pose, check_stamp, held_periods,
-                                       is_stale, MAX_HELD_PERIODS)
+                                       is_stale, limit_step, MAX_HELD_PERIODS)
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
 
 LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
@@ -63,8 +63,9 @@ def test_orientation_finite_unit_and_in_the_envelope(limits):
     assert check_pose(limits, (0, math.nan, 0.3, *q))[0] == 'not_finite'
 
 
+
 def test_forecast_values_and_its_start(limits):
-    lim, jump = limits.attitude_limit_rad, limits.forecast_jump_rad
+    lim, jump = limits.attitude_limit_rad, limits.attitude_jump_rad
     attitudes = np.column_stack([np.linspace(0.01, 0.02, 16), np.linspace(-0.01, 0.0, 16)])
     q = quaternions_from_rpy(attitudes[:, 0], attitudes[:, 1])
     reason, back = check_forecast(limits, q, np.array([0.01, -0.01]))
@@ -93,6 +94,12 @@ def test_leg_state_names_values_and_stroke(limits):
     assert check_leg_state(limits, LEGS, LEGS, [*mid[:5], limits.leg_max_m]) is None
     assert check_leg_state(limits, LEGS, LEGS, [*mid[:5], limits.leg_max_m + 1e-9]) == 'stroke'
     assert check_leg_state(limits, LEGS, LEGS, [limits.leg_min_m - 1e-9, *mid[1:]]) == 'stroke'
+
+
+def test_the_base_slews_to_a_pose_that_jumps():
+    assert limit_step((0.0, 0.1), (0.01, 0.095), 0.02) == ((0.01, 0.095), False)
+    (roll, pitch), limited = limit_step((0.0, 0.1), (0.3, -0.2), 0.02)
+    assert limited and roll == pytest.approx(0.02) and pitch == pytest.approx(0.08)
 
 
 def test_a_sample_is_stale_once_its_deadline_has_passed():

@@ -19,7 +19,7 @@ Reasons, checked in this order (the first that applies is the one counted):
     Values: non-finite, a quaternion whose norm is off 1 by more than
     ``safety.quaternion_tolerance``, roll or pitch beyond
     ``safety.attitude_limit_deg``, a forecast whose first pose is more than
-    ``safety.forecast_jump_deg`` from the last IMU sample, leg states not of
+    ``safety.attitude_jump_deg`` from the last IMU sample, leg states not of
     leg_1 ... leg_6, or lengths beyond the stroke by ``safety.leg_margin_m``.
 """
 from __future__ import annotations
@@ -54,8 +54,10 @@ class InputLimits:
         Largest | |q| - 1 | of an orientation [-].
     attitude_limit_rad : float
         Largest |roll| and |pitch| [rad].
-    forecast_jump_rad : float
+    attitude_jump_rad : float
         Largest difference of a forecast's first roll or pitch from the last IMU sample [rad].
+    base_step_rad : float
+        Largest change of the plant's base roll or pitch a sample (:func:`limit_step`) [rad].
     leg_min_m, leg_max_m : float
         Accepted leg lengths [m]: the stroke widened by the margin.
     """
@@ -64,7 +66,8 @@ class InputLimits:
     past_ns: int
     quaternion_tolerance: float
     attitude_limit_rad: float
-    forecast_jump_rad: float
+    attitude_jump_rad: float
+    base_step_rad: float
     leg_min_m: float
     leg_max_m: float
 
@@ -73,7 +76,8 @@ class InputLimits:
         margin = params['safety.leg_margin_m']
         return cls(int(round(params['safety.stamp_future_s'] * 1e9)), int(round(params['safety.stamp_past_s'] * 1e9)),
                    params['safety.quaternion_tolerance'], math.radians(params['safety.attitude_limit_deg']),
-                   math.radians(params['safety.forecast_jump_deg']),
+                   math.radians(params['safety.attitude_jump_deg']),
+                   math.radians(params['safety.ship_rate_limit_deg_s']) * params['timing.sample_time_s'],
                    params['platform.leg_min_m'] - margin, params['platform.leg_max_m'] + margin)
 
 
@@ -118,6 +122,19 @@ def check_pose(limits: InputLimits, pose: Sequence[float]) -> tuple[str | None, 
     return check_orientation(limits, pose[3:])
 
 
+def limit_step(previous: tuple[float, float], target: tuple[float, float],
+               max_step: float) -> tuple[tuple[float, float], bool]:
+    """``target`` (roll, pitch) [rad], moved from ``previous`` by at most ``max_step`` [rad] in each.
+
+    A ship turns by a fraction of a degree a sample; a simulated base whipped faster drives the
+    hydraulic plant's legs beyond their stroke with the valves shut (2 degrees a sample did) or breaks
+    its integration (a 5 degree jump did), so the plant slews to a pose that jumps, whether it came
+    after a pause or from a foreign publisher. Returns the attitude and whether it was limited.
+    """
+    out = tuple(p + min(max(t - p, -max_step), max_step) for p, t in zip(previous, target))
+    return out, out != tuple(target)
+
+
 def check_forecast(limits: InputLimits, orientations: np.ndarray,
                    last_attitude: np.ndarray | None) -> tuple[str | None, np.ndarray | None]:
     """(reason or None, (n, 2) roll/pitch [rad]) of a forecast's (n, 4) orientations (x, y, z, w).
@@ -135,7 +152,7 @@ def check_forecast(limits: InputLimits, orientations: np.ndarray,
     attitudes = rpy_from_quaternions(orientations)[:, :2]
     if np.abs(attitudes).max() > limits.attitude_limit_rad:
         return 'envelope', None
-    if last_attitude is not None and np.abs(attitudes[0] - last_attitude).max() > limits.forecast_jump_rad:
+    if last_attitude is not None and np.abs(attitudes[0] - last_attitude).max() > limits.attitude_jump_rad:
         return 'jump', None
     return None, attitudes
 

@@ -197,8 +197,11 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('safety.quaternion_tolerance', 0.0, 0.5, 'largest | |q| - 1 | of an input orientation [-]', open_low=True),
     _f('safety.attitude_limit_deg', 0.0, 90.0, 'largest |roll| and |pitch| of an input attitude [deg]',
        open_low=True),
-    _f('safety.forecast_jump_deg', 0.0, 90.0,
-       "largest difference of a forecast's first roll or pitch from the last IMU sample [deg]", open_low=True),
+    _f('safety.attitude_jump_deg', 0.0, 90.0,
+       "largest difference of a forecast's first roll or pitch from the last IMU sample [deg]",
+       open_low=True),
+    _f('safety.ship_rate_limit_deg_s', 0.0, 1e3, "fastest roll or pitch rate the plant's base follows [deg/s]",
+       open_low=True),
     _f('safety.leg_margin_m', 0.0, 1.0, 'leg states beyond the stroke by more than this are dropped [m]'),
 )}
 

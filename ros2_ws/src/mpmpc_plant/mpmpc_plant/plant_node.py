@@ -20,7 +20,9 @@ command since the previous one, which is how the launcher measures a run.
 Every command passes the plant's own guard (``plant.guard.*``: bound, slew limit, stroke taper).
 A ship pose is used only if it passes ``mpmpc_common.input_checks`` (stamp window, ``world``
 frame, finite, a unit quaternion in the attitude envelope, newer than the last); the others are
-dropped and counted by reason.
+dropped and counted by reason. The base turns at most at ``safety.ship_rate_limit_deg_s`` (``slewed_ship_poses``):
+a ship turns slower, and a base jumped or whipped faster drives the legs out of their stroke or
+breaks the hydraulic plant's integration.
 """
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ from sensor_msgs.msg import JointState
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_state, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp
+from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp, limit_step
 from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
@@ -69,6 +71,8 @@ class PlantNode(Node):
         self.pose_frame = ri.WORLD_FRAME.encode()
         self.last_pose_stamp_ns: int | None = None
         self.dropped = DropCounts(['ship_pose'])
+        self.base_attitude = (0.0, 0.0)                             # the ship attitude of the last step
+        self.slewed_poses = 0
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
         self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
@@ -103,6 +107,7 @@ class PlantNode(Node):
         self.last_pose_stamp_ns = stamp
         if self.plant is None:
             self.plant = make_plant(self.params, (roll, pitch))
+            self.base_attitude = (roll, pitch)
             self.stamp_ns = stamp
             self.publish_legs()
         if self.lockstep:
@@ -163,6 +168,9 @@ class PlantNode(Node):
         self.advance(u, self.ship_attitude_now, now)
 
     def advance(self, u: np.ndarray, ship_attitude: tuple[float, float], stamp_ns: int) -> None:
+        ship_attitude, limited = limit_step(self.base_attitude, ship_attitude, self.limits.base_step_rad)
+        self.base_attitude = ship_attitude
+        self.slewed_poses += limited
         start = time.perf_counter_ns()
         self.plant.step(u, ship_attitude)
         self.step_ns.append(time.perf_counter_ns() - start)
@@ -214,7 +222,8 @@ class PlantNode(Node):
                 'command_latencies_ns': ' '.join(f'{stamp}:{latency}' for stamp, latency in arrivals),
                 'hold_steps': self.holds, 'late_ticks': self.late_ticks,
                 **{f'{reason}_commands': n for reason, n in guard_counts.items()},
-                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **self.dropped.counts,
+                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), 'slewed_ship_poses': self.slewed_poses,
+                **self.dropped.counts,
                 **step_time_values(self.step_ns)}
 
 

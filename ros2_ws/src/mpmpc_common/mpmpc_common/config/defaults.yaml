@@ -110,5 +110,6 @@
       stamp_past_s: 0.5            # the subscriptions' queue depth (50 samples): a queued backlog is still used (the predictor's window stays whole), anything older is a replay or a broken clock
       quaternion_tolerance: 1.0e-3 # orientations are normalised (float32 roundoff is 1e-7); a zero, scaled or garbage quaternion is off by far more
       attitude_limit_deg: 25.0     # the stroke compensates ~8.5 deg of roll or pitch; the roughest sea run here (Hs 3 m, 135 deg) rolls 18 deg and must still flow (the legs saturate); 30 deg is no sea this platform works in
-      forecast_jump_deg: 2.0       # the forecast starts one or two samples after the last IMU sample: at most 0.3 deg apart at 18 deg roll amplitude, 7.5 s period (15 deg/s)
+      attitude_jump_deg: 2.0       # a forecast starts one or two samples after the last IMU sample: at most 0.3 deg apart at 18 deg roll amplitude, 7.5 s period (15 deg/s)
+      ship_rate_limit_deg_s: 30.0  # the plant's base follows a ship pose at most this fast: twice the fastest sea run here (18 deg at 7.5 s: 15 deg/s); whipped at 2 deg a sample the simulated legs leave the stroke with the valves shut, at 0.25 deg they stay inside
       leg_margin_m: 0.01           # the hydraulic end stops deflect 0.13 mm at full force; a leg 10 mm beyond its stroke is a broken sensor
