@@ -264,3 +264,50 @@ def test_ctrl_c_ends_mpmpc_sim_with_130_and_no_partial_json(tmp_path):
     _, err = sim.communicate(timeout=30.0)
     assert sim.returncode == 130 and 'Traceback' not in err, err
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_a_stalled_controller_answers_no_burst_of_late_samples_afterwards(ros_domain, params):
+    """Real time, five processes: the controller stopped (SIGSTOP) for 1 s. Its queued samples, whose
+    commands could only be late, are skipped and counted (stale_samples), not answered in a burst; the
+    present samples are answered again at once."""
+    import threading
+    params = dict(params, **{'predictor.max_order': 4})
+    result = {}
+    runner = threading.Thread(target=lambda: result.update(run=run_graph(params, 'mpmpc', 8.0, lockstep=False,
+                                                                         in_process=False)))
+    context = Context()
+    rclpy.init(args=[], context=context)
+    node = Node('stall_probe', context=context)
+    arrivals: list[tuple[int, int]] = []             # (arrival, stamp) [ns] of each command
+    node.create_subscription(JointState, ri.VALVE_COMMAND, lambda m: arrivals.append(
+        (node.get_clock().now().nanoseconds, ri.stamp_ns(m.header.stamp))), ri.DATA_QOS)
+    executor = make_executor(context)
+    executor.add_node(node)
+    runner.start()
+    try:
+        deadline = time.monotonic() + 90.0
+        while len(arrivals) < 200 and time.monotonic() < deadline:      # the graph runs
+            executor.spin_once(timeout_sec=0.01)
+        assert len(arrivals) >= 200, 'the graph never commanded'
+        pid = next(p for p in _children(os.getpid())
+                   if b'mpmpc_controller.controller_node' in open(f'/proc/{p}/cmdline', 'rb').read())
+        os.kill(pid, signal.SIGSTOP)
+        stopped = time.monotonic()
+        while time.monotonic() < stopped + 1.0:
+            executor.spin_once(timeout_sec=0.01)
+        resumed = len(arrivals)
+        os.kill(pid, signal.SIGCONT)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        runner.join(120.0)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    after = arrivals[resumed:]
+    late = [(a, s) for a, s in after if a - s > 2 * 10_000_000]
+    assert len(after) > 50                            # answering again
+    assert len(late) <= 3, late                       # not the ~76 queued samples of the stall, at once
+    values = result['run'].node_values['stabilizer_controller']
+    assert int(values['stale_samples']) > 0 or int(values['dropped_imu_past']) > 50, values
