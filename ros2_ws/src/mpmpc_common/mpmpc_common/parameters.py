@@ -202,6 +202,17 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec('safety.command_key_file', 'text',
               'file holding the key that signs valve commands (mpmpc-launch writes one per run); '
               'empty: commands are not authenticated'),
+    _f('safety.stamp_future_s', 0.0, 3600.0, "inputs stamped further ahead of the receiver's clock are dropped [s]"),
+    _f('safety.stamp_past_s', 0.0, 3600.0, "inputs stamped further behind the receiver's clock are dropped [s]"),
+    _f('safety.quaternion_tolerance', 0.0, 0.5, 'largest | |q| - 1 | of an input orientation [-]', open_low=True),
+    _f('safety.attitude_limit_deg', 0.0, 90.0, 'largest |roll| and |pitch| of an input attitude [deg]',
+       open_low=True),
+    _f('safety.attitude_jump_deg', 0.0, 90.0,
+       "largest difference of a forecast's first roll or pitch from the last IMU sample [deg]",
+       open_low=True),
+    _f('safety.ship_rate_limit_deg_s', 0.0, 1e3, "fastest roll or pitch rate the plant's base follows [deg/s]",
+       open_low=True),
+    _f('safety.leg_margin_m', 0.0, 1.0, 'leg states beyond the stroke by more than this are dropped [m]'),
 )}
 
 

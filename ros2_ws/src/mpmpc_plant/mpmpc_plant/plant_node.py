@@ -33,6 +33,12 @@ measured on the authentic commands, stale ones included. Without a key file
 (a node run by hand) commands are not authenticated, which the plant says at
 start. Once a second, off the chain, it counts the publishers of the command
 topic and warns if another than the controller's is there.
+
+A ship pose is used only if it passes ``mpmpc_common.input_checks`` (stamp window, ``world``
+frame, finite, a unit quaternion in the attitude envelope, newer than the last); the others are
+dropped and counted by reason. The base turns at most at ``safety.ship_rate_limit_deg_s`` (``slewed_ship_poses``):
+a ship turns slower, and a base jumped or whipped faster drives the legs out of their stroke or
+breaks the hydraulic plant's integration.
 """
 from __future__ import annotations
 
@@ -50,9 +56,9 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_command, read_pose_stamped
 from mpmpc_common.command_auth import ACCEPTED, DROP_REASONS, CommandGate, load_command_key
 from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp, limit_step
 from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
-from mpmpc_common.quaternion import rpy_from_quaternion
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
 from mpmpc_plant.command_guard import GuardCounts
 from mpmpc_plant.plants import GuardedPlant, make_plant
@@ -85,6 +91,12 @@ class PlantNode(Node):
         self.legs_writer = JointStateWriter(ri.LEG_NAMES, ('position', 'velocity'))
         self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
         self.plant: GuardedPlant | None = None
+        self.limits = InputLimits.from_params(p)
+        self.pose_frame = ri.WORLD_FRAME.encode()
+        self.last_pose_stamp_ns: int | None = None
+        self.dropped = DropCounts(['ship_pose'])
+        self.base_attitude = (0.0, 0.0)                             # the ship attitude of the last step
+        self.slewed_poses = 0
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
         self.leg_lengths: dict[int, np.ndarray] = {}                # lockstep: stamp -> lengths [m]
@@ -114,10 +126,18 @@ class PlantNode(Node):
         decoded = self.diagnostics.read(read_pose_stamped, data)
         if decoded is None:
             return
-        stamp, pose = decoded
-        roll, pitch, _ = rpy_from_quaternion(*pose[3:])
+        stamp, frame, pose = decoded
+        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.pose_frame,
+                             self.last_pose_stamp_ns)
+        if reason is None:
+            reason, roll, pitch = check_pose(self.limits, pose)
+        if reason is not None:           # the base never moves by a pose that is not the ship's
+            self.dropped.drop('ship_pose', reason)
+            return
+        self.last_pose_stamp_ns = stamp
         if self.plant is None:
             self.plant = make_plant(self.params, (roll, pitch))
+            self.base_attitude = (roll, pitch)
             self.stamp_ns = stamp
             self.publish_legs()
         if self.lockstep:
@@ -200,6 +220,9 @@ class PlantNode(Node):
         self.advance(u, self.ship_attitude_now, now)
 
     def advance(self, u: np.ndarray, ship_attitude: tuple[float, float], stamp_ns: int) -> None:
+        ship_attitude, limited = limit_step(self.base_attitude, ship_attitude, self.limits.base_step_rad)
+        self.base_attitude = ship_attitude
+        self.slewed_poses += limited
         start = time.perf_counter_ns()
         self.plant.step(u, ship_attitude)
         self.step_ns.append(time.perf_counter_ns() - start)
@@ -256,7 +279,9 @@ class PlantNode(Node):
                 **{f'dropped_commands_{reason}': self.gate.counts[reason] for reason in DROP_REASONS},
                 'command_handovers': self.gate.handovers, 'extra_command_publishers': self.extra_publishers,
                 **{f'{reason}_commands': n for reason, n in guard_counts.items()},
-                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), **step_time_values(self.step_ns)}
+                'latency_ms_p50': float(p50), 'latency_ms_p99': float(p99), 'slewed_ship_poses': self.slewed_poses,
+                **self.dropped.counts,
+                **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:
