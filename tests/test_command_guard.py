@@ -27,7 +27,7 @@ def test_any_command_is_bounded_and_slew_limited():
     g, rng = guard(), np.random.default_rng(1)
     last = np.zeros(6)
     for _ in range(2000):
-        u = rng.choice([1e9, -1e9, 0.0, 3.0, -50.0], 6)
+        u = rng.choice([1e9, -1e9, 0.0, 3.0, -50.0, np.nan, np.inf], 6)
         out = g.apply(u, np.full(6, 0.905))
         assert np.all(np.abs(out) <= LIMIT) and np.all(np.abs(out - last) <= SLEW + 1e-12)
         last = out

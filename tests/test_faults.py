@@ -1048,7 +1048,8 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
         ros.add(cls(context=ros.context))
     commands, legs = ros.record(JointState, ri.VALVE_COMMAND), ros.record(JointState, ri.LEG_STATE)
     pubs = {topic: ros.publisher(kind, topic) for topic, kind in
-            ((ri.IMU, Imu), (ri.FORECAST, Path), (ri.LEG_STATE, JointState), (ri.SHIP_TRUE_POSE, PoseStamped))}
+            ((ri.IMU, Imu), (ri.FORECAST, Path), (ri.LEG_STATE, JointState), (ri.SHIP_TRUE_POSE, PoseStamped),
+             (ri.VALVE_COMMAND, JointState))}
     ros.spin_until(lambda: len(commands) >= 50, 30.0, 'commands of the running graph')
     rng = np.random.default_rng(7)
     clock = ros.probe.get_clock()
@@ -1089,6 +1090,13 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
                 pose = PoseStamped()
                 pose.pose.orientation = quaternion()
                 msg.poses.append(pose)
+        elif topic == ri.VALVE_COMMAND:
+            # Without a key file the plant takes any well-named command: only its guard stands between
+            # these and the legs. Marked by their frame id, so the graph's own commands can be told apart.
+            n = int(rng.choice([6, 6, int(rng.integers(0, 9))]))
+            names = list(ri.LEG_NAMES[:n]) if rng.random() < 0.7 else [f'leg_{i}' for i in rng.permutation(n)]
+            msg = JointState(name=names, effort=[number() for _ in range(n)])
+            msg.header.frame_id = 'fuzz'
         else:
             n = int(rng.choice([6, 6, int(rng.integers(0, 9))]))
             names = list(ri.LEG_NAMES[:n]) if rng.random() < 0.7 else [f'leg_{i}' for i in rng.permutation(n)]
@@ -1105,11 +1113,13 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
                 fuzz()
             sent[0] += 5
             due[0] += 0.005
-    start, t0 = len(commands), time.monotonic()
+    def own_commands() -> int:
+        return sum(m.header.frame_id != 'fuzz' for _, m in commands)
+    start, t0 = own_commands(), time.monotonic()
     ros.spin_until(lambda: sent[0] >= 3000, 120.0, 'the fuzzed messages', each=burst)
     ros.spin_for(0.5)
     samples = (time.monotonic() - t0) / params['timing.sample_time_s']
-    assert len(commands) - start > 0.5 * samples, (len(commands) - start, samples)   # the graph kept commanding
+    assert own_commands() - start > 0.5 * samples, (own_commands() - start, samples)   # the graph kept commanding
     lo, hi = params['platform.leg_min_m'], params['platform.leg_max_m']
     positions = np.array([m.position for _, m in legs if len(m.position) == 6 and list(m.name) == list(ri.LEG_NAMES)
                           and m.header.frame_id == '' and np.isfinite(m.position).all()
@@ -1121,3 +1131,5 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
     for node in ('stabilizer_controller', 'predictor', 'hdu_plant'):
         status = kv(ros.wait_status(node))
         assert sum(int(v) for k, v in status.items() if k.startswith('dropped_')) > 0, node
+    plant = kv(ros.wait_status('hdu_plant'))
+    assert int(plant['dropped_commands_wrong_names']) > 0 and int(plant['clipped_commands']) > 0

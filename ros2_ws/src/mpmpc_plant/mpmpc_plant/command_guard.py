@@ -9,6 +9,7 @@ the lockstep graph still equals the offline simulator.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -74,7 +75,7 @@ class CommandGuard:
         clipped = slewed = tapered = False
         for i, (u, length) in enumerate(zip(np.asarray(valve_input, dtype=float).tolist(),
                                             np.asarray(lengths_m, dtype=float).tolist())):
-            v = min(max(u, -limit), limit)
+            v = min(max(u, -limit), limit) if math.isfinite(u) else 0.0      # no number: the valve closes
             clipped |= v != u
             if last is not None:
                 w = min(max(v, last[i] - slew), last[i] + slew)
