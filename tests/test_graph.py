@@ -381,3 +381,43 @@ def test_a_stalled_controller_answers_no_burst_of_late_samples_afterwards(ros_do
     assert len(late) <= 3, late                       # not the ~76 queued samples of the stall, at once
     values = result['run'].node_values['stabilizer_controller']
     assert int(values['stale_samples']) > 0 or int(values['dropped_imu_past']) > 50, values
+
+
+def test_a_launch_scores_its_run_despite_foreign_imu_messages(ros_domain, tmp_path):
+    """Foreign /imu messages through a real-time run (NaN, other frames, stamps off the sample grid, in the
+    future and the past): the launcher scores its own run, exits 0 and writes its JSON, no traceback."""
+    from sensor_msgs.msg import Imu
+    out = tmp_path / 'launch.json'
+    launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--in-process', '--clock',
+                                 'realtime', '--controller', 'mpmpc', '--duration', '8', '--json', str(out)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    context = Context()
+    rclpy.init(args=[], context=context)
+    rng = np.random.default_rng(5)
+    sent = 0
+    try:
+        node = Node('foreign_imu', context=context)
+        pub = node.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
+        deadline = time.monotonic() + 60.0
+        while launcher.poll() is None and time.monotonic() < deadline:
+            msg = Imu()
+            now = node.get_clock().now().nanoseconds
+            stamp = now + int(rng.choice([0, 3_000_000, -2 * 10**9, 5 * 10**9]))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(stamp, 0), 10**9)
+            msg.header.frame_id = str(rng.choice([ri.SHIP_FRAME, 'camera', '']))
+            msg.orientation.w = float(rng.choice([1.0, math.nan, 1e9, 0.0]))
+            pub.publish(msg)
+            sent += 1
+            time.sleep(0.005)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+        if launcher.poll() is None:
+            launcher.kill()
+    _, err = launcher.communicate(timeout=30.0)
+    assert launcher.returncode == 0 and 'Traceback' not in err, err
+    doc = json.loads(out.read_text())
+    assert doc['status'] == 'ok' and sent > 500
+    # Its own run scored: the IMU is not signed, so well-formed foreign samples do reach the predictor
+    # (they cost accuracy, README: what does not protect a venv graph), but none is numbered a sample.
+    assert math.isfinite(doc['controllers']['mpmpc']['error_max_mm']) and doc['graph']['rate_hz'] > 99.0

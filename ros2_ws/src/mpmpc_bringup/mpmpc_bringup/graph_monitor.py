@@ -42,6 +42,8 @@ TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
 _PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
 _LEGS_NEXT = _PART[ri.LEG_STATE]
 _COMPLETE = sum(_PART.values())
+# Real time: IMU samples and true poses kept waiting for their partner of the same stamp, at most.
+_UNPAIRED_MAX = 200
 # Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
 _ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
 _DRAIN_S = 0.5
@@ -102,6 +104,7 @@ class GraphMonitor(Node):
         self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
         self.early: dict[int, list] = {}           # real time: stamp -> (topic, data) in before its IMU sample
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
+        self.unpaired: dict[str, dict[int, bytes]] = {ri.IMU: {}, ri.SHIP_TRUE_POSE: {}}   # real time, by stamp
         self.matched: dict[str, dict[str, int]] = {}
         self.node_values: dict[str, dict[str, str]] = {}
         self.plant_latency: dict[int, int] = {}    # real time: command stamp -> latency at the plant [ns]
@@ -162,6 +165,25 @@ class GraphMonitor(Node):
         if topic == ri.VALVE_COMMAND and self.command_key is not None and not self.authentic(data):
             return
         ns = header_stamp_ns(data)
+        if self.lockstep or topic not in self.unpaired or not self.started:
+            self.file(topic, data, ns)
+            return
+        # Real time: a run sample is an IMU sample with the ship's true pose of its stamp, as the ship
+        # sends them; a foreign /imu message (or pose) has no partner and is not numbered as a sample.
+        other = ri.SHIP_TRUE_POSE if topic == ri.IMU else ri.IMU
+        partner = self.unpaired[other].pop(ns, None)
+        if partner is None:
+            waiting = self.unpaired[topic]
+            waiting[ns] = data
+            if len(waiting) > _UNPAIRED_MAX:             # a flood of foreign messages: keep the last to come
+                del waiting[next(iter(waiting))]
+            return
+        imu, pose = (data, partner) if topic == ri.IMU else (partner, data)
+        self.file(ri.IMU, imu, ns)
+        self.file(ri.SHIP_TRUE_POSE, pose, ns)
+
+    def file(self, topic: str, data: bytes, ns: int) -> None:
+        """File one message of ``topic`` stamped ``ns`` under its sample."""
         part = _PART[topic]
         if topic == ri.IMU:
             if not self.started:
@@ -179,7 +201,7 @@ class GraphMonitor(Node):
                     self.raw[held_topic].append((len(self.imu_stamps) - 1, held))
                 if self.early:      # the ship sends its true pose first: that (or anything) may be in already
                     for early_topic, early_data in self.early.pop(ns, ()):
-                        self.on_raw(early_topic, early_data)
+                        self.file(early_topic, early_data, ns)
                     self.early = {s: v for s, v in self.early.items() if s > ns}
         if self.lockstep:
             k = int(round(ns / self.dt_ns))
