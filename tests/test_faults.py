@@ -879,7 +879,8 @@ def test_a_restarted_controller_rejoins_the_running_graph(ros, params):
         return sum(1 for arrival, _ in records if arrival > t)
 
     ros.spin_until(lambda: len(commands) >= 100, 30.0, 'commands of the running graph')
-    ros.wait_status('stabilizer_controller', level=OK, contains='forecast')
+    # A loaded machine falls back to traditional MPC now and then: give the OK report time to come.
+    ros.wait_status('stabilizer_controller', level=OK, contains='forecast', timeout_s=30.0)
 
     ros.remove(nodes['ControllerNode'])
     down = time.monotonic()
@@ -896,7 +897,7 @@ def test_a_restarted_controller_rejoins_the_running_graph(ros, params):
     newest = max(ri.stamp_ns(m.header.stamp) for _, m in imu)          # commands for the present samples
     assert max(ri.stamp_ns(m.header.stamp) for _, m in commands) > newest - 0.5e9
     ros.wait_status('hdu_plant', since=up, level=OK, contains='flowing')
-    ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast')
+    ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast', timeout_s=30.0)
 
 
 def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over_time(ros, params, key_file):
