@@ -53,6 +53,7 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
      'below timing.sample_time_s - plant.tick_lead_s = 0.008'),
     ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
     ('controller: {constraints: osqp}', 'controller.constraints', 'one of none, clip, qp'),
+    ('safety: {stamp_future_s: 0.015}', 'safety.stamp_future_s', 'at least 2 * timing.sample_time_s = 0.02'),
     ('controller: {constraints: true}', 'controller.constraints', 'one of none, clip, qp'),
     ('controller: {leg_speed_limit_mps: 0.0}', 'controller.leg_speed_limit_mps', '(0, 10]'),
     ('controller: {leg_speed_limit_mps: fast}', 'controller.leg_speed_limit_mps', 'not a number'),

@@ -174,7 +174,7 @@ class GraphMonitor(Node):
         partner = self.unpaired[other].pop(ns, None)
         if partner is None:
             waiting = self.unpaired[topic]
-            waiting[ns] = data
+            waiting.setdefault(ns, data)                 # the first to come: the ship's, not a later copy
             if len(waiting) > _UNPAIRED_MAX:             # a flood of foreign messages: keep the last to come
                 del waiting[next(iter(waiting))]
             return
@@ -199,7 +199,7 @@ class GraphMonitor(Node):
                 # The newest leg state and platform pose stand for this sample until newer ones come.
                 for held_topic, held in self.newest.items():
                     self.raw[held_topic].append((len(self.imu_stamps) - 1, held))
-                if self.early:      # the ship sends its true pose first: that (or anything) may be in already
+                if self.early:      # anything of this stamp may be in already (the chain runs in other processes)
                     for early_topic, early_data in self.early.pop(ns, ()):
                         self.file(early_topic, early_data, ns)
                     self.early = {s: v for s, v in self.early.items() if s > ns}

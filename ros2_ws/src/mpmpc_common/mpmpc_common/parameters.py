@@ -346,6 +346,11 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
                              f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
                              f"timing.sample_time_s - plant.tick_lead_s = {tick_s:g} s")
     _check_hydraulic_plant(p)
+    # Lockstep: the plant's leg state of sample k+1 reaches the controller before /clock says k+1.
+    if p['safety.stamp_future_s'] < 2 * p['timing.sample_time_s']:
+        raise ParameterError('safety.stamp_future_s',
+                             f"{p['safety.stamp_future_s']:g} s would drop the next sample's leg state in lockstep; "
+                             f"allowed: at least 2 * timing.sample_time_s = {2 * p['timing.sample_time_s']:g} s")
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

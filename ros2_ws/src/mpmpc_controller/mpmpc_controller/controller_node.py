@@ -198,7 +198,8 @@ class ControllerNode(Node):
         if first:
             self.controller.reset(legs)
         self.latest_legs = legs
-        self.legs[stamp] = legs
+        if self.lockstep:                      # real time steps on the latest leg state
+            self.legs[stamp] = legs
         self.try_step(stamp)
         if first:
             self.schedule_forecast_deadline()     # samples that came before the legs wait no longer
