@@ -31,7 +31,7 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.command_auth import KEY_PARAMETER, TAG_BYTES, CommandSigner, load_command_key, write_key_file
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.input_checks import held_periods
+from mpmpc_common.input_checks import held_periods, valves_closed
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_controller.controller_node import ControllerNode
@@ -336,6 +336,7 @@ class ControllerProbe:
     def __init__(self, ros: Harness, params, mode: str = 'mpmpc', lead_s: float = 0.02):
         self.ros = ros
         self.dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+        self.timeout_ns = int(params['plant.command_timeout_s'] * 1e9)
         # Sample k is stamped ahead of the clock by lead_s when first used (within safety.stamp_future_s):
         # its command is due a sample later, so a loaded machine's hiccup does not make it stale.
         self.stamp = ProbeStamps(ros, int(lead_s * 1e9))
@@ -398,8 +399,12 @@ class ControllerProbe:
         np.testing.assert_allclose(points, self.ik(fc) if used else traditional, rtol=0, atol=1e-12)
         stamp = ri.stamp_ns(command.header.stamp)
         if self.mirrored is not None:
-            for _ in range(held_periods(stamp - self.mirrored, self.dt_ns)):
-                self.mirror.hold(self.legs)
+            held = held_periods(stamp - self.mirrored, self.dt_ns)
+            if valves_closed(held, self.dt_ns, self.timeout_ns):       # as the node does
+                self.mirror.reset(self.legs)
+            else:
+                for _ in range(held):
+                    self.mirror.hold(self.legs)
         self.mirrored = stamp
         out = self.mirror.step(self.legs, wire(*measured), fc if used else None)
         assert out.used_forecast == used

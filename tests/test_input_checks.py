@@ -6,7 +6,7 @@ import pytest
 
 from mpmpc_common.input_checks import (REASONS, DropCounts, InputLimits, check_forecast, check_leg_state,
                                        check_orientation, check_pose, check_stamp, held_periods,
-                                       is_stale, limit_step, MAX_HELD_PERIODS)
+                                       is_stale, limit_step, MAX_HELD_PERIODS, valves_closed)
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
 
 LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
@@ -122,3 +122,8 @@ def test_drop_counts_list_every_reason_of_the_topics():
     assert counts.counts['dropped_imu_future'] == 2 and counts.total == 3
     with pytest.raises(KeyError):
         counts.drop('leg_state', 'names')
+
+
+def test_the_valves_are_closed_after_a_gap_longer_than_the_command_timeout():
+    dt, timeout = 10_000_000, 50_000_000
+    assert [valves_closed(held, dt, timeout) for held in (0, 4, 5, 6, 100)] == [False, False, False, True, True]

@@ -186,6 +186,15 @@ def held_periods(gap_ns: int, sample_ns: int) -> int:
     return min(max(round(gap_ns / sample_ns) - 1, 0), MAX_HELD_PERIODS)
 
 
+def valves_closed(held: int, sample_ns: int, command_timeout_ns: int) -> bool:
+    """Real time: whether the plant closed its valves over ``held`` sample periods without a command.
+
+    The plant applies the last command until it is ``command_timeout_ns`` old, then closes the valves
+    and the legs stop: after such a gap the loops start again from rest, not from a held command.
+    """
+    return held * sample_ns > command_timeout_ns
+
+
 class DropCounts:
     """Dropped messages by topic and reason, as ``/diagnostics`` values ``dropped_<topic>_<reason>``.
 

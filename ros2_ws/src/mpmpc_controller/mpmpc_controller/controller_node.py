@@ -46,7 +46,7 @@ from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, rea
                                     read_joint_positions, read_path_orientations)
 from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.input_checks import (DropCounts, InputLimits, check_forecast, check_leg_state, check_orientation,
-                                       check_stamp, held_periods, is_stale)
+                                       check_stamp, held_periods, is_stale, valves_closed)
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_controller.stabilizer import StabilizerController
 
@@ -57,6 +57,7 @@ class ControllerNode(Node):
         super().__init__('stabilizer_controller', **kwargs)
         p = ri.declare_parameters(self)
         self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
+        self.command_timeout_ns = int(p['plant.command_timeout_s'] * 1e9)      # then the plant closes its valves
         self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
         self.controller = StabilizerController.from_params(p)
         self.lockstep = self.get_parameter('use_sim_time').value
@@ -259,12 +260,16 @@ class ControllerNode(Node):
                 self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
 
     def hold_over_gap(self, stamp: int, legs: np.ndarray) -> None:
-        """Real time: advance the loops with du = 0 over the sample periods since the last step."""
+        """Real time: advance the loops with du = 0 over the sample periods since the last step, or
+        restart them from rest if the gap was long enough for the plant to close its valves."""
         if self.last_stepped is None:
             return
         held = held_periods(stamp - self.last_stepped, self.dt_ns)
-        for _ in range(held):
-            self.controller.hold(legs)
+        if valves_closed(held, self.dt_ns, self.command_timeout_ns):
+            self.controller.reset(legs)
+        else:
+            for _ in range(held):
+                self.controller.hold(legs)
         self.held_samples += held
 
     def publish(self, stamp: int, out) -> None:
