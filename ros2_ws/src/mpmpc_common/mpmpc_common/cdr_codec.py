@@ -391,17 +391,25 @@ class CdrReader:
         return value
 
     def header(self) -> int:
-        """std_msgs/Header: its stamp [ns]; the frame id is skipped."""
-        return self.header_frame()[0]
+        """std_msgs/Header: its stamp [ns]; the frame id is skipped (not copied: the hot path reads many)."""
+        stamp = self._stamp()
+        length = self.u32()
+        self.off += length
+        if self.off > len(self.buf):
+            raise struct.error(f'frame id of {length} bytes beyond the message')
+        return stamp
 
     def header_frame(self) -> tuple[int, bytes]:
         """std_msgs/Header: its stamp [ns] and its frame id's bytes (without the terminating NUL)."""
+        return self._stamp(), self.string()
+
+    def _stamp(self) -> int:
         self.off += -(self.off - 4) % 4
         sec, nanosec = struct.unpack_from(self.order + 'iI', self.buf, self.off)
         if nanosec >= _NS:
             raise ValueError(f'header stamp with {nanosec} ns beyond a second')
         self.off += 8
-        return sec * _NS + nanosec, self.string()
+        return sec * _NS + nanosec
 
     def string(self) -> bytes:
         """A CDR string's bytes (length with its NUL, then the bytes), without the NUL."""
