@@ -8,6 +8,7 @@ could otherwise trip them by accident.
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
 import subprocess
@@ -32,8 +33,8 @@ from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.command_auth import KEY_PARAMETER, TAG_BYTES, CommandSigner, load_command_key, write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
-from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.node_runtime import make_executor
+from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
+from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plants import make_plant
@@ -60,6 +61,7 @@ class Harness:
     def add(self, node: Node) -> Node:
         self.executor.add_node(node)
         self.nodes.append(node)
+        freeze_startup_heap()       # as run_node: a full collection of the test process takes ~100 ms
         return node
 
     def remove(self, node: Node) -> None:
@@ -123,6 +125,7 @@ class Harness:
             node.destroy_node()
         self.executor.shutdown()
         rclpy.shutdown(context=self.context)
+        gc.unfreeze()
 
 
 @pytest.fixture
@@ -670,13 +673,16 @@ def test_plant_holds_the_legs_when_commands_go_silent(ros, params):
 
 
 def test_plant_reports_every_command_latency_and_counts_missed_deadlines(ros, params):
-    """Real time: each report lists (stamp, latency) of the commands since the last; one later than a sample
-    after its IMU stamp is a missed deadline."""
+    """Real time: each report lists (stamp, latency) of the commands since the last; one that comes after
+    the tick due to apply it (plant.tick_lead_s before the next sample) is a missed deadline, even if it
+    is less than a sample old."""
     _, command_pub, _ = plant_under_test(ros)
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    lead_ns = int(round(params['plant.tick_lead_s'] * 1e9))
     now = ros.probe.get_clock().now().nanoseconds
-    # Five samples late, between two stamped ahead (on time even if this machine stalls for 50 ms).
-    sent = [now + 5 * dt_ns, now - 5 * dt_ns, now + 6 * dt_ns]
+    # Just past its tick; five samples late, between two stamped ahead (on time even if this machine
+    # stalls for 50 ms).
+    sent = [now - dt_ns + lead_ns // 2, now + 5 * dt_ns, now - 5 * dt_ns, now + 6 * dt_ns]
     for stamp in sent:
         msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
         msg.header.stamp = stamp_of(stamp)
@@ -686,12 +692,12 @@ def test_plant_reports_every_command_latency_and_counts_missed_deadlines(ros, pa
         pairs = [p.split(':') for _, st in ros.diagnostics if st.name == '/hdu_plant'
                  for p in kv(st).get('command_latencies_ns', '').split()]
         return {int(stamp): int(latency) for stamp, latency in pairs}
-    ros.spin_until(lambda: len(reported()) == 3, 10.0, 'the commands on /diagnostics')
+    ros.spin_until(lambda: len(reported()) == 4, 10.0, 'the commands on /diagnostics')
     latency = reported()
     assert sorted(latency) == sorted(sent)             # each listed once
-    assert latency[sent[1]] > 5 * dt_ns
-    assert latency[sent[1]] - latency[sent[0]] >= 10 * dt_ns   # it came after the first: 10 samples older
-    ros.wait_status('hdu_plant', values={'deadline_misses': '1', 'command_latencies_ns': ''})
+    assert latency[sent[2]] > 5 * dt_ns
+    assert latency[sent[2]] - latency[sent[1]] >= 10 * dt_ns   # it came after the second: 10 samples older
+    ros.wait_status('hdu_plant', values={'deadline_misses': '2', 'command_latencies_ns': ''})
 
 
 def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros, params):
@@ -787,6 +793,36 @@ def test_plant_guards_commands_beyond_its_limits(ros, params):
     assert counts.clipped == steps - len(range(0, steps, 3)) and counts.rate_limited > 0
     ros.wait_status('hdu_plant', values={'clipped_commands': str(counts.clipped), 'steps': str(steps),
                                          'rate_limited_commands': str(counts.rate_limited), 'bad_messages': '2'})
+
+
+def test_plant_stands_the_platform_on_its_slew_limited_base(ros, params):
+    """Lockstep plant, valves shut: the ship pose jumps 10 degrees in roll. The base slews at
+    safety.ship_rate_limit_deg_s, the legs follow a mirror plant on that base, and the published
+    platform pose is the one on the slewed base, not on the jump."""
+    clock_pub = ros.probe.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS)
+    platform = ros.record(PoseStamped, ri.PLATFORM_POSE)
+    pose_pub, command_pub, legs = plant_under_test(ros, {'use_sim_time': True})
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    step = math.radians(params['safety.ship_rate_limit_deg_s']) * params['timing.sample_time_s']
+    jump = math.radians(10.0)
+    mirror = make_plant(params, (0.0, 0.0))
+    geometry, depth = PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m']
+    base = 0.0
+    for k in range(1, 12):
+        clock_pub.publish(Clock(clock=stamp_of(k * dt_ns)))
+        msg = JointState(name=list(ri.LEG_NAMES), effort=[0.0] * 6)
+        msg.header.stamp = stamp_of((k - 1) * dt_ns)
+        command_pub.publish(msg)
+        pose_pub.publish(ship_pose(k * dt_ns, jump, 0.0))
+        ros.spin_until(lambda: by_stamp(platform, k * dt_ns) is not None, 10.0, f'the platform pose {k}')
+        expected = mirror.step(np.zeros(6), (base, 0.0))        # the step k-1 -> k stands on base k-1
+        base = min(base + step, jump)
+        np.testing.assert_allclose(by_stamp(legs, k * dt_ns).position, expected, rtol=0, atol=1e-12)
+        q = by_stamp(platform, k * dt_ns).pose.orientation
+        roll = math.atan2(2 * (q.w * q.x + q.y * q.z), 1 - 2 * (q.x**2 + q.y**2))
+        on = {a: residual_motion(geometry, expected, a, 0.0, depth)[3] for a in (base, jump)}
+        assert roll == pytest.approx(on[base], abs=1e-9) and abs(roll - on[jump]) > math.radians(5.0), k
+    ros.wait_status('hdu_plant', values={'slewed_ship_poses': '11'})
 
 
 @pytest.fixture

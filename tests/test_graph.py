@@ -421,3 +421,88 @@ def test_a_launch_scores_its_run_despite_foreign_imu_messages(ros_domain, tmp_pa
     # Its own run scored: the IMU is not signed, so well-formed foreign samples do reach the predictor
     # (they cost accuracy, README: what does not protect a venv graph), but none is numbered a sample.
     assert math.isfinite(doc['controllers']['mpmpc']['error_max_mm']) and doc['graph']['rate_hz'] > 99.0
+
+
+def test_a_lockstep_sea_beyond_the_attitude_envelope_holds_but_never_stalls(ros_domain, params):
+    """Lockstep waits for every sample, so one whose IMU sample and true pose fail the envelope check
+    must still be answered: the controller on the last valid attitude, the plant on a held base. The
+    run ends, every sample is scored, each drop is counted, and the legs stay in the stroke."""
+    limit_deg = 1.0
+    p = dict(params, **{'safety.attitude_limit_deg': limit_deg})
+    duration_s = 10.0
+    run = run_graph(p, 'mpmpc', duration_s, lockstep=True, in_process=True)
+    n = int(round(duration_s / p['timing.sample_time_s']))
+    outside = np.abs(np.degrees(run.log.measured)).max(axis=1) > limit_deg
+    assert 0.05 * n < outside.sum() < 0.95 * n         # a sea that leaves the envelope now and then
+    assert np.isfinite(run.log.legs).all() and run.graph['missing_commands'] == 0
+    assert (run.log.legs >= p['platform.leg_min_m']).all() and (run.log.legs <= p['platform.leg_max_m']).all()
+    controller, plant = run.node_values['stabilizer_controller'], run.node_values['hdu_plant']
+    assert int(controller['dropped_imu_envelope']) > 0 and int(plant['dropped_ship_pose_envelope']) > 0
+
+
+# A foreign process stamping IMU samples and ship poses off the lockstep grid: just ahead of each genuine
+# sample, half a sample further and one behind, with plausible values.
+_OFF_GRID = """
+import signal, rclpy
+from rclpy.context import Context
+from rclpy.node import Node
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import Imu
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.node_runtime import make_executor
+context = Context()
+rclpy.init(args=[], context=context)
+node = Node('off_grid', context=context)
+imu_pub = node.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
+pose_pub = node.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
+sent, seen = [0], set()
+def stamped(msg, stamp_ns, frame):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(stamp_ns, 0), 10**9)
+    msg.header.frame_id = frame
+    return msg
+def on_imu(msg):
+    if msg.header.frame_id != ri.SHIP_FRAME or msg.header.stamp.nanosec % 10_000_000:
+        return                                   # its own
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    if stamp in seen:                            # its own copy of the previous sample, or a repeat
+        return
+    seen.add(stamp)
+    seen.add(stamp - 10_000_000)
+    for ahead in (3_000_000, 15_000_000, -10_000_000):
+        imu = stamped(Imu(), stamp + ahead, ri.SHIP_FRAME)
+        imu.orientation.x, imu.orientation.w = 0.01, 0.99995
+        imu_pub.publish(imu)
+        pose = stamped(PoseStamped(), stamp + ahead, ri.WORLD_FRAME)
+        pose.pose.orientation.y, pose.pose.orientation.w = 0.01, 0.99995
+        pose_pub.publish(pose)
+        sent[0] += 2
+node.create_subscription(Imu, ri.IMU, on_imu, ri.DATA_QOS)
+executor = make_executor(context)
+executor.add_node(node)
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print('ready', flush=True)
+while not stop:
+    executor.spin_once(timeout_sec=0.1)
+print(sent[0], flush=True)
+"""
+
+
+def test_lockstep_ignores_samples_stamped_off_its_grid(ros_domain, params):
+    """IMU samples and ship poses from a foreign process, stamped just ahead of the genuine ones, between
+    them and behind: none takes the place of the next sample, the chain does not stall, and the legs
+    are exactly the offline simulation's."""
+    intruder = subprocess.Popen([sys.executable, '-c', _OFF_GRID], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    try:
+        assert intruder.stdout.readline().strip() == 'ready'
+        duration_s = 5.0
+        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=True)
+    finally:
+        intruder.terminate()
+        out, err = intruder.communicate(timeout=30)
+    n = int(round(duration_s / params['timing.sample_time_s']))
+    assert int(out.split()[-1]) > n, err
+    offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
+    np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(run.log.measured, offline.measured)      # the record is the chain's too

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from mpmpc_common.command_auth import CommandGate
 from mpmpc_common.input_checks import (REASONS, DropCounts, InputLimits, check_forecast, check_leg_state,
                                        check_orientation, check_pose, check_stamp, held_periods,
                                        is_stale, limit_step, MAX_HELD_PERIODS, valves_closed)
@@ -103,8 +104,32 @@ def test_the_base_slews_to_a_pose_that_jumps():
 
 
 def test_a_sample_is_stale_once_its_deadline_has_passed():
-    assert not is_stale(100, 110, 10)
-    assert is_stale(100, 111, 10)
+    assert not is_stale(100, 107, 10, 2)
+    assert is_stale(100, 108, 10, 2)
+
+
+def test_the_controllers_deadline_is_the_plants_tick():
+    """A sample the controller still answers is one whose command the plant's gate can still use
+    once the tick before it ran, and the other way round: one deadline in both nodes."""
+    dt, lead = 10_000_000, 2_000_000
+    for k in range(3, 6):
+        stamp = k * dt
+        for now in range(stamp, stamp + 2 * dt, 250_000):
+            gate = CommandGate(None, [b'leg'], 10**9, dt, lead, lockstep=False)
+            last_tick = (now + lead) // dt * dt - lead      # the plant's most recent tick at ``now``
+            gate.ticked(last_tick)
+            assert gate.stale(stamp) == is_stale(stamp, now, dt, lead), (k, now - stamp)
+
+
+def test_lockstep_takes_only_the_next_sample(limits):
+    dt, now = 10_000_000, 10**12
+    ok = dict(frame=b'w', expected_frame=b'w')
+    assert check_stamp(limits, now, now, last_used_ns=None, sequence_ns=dt, **ok) is None
+    assert check_stamp(limits, now + dt, now, last_used_ns=now, sequence_ns=dt, **ok) is None
+    for ahead in (1, dt // 2, dt + 1, 2 * dt):      # off the grid, or skipping the next sample
+        assert check_stamp(limits, now + ahead, now, last_used_ns=now, sequence_ns=dt, **ok) == (
+            None if ahead == dt else 'out_of_sequence')
+    assert check_stamp(limits, now + 2 * dt, now, last_used_ns=now, **ok) is None     # real time: any newer one
 
 
 def test_held_periods_count_the_samples_between_two_steps():

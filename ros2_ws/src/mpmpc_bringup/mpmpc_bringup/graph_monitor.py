@@ -29,6 +29,7 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.command_auth import load_command_key
 from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.input_checks import command_deadline_ns
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 
 NODE_PUBLISHES = {'ship_sim': (ri.IMU, ri.SHIP_TRUE_POSE), 'predictor': (ri.FORECAST, ri.PREDICTOR_STATE),
@@ -86,6 +87,8 @@ class GraphMonitor(Node):
         super().__init__('graph_monitor', parameter_overrides=[Parameter('use_sim_time', value=False)], **kwargs)
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
+        # A command is due at the plant's tick that applies it (input_checks.command_deadline_ns).
+        self.deadline_ns = command_deadline_ns(0, self.dt_ns, int(round(params['plant.tick_lead_s'] * 1e9)))
         self.n = n_steps
         self.lockstep = lockstep
         self.mode = mode
@@ -185,6 +188,8 @@ class GraphMonitor(Node):
     def file(self, topic: str, data: bytes, ns: int) -> None:
         """File one message of ``topic`` stamped ``ns`` under its sample."""
         part = _PART[topic]
+        if self.lockstep and (ns % self.dt_ns or self.have[min(ns // self.dt_ns, self.n)] & part):
+            return         # off the chain's grid, or a copy of a sample's message: not the chain's (foreign)
         if topic == ri.IMU:
             if not self.started:
                 return
@@ -204,7 +209,7 @@ class GraphMonitor(Node):
                         self.file(early_topic, early_data, ns)
                     self.early = {s: v for s, v in self.early.items() if s > ns}
         if self.lockstep:
-            k = int(round(ns / self.dt_ns))
+            k = ns // self.dt_ns
             if topic == ri.LEG_STATE:          # leg state k+1 closes sample k
                 if k < self.n:
                     self.raw[topic].append((k, data))
@@ -250,7 +255,7 @@ class GraphMonitor(Node):
                     stamp, latency = map(int, pair.split(':'))
                     self.plant_latency[stamp] = latency
                     if self.streak_from_ns is not None and stamp >= self.streak_from_ns:
-                        self.on_time_streak = self.on_time_streak + 1 if latency <= self.dt_ns else 0
+                        self.on_time_streak = self.on_time_streak + 1 if latency < self.deadline_ns else 0
                 self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}
@@ -303,7 +308,7 @@ class GraphMonitor(Node):
         lat = np.array(arrived, dtype=float) / 1e6
         unanswered = min(self.n, len(self.imu_stamps)) - len(arrived)
         return {'rate_hz': rate if not self.lockstep else 1.0 / self.dt,
-                'deadline_misses': int(np.sum(lat > self.dt * 1e3)) + unanswered if not self.lockstep else 0,
+                'deadline_misses': int(np.sum(lat >= self.deadline_ns / 1e6)) + unanswered if not self.lockstep else 0,
                 'latency_ms': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},

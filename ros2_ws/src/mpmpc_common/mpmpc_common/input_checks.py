@@ -15,6 +15,11 @@ Reasons, checked in this order (the first that applies is the one counted):
 ``not_newer``
     Not newer than the last message of the topic used: a duplicate, a re-sent
     or a reordered sample is used once, never stepped again.
+``out_of_sequence``
+    Lockstep only: not the sample after the last one used (its stamp plus one
+    sample). The chain waits for each sample in turn, so a message stamped
+    off the grid or ahead of it (a foreign publisher) would otherwise take the
+    place of the next sample and stall the chain.
 ``not_finite``, ``not_unit``, ``envelope``, ``jump``, ``names``, ``stroke``
     Values: non-finite, a quaternion whose norm is off 1 by more than
     ``safety.quaternion_tolerance``, roll or pitch beyond
@@ -32,7 +37,7 @@ import numpy as np
 
 from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
 
-STAMP_REASONS = ('future', 'past', 'frame', 'not_newer')
+STAMP_REASONS = ('future', 'past', 'frame', 'not_newer', 'out_of_sequence')
 ATTITUDE_REASONS = ('not_finite', 'not_unit', 'envelope')
 REASONS = {
     'imu': STAMP_REASONS + ATTITUDE_REASONS,
@@ -82,10 +87,11 @@ class InputLimits:
 
 
 def check_stamp(limits: InputLimits, stamp_ns: int, now_ns: int, frame: bytes, expected_frame: bytes,
-                last_used_ns: int | None) -> str | None:
+                last_used_ns: int | None, sequence_ns: int | None = None) -> str | None:
     """The reason a message of this stamp [ns] and frame id is dropped, or None.
 
-    ``last_used_ns`` is the stamp of the topic's last message used (None: none yet).
+    ``last_used_ns`` is the stamp of the topic's last message used (None or negative: none yet);
+    ``sequence_ns``, in lockstep, the sample period the next one must follow it by.
     """
     if stamp_ns > now_ns + limits.future_ns:
         return 'future'
@@ -93,8 +99,12 @@ def check_stamp(limits: InputLimits, stamp_ns: int, now_ns: int, frame: bytes, e
         return 'past'
     if frame != expected_frame:
         return 'frame'
-    if last_used_ns is not None and stamp_ns <= last_used_ns:
+    if last_used_ns is None or last_used_ns < 0:
+        return None
+    if stamp_ns <= last_used_ns:
         return 'not_newer'
+    if sequence_ns is not None and stamp_ns != last_used_ns + sequence_ns:
+        return 'out_of_sequence'
     return None
 
 
@@ -169,9 +179,18 @@ def check_leg_state(limits: InputLimits, names: Sequence[bytes], expected_names:
     return None
 
 
-def is_stale(stamp_ns: int, now_ns: int, sample_ns: int) -> bool:
-    """Real time: a sample whose command would be late, its deadline (stamp + one sample) past."""
-    return now_ns > stamp_ns + sample_ns
+def command_deadline_ns(stamp_ns: int, sample_ns: int, tick_lead_ns: int) -> int:
+    """Real time: when the command of the sample stamped ``stamp_ns`` [ns] is due at the plant.
+
+    The plant's tick that applies it runs ``tick_lead_ns`` before the next sample; a command
+    that comes later is stale there (:class:`mpmpc_common.command_auth.CommandGate`): a miss.
+    """
+    return stamp_ns + sample_ns - tick_lead_ns
+
+
+def is_stale(stamp_ns: int, now_ns: int, sample_ns: int, tick_lead_ns: int) -> bool:
+    """Real time: a sample whose command would be late, its deadline (:func:`command_deadline_ns`) past."""
+    return now_ns >= command_deadline_ns(stamp_ns, sample_ns, tick_lead_ns)   # at it, the tick has run
 
 
 MAX_HELD_PERIODS = 100      # 1 s of holds (~1 ms of work): a longer gap is the IMU gone, not a hiccup

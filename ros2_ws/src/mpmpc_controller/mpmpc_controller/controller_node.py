@@ -20,9 +20,13 @@ MAC (:mod:`mpmpc_common.command_auth`), which the plant checks.
 Every input passes ``mpmpc_common.input_checks`` first (stamp window around the
 node's clock, frame, finite and plausible values, newer than the last used);
 the others are dropped, counted by reason, and never make a step, so the loops
-step exactly once per valid sample stamp. A forecast whose stamp and frame
+step exactly once per valid sample stamp. In lockstep only the sample after
+the last one is taken, and an IMU sample whose stamp passes but whose values
+do not is answered all the same (the chain waits for its command), on the
+forecast or else on the last valid attitude. A forecast whose stamp and frame
 pass but whose poses do not is no forecast: its sample runs as traditional MPC.
-In real time a sample whose deadline (stamp + one sample) has passed when it
+In real time a sample whose deadline (the plant's tick that applies its
+command, ``plant.tick_lead_s`` before the next sample) has passed when it
 would be answered is skipped (``stale_samples``): after a stall only the
 present samples are answered, never a burst of late ones. Over every sample
 period without a step (skipped, dropped or lost) the plant held its last
@@ -61,6 +65,8 @@ class ControllerNode(Node):
         self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
         self.controller = StabilizerController.from_params(p)
         self.lockstep = self.get_parameter('use_sim_time').value
+        self.sequence_ns = self.dt_ns if self.lockstep else None     # lockstep takes each sample in turn
+        self.tick_lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))   # the plant's tick: the deadline
         self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values,
@@ -74,7 +80,7 @@ class ControllerNode(Node):
         self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
         self.create_subscription(Path, ri.FORECAST, self.on_forecast, ri.DATA_QOS, raw=True)
         self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS, raw=True)
-        self.imu: dict[int, np.ndarray] = {}          # stamp -> measured roll, pitch
+        self.imu: dict[int, np.ndarray | None] = {}   # stamp -> measured roll, pitch (lockstep: None if invalid)
         self.forecasts: dict[int, np.ndarray | None] = {}
         self.legs: dict[int, np.ndarray] = {}
         self.latest_legs: np.ndarray | None = None
@@ -110,14 +116,23 @@ class ControllerNode(Node):
             return
         now = self.get_clock().now().nanoseconds
         # Newer than the last sample used and than the last answered (on its forecast alone).
-        reason = check_stamp(self.limits, stamp, now, frame, self.imu_frame, max(self.last_imu_stamp, self.done))
-        if reason is None:
-            reason, roll, pitch = check_orientation(self.limits, q)
+        reason = check_stamp(self.limits, stamp, now, frame, self.imu_frame, max(self.last_imu_stamp, self.done),
+                             self.sequence_ns)
         if reason is not None:
             self.dropped.drop('imu', reason)
             return
+        reason, roll, pitch = check_orientation(self.limits, q)
+        if reason is None:
+            measured = self.last_attitude = np.array([roll, pitch])
+        else:
+            self.dropped.drop('imu', reason)
+            if not self.lockstep:              # real time: the plant holds the last command over it
+                return
+            # Lockstep: the chain waits for this sample's command, so it is answered without its
+            # measurement, on the forecast or else on the last valid attitude.
+            measured = None
         self.last_imu_stamp = stamp
-        self.last_attitude = self.imu[stamp] = np.array([roll, pitch])
+        self.imu[stamp] = measured
         now = self.get_clock().now().nanoseconds
         predictor_silent = (self.last_forecast_arrival is None and not self.lockstep) or (
             self.last_forecast_arrival is not None and now - self.last_forecast_arrival > self.stale_ns)
@@ -167,7 +182,7 @@ class ControllerNode(Node):
             return
         now = self.get_clock().now().nanoseconds
         reason = check_stamp(self.limits, stamp, now, frame, self.forecast_frame,
-                             max(self.last_forecast_stamp, self.done))
+                             max(self.last_forecast_stamp, self.done), self.sequence_ns)
         if reason is not None:
             self.dropped.drop('forecast', reason)
             if reason == 'not_newer':          # a late forecast: the predictor is alive all the same
@@ -175,7 +190,9 @@ class ControllerNode(Node):
             return
         self.last_forecast_arrival = now
         self.last_forecast_stamp = stamp
-        reason, attitudes = check_forecast(self.limits, orientations, self.imu.get(stamp, self.last_attitude))
+        measured = self.imu.get(stamp)
+        reason, attitudes = check_forecast(self.limits, orientations,
+                                           self.last_attitude if measured is None else measured)
         if reason is not None:                 # no forecast for this sample: traditional MPC at once
             self.dropped.drop('forecast', reason)
         self.forecasts[stamp] = attitudes
@@ -187,7 +204,8 @@ class ControllerNode(Node):
         if decoded is None:
             return
         stamp, frame, names, position = decoded
-        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, b'', self.last_legs_stamp)
+        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, b'', self.last_legs_stamp,
+                             self.sequence_ns)
         if reason is None:
             reason = check_leg_state(self.limits, names, self.leg_names, position)
         if reason is not None:
@@ -240,14 +258,17 @@ class ControllerNode(Node):
 
     def step(self, stamp: int, legs: np.ndarray, forecast: np.ndarray | None) -> None:
         if not self.lockstep:
-            if is_stale(stamp, self.get_clock().now().nanoseconds, self.dt_ns):
+            if is_stale(stamp, self.get_clock().now().nanoseconds, self.dt_ns, self.tick_lead_ns):
                 self.stale_samples += 1        # its command could only be late: the plant holds the last
                 self.done = stamp
                 return
             self.hold_over_gap(stamp, legs)
         self.imu_late_steps += stamp not in self.imu
         start = time.perf_counter_ns()
-        out = self.controller.step(legs, self.imu.get(stamp, self.last_attitude), forecast)
+        measured = self.imu.get(stamp)
+        if measured is None:          # not in yet (real time) or invalid (lockstep): the last valid one
+            measured = self.last_attitude if self.last_attitude is not None else np.zeros(2)
+        out = self.controller.step(legs, measured, forecast)
         self.step_ns.append(time.perf_counter_ns() - start)
         self.publish(stamp, out)
         self.done = self.last_stepped = stamp

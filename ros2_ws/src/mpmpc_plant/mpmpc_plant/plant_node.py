@@ -11,9 +11,9 @@ k+1 as in lockstep, the leg state is ready for sample k+1, and the tick's
 forward kinematics stays out of the chain's way. After
 ``plant.command_timeout_s`` without a command the valves go to zero and the legs
 hold.
-A command that arrives later than one sample after its IMU stamp is a missed
-deadline; one that comes after its tick is stale and dropped (applied a sample
-late it would only make a late tick). A tick that applies a command stamped a
+A command is due at the tick that applies it (``input_checks.command_deadline_ns``,
+the rule the controller skips late samples by); one that comes later is a missed
+deadline, stale and dropped (applied a sample late it would only make a late tick). A tick that applies a command stamped a
 sample or more before it (its sample's command came after the tick, or the
 tick itself was late) counts in ``late_ticks``. Each ``/diagnostics`` report lists the stamp and latency of every
 command since the previous one, which is how the launcher measures a run.
@@ -36,9 +36,11 @@ topic and warns if another than the controller's is there.
 
 A ship pose is used only if it passes ``mpmpc_common.input_checks`` (stamp window, ``world``
 frame, finite, a unit quaternion in the attitude envelope, newer than the last); the others are
-dropped and counted by reason. The base turns at most at ``safety.ship_rate_limit_deg_s`` (``slewed_ship_poses``):
-a ship turns slower, and a base jumped or whipped faster drives the legs out of their stroke or
-breaks the hydraulic plant's integration.
+dropped and counted by reason (in lockstep, where the chain waits for every sample, one whose
+stamp is the next sample's but whose values fail holds the base instead). The base turns at most at
+``safety.ship_rate_limit_deg_s`` (``slewed_ship_poses``): a ship turns slower, and a base jumped or
+whipped faster drives the legs out of their stroke or breaks the hydraulic plant's integration. The
+platform pose is published on this slew-limited base, the one the legs stand on.
 """
 from __future__ import annotations
 
@@ -56,7 +58,7 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_command, read_pose_stamped
 from mpmpc_common.command_auth import ACCEPTED, DROP_REASONS, CommandGate, load_command_key
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp, limit_step
+from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp, is_stale, limit_step
 from mpmpc_common.kinematics import residual_motion
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
@@ -75,7 +77,8 @@ class PlantNode(Node):
         self.dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
         self.timeout_ns = int(p['plant.command_timeout_s'] * 1e9)
         self.lockstep = self.get_parameter('use_sim_time').value
-        lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))
+        self.sequence_ns = self.dt_ns if self.lockstep else None     # lockstep takes each sample in turn
+        self.lead_ns = lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))
         key = load_command_key(p)
         self.gate = CommandGate(key, [name.encode() for name in ri.LEG_NAMES], self.timeout_ns, self.dt_ns,
                                 lead_ns, self.lockstep)
@@ -95,7 +98,7 @@ class PlantNode(Node):
         self.pose_frame = ri.WORLD_FRAME.encode()
         self.last_pose_stamp_ns: int | None = None
         self.dropped = DropCounts(['ship_pose'])
-        self.base_attitude = (0.0, 0.0)                             # the ship attitude of the last step
+        self.base_attitude = (0.0, 0.0)                             # of the last ship pose, slew-limited
         self.slewed_poses = 0
         self.stamp_ns = 0                       # stamp of the present leg state
         self.ship_attitude: dict[int, tuple[float, float]] = {}     # lockstep: stamp -> roll, pitch
@@ -128,24 +131,32 @@ class PlantNode(Node):
             return
         stamp, frame, pose = decoded
         reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.pose_frame,
-                             self.last_pose_stamp_ns)
-        if reason is None:
-            reason, roll, pitch = check_pose(self.limits, pose)
-        if reason is not None:           # the base never moves by a pose that is not the ship's
+                             self.last_pose_stamp_ns, self.sequence_ns)
+        if reason is not None:
             self.dropped.drop('ship_pose', reason)
             return
+        reason, roll, pitch = check_pose(self.limits, pose)
+        if reason is not None:           # the base never moves by a pose that is not the ship's
+            self.dropped.drop('ship_pose', reason)
+            if not self.lockstep:
+                return
+            roll, pitch = self.base_attitude      # lockstep: the chain waits for this sample; the base holds
+                                                  # (level before the first valid pose)
         self.last_pose_stamp_ns = stamp
         if self.plant is None:
             self.plant = make_plant(self.params, (roll, pitch))
             self.base_attitude = (roll, pitch)
             self.stamp_ns = stamp
             self.publish_legs()
+        base, limited = limit_step(self.base_attitude, (roll, pitch), self.limits.base_step_rad)
+        self.base_attitude = base
+        self.slewed_poses += limited
         if self.lockstep:
-            self.ship_attitude[stamp] = (roll, pitch)
+            self.ship_attitude[stamp] = base
             self.publish_platform(stamp)
             self.step_lockstep()
         else:             # the next tick steps with the latest ship pose
-            self.new_ship_attitude = self.ship_attitude_now = (roll, pitch)
+            self.new_ship_attitude = self.ship_attitude_now = base
 
     def on_command(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts, signed in the frame id."""
@@ -164,7 +175,8 @@ class PlantNode(Node):
         if not self.lockstep and verdict in (ACCEPTED, 'stale'):       # the chain's own commands
             self.latency_ns.append(now - stamp)
             self.arrivals.append((stamp, now - stamp))
-            self.deadline_misses += int(now - stamp > self.dt_ns)
+            # Late for its tick (stale there) or past the deadline the controller keeps: one rule.
+            self.deadline_misses += verdict == 'stale' or is_stale(stamp, now, self.dt_ns, self.lead_ns)
         if verdict != ACCEPTED:
             if verdict != 'stale':
                 self.warn_drop(f'valve command dropped: {verdict.replace("_", " ")}')
@@ -220,9 +232,6 @@ class PlantNode(Node):
         self.advance(u, self.ship_attitude_now, now)
 
     def advance(self, u: np.ndarray, ship_attitude: tuple[float, float], stamp_ns: int) -> None:
-        ship_attitude, limited = limit_step(self.base_attitude, ship_attitude, self.limits.base_step_rad)
-        self.base_attitude = ship_attitude
-        self.slewed_poses += limited
         start = time.perf_counter_ns()
         self.plant.step(u, ship_attitude)
         self.step_ns.append(time.perf_counter_ns() - start)

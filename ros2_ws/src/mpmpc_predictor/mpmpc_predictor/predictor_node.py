@@ -74,6 +74,7 @@ class PredictorNode(Node):
         self.watchdog = self.create_timer(p['predictor.stale_timeout_s'], self.check_stale)
         # Lockstep leaves the re-selections to the next update: there no sample waits for another.
         lockstep = self.get_parameter('use_sim_time').value
+        self.sequence_ns = self.dt_ns if lockstep else None         # lockstep takes each sample in turn
         self.maintenance = None if lockstep else OneShotTimer(self, self.maintain_predictor)
 
     def on_imu(self, data: bytes) -> None:
@@ -90,7 +91,7 @@ class PredictorNode(Node):
         # Not a new sample of this IMU (a foreign frame, a broken clock, a duplicate or an old one):
         # dropped unanswered, and it neither restarts the predictor nor counts as the IMU alive.
         reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.frame,
-                             self.last_stamp_ns)
+                             self.last_stamp_ns, self.sequence_ns)
         if reason is None:
             reason, roll, pitch = check_orientation(self.limits, q)
             if reason is not None:     # a sample of the IMU, but implausible: answered, never fed to the AR model
