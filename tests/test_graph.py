@@ -506,3 +506,42 @@ def test_lockstep_ignores_samples_stamped_off_its_grid(ros_domain, params):
     offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
     np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(run.log.measured, offline.measured)      # the record is the chain's too
+    controller, plant = run.node_values['stabilizer_controller'], run.node_values['hdu_plant']
+    predictor = run.node_values['predictor']
+    for values, topic in ((controller, 'imu'), (predictor, 'imu'), (plant, 'ship_pose')):
+        assert int(values[f'dropped_{topic}_out_of_sequence']) > 0, values
+
+
+def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
+    """Real time, five processes, the predictor stalled (SIGSTOP) for 0.4 s once commands flow: the
+    controller runs those samples as traditional MPC and counts them, and every counter of the
+    launcher's JSON is the value of that node's last /diagnostics report in the run's recording."""
+    from mcap_ros2.reader import read_ros2_messages
+    out, mcap = tmp_path / 'launch.json', tmp_path / 'run.mcap'
+    launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--clock', 'realtime',
+                                 '--controller', 'mpmpc', '--duration', '8', '--record', str(mcap),
+                                 '--json', str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(nodes := _children(launcher.pid)) < 4 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        predictor = [pid for pid in nodes if b'mpmpc_predictor' in open(f'/proc/{pid}/cmdline', 'rb').read()]
+        assert len(predictor) == 1 and _first_command(60.0)
+        os.kill(predictor[0], signal.SIGSTOP)
+        time.sleep(0.4)
+        os.kill(predictor[0], signal.SIGCONT)
+        _, err = launcher.communicate(timeout=120.0)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 0, err
+    counters = json.loads(out.read_text())['graph']['nodes']['mpmpc']
+    last = {}
+    for m in read_ros2_messages(str(mcap), topics=[ri.DIAGNOSTICS]):
+        for status in m.ros_msg.status:
+            last[status.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in status.values}
+    assert set(counters) == set(last) == {'ship_sim', 'predictor', 'stabilizer_controller', 'hdu_plant'}
+    for node, values in counters.items():
+        assert values and all(str(v) == last[node][k] for k, v in values.items()), node
+    controller = counters['stabilizer_controller']
+    assert controller['late_forecasts'] + controller['fallback_steps'] >= 20, controller   # the 40 stalled samples

@@ -125,6 +125,8 @@ def test_lockstep_takes_only_the_next_sample(limits):
     dt, now = 10_000_000, 10**12
     ok = dict(frame=b'w', expected_frame=b'w')
     assert check_stamp(limits, now, now, last_used_ns=None, sequence_ns=dt, **ok) is None
+    for first in (now + dt, now + 3):              # the first sample: on the grid, not ahead of the clock
+        assert check_stamp(limits, first, now, last_used_ns=None, sequence_ns=dt, **ok) == 'out_of_sequence'
     assert check_stamp(limits, now + dt, now, last_used_ns=now, sequence_ns=dt, **ok) is None
     for ahead in (1, dt // 2, dt + 1, 2 * dt):      # off the grid, or skipping the next sample
         assert check_stamp(limits, now + ahead, now, last_used_ns=now, sequence_ns=dt, **ok) == (

@@ -369,7 +369,8 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     expected = metrics.controller_scores(report_cli.PlatformGeometry.from_params(p), legs, whole.log.reference,
                                          whole.log.truth, p['ship.rotation_centre_depth_m'], 500, whole.log.valve,
                                          p['timing.sample_time_s'])
-    _close(expected, doc['controllers']['mpmpc'], 'controllers')
+    scored = {k: v for k, v in doc['controllers']['mpmpc'].items() if k != 'fallback_steps'}   # summarize's own
+    _close(expected, scored, 'controllers')
     assert doc['controllers']['mpmpc']['error_max_mm'] > 0.1       # something was scored
 
 

@@ -3,7 +3,9 @@
 Run with ``make bench``. Real time: each configuration runs ``--realtime``
 seconds of wall clock at 100 Hz; the IMU -> valve-command latency is measured
 where the plant receives the command (stamp of the IMU sample to arrival), and
-a missed deadline is a command later than one sample there. Lockstep: the
+a missed deadline is a command that comes after the plant's tick due to apply it
+(``input_checks.command_deadline_ns``). Two more tables run five processes in
+real time beside two busy processes, without and with ``--rt-priority``. Lockstep: the
 speed-up over real time of ``--lockstep`` simulated seconds. Each configuration
 runs in a fresh launcher process, so no run inherits another's heap or threads.
 Figures are printed, not asserted.
@@ -66,23 +68,36 @@ def fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
     return f'{value:{width}.{digits}f}' if value is not None else '-'.rjust(width)
 
 
-def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool) -> None:
+def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, hogs: int = 0,
+            rt_priority: int = 0) -> None:
     from mpmpc_bringup.graph_runner import run_graph
+    from mpmpc_bringup.sim_cli import summarize
     from mpmpc_common.parameters import load_parameters
+    from mpmpc_common.realtime import apply_realtime, realtime_argv
     import null_algorithms
+    for warning in apply_realtime(rt_priority):
+        print(f'warning: {warning}', file=sys.stderr)
     node_command = [sys.executable, null_algorithms.__file__] if stand_ins else [sys.executable]
     machine = None if lockstep else subprocess.Popen([sys.executable, __file__, '--probe'], stdout=subprocess.PIPE,
                                                      text=True)
+    # Busy processes at normal priority, started after this one's scheduling was set.
+    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(hogs)]
+    params = load_parameters()
     try:
         with null_algorithms.replaced_algorithms() if stand_ins else contextlib.nullcontext():
-            run = run_graph(load_parameters(), 'mpmpc', duration, lockstep, in_process, node_command=node_command)
+            run = run_graph(params, 'mpmpc', duration, lockstep, in_process, node_command=node_command,
+                            node_args=realtime_argv(rt_priority, None))
     finally:
+        for hog in busy:
+            hog.kill()
         if machine is not None:
             machine.terminate()
             report = json.loads(machine.communicate()[0] or 'null')
     g, lat = run.graph, run.graph['latency_ms']
+    scores = summarize(params, {'mpmpc': run.log}, duration, params['sea.seed'], timing={})['controllers']['mpmpc']
     line = (f"{g['clock']:9s} {g['processes']:9d} {g['rate_hz']:9.3f} {g['deadline_misses']:7d} "
-            f"{fmt(lat['p50'])} {fmt(lat['p99'])} {fmt(lat['max'])} {duration / run.log.wall_s:11.1f}")
+            f"{fmt(lat['p50'])} {fmt(lat['p99'])} {fmt(lat['max'])} {duration / run.log.wall_s:11.1f} "
+            f"{scores['fallback_steps']:8d} {fmt(scores['error_max_mm'], 7)}")
     if machine is not None and report:
         line += (f" {fmt(report['steal_percent'], 7, 1)} {fmt(report['late_p99_ms'])} "
                  f"{fmt(report['late_max_ms'])} {report['stalls']:7d}")
@@ -96,6 +111,10 @@ def main() -> None:
     parser.add_argument('--only', type=int, choices=range(len(CONFIGS)), help=argparse.SUPPRESS)
     parser.add_argument('--null-algorithms', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--hogs', type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument('--rt-priority', type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument('--rt-table-only', action='store_true',
+                        help='only the table of five processes beside a CPU hog, without and with --rt-priority')
     args = parser.parse_args()
     if args.probe:
         probe()
@@ -103,18 +122,26 @@ def main() -> None:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     if args.only is not None:
         in_process, lockstep = CONFIGS[args.only]
-        run_one(in_process, lockstep, args.lockstep if lockstep else args.realtime, args.null_algorithms)
+        run_one(in_process, lockstep, args.lockstep if lockstep else args.realtime, args.null_algorithms,
+                args.hogs, args.rt_priority)
         return
     header = (f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
-              f"{'lat max':>8s} {'x real time':>11s} {'steal %':>7s} {'bare p99':>8s} {'bare max':>8s} "
-              f"{'stalls':>7s}")
-    tables = (('the graph', []), ('the same graph, algorithms replaced by constants', ['--null-algorithms']))
-    for title, flags in tables:
+              f"{'lat max':>8s} {'x real time':>11s} {'fallback':>8s} {'err mm':>7s} {'steal %':>7s} "
+              f"{'bare p99':>8s} {'bare max':>8s} {'stalls':>7s}")
+    five_realtime = CONFIGS.index((False, False))
+    tables = [('the graph', [], range(len(CONFIGS))),
+              ('the same graph, algorithms replaced by constants', ['--null-algorithms'], range(len(CONFIGS))),
+              ('five processes beside two busy processes (CPU hogs at normal priority)', ['--hogs', '2'],
+               [five_realtime]),
+              ('the same with --rt-priority 50 (SCHED_FIFO, mlockall)', ['--hogs', '2', '--rt-priority', '50'],
+               [five_realtime])]
+    for title, flags, configs in tables[2:] if args.rt_table_only else tables:
         print(title, header, sep='\n', flush=True)
-        for i in range(len(CONFIGS)):
+        for i in configs:
             subprocess.run([sys.executable, __file__, '--only', str(i), '--realtime', str(args.realtime),
                             '--lockstep', str(args.lockstep), *flags], check=True)
-    print('latencies in ms; goals: rate within 0.5 % of 100 Hz, 0 misses, p99 <= 2 ms, lockstep >= 20x')
+    print('latencies in ms; goals: rate within 0.5 % of 100 Hz, 0 misses, p99 <= 2 ms, lockstep >= 20x;')
+    print('fallback: MPMPC samples after sim.settle_s run as MPC (goal 0); err mm: MPMPC max leg error')
     print('machine during each real-time run: CPU time stolen by the hypervisor, and how late a bare 100 Hz')
     print('sleep loop woke (p99, max in ms; stalls = wake-ups more than a period late)')
 

@@ -111,7 +111,8 @@ class GraphMonitor(Node):
         self.matched: dict[str, dict[str, int]] = {}
         self.node_values: dict[str, dict[str, str]] = {}
         self.plant_latency: dict[int, int] = {}    # real time: command stamp -> latency at the plant [ns]
-        self.plant_report_ns = 0                   # header stamp of the plant's latest report
+        self.report_ns: dict[str, int] = {}        # node -> header stamp of its latest report
+        self.reports_after_end: dict[str, int] = {}    # node -> reports that came after the run's end
         self.on_time_streak = 0                    # real time: commands in a row within their deadline,
         self.streak_from_ns: int | None = None     # counted from samples stamped after the handshake
         self.step = 0                               # lockstep: the sample in progress
@@ -250,15 +251,29 @@ class GraphMonitor(Node):
             node = status.name.rsplit('/', 1)[-1]
             values = {kv.key: kv.value for kv in status.values}
             self.node_values[node] = values
+            self.report_ns[node] = ri.stamp_ns(msg.header.stamp)
+            if self.end_wall:
+                self.reports_after_end[node] = self.reports_after_end.get(node, 0) + 1
             if node == 'hdu_plant':
                 for pair in values.get('command_latencies_ns', '').split():
                     stamp, latency = map(int, pair.split(':'))
                     self.plant_latency[stamp] = latency
                     if self.streak_from_ns is not None and stamp >= self.streak_from_ns:
                         self.on_time_streak = self.on_time_streak + 1 if latency < self.deadline_ns else 0
-                self.plant_report_ns = ri.stamp_ns(msg.header.stamp)
             self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                                   if key.startswith('matched ')}
+
+    def reported_after(self, end_ns: int) -> bool:
+        """Whether every node's latest report covers the whole run, so its counters are the run's account.
+
+        Real time: a report stamped after ``end_ns`` (the system clock of every process), taken
+        after everything up to its stamp. Lockstep, where the sim clock stands still at the end:
+        the second report that came after the run's end, sent after the end (reports are a
+        second apart).
+        """
+        if self.lockstep:
+            return all(self.reports_after_end.get(node, 0) >= 2 for node in NODE_PUBLISHES)
+        return all(self.report_ns.get(node, 0) > end_ns for node in NODE_PUBLISHES)
 
     # -- results --------------------------------------------------------------
     def decode(self) -> None:

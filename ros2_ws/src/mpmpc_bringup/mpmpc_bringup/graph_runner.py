@@ -28,7 +28,7 @@ from mpmpc_bringup.graph_monitor import STEADY_WAIT_S, GraphMonitor
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
-from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
+from mpmpc_common.node_runtime import DIAGNOSTICS_PERIOD_S, freeze_startup_heap, make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
@@ -104,7 +104,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
               startup_timeout_s: float = 60.0, stall_timeout_s: float = 10.0,
               extra_nodes: Callable[[Context], list[Node]] | None = None,
               extra_subscribers: int = 0, stop: threading.Event | None = None,
-              node_command: Sequence[str] = (sys.executable,)) -> GraphRun:
+              node_command: Sequence[str] = (sys.executable,), node_args: Sequence[str] = ()) -> GraphRun:
     """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
 
     Setting ``stop`` (a signal handler does) ends the run between callbacks with
@@ -113,8 +113,9 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     ``extra_nodes`` adds nodes of the launcher's process (a recorder), which
     subscribe to every topic: ``extra_subscribers`` says how many per topic so
     the start-up handshake waits for them too. ``node_command`` runs a node
-    process as ``node_command -m <module> --ros-args ...`` (a benchmark puts a
-    wrapper there); a run in one process has none.
+    process as ``node_command -m <module> *node_args --ros-args ...`` (a benchmark
+    puts a wrapper there, the launcher its real-time options); a run in one
+    process has none.
 
     Each run has a new random key that signs the valve commands, in a file
     (mode 0600) in the run's private temporary directory; the parameter file
@@ -149,7 +150,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         else:
             for _, module in NODES:
                 processes.append(subprocess.Popen(
-                    [*node_command, '-m', module, '--ros-args', *enclave_args(module), '--params-file', params_file],
+                    [*node_command, '-m', module, *node_args, '--ros-args', *enclave_args(module),
+                     '--params-file', params_file],
                     stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent))
         for node in nodes:
             executor.add_node(node)
@@ -194,11 +196,12 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
             ended = ended_node(processes)
             if ended:
                 raise NodeFailed(f'{ended} during the run')
-        if not lockstep:
-            # The plant's scores: a report stamped after the last sample's deadline lists every command
-            # that met it (one that comes later is a miss either way).
-            settled_ns = max(time.time_ns(), monitor.imu_stamps[-1] + monitor.dt_ns)
-            spin_until(lambda: monitor.plant_report_ns > settled_ns, 3.0, 'the plant sent no report after the run')
+        # The nodes' account of the run: each one's report sent after it (in real time stamped after the
+        # last sample's deadline, so the plant's lists every command that met it).
+        settled_ns = 0 if lockstep else max(time.time_ns(), monitor.imu_stamps[-1] + monitor.dt_ns)
+        spin_until(lambda: monitor.reported_after(settled_ns), 3.0 + 2 * DIAGNOSTICS_PERIOD_S,
+                   'a node sent no report after the run')
+        spin_until(lambda: False, 0.1, None)     # the recorder's copy of those reports (same executor)
         return GraphRun(monitor.run_log(),
                         monitor.graph_scores('EventsExecutor', 1 if in_process else 1 + len(NODES)),
                         monitor.node_values)

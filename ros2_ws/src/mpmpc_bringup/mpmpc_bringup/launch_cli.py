@@ -13,6 +13,7 @@ from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
 from mpmpc_bringup.sim_cli import add_run_arguments, format_table, run_parameters, summarize, write_json
+from mpmpc_common.realtime import add_realtime_arguments, apply_realtime, check_realtime_arguments, realtime_argv
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -45,6 +46,37 @@ def pooled_graph(runs) -> dict:
             'missing_commands': sum(r.graph['missing_commands'] for r in runs)}
 
 
+def node_counters(node_values: dict) -> dict:
+    """The nodes' own counters (integer values of their last ``/diagnostics`` report), by node.
+
+    They count from each node's start, the start-up handshake included, up to a report sent after
+    the run's end (``GraphMonitor.reported_after``): the numbers a recording's last reports hold.
+    """
+    return {node: {key: int(value) for key, value in values.items()
+                   if not key.startswith('matched ') and value.lstrip('-').isdigit()}
+            for node, values in sorted(node_values.items())}
+
+
+# What the console says of each node's account (the JSON has every counter).
+ACCOUNT = {'hdu_plant': ('deadline_misses', 'late_ticks', 'hold_steps', 'accepted_commands'),
+           'stabilizer_controller': ('steps', 'fallback_steps', 'late_forecasts', 'imu_late_steps', 'stale_samples'),
+           'predictor': ('forecasts', 'restarts'), 'ship_sim': ('samples',)}
+
+
+def format_account(mode: str, counters: dict) -> str:
+    """One line per node of the headline counters and the messages it dropped or could not read."""
+    lines = [f'{mode} run, as the nodes counted (their last reports):']
+    for node, keys in ACCOUNT.items():
+        values = counters.get(node)
+        if values is None:
+            lines.append(f'  {node:22s} no report')
+            continue
+        dropped = sum(v for k, v in values.items() if k.startswith('dropped_')) + values.get('bad_messages', 0)
+        lines.append(f'  {node:22s} ' + ', '.join(f'{k} {values[k]}' for k in keys if k in values)
+                     + f', dropped or unreadable messages {dropped}')
+    return '\n'.join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='mpmpc-launch', description=__doc__)
     add_run_arguments(parser)
@@ -52,10 +84,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--in-process', action='store_true', help='compose all nodes in one executor')
     parser.add_argument('--record', metavar='FILE.mcap',
                         help='record each run to MCAP (with --controller both: FILE_mpc.mcap and FILE_mpmpc.mcap)')
+    add_realtime_arguments(parser)
     args = parser.parse_args(argv)
     params = run_parameters(args, 'mpmpc-launch')
     if params is None:
         return 2
+    refused = check_realtime_arguments(args)
+    if refused:
+        print(f'mpmpc-launch: {refused}', file=sys.stderr)
+        return 2
+    for warning in apply_realtime(args.rt_priority, args.cpus):    # the monitor, recorder (and --in-process nodes)
+        print(f'mpmpc-launch: warning: {warning}', file=sys.stderr)
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     lockstep = args.clock == 'lockstep'
     records = record_paths(args.record, modes) if args.record else {}
@@ -76,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
             if mode in records:
                 recorder = {'extra_nodes': launch_recorder(records[mode], params, mode, args.duration, lockstep,
                                                            args.in_process), 'extra_subscribers': 1}
-            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop, **recorder))
+            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop,
+                                  node_args=realtime_argv(args.rt_priority, args.cpus), **recorder))
             if mode in records:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
                       file=sys.stderr)
@@ -93,11 +133,18 @@ def main(argv: list[str] | None = None) -> int:
         doc = summarize(params, logs, args.duration, params['sea.seed'],
                         graph_timing(runs, args.duration * len(runs)))
         doc['graph'] = pooled_graph(runs)
+        doc['graph']['nodes'] = {r.log.mode: node_counters(r.node_values) for r in runs}
         if status == 'ok':
             print(format_table(doc))
+            for mode, counters in doc['graph']['nodes'].items():
+                print(format_account(mode, counters))
             g = doc['graph']
-            print(f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz, "
-                  f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
+            line = f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}"
+            if g['clock'] == 'realtime':        # lockstep has no deadlines: the chain waits for each sample
+                lat = ' '.join(f'{k} {v:.2f}' for k, v in g['latency_ms'].items() if v is not None) or 'none'
+                line += (f", rate {g['rate_hz']:.2f} Hz, deadline misses {g['deadline_misses']} of the scored "
+                         f"samples, command latency ms {lat}")
+            print(line)
     doc['status'] = status
     doc['runs_completed'] = [r.log.mode for r in runs]
     if error:

@@ -70,7 +70,8 @@ def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: n
     error_mm = (legs - reference) * 1e3
     residual = residual_motion(geometry, legs, truth[:, 0], truth[:, 1], depth_m)
     residual_max = np.abs(residual).max(axis=0) * _RESIDUAL_SCALE
-    return {'leg_error_max_mm': [float(v) for v in np.abs(error_mm).max(axis=0)],
+    return {'samples_scored': int(scored.sum()), 'samples_after_settle': int(scored.size),
+            'leg_error_max_mm': [float(v) for v in np.abs(error_mm).max(axis=0)],
             'error_max_mm': float(np.abs(error_mm).max()),
             'error_rms_mm': float(np.sqrt(np.mean(error_mm ** 2))),
             'residual_max': {k: float(v) for k, v in zip(RESIDUAL_KEYS, residual_max)}, **drive}

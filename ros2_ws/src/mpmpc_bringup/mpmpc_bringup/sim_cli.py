@@ -42,6 +42,8 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
                                                         log.valve, dt)
                         for mode, log in logs.items()},
     }
+    for mode, log in logs.items():     # MPMPC samples after the settling time that ran as MPC
+        doc['controllers'][mode]['fallback_steps'] = int((~log.used_forecast[first:]).sum()) if mode == 'mpmpc' else 0
     if timing is None:
         steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
         timing = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
@@ -60,8 +62,17 @@ def format_table(doc: dict) -> str:
         lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
     lines.append(f'{"max |valve command|":28s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
     lines.append(f'{"max leg speed [mm/s]":28s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
+    lines.append(f'{"samples scored":28s}' + ''.join(f"{ctrl[m]['samples_scored']:12d}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
+    for m in modes:
+        c = ctrl[m]
+        if c['samples_scored'] < c['samples_after_settle']:
+            lines.append(f"warning: {m}: {c['samples_after_settle'] - c['samples_scored']} of "
+                         f"{c['samples_after_settle']} samples after settling missing, not scored")
+        if c['fallback_steps']:
+            lines.append(f"warning: {m}: {c['fallback_steps']} of {c['samples_after_settle']} samples ran as "
+                         "traditional MPC (no forecast in time)")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']
     lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
                  f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")

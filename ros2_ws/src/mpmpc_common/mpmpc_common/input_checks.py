@@ -17,7 +17,7 @@ Reasons, checked in this order (the first that applies is the one counted):
     or a reordered sample is used once, never stepped again.
 ``out_of_sequence``
     Lockstep only: not the sample after the last one used (its stamp plus one
-    sample). The chain waits for each sample in turn, so a message stamped
+    sample); the first one must lie on the sample grid, not ahead of the clock. The chain waits for each sample in turn, so a message stamped
     off the grid or ahead of it (a foreign publisher) would otherwise take the
     place of the next sample and stall the chain.
 ``not_finite``, ``not_unit``, ``envelope``, ``jump``, ``names``, ``stroke``
@@ -100,6 +100,10 @@ def check_stamp(limits: InputLimits, stamp_ns: int, now_ns: int, frame: bytes, e
     if frame != expected_frame:
         return 'frame'
     if last_used_ns is None or last_used_ns < 0:
+        # Lockstep's first sample: on the grid and not ahead of the clock (a foreign message
+        # stamped ahead would set the sequence and the chain's own samples would never follow it).
+        if sequence_ns is not None and (stamp_ns % sequence_ns or stamp_ns > now_ns):
+            return 'out_of_sequence'
         return None
     if stamp_ns <= last_used_ns:
         return 'not_newer'

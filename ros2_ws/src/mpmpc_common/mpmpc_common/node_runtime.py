@@ -4,7 +4,9 @@ A ROS adapter module (it imports rclpy); the algorithms stay in the other module
 """
 from __future__ import annotations
 
+import argparse
 import gc
+import os
 import signal
 import sys
 import threading
@@ -25,8 +27,10 @@ from rclpy.timer import Timer
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import ParameterError, check_params_file
+from mpmpc_common.realtime import add_realtime_arguments, apply_realtime, check_realtime_arguments
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+DIAGNOSTICS_PERIOD_S = 1.0      # how often each node reports on /diagnostics
 T = TypeVar('T')
 
 
@@ -45,7 +49,7 @@ class Diagnostics:
     """
 
     def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], sample_time_s: float,
-                 period_s: float = 1.0):
+                 period_s: float = DIAGNOSTICS_PERIOD_S):
         self._node = node
         self._pub = node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.DIAGNOSTICS_QOS)
         self._watched = list(publishers)
@@ -180,11 +184,22 @@ def params_files(argv: Sequence[str]) -> list[str]:
 def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int:
     """Console-script body: init, build the node, spin until Ctrl-C / shutdown.
 
-    An invalid parameter ends the program with a message naming it and exit
-    code 2, without a traceback.
+    Options before ``--ros-args``: ``--rt-priority N`` and ``--cpus LIST``
+    (:mod:`mpmpc_common.realtime`). An invalid parameter ends the program with
+    a message naming it and exit code 2, without a traceback.
     """
     argv = sys.argv if argv is None else argv
     single_threaded_blas()
+    options = argparse.ArgumentParser(prog=os.path.basename(argv[0]) if argv else factory.__name__)
+    add_realtime_arguments(options)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    realtime, _ = options.parse_known_args(own)
+    refused = check_realtime_arguments(realtime)
+    if refused:
+        print(f'{factory.__name__}: {refused}', file=sys.stderr)
+        return 2
+    for warning in apply_realtime(realtime.rt_priority, realtime.cpus):      # before rclpy's threads start
+        print(f'{factory.__name__}: warning: {warning}', file=sys.stderr)
     try:
         for path in params_files(argv):
             check_params_file(path)
