@@ -75,13 +75,14 @@ def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, 
     from mpmpc_common.parameters import load_parameters
     from mpmpc_common.realtime import apply_realtime, realtime_argv
     import null_algorithms
-    for warning in apply_realtime(rt_priority):
-        print(f'warning: {warning}', file=sys.stderr)
     node_command = [sys.executable, null_algorithms.__file__] if stand_ins else [sys.executable]
+    # The probe and the busy processes at normal priority: started before this process turns real-time
+    # (a child inherits SCHED_FIFO; two busy loops at FIFO 50 would take both cores).
     machine = None if lockstep else subprocess.Popen([sys.executable, __file__, '--probe'], stdout=subprocess.PIPE,
                                                      text=True)
-    # Busy processes at normal priority, started after this one's scheduling was set.
     busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(hogs)]
+    for warning in apply_realtime(rt_priority):
+        print(f'warning: {warning}', file=sys.stderr)
     params = load_parameters()
     try:
         with null_algorithms.replaced_algorithms() if stand_ins else contextlib.nullcontext():
