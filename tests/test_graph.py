@@ -90,20 +90,50 @@ def test_lockstep_graph_with_the_constrained_qp_is_the_offline_simulation(ros_do
     check_lockstep_run(dict(params, **binding), 'mpmpc', 10.0, True)
 
 
-# A foreign process on the domain: on each leg state it sends an unsigned command of that stamp (the
-# present sample's), and on each genuine command a tampered copy (1e9 efforts, the genuine tag) and an
-# exact replay. It says how many it sent when it ends.
-_FOREIGN = """
+# A foreign process on the domain (the tests below add what it sends): it prints "ready" once its node
+# is up and, when SIGTERM ends it, how many messages it sent (``sent[0]``).
+_INTRUDER = """
 import signal, sys, numpy as np, rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.node_runtime import make_executor
 context = Context()
 rclpy.init(args=[], context=context)
 node = Node('intruder', context=context)
+"""
+_INTRUDER_SPIN = """
+executor = make_executor(context)
+executor.add_node(node)
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print('ready', flush=True)
+while not stop:
+    executor.spin_once(timeout_sec=0.1)
+print(sent[0], flush=True)
+"""
+
+
+def run_beside(script: str, params, duration_s: float, in_process: bool):
+    """A lockstep run of the graph while the intruder ``script`` runs; (the run, messages it sent)."""
+    intruder = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    try:
+        assert intruder.stdout.readline().strip() == 'ready'
+        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=in_process)
+    finally:
+        intruder.terminate()
+        out, err = intruder.communicate(timeout=30)
+    assert out.split(), err
+    return run, int(out.split()[-1])
+
+
+# A foreign process on the domain: on each leg state it sends an unsigned command of that stamp (the
+# present sample's), and on each genuine command a tampered copy (1e9 efforts, the genuine tag) and an
+# exact replay. It says how many it sent when it ends.
+_FOREIGN = _INTRUDER + """
+from sensor_msgs.msg import JointState
+from mpmpc_common.cdr_codec import read_joint_command
 pub = node.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
 sent, seen = [0], set()
 def on_legs(data):
@@ -122,36 +152,20 @@ def on_command(data):
     sent[0] += 2
 node.create_subscription(JointState, ri.LEG_STATE, on_legs, ri.DATA_QOS, raw=True)
 node.create_subscription(JointState, ri.VALVE_COMMAND, on_command, ri.DATA_QOS, raw=True)
-executor = make_executor(context)
-executor.add_node(node)
-stop = []
-signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-print('ready', flush=True)
-while not stop:
-    executor.spin_once(timeout_sec=0.1)
-print(sent[0], flush=True)
-"""
+""" + _INTRUDER_SPIN
 
 
 def test_a_foreign_publisher_moves_no_leg_of_a_five_process_graph(ros_domain, params):
     """Lockstep, one process per node, signed commands: a foreign process publishes 1e9 efforts with
     valid names and the present stamps (unsigned, and tampered copies of the genuine commands) and
     replays the genuine ones; the legs are still exactly the offline simulation's."""
-    intruder = subprocess.Popen([sys.executable, '-c', _FOREIGN], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
-    try:
-        assert intruder.stdout.readline().strip() == 'ready'
-        duration_s = 5.0
-        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=False)
-    finally:
-        intruder.terminate()
-        out, err = intruder.communicate(timeout=30)
-    sent = int(out.split()[-1])
+    duration_s = 5.0
+    run, sent = run_beside(_FOREIGN, params, duration_s, in_process=False)
     n = int(round(duration_s / params['timing.sample_time_s']))
     offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
     np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(run.log.valve, offline.valve, rtol=0, atol=1e-9)     # the monitor files only signed
-    assert sent > n, (sent, err)
+    assert sent > n, sent
     # The plant's last report (up to a second before the end): unsigned and tampered commands failed
     # the MAC; an exact replay is a replay, or (if it beat the original there) the original is.
     plant = run.node_values['hdu_plant']
@@ -442,17 +456,9 @@ def test_a_lockstep_sea_beyond_the_attitude_envelope_holds_but_never_stalls(ros_
 
 # A foreign process stamping IMU samples and ship poses off the lockstep grid: just ahead of each genuine
 # sample, half a sample further and one behind, with plausible values.
-_OFF_GRID = """
-import signal, rclpy
-from rclpy.context import Context
-from rclpy.node import Node
+_OFF_GRID = _INTRUDER + """
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import Imu
-from mpmpc_common import ros_interface as ri
-from mpmpc_common.node_runtime import make_executor
-context = Context()
-rclpy.init(args=[], context=context)
-node = Node('off_grid', context=context)
 imu_pub = node.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
 pose_pub = node.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
 sent, seen = [0], set()
@@ -477,32 +483,16 @@ def on_imu(msg):
         pose_pub.publish(pose)
         sent[0] += 2
 node.create_subscription(Imu, ri.IMU, on_imu, ri.DATA_QOS)
-executor = make_executor(context)
-executor.add_node(node)
-stop = []
-signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-print('ready', flush=True)
-while not stop:
-    executor.spin_once(timeout_sec=0.1)
-print(sent[0], flush=True)
-"""
+""" + _INTRUDER_SPIN
 
 
 def test_lockstep_ignores_samples_stamped_off_its_grid(ros_domain, params):
     """IMU samples and ship poses from a foreign process, stamped just ahead of the genuine ones, between
     them and behind: none takes the place of the next sample, the chain does not stall, and the legs
     are exactly the offline simulation's."""
-    intruder = subprocess.Popen([sys.executable, '-c', _OFF_GRID], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
-    try:
-        assert intruder.stdout.readline().strip() == 'ready'
-        duration_s = 5.0
-        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=True)
-    finally:
-        intruder.terminate()
-        out, err = intruder.communicate(timeout=30)
-    n = int(round(duration_s / params['timing.sample_time_s']))
-    assert int(out.split()[-1]) > n, err
+    duration_s = 5.0
+    run, sent = run_beside(_OFF_GRID, params, duration_s, in_process=True)
+    assert sent > int(round(duration_s / params['timing.sample_time_s']))
     offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
     np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
     np.testing.assert_array_equal(run.log.measured, offline.measured)      # the record is the chain's too
