@@ -43,7 +43,8 @@ def _forecast(predictor: MotionPredictor, roll: float, pitch: float) -> Forecast
 def _control(controller: StabilizerController, legs: np.ndarray, attitude: np.ndarray,
              forecast: np.ndarray | None) -> ControlOutput:
     """Stands for StabilizerController.step: zero valve input, the present legs as the reference."""
-    return ControlOutput(np.zeros(6), np.tile(legs[:, None], (1, controller.horizon)), controller.uses(forecast))
+    return ControlOutput(np.zeros(6), np.tile(legs[:, None], (1, controller.horizon)), controller.uses(forecast),
+                         np.zeros(6, dtype=bool))
 
 
 def _hold(plant: GuardedPlant, u: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:

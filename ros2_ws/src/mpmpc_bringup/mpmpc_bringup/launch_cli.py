@@ -12,7 +12,8 @@ import numpy as np
 from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
-from mpmpc_bringup.sim_cli import add_run_arguments, format_table, run_parameters, summarize, write_json
+from mpmpc_bringup.sim_cli import (add_run_arguments, format_table, run_parameters, saturation_warnings, summarize,
+                                   write_json)
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -98,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             g = doc['graph']
             print(f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz, "
                   f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
+        for line in saturation_warnings(doc):
+            print(f'mpmpc-launch: {line}', file=sys.stderr)
     doc['status'] = status
     doc['runs_completed'] = [r.log.mode for r in runs]
     if error:

@@ -15,6 +15,7 @@ import numpy as np
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
+from mpmpc_controller.saturation import SaturationCounter, SaturationLimits
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plants import make_plant
 from mpmpc_predictor.motion_predictor import MotionPredictor
@@ -42,6 +43,7 @@ class RunLog:
     used_forecast : (n,) bool
     step_ns : dict stage -> (n,) int step times [ns]
     wall_s : float, wall time of the loop [s]
+    saturation : dict kind -> six per-leg counts the controller's steps saw (``saturation``), or None
     """
 
     mode: str
@@ -57,6 +59,7 @@ class RunLog:
     used_forecast: np.ndarray
     step_ns: dict = field(default_factory=dict)
     wall_s: float = 0.0
+    saturation: dict | None = None
 
 
 def run(params: Mapping, mode: str, duration_s: float, seed: int,
@@ -103,6 +106,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
 
     plant = make_plant(params, attitude0)
     controller.reset(plant.lengths_m)
+    saturation = SaturationCounter(SaturationLimits.from_params(params))
 
     log = RunLog(mode, np.arange(n) * dt, np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),
                  np.full((n, horizon, 2), np.nan), np.zeros((n, 2), dtype=int), np.empty((n, 6)),
@@ -120,6 +124,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         t1 = clock()
         out = controller.step(legs, measured, None if forecast is None else forecast.horizon)
         t2 = clock()
+        saturation.count(out.valve, out.reference_limited, legs)
         log.legs[k] = legs
         legs = plant.step(out.valve, (roll, pitch))
         t3 = clock()
@@ -135,6 +140,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         if progress is not None and k % report_every == 0:
             progress(k / n)
     log.wall_s = (clock() - start) * 1e-9
+    log.saturation = saturation.as_dict()
     log.reference = stabilizing_leg_lengths(geometry, log.truth[:, 0], log.truth[:, 1], depth)
     if progress is not None:
         progress(1.0)

@@ -27,6 +27,7 @@ from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # no
 from mpmpc_bringup.sim_cli import format_table, summarize  # noqa: E402
 from mpmpc_common.geometry import PlatformGeometry  # noqa: E402
 from mpmpc_common.kinematics import residual_motion  # noqa: E402
+from mpmpc_controller.saturation import saturation_flags  # noqa: E402
 from mpmpc_predictor.moving_average import MovingAverageFilter  # noqa: E402
 
 COLOURS = {'mpc': '#c0392b', 'mpmpc': '#1f5fa8'}
@@ -109,7 +110,7 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
     for c, (number, name) in enumerate(((2, 'roll'), (3, 'pitch'))):
         fig, (ax,) = _axes(f'FIGURE {number}. Ship {name} motion', f'{name} [deg]')
         ax.plot(t, deg(first.truth[:, c]), lw=0.8, color='#333333', label=f'true {name}')
-        ax.legend(loc='upper right')
+        _legend_outside(ax)
         paths.append(_save(fig, os.path.join(out, f'fig{number:02d}_ship_{name}.png')))
 
     # FIGURE 4: raw vs filtered roll, the first 0.2 s (the paper's view) and a zoom later on.
@@ -134,23 +135,28 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
             ax.plot(t[s], deg(first.filtered[s, 0]), 'x', ms=4, color='#1f5fa8', label="predictor's filter output")
         ax.plot(t[s], deg(first.truth[s, 0]), '--', lw=1.0, color='#333333', label='true roll')
         ax.set_title(what, fontsize=9, loc='left')
-        ax.legend(loc='best', fontsize=8)
+        _legend_outside(ax)
     paths.append(_save(fig, os.path.join(out, 'fig04_imu_filter.png')))
 
-    # FIGURE 5: AR prediction error against the true attitude, one step and the full horizon ahead.
+    # FIGURE 5: AR prediction error against the true attitude, one step and the full horizon ahead, each
+    # on its own scale (the horizon's error is ten times the one-step one); the y range is that of the
+    # scored samples, so the predictor's start-up does not set it.
+    settle = t[0] + params['sim.settle_s']          # scoring starts this long into the run
     horizon = first.forecast.shape[1]
-    fig, axes = _axes('FIGURE 5. AR prediction error (forecast minus true attitude)', 'error [deg]', rows=2,
-                      height=3.0)
-    for ax, (c, name) in zip(axes, ((0, 'roll'), (1, 'pitch'))):
-        for j, colour in ((horizon - 1, '#e67e22'), (0, '#1f5fa8')):        # the short-range error on top
-            ks = np.arange(t.size - j - 1)
-            err = deg(first.forecast[ks, j, c] - first.truth[ks + 1 + j, c])
-            ax.plot(t[ks + 1 + j], err, lw=0.6, color=colour, label=f'{name}, {j + 1} step{"s" * (j > 0)} ahead')
-        ax.legend(loc='upper right', fontsize=8)
+    fig, axes = _axes('FIGURE 5. AR prediction error (forecast minus true attitude)', 'error [deg]', rows=4,
+                      height=2.2)
+    panels = [(c, name, j) for c, name in ((0, 'roll'), (1, 'pitch')) for j in (0, horizon - 1)]
+    for ax, (c, name, j) in zip(axes, panels):
+        ks = np.arange(t.size - j - 1)
+        err = deg(first.forecast[ks, j, c] - first.truth[ks + 1 + j, c])
+        ax.plot(t[ks + 1 + j], err, lw=0.6, color='#1f5fa8' if j == 0 else '#e67e22')
+        _scored_ylim(ax, err, t[ks + 1 + j] >= settle)
+        ax.set_title(f'{name}, {j + 1} step{"s" * (j > 0)} ahead ({(j + 1) * 10:g} ms)', fontsize=9, loc='left')
+        ax.axvline(settle, color='#777777', lw=0.8, ls=':')
     paths.append(_save(fig, os.path.join(out, 'fig05_ar_prediction_error.png')))
 
-    # FIGURE 18: leg displacement error, leg 1 and the worst leg at each sample.
-    settle = t[0] + params['sim.settle_s']          # scoring starts this long into the run
+    # FIGURE 18: leg displacement error, leg 1 and the worst leg at each sample; saturated samples shaded.
+    flags = {mode: _saturated_samples(log, params) for mode, log in logs.items()}
     fig, axes = _axes('FIGURE 18. Leg displacement error (leg minus IK of the true ship motion)', 'error [mm]',
                       rows=2, height=3.0)
     for mode, log in logs.items():
@@ -165,13 +171,48 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
     axes[1].set_title('largest |error| of the six legs', fontsize=9, loc='left')
     for ax in axes:
         ax.axvline(settle, color='#777777', lw=0.8, ls=':', label='scored from here (sim.settle_s)')
-        ax.legend(loc='upper right', fontsize=8)
+        _shade(ax, logs, flags)
+        _legend_outside(ax)
     paths.append(_save(fig, os.path.join(out, 'fig18_leg_error.png')))
 
-    # FIGURES 26-31: remaining motion of the upper platform in the inertial frame.
+    # Leg length against its reference and the valve command, for the leg that strayed furthest.
+    leg = int(np.nanargmax(np.nanmax([np.nanmax(np.abs(log.legs - log.reference), axis=0) for log in logs.values()],
+                                     axis=0)))
+    fig, axes = _axes(f'Leg {leg + 1} (the largest error): length, reference and valve command', '', rows=2,
+                      height=3.0)
+    axes[0].plot(t, first.reference[:, leg] * 1e3, lw=1.6, color='#333333', alpha=0.5,
+                 label='reference (IK of the true ship motion)')
+    for mode, log in logs.items():
+        axes[0].plot(log.t, log.legs[:, leg] * 1e3, lw=0.7, color=COLOURS.get(mode), label=LABELS.get(mode, mode))
+        axes[1].plot(log.t, log.valve[:, leg], lw=0.7, color=COLOURS.get(mode), label=LABELS.get(mode, mode))
+    for bound in (params['platform.leg_min_m'], params['platform.leg_max_m']):
+        axes[0].axhline(bound * 1e3, color='#777777', lw=0.8, ls='--')
+    for bound in (-params['controller.valve_limit'], params['controller.valve_limit']):
+        axes[1].axhline(bound, color='#777777', lw=0.8, ls='--')
+    axes[0].set_ylabel('leg length [mm]')
+    axes[0].set_title('dashed: the stroke', fontsize=9, loc='left')
+    axes[1].set_ylabel('valve command')
+    axes[1].set_title('dashed: controller.valve_limit', fontsize=9, loc='left')
+    for ax in axes:
+        _shade(ax, logs, flags)
+        _legend_outside(ax)
+    paths.append(_save(fig, os.path.join(out, 'fig_leg_tracking.png')))
+
+    # The platform's attitude in the inertial frame next to the ship's.
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
     residual = {mode: _residual(geometry, log, depth) * _RESIDUAL_SCALE for mode, log in logs.items()}
+    fig, axes = _axes('Platform attitude (inertial frame) and ship attitude', '', rows=2, height=3.0)
+    for ax, (c, name) in zip(axes, ((0, 'roll'), (1, 'pitch'))):
+        ax.plot(t, deg(first.truth[:, c]), lw=0.8, color='#333333', label=f'ship {name}')
+        for mode, log in logs.items():
+            ax.plot(log.t, residual[mode][:, 3 + c], lw=0.8, color=COLOURS.get(mode),
+                    label=f'platform, {LABELS.get(mode, mode)}')
+        ax.set_ylabel(f'{name} [deg]')
+        _legend_outside(ax)
+    paths.append(_save(fig, os.path.join(out, 'fig_platform_vs_ship.png')))
+
+    # FIGURES 26-31: remaining motion of the upper platform in the inertial frame.
     for c, (key, number, name, unit) in enumerate(RESIDUAL_FIGURES):
         fig, (ax,) = _axes(f'FIGURE {number}. Remaining {name} motion of the stabilized platform', f'{name} [{unit}]')
         for mode, log in logs.items():
@@ -180,9 +221,40 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
                     label=f'{LABELS.get(mode, mode)} (max |{name}| {np.nanmax(np.abs(residual[mode][scored, c])):.4g} '
                           f'{unit})')
         ax.axvline(settle, color='#777777', lw=0.8, ls=':', label='scored from here (sim.settle_s)')
-        ax.legend(loc='best', fontsize=8)
+        _shade(ax, logs, flags)
+        _legend_outside(ax)
         paths.append(_save(fig, os.path.join(out, f'fig{number}_residual_{name}.png')))
     return paths
+
+
+def _scored_ylim(ax, values: np.ndarray, scored: np.ndarray) -> None:
+    """y range of the scored samples, 5 % margin (a start-up transient may leave the axes)."""
+    kept = values[scored & np.isfinite(values)]
+    if kept.size:
+        low, high = float(kept.min()), float(kept.max())
+        pad = 0.05 * (high - low) or 1e-6
+        ax.set_ylim(low - pad, high + pad)
+
+
+def _legend_outside(ax) -> None:
+    """The legend to the right of the axes, where it covers no data."""
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+
+
+def _saturated_samples(log, params: Mapping) -> np.ndarray:
+    """(n,) bool: samples in which any leg of the run saturated in any way (``saturation``)."""
+    flags = saturation_flags(params, log.measured, log.forecast, log.used_forecast, log.legs, log.valve)
+    return np.any([f.any(axis=1) for f in flags.values()], axis=0)
+
+
+def _shade(ax, logs: Mapping, flags: Mapping[str, np.ndarray]) -> None:
+    """Shade the spans of saturated samples, in each controller's colour (labelled once per axes)."""
+    for mode, log in logs.items():
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], flags[mode].astype(np.int8), [0]])))
+        dt = log.t[1] - log.t[0] if log.t.size > 1 else 0.0
+        for i, (a, b) in enumerate(zip(edges[::2], edges[1::2])):
+            ax.axvspan(log.t[a], log.t[b - 1] + dt, color=COLOURS.get(mode), alpha=0.15, lw=0,
+                       label=f'{LABELS.get(mode, mode)} saturated' if i == 0 else None)
 
 
 def _residual(geometry: PlatformGeometry, log, depth_m: float) -> np.ndarray:

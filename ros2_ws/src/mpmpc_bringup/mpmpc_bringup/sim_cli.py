@@ -15,6 +15,7 @@ from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_controller.saturation import run_saturation, saturated
 
 
 def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int,
@@ -42,6 +43,9 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
                                                         log.valve, dt)
                         for mode, log in logs.items()},
     }
+    for mode, log in logs.items():
+        doc['controllers'][mode]['saturation'] = run_saturation(params, log.measured, log.forecast,
+                                                                log.used_forecast, log.legs, log.valve)
     if timing is None:
         steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
         timing = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
@@ -60,6 +64,8 @@ def format_table(doc: dict) -> str:
         lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
     lines.append(f'{"max |valve command|":28s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
     lines.append(f'{"max leg speed [mm/s]":28s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
+    for kind, label in SATURATION_LABELS.items():
+        lines.append(f'{label + " [samples]":28s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']
@@ -72,6 +78,24 @@ def format_table(doc: dict) -> str:
         lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
                      + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items() if v is not None))
     return '\n'.join(lines)
+
+
+SATURATION_LABELS = {'valve_clipped': 'valve command clipped', 'reference_limited': 'reference cut to stroke',
+                     'end_stop': 'leg on an end stop'}
+
+
+def saturation_warnings(doc: dict) -> list[str]:
+    """One warning line per controller whose run saturated (``controllers.<mode>.saturation``)."""
+    lines = []
+    for mode, scores in doc['controllers'].items():
+        counts = scores['saturation']
+        if not saturated(counts):
+            continue
+        parts = [f"{SATURATION_LABELS[kind]} in {sum(c)} samples (legs {' '.join(str(v) for v in c)})"
+                 for kind, c in counts.items() if any(c)]
+        lines.append(f"warning: {mode} saturated: {'; '.join(parts)}; its errors show the limits, "
+                     'not the controller')
+    return lines
 
 
 def _progress_bar(label: str):
@@ -159,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     doc = summarize(params, logs, args.duration, seed)
     print(format_table(doc))
+    for line in saturation_warnings(doc):
+        print(f'mpmpc-sim: {line}', file=sys.stderr)
     if args.json:
         try:
             write_json(args.json, doc)

@@ -48,6 +48,7 @@ from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.input_checks import (DropCounts, InputLimits, check_forecast, check_leg_state, check_orientation,
                                        check_stamp, held_periods, is_stale, valves_closed)
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_controller.saturation import SaturationCounter, SaturationLimits
 from mpmpc_controller.stabilizer import StabilizerController
 
 
@@ -60,6 +61,7 @@ class ControllerNode(Node):
         self.command_timeout_ns = int(p['plant.command_timeout_s'] * 1e9)      # then the plant closes its valves
         self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
         self.controller = StabilizerController.from_params(p)
+        self.saturation = SaturationCounter(SaturationLimits.from_params(p))
         self.lockstep = self.get_parameter('use_sim_time').value
         self.command_pub = self.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, ri.LEG_REFERENCE, ri.DATA_QOS)
@@ -250,6 +252,7 @@ class ControllerNode(Node):
         out = self.controller.step(legs, self.imu.get(stamp, self.last_attitude), forecast)
         self.step_ns.append(time.perf_counter_ns() - start)
         self.publish(stamp, out)
+        self.saturation.count(out.valve, out.reference_limited, legs)
         self.done = self.last_stepped = stamp
         self.steps += 1
         if self.controller.mode == 'mpmpc':
@@ -282,6 +285,7 @@ class ControllerNode(Node):
                 'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
                 'late_forecasts': self.late_forecasts, 'imu_late_steps': self.imu_late_steps,
                 'stale_samples': self.stale_samples, 'held_samples': self.held_samples, **self.dropped.counts,
+                **self.saturation.diagnostic_values(),
                 **step_time_values(self.step_ns)}
 
 

@@ -35,11 +35,14 @@ class ControlOutput:
         traditional MPC), already limited to the stroke.
     used_forecast : bool
         False when MPMPC had no usable forecast and ran as traditional MPC.
+    reference_limited : (6,) bool ndarray
+        Legs whose reference (the N_p samples the MPC tracked) the stroke cut.
     """
 
     valve: np.ndarray
     reference_m: np.ndarray
     used_forecast: bool
+    reference_limited: np.ndarray
 
 
 class StabilizerController:
@@ -109,10 +112,12 @@ class StabilizerController:
         """
         self.mpc.hold((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
 
-    def _legs(self, attitudes: np.ndarray) -> np.ndarray:
-        """(m, 2) roll/pitch [rad] -> (6, m) stroke-limited leg lengths [m]."""
-        legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth_m)
-        return np.clip(legs.T, self.geometry.leg_min_m, self.geometry.leg_max_m)
+    def _legs(self, attitudes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(m, 2) roll/pitch [rad] -> (6, m) stroke-limited leg lengths [m] and (6, m) bool: where the
+        stroke cut them."""
+        legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth_m).T
+        limited = np.clip(legs, self.geometry.leg_min_m, self.geometry.leg_max_m)
+        return limited, limited != legs
 
     def uses(self, forecast: np.ndarray | None) -> bool:
         """Whether :meth:`step` would run on ``forecast``: MPMPC, and (N_d + N_p, 2) finite attitudes."""
@@ -139,15 +144,15 @@ class StabilizerController:
         """
         use_forecast = self.uses(forecast)
         if use_forecast:
-            trajectory = self._legs(forecast)
-            reference = trajectory[:, self.delay_steps:]
+            trajectory, cut = self._legs(forecast)
+            reference, cut = trajectory[:, self.delay_steps:], cut[:, self.delay_steps:]
         else:
-            current = self._legs(np.asarray(measured_attitude, dtype=float).reshape(1, 2))
+            current, cut = self._legs(np.asarray(measured_attitude, dtype=float).reshape(1, 2))
             trajectory = np.repeat(current, self.horizon, axis=1)
             reference = trajectory[:, :self.prediction_horizon]
         y_mm = (np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm
         u = self.mpc.step(y_mm, (reference - self._home) * self._mm)
-        return ControlOutput(valve_command(u, self.direction_scale), trajectory, use_forecast)
+        return ControlOutput(valve_command(u, self.direction_scale), trajectory, use_forecast, cut.any(axis=1))
 
 
 def direction_scales(extension_gain_ratio: float) -> tuple[float, float]:
