@@ -220,7 +220,8 @@ def test_report_metrics_equal_offline_simulator(recorded, params, tmp_path):
     assert names == ['fig02_ship_roll.png', 'fig03_ship_pitch.png', 'fig04_imu_filter.png',
                      'fig05_ar_prediction_error.png', 'fig18_leg_error.png', 'fig26_residual_surge.png',
                      'fig27_residual_sway.png', 'fig28_residual_heave.png', 'fig29_residual_roll.png',
-                     'fig30_residual_pitch.png', 'fig31_residual_yaw.png']
+                     'fig30_residual_pitch.png', 'fig31_residual_yaw.png', 'fig_leg_tracking.png',
+                     'fig_platform_vs_ship.png']
     for name in names:
         image = mpimg.imread(out / name)
         assert image.shape[0] > 300 and len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 50, name
@@ -369,7 +370,8 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     expected = metrics.controller_scores(report_cli.PlatformGeometry.from_params(p), legs, whole.log.reference,
                                          whole.log.truth, p['ship.rotation_centre_depth_m'], 500, whole.log.valve,
                                          p['timing.sample_time_s'])
-    _close(expected, doc['controllers']['mpmpc'], 'controllers')
+    scored = {k: v for k, v in doc['controllers']['mpmpc'].items() if k != 'saturation'}
+    _close(expected, scored, 'controllers')
     assert doc['controllers']['mpmpc']['error_max_mm'] > 0.1       # something was scored
 
 

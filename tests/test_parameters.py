@@ -6,7 +6,7 @@ import textwrap
 import pytest
 import yaml
 
-from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, ParameterError, load_parameters
+from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, ParameterError, ParameterErrors, flatten, load_parameters
 
 
 def write(tmp_path, body: str):
@@ -50,7 +50,7 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('controller: {model: {delay_steps: 2.5}}', 'controller.model.delay_steps', 'integer'),
     ('predictor: {filter_window: 4}', 'predictor.filter_window', 'odd'),
     ('controller: {forecast_wait_s: 0.009}', 'controller.forecast_wait_s',
-     'below timing.sample_time_s - plant.tick_lead_s = 0.008'),
+     'below timing.sample_time_s - plant.tick_lead_s = 0.01 - 0.002 = 0.008'),
     ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
     ('controller: {constraints: osqp}', 'controller.constraints', 'one of none, clip, qp'),
     ('safety: {stamp_future_s: 0.015}', 'safety.stamp_future_s', 'at least 2 * timing.sample_time_s = 0.02'),
@@ -74,6 +74,57 @@ def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
         load_parameters(path)
     assert info.value.name == name
     assert allowed in str(info.value)
+    # The value given is in the message, as the file spells it or as a number.
+    value = flatten(yaml.safe_load(body))[name]
+    shown = {repr(value), str(value)} | ({f'{value:g}'} if isinstance(value, (int, float)) else set())
+    assert any(text in str(info.value) for text in shown), (shown, str(info.value))
+    if allowed == 'unknown':
+        assert str(path) in str(info.value) and 'mpmpc-params' in str(info.value)
+
+
+def test_unknown_key_gets_a_suggestion(tmp_path):
+    path = write(tmp_path, '/**:\n  ros__parameters:\n    sea: {hs_mm: 3.0}\n    controller: {valve_limt: 2.0}\n')
+    with pytest.raises(ParameterErrors) as info:
+        load_parameters(path)
+    text = str(info.value)
+    assert "'sea.hs_mm': unknown parameter (value 3.0) in " + str(path) + "; did you mean 'sea.hs_m'?" in text
+    assert "did you mean 'controller.valve_limit'?" in text
+
+
+def test_all_invalid_parameters_are_reported_at_once(tmp_path):
+    path = write(tmp_path, """
+        /**:
+          ros__parameters:
+            sea: {hs_m: -1.0, mean_period_s: 50.0, wave_height: 2.0}
+            controller: {mode: pid}
+        """)
+    with pytest.raises(ParameterErrors) as info:
+        load_parameters(path)
+    assert [e.name for e in info.value.errors] == ['sea.wave_height', 'sea.hs_m', 'sea.mean_period_s',
+                                                    'controller.mode']
+    lines = str(info.value).splitlines()
+    assert lines[0] == '4 invalid parameters:' and len(lines) == 5
+    assert "'sea.hs_m': -1 is out of range" in lines[2] and "'sea.mean_period_s': 50 is out of range" in lines[3]
+    assert "'pid' is not allowed" in lines[4]
+
+
+@pytest.mark.parametrize('body, names', [
+    ('controller: {control_horizon: 11, prediction_horizon: 10}\n    predictor: {data_window: 12, max_order: 8}',
+     ["'controller.control_horizon': 11", 'controller.prediction_horizon = 10', "'predictor.data_window': 12", 'predictor.max_order = 8',
+      'predictor.lag_spacing = 20']),
+    ('sea: {omega_min_rad_s: 4.0}', ['4 rad/s', 'sea.omega_max_rad_s = 3.5']),
+    ('platform: {home_leg_length_m: 1.2}', ['1.2 m', 'platform.leg_min_m = 0.805', 'platform.leg_max_m = 1.005']),
+    ('controller: {forecast_wait_s: 0.009}', ['0.009 s', 'timing.sample_time_s - plant.tick_lead_s = 0.01 - 0.002']),
+    ('plant: {platform: {payload_mass_kg: 20000.0}}',
+     ['20000 kg', 'upper_mass_kg = ', 'hdu_moving_mass_kg = ', 'supply_pressure_pa = ', 'tank_pressure_pa = ',
+      'bore_diameter_m = ', 'rod_diameter_m = ']),
+])
+def test_cross_parameter_errors_name_every_parameter_and_value(tmp_path, body, names):
+    path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')
+    with pytest.raises(ParameterError) as info:
+        load_parameters(path)
+    for text in names:
+        assert text in str(info.value), (text, str(info.value))
 
 
 @pytest.mark.parametrize('body, name', [

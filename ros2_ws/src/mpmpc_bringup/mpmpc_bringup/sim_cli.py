@@ -58,14 +58,14 @@ def format_table(doc: dict) -> str:
     ctrl = doc['controllers']
     modes = list(ctrl)
     rows = [('max leg error [mm]', 'error_max_mm'), ('rms leg error [mm]', 'error_rms_mm')]
-    lines = [f"plant: {doc['plant']['model']}", f"{'':28s}" + ''.join(f'{m:>12s}' for m in modes)]
-    lines += [f'{label:28s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
+    lines = [f"plant: {doc['plant']['model']}", f"{'':34s}" + ''.join(f'{m:>12s}' for m in modes)]
+    lines += [f'{label:34s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
     for key in metrics.RESIDUAL_KEYS:
-        lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
-    lines.append(f'{"max |valve command|":28s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
-    lines.append(f'{"max leg speed [mm/s]":28s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
+        lines.append(f'{"residual " + key:34s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
+    lines.append(f'{"max |valve command|":34s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
+    lines.append(f'{"max leg speed [mm/s]":34s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
     for kind, label in SATURATION_LABELS.items():
-        lines.append(f'{label + " [samples]":28s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
+        lines.append(f'{label + " [samples]":34s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']

@@ -8,7 +8,9 @@ range; anything else in a file is refused with a message naming the parameter.
 """
 from __future__ import annotations
 
+import difflib
 import math
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -27,6 +29,22 @@ class ParameterError(ValueError):
     def __init__(self, name: str, message: str):
         super().__init__(f"parameter '{name}': {message}")
         self.name = name
+
+
+class ParameterErrors(ParameterError):
+    """Several invalid parameters, reported at once: one line each; ``name`` is the first one's."""
+
+    def __init__(self, errors: list[ParameterError]):
+        ValueError.__init__(self, '\n'.join([f'{len(errors)} invalid parameters:'] + [f'  {e}' for e in errors]))
+        self.name = errors[0].name
+        self.errors = errors
+
+
+def _raise_all(errors: list[ParameterError]) -> None:
+    if len(errors) == 1:
+        raise errors[0]
+    if errors:
+        raise ParameterErrors(errors)
 
 
 # A free string (a file path) is one line of printable text, at most this long.
@@ -51,6 +69,17 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     length: int | None = None
 
+    @property
+    def unit(self) -> str:
+        """The unit in the description's last brackets ('' when it names none)."""
+        found = _UNIT.findall(self.description)
+        return found[-1] if found else ''
+
+    @property
+    def meaning(self) -> str:
+        """The description without its unit."""
+        return _UNIT.sub('', self.description, count=0).replace('  ', ' ').strip() if self.unit else self.description
+
     def range_text(self) -> str:
         if self.choices:
             return 'one of ' + ', '.join(self.choices)
@@ -59,7 +88,8 @@ class ParamSpec:
         if self.kind == 'text':
             return f'a string of at most {MAX_TEXT_CHARS} characters, no control characters'
         lo = '(' if self.open_low else '['
-        text = f'{lo}{self.low:g}, {self.high:g}]'
+        number = (lambda v: f'{int(v)}') if self.kind == 'int' else (lambda v: f'{v:g}')
+        text = f'{lo}{number(self.low)}, {number(self.high)}]'
         if self.kind == 'int':
             text = 'an integer in ' + text
         elif self.kind == 'float_list':
@@ -68,6 +98,9 @@ class ParamSpec:
         else:
             text = 'a number in ' + text
         return text
+
+
+_UNIT = re.compile(r'\s?\[([^\]]+)\]')
 
 
 def _f(name, low, high, description, open_low=False):
@@ -297,7 +330,7 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
         if not isinstance(value, (list, tuple)) or not value:
             raise ParameterError(name, f'{value!r} is not a list; allowed: {spec.range_text()}')
         if spec.length is not None and len(value) != spec.length:
-            raise ParameterError(name, f'has {len(value)} elements; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{value!r} has {len(value)} elements; allowed: {spec.range_text()}')
         return [_check_number(spec, v, name) for v in value]
     number = _check_number(spec, value, name)
     if spec.kind == 'int':
@@ -307,107 +340,139 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
     return number
 
 
-def _check_consistency(p: Mapping[str, Any]) -> None:
-    """Rules that tie several parameters together."""
+def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
+    """Rules that tie several parameters together; each error names every parameter of its rule
+    with its value."""
+    errors = []
+    fail = lambda name, message: errors.append(ParameterError(name, message))  # noqa: E731
     if p['controller.control_horizon'] > p['controller.prediction_horizon']:
-        raise ParameterError('controller.control_horizon',
-                             f"{p['controller.control_horizon']} exceeds controller.prediction_horizon = "
-                             f"{p['controller.prediction_horizon']}; allowed: [1, N_p]")
+        fail('controller.control_horizon',
+             f"{p['controller.control_horizon']} exceeds controller.prediction_horizon = "
+             f"{p['controller.prediction_horizon']}; allowed: [1, N_p]")
     if p['predictor.filter_window'] % 2 == 0:
-        raise ParameterError('predictor.filter_window',
-                             f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
+        fail('predictor.filter_window', f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
     # Every BIC candidate needs more equations than unknowns on the common sample: the window of
     # N m samples minus the max_order m held back leaves (N - max_order) m >= max_order + 2 rows.
     max_order, spacing = p['predictor.max_order'], p['predictor.lag_spacing']
     if p['predictor.data_window'] < 2 * max_order + 2:
-        raise ParameterError('predictor.data_window',
-                             f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order} "
-                             f'at predictor.lag_spacing = {spacing} (it counts samples {spacing} apart); '
-                             f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
+        fail('predictor.data_window',
+             f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order} "
+             f'at predictor.lag_spacing = {spacing} (it counts samples {spacing} apart); '
+             f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
     if p['sea.omega_min_rad_s'] >= p['sea.omega_max_rad_s']:
-        raise ParameterError('sea.omega_min_rad_s', 'must be below sea.omega_max_rad_s')
+        fail('sea.omega_min_rad_s', f"{p['sea.omega_min_rad_s']:g} rad/s is not below sea.omega_max_rad_s = "
+                                    f"{p['sea.omega_max_rad_s']:g} rad/s; allowed: min < max")
     for model in ('controller.model', 'plant.linear'):
         den, num = p[f'{model}.denominator'], p[f'{model}.numerator']
         if len(num) != 1 or len(den) < 2 or den[0] == 0.0 or num[0] == 0.0:
-            raise ParameterError(f'{model}.denominator',
-                                 f'{model}.numerator = {num} over {den}: allowed a non-zero constant numerator '
-                                 'over a denominator of order >= 1 with a non-zero leading coefficient')
-    if not p['platform.leg_min_m'] < p['platform.home_leg_length_m'] < p['platform.leg_max_m']:
-        raise ParameterError('platform.home_leg_length_m',
-                             'must lie inside (platform.leg_min_m, platform.leg_max_m)')
-    if p['plant.tick_lead_s'] >= p['timing.sample_time_s']:
-        raise ParameterError('plant.tick_lead_s',
-                             f"{p['plant.tick_lead_s']:g} s is a whole sample or more; allowed: below "
-                             f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
+            fail(f'{model}.denominator', f'{model}.numerator = {num} over {den}: allowed a non-zero constant numerator '
+                                         'over a denominator of order >= 1 with a non-zero leading coefficient')
+    lmin, home, lmax = p['platform.leg_min_m'], p['platform.home_leg_length_m'], p['platform.leg_max_m']
+    if not lmin < home < lmax:
+        fail('platform.home_leg_length_m', f'{home:g} m is not inside (platform.leg_min_m = {lmin:g} m, '
+                                           f'platform.leg_max_m = {lmax:g} m)')
+    dt, lead = p['timing.sample_time_s'], p['plant.tick_lead_s']
+    if lead >= dt:
+        fail('plant.tick_lead_s', f'{lead:g} s is a whole sample or more; allowed: below timing.sample_time_s = {dt:g} s')
     # A sample whose forecast is not waited for any longer must still reach the plant's tick.
-    tick_s = p['timing.sample_time_s'] - p['plant.tick_lead_s']
-    if p['controller.forecast_wait_s'] >= tick_s:
-        raise ParameterError('controller.forecast_wait_s',
-                             f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
-                             f"timing.sample_time_s - plant.tick_lead_s = {tick_s:g} s")
-    _check_hydraulic_plant(p)
+    elif p['controller.forecast_wait_s'] >= dt - lead:
+        fail('controller.forecast_wait_s',
+             f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
+             f'timing.sample_time_s - plant.tick_lead_s = {dt:g} - {lead:g} = {dt - lead:g} s')
+    errors += _check_hydraulic_plant(p)
     # Lockstep: the plant's leg state of sample k+1 reaches the controller before /clock says k+1.
-    if p['safety.stamp_future_s'] < 2 * p['timing.sample_time_s']:
-        raise ParameterError('safety.stamp_future_s',
-                             f"{p['safety.stamp_future_s']:g} s would drop the next sample's leg state in lockstep; "
-                             f"allowed: at least 2 * timing.sample_time_s = {2 * p['timing.sample_time_s']:g} s")
+    if p['safety.stamp_future_s'] < 2 * dt:
+        fail('safety.stamp_future_s', f"{p['safety.stamp_future_s']:g} s would drop the next sample's leg state in "
+                                      f'lockstep; allowed: at least 2 * timing.sample_time_s = {2 * dt:g} s')
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
-        raise ParameterError('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')
+        fail('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')
+    return errors
 
 
-def _check_hydraulic_plant(p: Mapping[str, Any]) -> None:
+def _check_hydraulic_plant(p: Mapping[str, Any]) -> list[ParameterError]:
     """The hydraulic plant's parameters: physically ordered and able to carry the platform."""
+    errors = []
+    fail = lambda name, message: errors.append(ParameterError(name, message))  # noqa: E731
     hyd = 'plant.hydraulic.'
     bore, rod = p[hyd + 'bore_diameter_m'], p[hyd + 'rod_diameter_m']
     if rod >= bore:
-        raise ParameterError(hyd + 'rod_diameter_m', f'{rod:g} m is not below {hyd}bore_diameter_m = {bore:g} m; '
-                                                     'allowed: a rod thinner than the bore')
+        fail(hyd + 'rod_diameter_m', f'{rod:g} m is not below {hyd}bore_diameter_m = {bore:g} m; '
+                                     'allowed: a rod thinner than the bore')
     supply, tank, vapour = p[hyd + 'supply_pressure_pa'], p[hyd + 'tank_pressure_pa'], p[hyd + 'vapour_pressure_pa']
     if supply <= tank:
-        raise ParameterError(hyd + 'supply_pressure_pa', f'{supply:g} Pa is not above {hyd}tank_pressure_pa = '
-                                                         f'{tank:g} Pa; allowed: supply > tank')
+        fail(hyd + 'supply_pressure_pa', f'{supply:g} Pa is not above {hyd}tank_pressure_pa = {tank:g} Pa; '
+                                         'allowed: supply > tank')
     if vapour >= tank:
-        raise ParameterError(hyd + 'vapour_pressure_pa', f'{vapour:g} Pa is not below {hyd}tank_pressure_pa = '
-                                                         f'{tank:g} Pa; allowed: vapour < tank')
+        fail(hyd + 'vapour_pressure_pa', f'{vapour:g} Pa is not below {hyd}tank_pressure_pa = {tank:g} Pa; '
+                                         'allowed: vapour < tank')
     if p[hyd + 'relief_pressure_pa'] <= supply:
-        raise ParameterError(hyd + 'relief_pressure_pa', f"{p[hyd + 'relief_pressure_pa']:g} Pa is not above "
-                                                         f'{hyd}supply_pressure_pa = {supply:g} Pa; allowed: relief '
-                                                         '> supply')
+        fail(hyd + 'relief_pressure_pa', f"{p[hyd + 'relief_pressure_pa']:g} Pa is not above {hyd}supply_pressure_pa "
+                                         f'= {supply:g} Pa; allowed: relief > supply')
     samples = p[hyd + 'dead_time_s'] / p['timing.sample_time_s']
     if abs(samples - round(samples)) > 1e-9:
-        raise ParameterError(hyd + 'dead_time_s', f"{p[hyd + 'dead_time_s']:g} s is not a whole number of "
-                                                  f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
-    moving = p['plant.platform.hdu_moving_mass_kg']
+        fail(hyd + 'dead_time_s', f"{p[hyd + 'dead_time_s']:g} s is not a whole number of "
+                                  f"timing.sample_time_s = {p['timing.sample_time_s']:g} s")
     # At home on a level base the weight acts along the symmetry axis, so every leg carries
     # m g / (6 cos), cos = h0 / l0, whatever the height of the centre of mass.
     try:
         geometry = PlatformGeometry.from_params(p)
     except ValueError as exc:
-        raise ParameterError('platform.home_leg_length_m', str(exc)) from None
-    mass = p['plant.platform.upper_mass_kg'] + p['plant.platform.payload_mass_kg'] + 6 * moving
-    leg_force = mass * 9.80665 * geometry.home_leg_length_m / (6.0 * geometry.home_height_m)
+        fail('platform.home_leg_length_m', str(exc))
+        return errors
+    plat = 'plant.platform.'
+    upper, payload, moving = p[plat + 'upper_mass_kg'], p[plat + 'payload_mass_kg'], p[plat + 'hdu_moving_mass_kg']
+    leg_force = (upper + payload + 6 * moving) * 9.80665 * geometry.home_leg_length_m / (6.0 * geometry.home_height_m)
     bore_area = math.pi / 4.0 * bore ** 2
     annulus_area = bore_area - math.pi / 4.0 * rod ** 2
     capacity = supply * bore_area - tank * annulus_area
     if leg_force > capacity:
-        raise ParameterError('plant.platform.payload_mass_kg',
-                             f"{p['plant.platform.payload_mass_kg']:g} kg needs {leg_force:.0f} N a leg at home, "
-                             f'more than the cylinders give at supply pressure (p_supply A1 - p_tank A2 = '
-                             f'{capacity:.0f} N); allowed: a lighter payload, a larger bore or a higher supply')
+        fail(plat + 'payload_mass_kg',
+             f'{payload:g} kg (with {plat}upper_mass_kg = {upper:g} kg and 6 x {plat}hdu_moving_mass_kg = '
+             f'{moving:g} kg) needs {leg_force:.0f} N a leg at home, more than the cylinders give at supply pressure '
+             f'(p_supply A1 - p_tank A2 = {capacity:.0f} N with {hyd}supply_pressure_pa = {supply:g}, '
+             f'tank_pressure_pa = {tank:g}, bore_diameter_m = {bore:g}, rod_diameter_m = {rod:g}); '
+             'allowed: a lighter payload, a larger bore or a higher supply')
+    return errors
 
 
-def validate(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Validate a complete flat parameter set; returns the converted copy."""
-    unknown = sorted(set(values) - set(SCHEMA))
-    if unknown:
-        raise ParameterError(unknown[0], 'unknown parameter; known ones are listed in '
-                                         f'{DEFAULTS_PATH.name}')
-    missing = sorted(set(SCHEMA) - set(values))
-    if missing:
-        raise ParameterError(missing[0], 'missing')
-    checked = {name: validate_value(SCHEMA[name], values[name]) for name in SCHEMA}
-    _check_consistency(checked)
+def suggestions(name: str) -> list[str]:
+    """Known parameter names close to ``name`` (a misspelt key, or the right leaf in another section)."""
+    close = difflib.get_close_matches(name, SCHEMA, n=3, cutoff=0.75)
+    leaf = name.rsplit('.', 1)[-1]
+    words = leaf.replace('_', ' ')
+    close += [known for known, spec in SCHEMA.items() if known not in close
+              and (known.rsplit('.', 1)[-1] == leaf or words in spec.description)]
+    return close[:3]
+
+
+def _unknown(name: str, value: Any, source: str | None) -> ParameterError:
+    where = f' in {source}' if source else ''
+    hint = suggestions(name)
+    hint = f"did you mean {' or '.join(repr(h) for h in hint)}? " if hint else ''
+    return ParameterError(name, f'unknown parameter (value {value!r:.60}){where}; {hint}'
+                                f'mpmpc-params lists every parameter ({DEFAULTS_PATH})')
+
+
+def validate(values: Mapping[str, Any], sources: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """Validate a complete flat parameter set; returns the converted copy.
+
+    Raises ParameterError for one invalid parameter, ParameterErrors for several (every unknown,
+    missing or invalid one at once, then the rules between parameters). ``sources`` maps a name
+    to the file it came from, for the message about an unknown one.
+    """
+    sources = sources or {}
+    errors = [_unknown(name, values[name], sources.get(name)) for name in sorted(set(values) - set(SCHEMA))]
+    errors += [ParameterError(name, 'missing') for name in sorted(set(SCHEMA) - set(values))]
+    checked = {}
+    for name in SCHEMA:
+        if name in values:
+            try:
+                checked[name] = validate_value(SCHEMA[name], values[name])
+            except ParameterError as exc:
+                errors.append(exc)
+    _raise_all(errors)
+    _raise_all(_check_consistency(checked))
     return checked
 
 
@@ -418,8 +483,11 @@ def load_parameters(path: str | Path | None = None,
     Returns the validated flat parameter dictionary; raises ParameterError.
     """
     values = read_ros_yaml(DEFAULTS_PATH)
+    sources = {}
     if path is not None:
-        values.update(read_ros_yaml(path))
+        from_file = read_ros_yaml(path)
+        values.update(from_file)
+        sources = dict.fromkeys(from_file, str(path))
     if overrides:
         values.update(overrides)
-    return validate(values)
+    return validate(values, sources)
