@@ -46,6 +46,12 @@ def pooled_graph(runs) -> dict:
             'missing_commands': sum(r.graph['missing_commands'] for r in runs)}
 
 
+def launch_visualizer(params):
+    """``run_graph``'s ``extra_nodes`` hook: the visualizer in the launcher's process."""
+    from mpmpc_bringup.visualizer_node import VisualizerNode
+    return lambda context: [VisualizerNode(params, context=context)]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='mpmpc-launch', description=__doc__)
     add_run_arguments(parser)
@@ -53,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--in-process', action='store_true', help='compose all nodes in one executor')
     parser.add_argument('--record', metavar='FILE.mcap',
                         help='record each run to MCAP (with --controller both: FILE_mpc.mcap and FILE_mpmpc.mcap)')
+    parser.add_argument('--visualize', action='store_true',
+                        help='run mpmpc-visualizer in the launcher: 3-D markers on /visualization/markers, about '
+                             '30 Hz, recorded with --record (default: off)')
     args = parser.parse_args(argv)
     params = run_parameters(args, 'mpmpc-launch')
     if params is None:
@@ -73,11 +82,14 @@ def main(argv: list[str] | None = None) -> int:
         for mode in modes:
             print(f'mpmpc-launch: {mode}, {args.clock}, {"one process" if args.in_process else "5 processes"}, '
                   f'{args.duration:g} s', file=sys.stderr)
-            recorder = {}
+            extra = []
             if mode in records:
-                recorder = {'extra_nodes': launch_recorder(records[mode], params, mode, args.duration, lockstep,
-                                                           args.in_process), 'extra_subscribers': 1}
-            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop, **recorder))
+                extra.append(launch_recorder(records[mode], params, mode, args.duration, lockstep, args.in_process))
+            if args.visualize:
+                extra.append(launch_visualizer(params))
+            runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop,
+                                  extra_nodes=(lambda context, hooks=tuple(extra): [n for h in hooks for n in h(context)])
+                                  if extra else None, extra_subscribers=int(mode in records)))
             if mode in records:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
                       file=sys.stderr)

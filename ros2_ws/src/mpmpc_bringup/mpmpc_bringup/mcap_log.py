@@ -86,12 +86,13 @@ def _dependencies(text: str, package: str) -> list[str]:
     return sorted(deps)
 
 
-def message_definition(type_name: str, shares: Sequence[str] | None = None) -> str:
+def message_definition(type_name: str, shares: Sequence[str] | None = None, text: str | None = None) -> str:
     """Full ``ros2msg`` text of ``type_name`` ('pkg/msg/Name') as rosbag2 writes it.
 
     The top-level ``.msg`` text, then every dependency once, depth first in
     sorted order, each after a blank line, a line of 80 ``=`` and
-    ``MSG: pkg/Name``.
+    ``MSG: pkg/Name``. ``text`` stands for the top-level ``.msg`` text (a type
+    whose package is not installed, such as tf2_msgs/TFMessage).
 
     Raises
     ------
@@ -101,15 +102,14 @@ def message_definition(type_name: str, shares: Sequence[str] | None = None) -> s
     shares = share_directories() if shares is None else shares
     seen: set[str] = set()
 
-    def expand(name: str) -> str:
-        text = _msg_text(name, shares)
-        out = text
-        for dep in _dependencies(text, _split_type(name)[0]):
+    def expand(name: str, own: str | None = None) -> str:
+        out = _msg_text(name, shares) if own is None else own
+        for dep in _dependencies(out, _split_type(name)[0]):
             if dep not in seen:
                 seen.add(dep)
                 out += '\n' + _DELIMITER + 'MSG: ' + dep + '\n' + expand(dep)
         return out
-    return expand(type_name)
+    return expand(type_name, text)
 
 
 def qos_profiles_yaml(profiles: Iterable[Mapping]) -> str:

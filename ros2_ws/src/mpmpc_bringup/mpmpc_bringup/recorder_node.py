@@ -3,7 +3,12 @@
 The recorder takes serialized messages (raw subscriptions, no decoding) and
 writes them through :mod:`mpmpc_bringup.mcap_log`. Log time is the arrival time
 on the wall clock, or with ``--sim-time`` the latest ``/clock`` value (what a
-lockstep graph runs on); publish time is the message's header stamp. The file
+lockstep graph runs on) shifted to the run's start on the wall clock, so a viewer
+shows real dates, not 1970 (``mpmpc.run`` metadata: ``log_time_offset_ns``); publish
+time is the message's header stamp. The visualizer's markers are recorded, and the
+recorder writes ``/tf`` (about 30 Hz, from the ship's and the platform's poses) and
+``/tf_static`` itself, as tf2_msgs/TFMessage with its full schema text (tf2_msgs has
+no Python wheel to subscribe with; :mod:`mpmpc_bringup.scene` names the frames). The file
 is finished with its summary on Ctrl-C or SIGTERM; after a SIGKILL every chunk
 already closed (at most 0.25 s old) can still be read. ``mpmpc-launch --record``
 runs the same node inside the launcher.
@@ -30,15 +35,25 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
+from visualization_msgs.msg import MarkerArray
 
 from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
 from mpmpc_bringup.mcap_log import McapLogWriter, RecordingError, message_definition, qos_profiles_yaml
+from mpmpc_bringup.scene import PLATFORM, SHIP, PoseFrames, Transform, static_transforms
 from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import encode_tf_message, read_pose_stamped
 from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
 
-RECORDED_TOPICS = {**TOPIC_TYPES, ri.DIAGNOSTICS: DiagnosticArray, ri.CLOCK: Clock}
+MARKERS = '/visualization/markers'      # visualization_msgs/MarkerArray of mpmpc-visualizer
+TF, TF_STATIC = '/tf', '/tf_static'
+TF_TYPE = 'tf2_msgs/msg/TFMessage'
+TF_MSG_TEXT = 'geometry_msgs/TransformStamped[] transforms\n'      # tf2_msgs/msg/TFMessage.msg
+RECORDED_TOPICS = {**TOPIC_TYPES, ri.DIAGNOSTICS: DiagnosticArray, ri.CLOCK: Clock, MARKERS: MarkerArray}
 _QOS = {ri.DIAGNOSTICS: ri.DIAGNOSTICS_QOS, ri.CLOCK: ri.CLOCK_QOS}
+_TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
+           'liveliness': 'automatic'}
+_TF_STATIC_QOS = dict(_TF_QOS, depth=1, durability='transient_local')
 # Metadata record names.
 RUN = 'mpmpc.run'
 PARAMS = 'mpmpc.params'
@@ -90,8 +105,12 @@ def run_metadata(params: Mapping, mode: str | None, clock: str, recorder: str, d
     a reader takes the mode the controller reports on ``/diagnostics``.
     """
     dt = params['timing.sample_time_s']
+    start_ns = time.time_ns()
     run = {'seed': str(params['sea.seed']), 'clock': clock, 'sample_time_s': repr(dt), 'recorder': recorder,
-           'start_time_unix_ns': str(time.time_ns())}
+           'start_time_unix_ns': str(start_ns)}
+    if clock == 'lockstep':
+        # Log times are /clock (from 0) plus the run's start, in whole seconds.
+        run['log_time_offset_ns'] = str(start_ns // 1_000_000_000 * 1_000_000_000)
     if mode is not None:
         run['controller_mode'] = mode
         params = dict(params, **{'controller.mode': mode})
@@ -121,7 +140,7 @@ def launch_recorder(path: str, params: Mapping, mode: str, duration_s: float, lo
     """``run_graph``'s ``extra_nodes`` hook: a recorder of the run in the launcher's process."""
     meta = run_metadata(params, mode, 'lockstep' if lockstep else 'realtime', 'mpmpc-launch', duration_s,
                         'in-process' if in_process else 'multi-process')
-    return lambda context: [RecorderNode(path, meta, sim_time=lockstep, context=context)]
+    return lambda context: [RecorderNode(path, meta, sim_time=lockstep, params=params, context=context)]
 
 
 class RecorderNode(Node):
@@ -134,11 +153,13 @@ class RecorderNode(Node):
     metadata : mapping name -> {key: value}
         Metadata records written at the start.
     sim_time : bool
-        Log times from ``/clock`` instead of the wall clock.
+        Log times from ``/clock`` (plus ``log_time_offset_ns`` of the metadata) instead of the wall clock.
+    params : mapping, optional
+        The run's parameters; with them the recorder writes ``/tf`` and ``/tf_static``.
     """
 
     def __init__(self, path: str, metadata: Mapping[str, Mapping[str, str]] | None = None, sim_time: bool = False,
-                 topics: Mapping[str, type] | None = None, **kwargs):
+                 topics: Mapping[str, type] | None = None, params: Mapping | None = None, **kwargs):
         # The node's own clock stays on wall time: with sim time it would add a second /clock subscription.
         super().__init__('mcap_recorder', parameter_overrides=[Parameter('use_sim_time', value=False)], **kwargs)
         topics = RECORDED_TOPICS if topics is None else topics
@@ -149,10 +170,20 @@ class RecorderNode(Node):
             self.log.add_metadata(name, data)
         self.sim_time = sim_time
         self.now_ns = 0                         # sim time: the latest /clock
+        self.offset_ns = int((metadata or {}).get(RUN, {}).get('log_time_offset_ns', 0)) if sim_time else 0
         self.types = dict(topics)
         self.channels: dict[str, int] = {}
         self.counts = {t: 0 for t in topics}
         self.first_wall_ns = self.last_wall_ns = 0
+        self.frames = None
+        if params is not None:
+            depth = params['ship.rotation_centre_depth_m']
+            self.frames = PoseFrames(depth, params['timing.sample_time_s'])
+            tf_definition = message_definition(TF_TYPE, text=TF_MSG_TEXT)
+            self.tf_channel = self.log.add_channel(TF, TF_TYPE, tf_definition, qos_profiles_yaml([_TF_QOS]))
+            self.tf_static = (self.log.add_channel(TF_STATIC, TF_TYPE, tf_definition,
+                                                   qos_profiles_yaml([_TF_STATIC_QOS])), static_transforms(depth))
+            self.counts.update({TF: 0, TF_STATIC: 0})
         for topic, msg_type in topics.items():
             self.create_subscription(msg_type, topic, partial(self.on_message, topic),
                                      _QOS.get(topic, ri.DATA_QOS), raw=True)
@@ -172,7 +203,8 @@ class RecorderNode(Node):
         if self.log.closed:
             return
         wall = time.time_ns()
-        stamp = header_stamp_ns(data)       # rosgraph_msgs/Clock starts with a Time too: same layout
+        # rosgraph_msgs/Clock starts with a Time too: same layout; a MarkerArray starts with its count.
+        stamp = header_stamp_ns(data) if topic != MARKERS else None
         if topic == ri.CLOCK:
             self.now_ns = stamp
         elif topic == ri.IMU:
@@ -181,8 +213,28 @@ class RecorderNode(Node):
         cid = self.channels.get(topic)
         if cid is None:
             cid = self.channel(topic)
-        self.log.write(cid, self.now_ns if self.sim_time else wall, stamp, data)
+        log_ns = self.offset_ns + self.now_ns if self.sim_time else wall
+        self.log.write(cid, log_ns, log_ns if stamp is None else stamp, data)
         self.counts[topic] += 1
+        if self.frames is not None and topic in (ri.SHIP_TRUE_POSE, ri.PLATFORM_POSE):
+            self.write_frames(SHIP if topic == ri.SHIP_TRUE_POSE else PLATFORM, stamp, data, log_ns)
+
+    def write_frames(self, which: str, stamp: int, data: bytes, log_ns: int) -> None:
+        """``/tf`` of a sample once both its poses are in; ``/tf_static`` before the first."""
+        try:
+            pose = read_pose_stamped(data)[2]
+        except ValueError:
+            return                              # the report counts a malformed message; no frame of it
+        transforms = self.frames.add(which, stamp, pose)
+        if transforms is None:
+            return
+        if self.tf_static is not None:
+            channel, static = self.tf_static
+            self.log.write(channel, log_ns, stamp, encode_tf_message(stamp, _tf_tuples(static)))
+            self.counts[TF_STATIC] += 1
+            self.tf_static = None
+        self.log.write(self.tf_channel, log_ns, stamp, encode_tf_message(stamp, _tf_tuples(transforms)))
+        self.counts[TF] += 1
 
     def close(self) -> None:
         """Finish the file: last chunk, message counts, summary."""
@@ -195,6 +247,10 @@ class RecorderNode(Node):
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
+
+
+def _tf_tuples(transforms: list[Transform]) -> list[tuple]:
+    return [(t.parent, t.child, t.translation, t.rotation) for t in transforms]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     state = {}
 
     def mpmpc_record(context):
-        state['node'] = RecorderNode(args.file, meta, args.sim_time, context=context)
+        state['node'] = RecorderNode(args.file, meta, args.sim_time, params=params, context=context)
         print(f'mpmpc-record: recording {len(RECORDED_TOPICS)} topics to {args.file} (Ctrl-C to finish)',
               file=sys.stderr)
         return state['node']

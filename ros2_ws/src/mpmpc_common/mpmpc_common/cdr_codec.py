@@ -600,3 +600,20 @@ def read_joint_positions(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tu
         cdr.double_sequence()
         return stamp, frame, names, position
     return _decode(data, 'JointState', read)
+
+
+def encode_tf_message(stamp_ns: int, transforms: Sequence[tuple[str, str, Sequence[float], Sequence[float]]]) -> bytes:
+    """A serialized ``tf2_msgs/TFMessage`` (tf2_msgs has no PyPI wheel, so no rclpy class to serialize it).
+
+    ``transforms`` holds (parent frame, child frame, translation (x, y, z) [m], rotation
+    (x, y, z, w)) of one stamp [ns]; each becomes a ``geometry_msgs/TransformStamped``.
+    """
+    _check_stamp(stamp_ns)
+    t = _Template()
+    t.u32(len(transforms))
+    for parent, child, translation, rotation in transforms:
+        t.header(parent, stamp_ns)
+        t.string(child)
+        for value in (*translation, *rotation):
+            t.f64(float(value))
+    return bytes(t.message()[0])

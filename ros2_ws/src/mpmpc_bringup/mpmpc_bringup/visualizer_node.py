@@ -1,0 +1,137 @@
+"""mpmpc-visualizer: the platform in 3-D for Foxglove or RViz, about 30 Hz, off the 100 Hz chain.
+
+Subscribes to the ship's true pose and the leg states; for every third sample
+(scene.DISPLAY_RATE_HZ) that has both, publishes a visualization_msgs/MarkerArray
+on /visualization/markers in the world frame: the deck, the lower and upper
+platform, the six legs coloured by their tracking error, and the level attitude as
+a ghost outline. Where tf2_msgs is installed (the docker image) it publishes /tf
+too; mpmpc-record writes /tf into its recordings either way. The node takes no
+part in the lockstep handshake: on or off, the control numbers are the same.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Mapping
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PoseStamped, TransformStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from mpmpc_bringup.recorder_node import MARKERS
+from mpmpc_bringup.scene import WORLD, PlatformScene, StampPairs, roll_pitch, static_transforms
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import read_joint_positions, read_pose_stamped
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.node_runtime import run_node
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:                 # PyPI has no tf2_msgs; the recorder writes /tf instead
+    TFMessage = None
+
+_NS = 1_000_000_000
+
+
+def _time(stamp_ns: int) -> Time:
+    return Time(sec=stamp_ns // _NS, nanosec=stamp_ns % _NS)
+
+
+def marker_array(scene_markers, stamp_ns: int) -> MarkerArray:
+    """MarkerSpec list -> visualization_msgs/MarkerArray stamped ``stamp_ns``, frame world."""
+    out = MarkerArray()
+    for spec in scene_markers:
+        m = Marker()
+        m.header.stamp, m.header.frame_id = _time(stamp_ns), WORLD
+        m.ns, m.id, m.type, m.action = spec.ns, spec.id, spec.type, Marker.ADD
+        p = spec.pose
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in p[:3])
+        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (
+            float(v) for v in p[3:])
+        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in spec.scale)
+        m.color = ColorRGBA(r=spec.rgba[0], g=spec.rgba[1], b=spec.rgba[2], a=spec.rgba[3])
+        m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in spec.points]
+        m.colors = [ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a)) for r, g, b, a in spec.colors]
+        m.frame_locked = False
+        out.markers.append(m)
+    return out
+
+
+class VisualizerNode(Node):
+    """Markers (and /tf where tf2_msgs exists) of the displayed samples.
+
+    Parameters
+    ----------
+    params : mapping, optional
+        Validated parameters (the launcher passes its own); without, the node declares them.
+    """
+
+    def __init__(self, params: Mapping | None = None, **kwargs):
+        super().__init__('visualizer', **kwargs)
+        p = ri.declare_parameters(self) if params is None else params
+        self.dt = p['timing.sample_time_s']
+        self.scene = PlatformScene(PlatformGeometry.from_params(p), p['ship.rotation_centre_depth_m'])
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS, ri.DATA_QOS)
+        self.tf_pub = self.create_publisher(TFMessage, '/tf', 100) if TFMessage is not None else None
+        self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)
+        self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS, raw=True)
+        self.pairs = StampPairs('attitude', 'legs', self.dt)     # a sample's leg state may come first
+        self.published = 0
+        self.get_logger().info(f'publishes {MARKERS} (MarkerArray) at about '
+                               f'{1.0 / (self.dt * round(1.0 / (30.0 * self.dt))):.0f} Hz'
+                               + (' and /tf' if self.tf_pub else '') + ' from the true ship pose and the legs')
+
+    def on_ship_pose(self, data: bytes) -> None:
+        try:
+            stamp, _, pose = read_pose_stamped(data)
+        except ValueError:
+            return
+        self.draw(stamp, self.pairs.add('attitude', stamp, roll_pitch(pose[3:])))
+
+    def on_legs(self, data: bytes) -> None:
+        try:
+            stamp, _, _, legs = read_joint_positions(data)
+        except ValueError:
+            return
+        if len(legs) == 6 and np.isfinite(legs).all():
+            self.draw(stamp, self.pairs.add('legs', stamp, np.asarray(legs)))
+
+    def draw(self, stamp: int, sample) -> None:
+        if sample is None:
+            return
+        attitude, legs = sample
+        try:
+            markers = self.scene.markers(*attitude, legs)
+        except ValueError:                               # no assembly for these legs: nothing to draw
+            return
+        self.marker_pub.publish(marker_array(markers, stamp))
+        if self.tf_pub is not None:
+            self.tf_pub.publish(self.tf_message(stamp, attitude, legs))
+        self.published += 1
+
+    def tf_message(self, stamp: int, attitude, legs) -> 'TFMessage':
+        msg = TFMessage()
+        for t in self.scene.transforms(*attitude, legs) + static_transforms(self.scene.depth_m):
+            ts = TransformStamped()
+            ts.header.stamp, ts.header.frame_id, ts.child_frame_id = _time(stamp), t.parent, t.child
+            ts.transform.translation.x, ts.transform.translation.y, ts.transform.translation.z = (
+                float(v) for v in t.translation)
+            r = ts.transform.rotation
+            r.x, r.y, r.z, r.w = (float(v) for v in t.rotation)
+            msg.transforms.append(ts)
+        return msg
+
+    def destroy_node(self) -> None:
+        self.get_logger().info(f'stopped after {self.published} marker arrays')
+        super().destroy_node()
+
+
+def main(argv=None) -> int:
+    return run_node(VisualizerNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
