@@ -34,7 +34,8 @@ from mpmpc_bringup import replay_cli, report_cli
 from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
 from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder_node import RECORDED_TOPICS, type_name
+from mpmpc_bringup.recorder_node import (LEG_ERROR, MARKERS, RECORDED_TOPICS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE,
+                                         type_name)
 from mpmpc_bringup.recording import _effort, _imu, _path, _pose, _position
 from mpmpc_bringup.sim_cli import summarize
 from ros_domains import reserved_domain
@@ -98,6 +99,8 @@ DEPENDENCIES = {
     'nav_msgs/msg/Path': {'std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/PoseStamped',
                           'geometry_msgs/Pose', 'geometry_msgs/Point', 'geometry_msgs/Quaternion'},
     'rosgraph_msgs/msg/Clock': {'builtin_interfaces/Time'},
+    'tf2_msgs/msg/TFMessage': {'geometry_msgs/TransformStamped', 'std_msgs/Header', 'builtin_interfaces/Time',
+                               'geometry_msgs/Transform', 'geometry_msgs/Vector3', 'geometry_msgs/Quaternion'},
     'trajectory_msgs/msg/JointTrajectory': {'std_msgs/Header', 'builtin_interfaces/Time',
                                             'trajectory_msgs/JointTrajectoryPoint', 'builtin_interfaces/Duration'},
 }
@@ -112,11 +115,15 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
         header, summary = reader.get_header(), reader.get_summary()
         assert header.profile == 'ros2'
         for schema, channel, message, msg in reader.iter_decoded_messages():
-            ros_msg = deserialize_message(message.data, RECORDED_TOPICS[channel.topic])
-            _same(ros_msg, msg, channel.topic)
+            if channel.topic in (TF, TF_STATIC):          # no rclpy type (tf2_msgs is not on PyPI)
+                assert all(t.header.frame_id and t.child_frame_id for t in msg.transforms)
+            else:
+                ros_msg = deserialize_message(message.data, RECORDED_TOPICS[channel.topic])
+                _same(ros_msg, msg, channel.topic)
             decoded[channel.topic] = decoded.get(channel.topic, 0) + 1
-    # Every recorded topic, every message; chunked, zstd.
-    assert set(decoded) == set(RECORDED_TOPICS)
+    # Every recorded topic (the visualizer's need --visualize), the recorder's frames, every message;
+    # chunked, zstd.
+    assert set(decoded) == set(RECORDED_TOPICS) - {MARKERS, LEG_ERROR} | {TF, TF_STATIC}
     assert sum(decoded.values()) == summary.statistics.message_count
     assert len(summary.chunk_indexes) > 10
     assert {c.compression for c in summary.chunk_indexes} == {'zstd'}
@@ -132,9 +139,9 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
     for channel in summary.channels.values():
         schema = summary.schemas[channel.schema_id]
         assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg'
-        assert schema.name == type_name(RECORDED_TOPICS[channel.topic])
+        assert schema.name == (TF_TYPE if channel.topic in (TF, TF_STATIC) else type_name(RECORDED_TOPICS[channel.topic]))
         sections = schema.data.decode().split('\n' + '=' * 80 + '\n')
-        assert sections[0] == _msg_file(schema.name)
+        assert sections[0] == (TF_MSG_TEXT if schema.name == TF_TYPE else _msg_file(schema.name))
         deps = [s.split('\n', 1) for s in sections[1:]]
         assert all(line.startswith('MSG: ') for line, _ in deps)
         assert all(text == _msg_file(line[5:]) for line, text in deps)
@@ -143,7 +150,8 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
         if schema.name in DEPENDENCIES:
             assert set(names) == DEPENDENCIES[schema.name]
         offered = yaml.safe_load(channel.metadata['offered_qos_profiles'])
-        assert offered and all(p['reliability'] == 'reliable' and p['durability'] == 'volatile' for p in offered)
+        durability = 'transient_local' if channel.topic == TF_STATIC else 'volatile'
+        assert offered and all(p['reliability'] == 'reliable' and p['durability'] == durability for p in offered)
         assert all(set(p['deadline']) == {'sec', 'nsec'} for p in offered)
     # The run's metadata: parameters, seed, controller, software.
     meta = {m.name: m.metadata for m in make_reader(open(path, 'rb')).iter_metadata()}

@@ -1,5 +1,6 @@
 """mpmpc-params: every key of the defaults file, with its value, unit, range, meaning and source."""
 import re
+from pathlib import Path
 
 import yaml
 
@@ -45,3 +46,10 @@ def test_shows_an_override_file_in_force_and_refuses_a_bad_one(tmp_path, capsys)
     assert params_cli.main(['--params', str(bad)]) == 2
     assert "did you mean 'sea.hs_m'?" in capsys.readouterr().err
     assert params_cli.main(['no_such_thing']) == 2
+
+
+def test_docs_table_is_current(capsys):
+    assert params_cli.main(['--markdown']) == 0
+    table = capsys.readouterr().out
+    docs = (Path(__file__).parents[1] / 'docs' / 'parameters.md').read_text()
+    assert table in docs

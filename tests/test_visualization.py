@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder_node import MARKERS
+from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import (LINE_LIST, PLATFORM, SHIP, PlatformScene, PoseFrames,
                                  matrix_from_quaternion, static_transforms)
 from mpmpc_bringup.sim_cli import summarize
@@ -133,7 +133,7 @@ def test_recording_decodes_with_mcap_ros2_at_real_times_and_markers_match_the_ki
             attitude[_stamp(msg.header)] = rpy_from_quaternion(o.x, o.y, o.z, o.w)[:2]
     n = int(round(DURATION / params['timing.sample_time_s']))
     assert counts[ri.IMU] == n and counts['/tf_static'] == 1
-    assert counts[MARKERS] == counts['/tf'] == -(-n // 3)                   # every third sample, ~33 Hz
+    assert counts[MARKERS] == counts['/tf'] == counts[LEG_ERROR] == -(-n // 3)      # every third sample, ~33 Hz
     assert min(log_times) > YEAR_2000_NS
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
@@ -216,3 +216,14 @@ def test_recording_decodes_with_foxglove_npm_decoders(visualized):
     assert frames == [('world', 'ship'), ('base_link', 'platform')]
     assert [(t['header']['frame_id'], t['child_frame_id']) for t in js['first']['tf_static']['transforms']] == [
         ('ship', 'base_link')]
+
+
+def test_foxglove_layout_uses_topics_of_a_visualized_recording(visualized):
+    layout = json.loads((Path(__file__).parents[1] / 'docs' / 'foxglove_layout.json').read_text())
+    with open(visualized['mcap'], 'rb') as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    panels = layout['configById']
+    assert panels['3D!platform']['topics'] == {MARKERS: {'visible': True}}
+    used = {path['value'].split('.')[0] for panel in panels.values() for path in panel.get('paths', [])}
+    assert used and used <= topics, used - topics
+    assert LEG_ERROR in used

@@ -25,6 +25,7 @@ setup(
             'mpmpc-report = mpmpc_bringup.report_cli:main',
             'mpmpc-identify = mpmpc_bringup.identify_cli:main',
             'mpmpc-params = mpmpc_bringup.params_cli:main',
+            'mpmpc-visualizer = mpmpc_bringup.visualizer_node:main',
         ],
     },
 )

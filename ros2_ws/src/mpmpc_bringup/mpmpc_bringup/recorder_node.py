@@ -35,6 +35,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
@@ -46,10 +47,12 @@ from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
 
 MARKERS = '/visualization/markers'      # visualization_msgs/MarkerArray of mpmpc-visualizer
+LEG_ERROR = '/visualization/leg_error'  # sensor_msgs/JointState of mpmpc-visualizer: tracking errors [m]
 TF, TF_STATIC = '/tf', '/tf_static'
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
 TF_MSG_TEXT = 'geometry_msgs/TransformStamped[] transforms\n'      # tf2_msgs/msg/TFMessage.msg
-RECORDED_TOPICS = {**TOPIC_TYPES, ri.DIAGNOSTICS: DiagnosticArray, ri.CLOCK: Clock, MARKERS: MarkerArray}
+RECORDED_TOPICS = {**TOPIC_TYPES, ri.DIAGNOSTICS: DiagnosticArray, ri.CLOCK: Clock, MARKERS: MarkerArray,
+                   LEG_ERROR: JointState}
 _QOS = {ri.DIAGNOSTICS: ri.DIAGNOSTICS_QOS, ri.CLOCK: ri.CLOCK_QOS}
 _TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
            'liveliness': 'automatic'}

@@ -121,14 +121,17 @@ class PlatformScene:
         g_p, g_r_p = self.platform_pose(roll, pitch, legs_m)
         return frame_transforms(g_e, g_r_e, g_p, g_r_p, self.depth_m)
 
+    def tracking_error(self, roll: float, pitch: float, legs_m: np.ndarray) -> np.ndarray:
+        """(6,) legs minus the legs that hold the platform level for the true attitude [m]."""
+        return np.asarray(legs_m, dtype=float) - stabilizing_leg_lengths(self.geometry, roll, pitch, self.depth_m)
+
     def markers(self, roll: float, pitch: float, legs_m: np.ndarray) -> list[MarkerSpec]:
         """The markers of one sample (module doc), all in ``world``."""
         legs_m = np.asarray(legs_m, dtype=float)
         g_e, g_r_e = base_pose_in_inertial(roll, pitch, self.depth_m)
         base, top = self.joints(roll, pitch, legs_m)
         identity = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
-        error = legs_m - stabilizing_leg_lengths(self.geometry, roll, pitch, self.depth_m)
-        colours = np.repeat(error_colour(error, self.full_scale_m), 2, axis=0)
+        colours = np.repeat(error_colour(self.tracking_error(roll, pitch, legs_m), self.full_scale_m), 2, axis=0)
         deck_centre = g_e + g_r_e @ np.array([0.0, 0.0, -DECK_SIZE_M[2] / 2 - 0.01])
         level = self.geometry.top_joints + (0.0, 0.0, self.geometry.home_height_m)
         return [

@@ -4,7 +4,8 @@ Subscribes to the ship's true pose and the leg states; for every third sample
 (scene.DISPLAY_RATE_HZ) that has both, publishes a visualization_msgs/MarkerArray
 on /visualization/markers in the world frame: the deck, the lower and upper
 platform, the six legs coloured by their tracking error, and the level attitude as
-a ghost outline. Where tf2_msgs is installed (the docker image) it publishes /tf
+a ghost outline; and the six tracking errors (legs minus the IK of the true ship
+attitude) [m] as the positions of a sensor_msgs/JointState on /visualization/leg_error. Where tf2_msgs is installed (the docker image) it publishes /tf
 too; mpmpc-record writes /tf into its recordings either way. The node takes no
 part in the lockstep handshake: on or off, the control numbers are the same.
 """
@@ -21,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from mpmpc_bringup.recorder_node import MARKERS
+from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import WORLD, PlatformScene, StampPairs, roll_pitch, static_transforms
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import read_joint_positions, read_pose_stamped
@@ -75,6 +76,7 @@ class VisualizerNode(Node):
         self.dt = p['timing.sample_time_s']
         self.scene = PlatformScene(PlatformGeometry.from_params(p), p['ship.rotation_centre_depth_m'])
         self.marker_pub = self.create_publisher(MarkerArray, MARKERS, ri.DATA_QOS)
+        self.error_pub = self.create_publisher(JointState, LEG_ERROR, ri.DATA_QOS)
         self.tf_pub = self.create_publisher(TFMessage, '/tf', 100) if TFMessage is not None else None
         self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)
         self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS, raw=True)
@@ -108,6 +110,10 @@ class VisualizerNode(Node):
         except ValueError:                               # no assembly for these legs: nothing to draw
             return
         self.marker_pub.publish(marker_array(markers, stamp))
+        errors = self.scene.tracking_error(*attitude, legs)
+        error = JointState(name=list(ri.LEG_NAMES), position=[float(e) for e in errors])
+        error.header.stamp, error.header.frame_id = _time(stamp), WORLD
+        self.error_pub.publish(error)
         if self.tf_pub is not None:
             self.tf_pub.publish(self.tf_message(stamp, attitude, legs))
         self.published += 1
