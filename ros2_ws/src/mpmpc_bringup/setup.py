@@ -18,14 +18,14 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpmpc-sim = mpmpc_bringup.sim_cli:main',
-            'mpmpc-launch = mpmpc_bringup.launch_cli:main',
-            'mpmpc-record = mpmpc_bringup.recorder_node:main',
-            'mpmpc-replay = mpmpc_bringup.replay_cli:main',
-            'mpmpc-report = mpmpc_bringup.report_cli:main',
-            'mpmpc-identify = mpmpc_bringup.identify_cli:main',
-            'mpmpc-params = mpmpc_bringup.params_cli:main',
-            'mpmpc-visualizer = mpmpc_bringup.visualizer_node:main',
+            'mpmpc-sim = mpmpc_bringup.cli:sim',
+            'mpmpc-launch = mpmpc_bringup.cli:launch',
+            'mpmpc-record = mpmpc_bringup.cli:record',
+            'mpmpc-replay = mpmpc_bringup.cli:replay',
+            'mpmpc-report = mpmpc_bringup.cli:report',
+            'mpmpc-identify = mpmpc_bringup.cli:identify',
+            'mpmpc-params = mpmpc_bringup.cli:params',
+            'mpmpc-visualizer = mpmpc_bringup.cli:visualizer',
         ],
     },
 )

@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.identification import (EQ10, HduModel, IdentificationError,  # noqa: E402
                                           IdentificationResult, identify_plant)
 from mpmpc_common.parameters import ParameterError, load_parameters  # noqa: E402
@@ -149,17 +150,7 @@ def write_figure(result: IdentificationResult, path: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults (plant.model picks the plant)')
-    parser.add_argument('--json', metavar='FILE', help='write the identification here')
-    parser.add_argument('--plot', metavar='FILE.png', help='write the FIGURE 10 style figure here')
-    parser.add_argument('--leg', type=int, choices=range(1, 7), default=1, metavar='1..6',
-                        help='leg to identify (default 1)')
-    parser.add_argument('--duration', type=float, default=20.0,
-                        help='seconds of each record, estimation and validation (default 20)')
-    parser.add_argument('--amplitude', type=float, default=2.0, help='white-noise bound [input units] (default 2)')
-    parser.add_argument('--seed', type=int, default=0, help='noise seed of the estimation record; validation +1')
+    parser = cli_args.identify_parser()
     args = parser.parse_args(argv)
     if not 1.0 <= args.duration <= 1e4:
         print(f'{PROG}: --duration {args.duration:g} must be in [1, 1e4] s', file=sys.stderr)

@@ -1,7 +1,6 @@
 """``mpmpc-launch``: run the ROS 2 graph (ship/IMU, predictor, controller, HDUs) and score it."""
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import sys
@@ -9,11 +8,11 @@ import threading
 
 import numpy as np
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
-from mpmpc_bringup.sim_cli import (add_run_arguments, format_table, run_parameters, saturation_warnings, summarize,
-                                   write_json)
+from mpmpc_bringup.sim_cli import format_table, run_parameters, saturation_warnings, summarize, write_json
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -53,15 +52,7 @@ def launch_visualizer(params):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-launch', description=__doc__)
-    add_run_arguments(parser)
-    parser.add_argument('--clock', choices=('realtime', 'lockstep'), default='lockstep')
-    parser.add_argument('--in-process', action='store_true', help='compose all nodes in one executor')
-    parser.add_argument('--record', metavar='FILE.mcap',
-                        help='record each run to MCAP (with --controller both: FILE_mpc.mcap and FILE_mpmpc.mcap)')
-    parser.add_argument('--visualize', action='store_true',
-                        help='run mpmpc-visualizer in the launcher: 3-D markers on /visualization/markers, about '
-                             '30 Hz, recorded with --record (default: off)')
+    parser = cli_args.launch_parser()
     args = parser.parse_args(argv)
     params = run_parameters(args, 'mpmpc-launch')
     if params is None:

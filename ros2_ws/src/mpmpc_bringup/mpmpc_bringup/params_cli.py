@@ -6,7 +6,6 @@ in force after the file's overrides (checked as a run would check them).
 """
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 
@@ -77,13 +76,8 @@ def markdown_listing(table: list[dict[str, str]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog='mpmpc-params', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('pattern', nargs='?', default='',
-                        help='list only the parameters whose name contains this text (default: all)')
-    parser.add_argument('--params', metavar='FILE',
-                        help='ROS 2 parameter YAML whose overrides to show in force (default: none, the defaults)')
-    parser.add_argument('--markdown', action='store_true', help='print a markdown table (default: plain text)')
+    from mpmpc_bringup.cli_args import params_parser
+    parser = params_parser()
     args = parser.parse_args(argv)
     from mpmpc_common.parameters import DEFAULTS_PATH, ParameterError, load_parameters
     try:

@@ -15,7 +15,6 @@ runs the same node inside the launcher.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -38,6 +37,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
 from mpmpc_bringup.mcap_log import McapLogWriter, RecordingError, message_definition, qos_profiles_yaml
 from mpmpc_bringup.scene import PLATFORM, SHIP, PoseFrames, Transform, static_transforms
@@ -258,15 +258,7 @@ def _tf_tuples(transforms: list[Transform]) -> list[tuple]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog='mpmpc-record', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('file', help='the MCAP file to write (overwritten)')
-    parser.add_argument('--sim-time', action='store_true', help='log times from /clock (a lockstep graph)')
-    parser.add_argument('--params', help='the parameter YAML the graph runs with (kept in the metadata)')
-    parser.add_argument('--seed', type=int, help='the sea seed the graph runs with (kept in the metadata)')
-    parser.add_argument('--controller', choices=('mpc', 'mpmpc'),
-                        help="controller mode of the run (default: what the controller reports on /diagnostics)")
-    parser.add_argument('--duration', type=float, help='planned run length [s] (lets reports measure the loss)')
+    parser = cli_args.record_parser()
     args = parser.parse_args(remove_ros_args(argv)[1:])
     try:
         params = load_parameters(args.params, None if args.seed is None else {'sea.seed': args.seed})

@@ -14,7 +14,6 @@ the sea that was recorded.
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import signal
 import sys
@@ -31,6 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import QOS_METADATA_KEY, RecordingError, TopicLog, read_recording
 from mpmpc_common import ros_interface as ri
 
@@ -170,20 +170,7 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-replay', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('file', metavar='FILE.mcap')
-    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
-    parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
-    parser.add_argument('--loop', action='store_true', help='play again and again until Ctrl-C')
-    parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
-    parser.add_argument('--wait', type=float, default=1.0, metavar='S',
-                        help='seconds to wait for subscribers before playing (default 1)')
-    parser.add_argument('--rerun', choices=('mpc', 'mpmpc'),
-                        help='rerun this controller offline on the recorded sea instead of playing')
-    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
-                        help='with --rerun: the plant to rerun on (default: the recorded plant.model)')
-    parser.add_argument('--json', help='with --rerun: write the metrics here')
+    parser = cli_args.replay_parser()
     args = parser.parse_args(argv)
     if not 0 < args.rate <= 1e4 or args.wait < 0:
         print('mpmpc-replay: --rate must be in (0, 1e4] and --wait >= 0', file=sys.stderr)

@@ -10,7 +10,6 @@ recording is scored on what it holds, and the report says how much was lost.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -22,6 +21,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import RecordingError  # noqa: E402
 from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
 from mpmpc_bringup.sim_cli import format_table, summarize  # noqa: E402
@@ -341,11 +341,16 @@ def index(docs: Mapping[str, dict]) -> str:
     return '\n'.join(lines)
 
 
-def report(runs: list[RecordedRun], out: str) -> dict:
-    """Write one group's metrics.json, figures and report.md to ``out``; returns the metrics."""
+def report(runs: list[RecordedRun], out: str, animate: str | None = None) -> dict:
+    """Write one group's metrics.json, figures and report.md to ``out`` (and the animation to ``animate``);
+    returns the metrics."""
     os.makedirs(out, exist_ok=True)
     doc, logs = score(runs)
     figures = write_figures(logs, runs[0].params, out)
+    if animate:
+        from mpmpc_bringup.animation import write_animation
+        written = write_animation(logs, runs[0].params, animate)
+        print(f'mpmpc-report: wrote {written}', file=sys.stderr)
     with open(os.path.join(out, 'metrics.json'), 'w') as f:
         json.dump(doc, f, indent=2)
     with open(os.path.join(out, 'report.md'), 'w') as f:
@@ -354,12 +359,7 @@ def report(runs: list[RecordedRun], out: str) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-report', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('files', nargs='+', metavar='FILE.mcap', help='recordings (mpmpc-launch --record, mpmpc-record)')
-    parser.add_argument('--out', required=True, metavar='DIR', help='where to write the report')
-    parser.add_argument('--allow-partial', action='store_true',
-                        help='exit 0 even when a recording is not scored whole (gaps, truncation, lost samples)')
+    parser = cli_args.report_parser()
     args = parser.parse_args(argv)
     partial = []
     try:
@@ -369,7 +369,8 @@ def main(argv: list[str] | None = None) -> int:
         for group in groups:
             sub = os.path.splitext(os.path.basename(group[0].path))[0]
             out = args.out if len(groups) == 1 else os.path.join(args.out, sub)
-            doc = docs[sub] = report(group, out)
+            # The animation shows the first group (one sea, its controllers side by side).
+            doc = docs[sub] = report(group, out, args.animate if group is groups[0] else None)
             print(format_table(doc))
             for r in group:
                 planned = r.expected_samples or r.samples

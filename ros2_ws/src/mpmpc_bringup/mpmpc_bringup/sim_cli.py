@@ -11,6 +11,7 @@ from typing import Mapping
 
 import numpy as np
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
@@ -124,17 +125,6 @@ def write_json(path: str, doc: dict) -> None:
         raise
 
 
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options ``mpmpc-sim`` and ``mpmpc-launch`` share."""
-    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
-    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
-    parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
-    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
-                        help='simulated plant (default: plant.model of the parameters)')
-    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
-    parser.add_argument('--json', help='write the metrics here')
-
-
 # The per-sample record of a run (RunLog) is held in memory until it is scored.
 RUN_MEMORY_BUDGET_BYTES = 2 << 30
 
@@ -168,8 +158,7 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-sim', description=__doc__)
-    add_run_arguments(parser)
+    parser = cli_args.sim_parser()
     args = parser.parse_args(argv)
     params = run_parameters(args, 'mpmpc-sim')
     if params is None:

@@ -1,0 +1,35 @@
+"""Console-script entry points: the command line is parsed (argparse alone) before the program's
+modules load, so --help and a bad option answer in a fraction of a second."""
+from __future__ import annotations
+
+import importlib
+import sys
+
+from mpmpc_bringup.cli_args import PARSERS
+
+# program -> module whose main(argv) runs it
+MODULES = {'mpmpc-sim': 'mpmpc_bringup.sim_cli', 'mpmpc-launch': 'mpmpc_bringup.launch_cli',
+           'mpmpc-record': 'mpmpc_bringup.recorder_node', 'mpmpc-replay': 'mpmpc_bringup.replay_cli',
+           'mpmpc-report': 'mpmpc_bringup.report_cli', 'mpmpc-identify': 'mpmpc_bringup.identify_cli',
+           'mpmpc-params': 'mpmpc_bringup.params_cli', 'mpmpc-visualizer': 'mpmpc_bringup.visualizer_node'}
+# Programs that take ROS arguments after their own (rclpy removes them).
+_ROS = {'mpmpc-record', 'mpmpc-visualizer'}
+
+
+def run(prog: str, argv: list[str] | None = None) -> int:
+    """Parse ``argv`` (default sys.argv[1:]) for ``prog``, then run its main."""
+    args = sys.argv[1:] if argv is None else argv
+    own = args[:args.index('--ros-args')] if '--ros-args' in args else args
+    parser = PARSERS[prog]()
+    parser.parse_known_args(own) if prog in _ROS else parser.parse_args(own)      # exits on --help / errors
+    main = importlib.import_module(MODULES[prog]).main
+    return main([prog, *args] if prog in _ROS else args)
+
+
+def _entry(prog: str):
+    return lambda: run(prog)
+
+
+sim, launch, record, replay, report, identify, params, visualizer = (
+    _entry(p) for p in ('mpmpc-sim', 'mpmpc-launch', 'mpmpc-record', 'mpmpc-replay', 'mpmpc-report',
+                        'mpmpc-identify', 'mpmpc-params', 'mpmpc-visualizer'))
