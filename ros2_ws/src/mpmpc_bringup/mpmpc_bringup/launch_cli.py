@@ -45,6 +45,16 @@ def pooled_graph(runs) -> dict:
             'missing_commands': sum(r.graph['missing_commands'] for r in runs)}
 
 
+def graph_line(g: dict) -> str:
+    """The graph's summary line; latency and deadlines only in real time (lockstep waits for every node)."""
+    line = f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz"
+    if g['clock'] == 'lockstep':
+        return line
+    lat = g['latency_ms']
+    text = ', '.join(f'{k} {v:.2f}' for k, v in lat.items() if v is not None) or 'none measured'
+    return f"{line}, deadline misses {g['deadline_misses']}, command latency [ms]: {text}"
+
+
 def launch_visualizer(params):
     """``run_graph``'s ``extra_nodes`` hook: the visualizer in the launcher's process."""
     from mpmpc_bringup.visualizer_node import VisualizerNode
@@ -99,9 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         doc['graph'] = pooled_graph(runs)
         if status == 'ok':
             print(format_table(doc))
-            g = doc['graph']
-            print(f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, rate {g['rate_hz']:.2f} Hz, "
-                  f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
+            print(graph_line(doc['graph']))
         for line in saturation_warnings(doc):
             print(f'mpmpc-launch: {line}', file=sys.stderr)
     doc['status'] = status

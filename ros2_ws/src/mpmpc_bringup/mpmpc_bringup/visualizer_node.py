@@ -70,6 +70,8 @@ class VisualizerNode(Node):
         Validated parameters (the launcher passes its own); without, the node declares them.
     """
 
+    logs_start_and_stop = True          # its own lines: its rate is not the sample rate
+
     def __init__(self, params: Mapping | None = None, **kwargs):
         super().__init__('visualizer', **kwargs)
         p = ri.declare_parameters(self) if params is None else params

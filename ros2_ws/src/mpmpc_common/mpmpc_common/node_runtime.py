@@ -177,6 +177,17 @@ def params_files(argv: Sequence[str]) -> list[str]:
     return [argv[i + 1] for i, arg in enumerate(argv[:-1]) if arg == '--params-file']
 
 
+def start_line(node: Node) -> str:
+    """What a node publishes, at what rate, on which clock: its one start line."""
+    topics = sorted({pub.topic_name for pub in node.publishers} - {'/rosout', '/parameter_events'})
+    sim_time = node.get_parameter('use_sim_time').value
+    rate = ''
+    if node.has_parameter('timing.sample_time_s'):
+        rate = f" once per sample ({1.0 / node.get_parameter('timing.sample_time_s').value:g} Hz)"
+    clock = 'lockstep on /clock' if sim_time else 'real time'
+    return f"started ({clock}): publishes {', '.join(topics) or 'nothing'}{rate}"
+
+
 def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int:
     """Console-script body: init, build the node, spin until Ctrl-C / shutdown.
 
@@ -210,6 +221,8 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
             return 2
         executor = make_executor(context)
         executor.add_node(node)
+        if not getattr(node, 'logs_start_and_stop', False):
+            node.get_logger().info(start_line(node))
         freeze_startup_heap()
         try:
             # spin_once in a loop: EventsExecutor.spin() fires no timers (rclpy 7.1, checked here).
@@ -219,6 +232,8 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
             pass
         finally:
             executor.shutdown()
+            if not getattr(node, 'logs_start_and_stop', False):
+                node.get_logger().info('stopped')
             node.destroy_node()
         return 0
     finally:
