@@ -227,3 +227,20 @@ def test_foxglove_layout_uses_topics_of_a_visualized_recording(visualized):
     used = {path['value'].split('.')[0] for panel in panels.values() for path in panel.get('paths', [])}
     assert used and used <= topics, used - topics
     assert LEG_ERROR in used
+
+
+def test_a_rerun_recording_is_reported_like_the_rerun_and_animates(visualized, tmp_path, capsys):
+    from PIL import Image
+
+    from mpmpc_bringup import replay_cli, report_cli
+    rerun_json, rerun_mcap = tmp_path / 'rerun.json', tmp_path / 'rerun.mcap'
+    assert replay_cli.main([str(visualized['mcap']), '--rerun', 'mpc', '--json', str(rerun_json),
+                            '--record', str(rerun_mcap)]) == 0
+    out = tmp_path / 'report'
+    assert report_cli.main([str(rerun_mcap), '--out', str(out), '--animate', str(tmp_path / 'run.gif')]) == 0
+    rerun, reported = json.loads(rerun_json.read_text()), json.loads((out / 'metrics.json').read_text())
+    _same(reported['controllers'], rerun['controllers'])                # to roundoff of the quaternions
+    assert reported['recording']['mpc']['complete'] and reported['recording']['mpc']['lost_samples'] == 0
+    with Image.open(tmp_path / 'run.gif') as gif:
+        assert gif.n_frames >= 50 and gif.size[0] > 300
+    assert 'wrote ' + str(tmp_path / 'run.gif') in capsys.readouterr().err

@@ -109,6 +109,9 @@ recorded true ship motion and prints the metrics of mpmpc-sim.""")
     parser.add_argument('--plant', choices=('hydraulic', 'linear'),
                         help='with --rerun: the plant to rerun on (default: the recorded plant.model)')
     parser.add_argument('--json', metavar='FILE', help='with --rerun: write the metrics here (default: not written)')
+    parser.add_argument('--record', metavar='FILE.mcap',
+                        help='with --rerun: write the rerun as a lockstep recording that mpmpc-report reads '
+                             '(default: not written)')
     return parser
 
 

@@ -143,7 +143,7 @@ def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: 
     return 0
 
 
-def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None) -> int:
+def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None, record: str | None = None) -> int:
     # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
     from mpmpc_bringup.offline_sim import run
     from mpmpc_bringup.recording import recorded_sea
@@ -166,6 +166,12 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None)
     print(format_table(doc))
     if json_path:
         write_json(json_path, doc)
+    if record:
+        from mpmpc_bringup.recorder_node import run_metadata
+        from mpmpc_bringup.run_mcap import write_run_mcap
+        count = write_run_mcap(record, params, log, run_metadata(params, mode, 'lockstep', 'mpmpc-replay --rerun',
+                                                                 n * dt))
+        print(f'mpmpc-replay: wrote {record} ({count} messages)', file=sys.stderr)
     return 0
 
 
@@ -177,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         if args.rerun:
-            return rerun(args.file, args.rerun, args.json, args.plant)
+            return rerun(args.file, args.rerun, args.json, args.plant, args.record)
         return replay(args.file, args.rate, args.topics, args.loop, not args.no_clock, args.wait)
     except (RecordingError, OSError) as exc:
         print(f'mpmpc-replay: {exc}', file=sys.stderr)

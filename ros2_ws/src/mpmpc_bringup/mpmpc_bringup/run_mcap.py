@@ -1,0 +1,88 @@
+"""A simulated run (the offline loop's RunLog) written as a lockstep recording of the graph, so that
+``mpmpc-report`` reads a rerun the way it reads a graph run: the graph's topics, types and stamps
+(sample k stamped k dt), the run's metadata, ``/tf`` and ``/tf_static``."""
+from __future__ import annotations
+
+import json
+from typing import Mapping
+
+import numpy as np
+from mpmpc_bringup.graph_monitor import TOPIC_TYPES
+from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml
+from mpmpc_bringup.offline_sim import RunLog
+from mpmpc_bringup.recorder_node import (END, PARAMS, RUN, SOFTWARE, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE, _TF_QOS,
+                                         _TF_STATIC_QOS, qos_dict, type_name)
+from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, PathWriter, PoseStampedWriter,
+                                    encode_tf_message)
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import base_pose_in_inertial, residual_motion, rotation_matrix
+from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
+
+_NOT_PROVIDED = [-1.0] + [0.0] * 8
+
+
+def _tf(transforms) -> list[tuple]:
+    return [(t.parent, t.child, t.translation, t.rotation) for t in transforms]
+
+
+def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[str, Mapping[str, str]]) -> int:
+    """Write ``log`` to ``path``; returns the number of messages.
+
+    ``metadata`` holds the ``mpmpc.run`` / ``mpmpc.params`` / ``mpmpc.software`` records
+    (``recorder_node.run_metadata`` with clock 'lockstep').
+    """
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    offset = int(metadata[RUN].get('log_time_offset_ns', 0))
+    geometry = PlatformGeometry.from_params(params)
+    depth = params['ship.rotation_centre_depth_m']
+    writer = McapLogWriter(path, 'mpmpc-replay --rerun')
+    for name in (RUN, PARAMS, SOFTWARE):
+        writer.add_metadata(name, metadata[name])
+    qos = qos_profiles_yaml([qos_dict(ri.DATA_QOS)])
+    channels = {topic: writer.add_channel(topic, type_name(cls), message_definition(type_name(cls)), qos)
+                for topic, cls in TOPIC_TYPES.items() if topic != ri.LEG_REFERENCE}
+    tf_text = message_definition(TF_TYPE, text=TF_MSG_TEXT)
+    tf_channel = writer.add_channel(TF, TF_TYPE, tf_text, qos_profiles_yaml([_TF_QOS]))
+    static_channel = writer.add_channel(TF_STATIC, TF_TYPE, tf_text, qos_profiles_yaml([_TF_STATIC_QOS]))
+    imu = ImuWriter(ri.SHIP_FRAME, _NOT_PROVIDED, _NOT_PROVIDED, _NOT_PROVIDED)
+    pose = PoseStampedWriter(ri.WORLD_FRAME)
+    horizon = log.forecast.shape[1]
+    path_writer, empty_path = PathWriter(horizon, ri.WORLD_FRAME), PathWriter(0, ri.WORLD_FRAME)
+    state = DiagnosticArrayWriter('predictor', '', ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch'))
+    legs_writer = JointStateWriter(ri.LEG_NAMES, ('position',))
+    valve_writer = JointStateWriter(ri.LEG_NAMES, ('effort',))
+    counts: dict[int, int] = {}
+
+    def put(channel: int, stamp: int, data: bytes) -> None:
+        writer.write(channel, offset + stamp, stamp, data)
+        counts[channel] = counts.get(channel, 0) + 1
+    g_e, g_r_e = base_pose_in_inertial(log.truth[:, 0], log.truth[:, 1], depth)
+    residual = np.zeros(6)
+    put(static_channel, 0, encode_tf_message(0, _tf(static_transforms(depth))))
+    for k in range(log.t.size):
+        stamp = k * dt_ns
+        roll, pitch = log.truth[k]
+        put(channels[ri.IMU], stamp, imu.encode(stamp, quaternion_from_rpy(*log.measured[k])))
+        put(channels[ri.SHIP_TRUE_POSE], stamp, pose.encode(stamp, (*g_e[k], *quaternion_from_rpy(roll, pitch))))
+        if np.isfinite(log.forecast[k]).all():
+            ahead = stamp + dt_ns * np.arange(1, horizon + 1)
+            put(channels[ri.FORECAST], stamp, path_writer.encode(stamp, ahead, quaternions_from_rpy(
+                log.forecast[k, :, 0], log.forecast[k, :, 1])))
+        else:
+            put(channels[ri.FORECAST], stamp, empty_path.encode(stamp, np.empty(0, dtype=np.int64), np.empty((0, 4))))
+        filtered = [repr(float(v)) for v in log.filtered[k]]
+        put(channels[ri.PREDICTOR_STATE], stamp,
+            state.encode(stamp, b'\x00', 'ok', [*filtered, *(str(int(o)) for o in log.orders[k])]))
+        put(channels[ri.VALVE_COMMAND], stamp, valve_writer.encode(stamp, log.valve[k]))
+        put(channels[ri.LEG_STATE], stamp, legs_writer.encode(stamp, log.legs[k]))
+        residual = residual_motion(geometry, log.legs[k], roll, pitch, depth, residual)
+        g_p = residual[:3] + (0.0, 0.0, geometry.home_height_m)
+        r_p = rotation_matrix(*residual[3:])
+        put(channels[ri.PLATFORM_POSE], stamp, pose.encode(stamp, (*g_p, *quaternion_from_matrix(r_p))))
+        if on_display_grid(stamp, params['timing.sample_time_s']):
+            put(tf_channel, stamp, encode_tf_message(stamp, _tf(frame_transforms(g_e[k], g_r_e[k], g_p, r_p, depth))))
+    topics = {cid: topic for topic, cid in channels.items()} | {tf_channel: TF, static_channel: TF_STATIC}
+    writer.close({END: {'messages': json.dumps({topics[c]: n for c, n in counts.items()})}})
+    return sum(counts.values())
