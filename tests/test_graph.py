@@ -90,20 +90,50 @@ def test_lockstep_graph_with_the_constrained_qp_is_the_offline_simulation(ros_do
     check_lockstep_run(dict(params, **binding), 'mpmpc', 10.0, True)
 
 
-# A foreign process on the domain: on each leg state it sends an unsigned command of that stamp (the
-# present sample's), and on each genuine command a tampered copy (1e9 efforts, the genuine tag) and an
-# exact replay. It says how many it sent when it ends.
-_FOREIGN = """
+# A foreign process on the domain (the tests below add what it sends): it prints "ready" once its node
+# is up and, when SIGTERM ends it, how many messages it sent (``sent[0]``).
+_INTRUDER = """
 import signal, sys, numpy as np, rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.node_runtime import make_executor
 context = Context()
 rclpy.init(args=[], context=context)
 node = Node('intruder', context=context)
+"""
+_INTRUDER_SPIN = """
+executor = make_executor(context)
+executor.add_node(node)
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print('ready', flush=True)
+while not stop:
+    executor.spin_once(timeout_sec=0.1)
+print(sent[0], flush=True)
+"""
+
+
+def run_beside(script: str, params, duration_s: float, in_process: bool):
+    """A lockstep run of the graph while the intruder ``script`` runs; (the run, messages it sent)."""
+    intruder = subprocess.Popen([sys.executable, '-c', script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+    try:
+        assert intruder.stdout.readline().strip() == 'ready'
+        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=in_process)
+    finally:
+        intruder.terminate()
+        out, err = intruder.communicate(timeout=30)
+    assert out.split(), err
+    return run, int(out.split()[-1])
+
+
+# A foreign process on the domain: on each leg state it sends an unsigned command of that stamp (the
+# present sample's), and on each genuine command a tampered copy (1e9 efforts, the genuine tag) and an
+# exact replay. It says how many it sent when it ends.
+_FOREIGN = _INTRUDER + """
+from sensor_msgs.msg import JointState
+from mpmpc_common.cdr_codec import read_joint_command
 pub = node.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
 sent, seen = [0], set()
 def on_legs(data):
@@ -122,36 +152,20 @@ def on_command(data):
     sent[0] += 2
 node.create_subscription(JointState, ri.LEG_STATE, on_legs, ri.DATA_QOS, raw=True)
 node.create_subscription(JointState, ri.VALVE_COMMAND, on_command, ri.DATA_QOS, raw=True)
-executor = make_executor(context)
-executor.add_node(node)
-stop = []
-signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-print('ready', flush=True)
-while not stop:
-    executor.spin_once(timeout_sec=0.1)
-print(sent[0], flush=True)
-"""
+""" + _INTRUDER_SPIN
 
 
 def test_a_foreign_publisher_moves_no_leg_of_a_five_process_graph(ros_domain, params):
     """Lockstep, one process per node, signed commands: a foreign process publishes 1e9 efforts with
     valid names and the present stamps (unsigned, and tampered copies of the genuine commands) and
     replays the genuine ones; the legs are still exactly the offline simulation's."""
-    intruder = subprocess.Popen([sys.executable, '-c', _FOREIGN], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)
-    try:
-        assert intruder.stdout.readline().strip() == 'ready'
-        duration_s = 5.0
-        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=False)
-    finally:
-        intruder.terminate()
-        out, err = intruder.communicate(timeout=30)
-    sent = int(out.split()[-1])
+    duration_s = 5.0
+    run, sent = run_beside(_FOREIGN, params, duration_s, in_process=False)
     n = int(round(duration_s / params['timing.sample_time_s']))
     offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
     np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
     np.testing.assert_allclose(run.log.valve, offline.valve, rtol=0, atol=1e-9)     # the monitor files only signed
-    assert sent > n, (sent, err)
+    assert sent > n, sent
     # The plant's last report (up to a second before the end): unsigned and tampered commands failed
     # the MAC; an exact replay is a replay, or (if it beat the original there) the original is.
     plant = run.node_values['hdu_plant']
@@ -421,3 +435,103 @@ def test_a_launch_scores_its_run_despite_foreign_imu_messages(ros_domain, tmp_pa
     # Its own run scored: the IMU is not signed, so well-formed foreign samples do reach the predictor
     # (they cost accuracy, README: what does not protect a venv graph), but none is numbered a sample.
     assert math.isfinite(doc['controllers']['mpmpc']['error_max_mm']) and doc['graph']['rate_hz'] > 99.0
+
+
+def test_a_lockstep_sea_beyond_the_attitude_envelope_holds_but_never_stalls(ros_domain, params):
+    """Lockstep waits for every sample, so one whose IMU sample and true pose fail the envelope check
+    must still be answered: the controller on the last valid attitude, the plant on a held base. The
+    run ends, every sample is scored, each drop is counted, and the legs stay in the stroke."""
+    limit_deg = 1.0
+    p = dict(params, **{'safety.attitude_limit_deg': limit_deg})
+    duration_s = 10.0
+    run = run_graph(p, 'mpmpc', duration_s, lockstep=True, in_process=True)
+    n = int(round(duration_s / p['timing.sample_time_s']))
+    outside = np.abs(np.degrees(run.log.measured)).max(axis=1) > limit_deg
+    assert 0.05 * n < outside.sum() < 0.95 * n         # a sea that leaves the envelope now and then
+    assert np.isfinite(run.log.legs).all() and run.graph['missing_commands'] == 0
+    assert (run.log.legs >= p['platform.leg_min_m']).all() and (run.log.legs <= p['platform.leg_max_m']).all()
+    controller, plant = run.node_values['stabilizer_controller'], run.node_values['hdu_plant']
+    assert int(controller['dropped_imu_envelope']) > 0 and int(plant['dropped_ship_pose_envelope']) > 0
+
+
+# A foreign process stamping IMU samples and ship poses off the lockstep grid: just ahead of each genuine
+# sample, half a sample further and one behind, with plausible values.
+_OFF_GRID = _INTRUDER + """
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import Imu
+imu_pub = node.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
+pose_pub = node.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
+sent, seen = [0], set()
+def stamped(msg, stamp_ns, frame):
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(stamp_ns, 0), 10**9)
+    msg.header.frame_id = frame
+    return msg
+def on_imu(msg):
+    if msg.header.frame_id != ri.SHIP_FRAME or msg.header.stamp.nanosec % 10_000_000:
+        return                                   # its own
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    if stamp in seen:                            # its own copy of the previous sample, or a repeat
+        return
+    seen.add(stamp)
+    seen.add(stamp - 10_000_000)
+    for ahead in (3_000_000, 15_000_000, -10_000_000):
+        imu = stamped(Imu(), stamp + ahead, ri.SHIP_FRAME)
+        imu.orientation.x, imu.orientation.w = 0.01, 0.99995
+        imu_pub.publish(imu)
+        pose = stamped(PoseStamped(), stamp + ahead, ri.WORLD_FRAME)
+        pose.pose.orientation.y, pose.pose.orientation.w = 0.01, 0.99995
+        pose_pub.publish(pose)
+        sent[0] += 2
+node.create_subscription(Imu, ri.IMU, on_imu, ri.DATA_QOS)
+""" + _INTRUDER_SPIN
+
+
+def test_lockstep_ignores_samples_stamped_off_its_grid(ros_domain, params):
+    """IMU samples and ship poses from a foreign process, stamped just ahead of the genuine ones, between
+    them and behind: none takes the place of the next sample, the chain does not stall, and the legs
+    are exactly the offline simulation's."""
+    duration_s = 5.0
+    run, sent = run_beside(_OFF_GRID, params, duration_s, in_process=True)
+    assert sent > int(round(duration_s / params['timing.sample_time_s']))
+    offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
+    np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(run.log.measured, offline.measured)      # the record is the chain's too
+    controller, plant = run.node_values['stabilizer_controller'], run.node_values['hdu_plant']
+    predictor = run.node_values['predictor']
+    for values, topic in ((controller, 'imu'), (predictor, 'imu'), (plant, 'ship_pose')):
+        assert int(values[f'dropped_{topic}_out_of_sequence']) > 0, values
+
+
+def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
+    """Real time, five processes, the predictor stalled (SIGSTOP) for 0.4 s once commands flow: the
+    controller runs those samples as traditional MPC and counts them, and every counter of the
+    launcher's JSON is the value of that node's last /diagnostics report in the run's recording."""
+    from mcap_ros2.reader import read_ros2_messages
+    out, mcap = tmp_path / 'launch.json', tmp_path / 'run.mcap'
+    launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--clock', 'realtime',
+                                 '--controller', 'mpmpc', '--duration', '8', '--record', str(mcap),
+                                 '--json', str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        while len(nodes := _children(launcher.pid)) < 4 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        predictor = [pid for pid in nodes if b'mpmpc_predictor' in open(f'/proc/{pid}/cmdline', 'rb').read()]
+        assert len(predictor) == 1 and _first_command(60.0)
+        os.kill(predictor[0], signal.SIGSTOP)
+        time.sleep(0.4)
+        os.kill(predictor[0], signal.SIGCONT)
+        _, err = launcher.communicate(timeout=120.0)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    assert launcher.returncode == 0, err
+    counters = json.loads(out.read_text())['graph']['nodes']['mpmpc']
+    last = {}
+    for m in read_ros2_messages(str(mcap), topics=[ri.DIAGNOSTICS]):
+        for status in m.ros_msg.status:
+            last[status.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in status.values}
+    assert set(counters) == set(last) == {'ship_sim', 'predictor', 'stabilizer_controller', 'hdu_plant'}
+    for node, values in counters.items():
+        assert values and all(str(v) == last[node][k] for k, v in values.items()), node
+    controller = counters['stabilizer_controller']
+    assert controller['late_forecasts'] + controller['fallback_steps'] >= 20, controller   # the 40 stalled samples

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from mpmpc_common.realtime import add_realtime_arguments
+
 FORMATTER = argparse.RawDescriptionHelpFormatter
 
 
@@ -59,6 +61,7 @@ equals mpmpc-sim of the same seed; realtime runs on the wall clock.""")
     parser.add_argument('--visualize', action='store_true',
                         help='run mpmpc-visualizer in the launcher: 3-D markers on /visualization/markers, about '
                              '30 Hz, recorded with --record (default: off)')
+    add_realtime_arguments(parser)
     return parser
 
 

@@ -45,6 +45,8 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
                         for mode, log in logs.items()},
     }
     for mode, log in logs.items():
+        # MPMPC samples after the settling time that ran as MPC; every limit a run met (saturation)
+        doc['controllers'][mode]['fallback_steps'] = int((~log.used_forecast[first:]).sum()) if mode == 'mpmpc' else 0
         doc['controllers'][mode]['saturation'] = run_saturation(params, log.measured, log.forecast,
                                                                 log.used_forecast, log.legs, log.valve)
     if timing is None:
@@ -70,8 +72,17 @@ def format_table(doc: dict) -> str:
     lines.append(f'{"max leg speed [mm/s]":34s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
     for kind, label in SATURATION_LABELS.items():
         lines.append(f'{label + " [samples]":34s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
+    lines.append(f'{"samples scored":34s}' + ''.join(f"{ctrl[m]['samples_scored']:12d}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
+    for m in modes:
+        c = ctrl[m]
+        if c['samples_scored'] < c['samples_after_settle']:
+            lines.append(f"warning: {m}: {c['samples_after_settle'] - c['samples_scored']} of "
+                         f"{c['samples_after_settle']} samples after settling missing, not scored")
+        if c['fallback_steps']:
+            lines.append(f"warning: {m}: {c['fallback_steps']} of {c['samples_after_settle']} samples ran as "
+                         "traditional MPC (no forecast in time)")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']
     lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
                  f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
