@@ -54,9 +54,9 @@ TF_MSG_TEXT = 'geometry_msgs/TransformStamped[] transforms\n'      # tf2_msgs/ms
 RECORDED_TOPICS = {**TOPIC_TYPES, ri.DIAGNOSTICS: DiagnosticArray, ri.CLOCK: Clock, MARKERS: MarkerArray,
                    LEG_ERROR: JointState}
 _QOS = {ri.DIAGNOSTICS: ri.DIAGNOSTICS_QOS, ri.CLOCK: ri.CLOCK_QOS}
-_TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
+TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
            'liveliness': 'automatic'}
-_TF_STATIC_QOS = dict(_TF_QOS, depth=1, durability='transient_local')
+TF_STATIC_QOS = dict(TF_QOS, depth=1, durability='transient_local')
 # Metadata record names.
 RUN = 'mpmpc.run'
 PARAMS = 'mpmpc.params'
@@ -183,9 +183,9 @@ class RecorderNode(Node):
             depth = params['ship.rotation_centre_depth_m']
             self.frames = PoseFrames(depth, params['timing.sample_time_s'])
             tf_definition = message_definition(TF_TYPE, text=TF_MSG_TEXT)
-            self.tf_channel = self.log.add_channel(TF, TF_TYPE, tf_definition, qos_profiles_yaml([_TF_QOS]))
+            self.tf_channel = self.log.add_channel(TF, TF_TYPE, tf_definition, qos_profiles_yaml([TF_QOS]))
             self.tf_static = (self.log.add_channel(TF_STATIC, TF_TYPE, tf_definition,
-                                                   qos_profiles_yaml([_TF_STATIC_QOS])), static_transforms(depth))
+                                                   qos_profiles_yaml([TF_STATIC_QOS])), static_transforms(depth))
             self.counts.update({TF: 0, TF_STATIC: 0})
         for topic, msg_type in topics.items():
             self.create_subscription(msg_type, topic, partial(self.on_message, topic),

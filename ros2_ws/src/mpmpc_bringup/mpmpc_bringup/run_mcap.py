@@ -7,11 +7,12 @@ import json
 from typing import Mapping
 
 import numpy as np
+
 from mpmpc_bringup.graph_monitor import TOPIC_TYPES
 from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.recorder_node import (END, PARAMS, RUN, SOFTWARE, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE, _TF_QOS,
-                                         _TF_STATIC_QOS, qos_dict, type_name)
+from mpmpc_bringup.recorder_node import (END, PARAMS, RUN, SOFTWARE, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE, TF_QOS,
+                                         TF_STATIC_QOS, qos_dict, type_name)
 from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, PathWriter, PoseStampedWriter,
@@ -44,8 +45,8 @@ def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[st
     channels = {topic: writer.add_channel(topic, type_name(cls), message_definition(type_name(cls)), qos)
                 for topic, cls in TOPIC_TYPES.items() if topic != ri.LEG_REFERENCE}
     tf_text = message_definition(TF_TYPE, text=TF_MSG_TEXT)
-    tf_channel = writer.add_channel(TF, TF_TYPE, tf_text, qos_profiles_yaml([_TF_QOS]))
-    static_channel = writer.add_channel(TF_STATIC, TF_TYPE, tf_text, qos_profiles_yaml([_TF_STATIC_QOS]))
+    tf_channel = writer.add_channel(TF, TF_TYPE, tf_text, qos_profiles_yaml([TF_QOS]))
+    static_channel = writer.add_channel(TF_STATIC, TF_TYPE, tf_text, qos_profiles_yaml([TF_STATIC_QOS]))
     imu = ImuWriter(ri.SHIP_FRAME, _NOT_PROVIDED, _NOT_PROVIDED, _NOT_PROVIDED)
     pose = PoseStampedWriter(ri.WORLD_FRAME)
     horizon = log.forecast.shape[1]
