@@ -1,7 +1,6 @@
 """``mpmpc-launch``: run the ROS 2 graph (ship/IMU, predictor, controller, HDUs) and score it."""
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import sys
@@ -9,11 +8,12 @@ import threading
 
 import numpy as np
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
-from mpmpc_bringup.sim_cli import add_run_arguments, format_table, run_parameters, summarize, write_json
-from mpmpc_common.realtime import add_realtime_arguments, apply_realtime, check_realtime_arguments, realtime_argv
+from mpmpc_bringup.sim_cli import format_table, run_parameters, saturation_warnings, summarize, write_json
+from mpmpc_common.realtime import apply_realtime, check_realtime_arguments, realtime_argv
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -77,14 +77,14 @@ def format_account(mode: str, counters: dict) -> str:
     return '\n'.join(lines)
 
 
+def launch_visualizer(params):
+    """``run_graph``'s ``extra_nodes`` hook: the visualizer in the launcher's process."""
+    from mpmpc_bringup.visualizer_node import VisualizerNode
+    return lambda context: [VisualizerNode(params, context=context)]
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-launch', description=__doc__)
-    add_run_arguments(parser)
-    parser.add_argument('--clock', choices=('realtime', 'lockstep'), default='lockstep')
-    parser.add_argument('--in-process', action='store_true', help='compose all nodes in one executor')
-    parser.add_argument('--record', metavar='FILE.mcap',
-                        help='record each run to MCAP (with --controller both: FILE_mpc.mcap and FILE_mpmpc.mcap)')
-    add_realtime_arguments(parser)
+    parser = cli_args.launch_parser()
     args = parser.parse_args(argv)
     params = run_parameters(args, 'mpmpc-launch')
     if params is None:
@@ -111,12 +111,15 @@ def main(argv: list[str] | None = None) -> int:
         for mode in modes:
             print(f'mpmpc-launch: {mode}, {args.clock}, {"one process" if args.in_process else "5 processes"}, '
                   f'{args.duration:g} s', file=sys.stderr)
-            recorder = {}
+            extra = []
             if mode in records:
-                recorder = {'extra_nodes': launch_recorder(records[mode], params, mode, args.duration, lockstep,
-                                                           args.in_process), 'extra_subscribers': 1}
+                extra.append(launch_recorder(records[mode], params, mode, args.duration, lockstep, args.in_process))
+            if args.visualize:
+                extra.append(launch_visualizer(params))
             runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop,
-                                  node_args=realtime_argv(args.rt_priority, args.cpus), **recorder))
+                                  extra_nodes=(lambda context, hooks=tuple(extra): [n for h in hooks for n in h(context)])
+                                  if extra else None, extra_subscribers=int(mode in records),
+                                  node_args=realtime_argv(args.rt_priority, args.cpus)))
             if mode in records:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
                       file=sys.stderr)
@@ -145,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
                 line += (f", rate {g['rate_hz']:.2f} Hz, deadline misses {g['deadline_misses']} of the scored "
                          f"samples, command latency ms {lat}")
             print(line)
+        for line in saturation_warnings(doc):
+            print(f'mpmpc-launch: {line}', file=sys.stderr)
     doc['status'] = status
     doc['runs_completed'] = [r.log.mode for r in runs]
     if error:

@@ -14,7 +14,6 @@ the sea that was recorded.
 """
 from __future__ import annotations
 
-import argparse
 import importlib
 import signal
 import sys
@@ -31,6 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import QOS_METADATA_KEY, RecordingError, TopicLog, read_recording
 from mpmpc_common import ros_interface as ri
 
@@ -143,7 +143,7 @@ def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: 
     return 0
 
 
-def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None) -> int:
+def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None, record: str | None = None) -> int:
     # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
     from mpmpc_bringup.offline_sim import run
     from mpmpc_bringup.recording import recorded_sea
@@ -166,31 +166,24 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None)
     print(format_table(doc))
     if json_path:
         write_json(json_path, doc)
+    if record:
+        from mpmpc_bringup.recorder_node import run_metadata
+        from mpmpc_bringup.run_mcap import write_run_mcap
+        count = write_run_mcap(record, params, log, run_metadata(params, mode, 'lockstep', 'mpmpc-replay --rerun',
+                                                                 n * dt))
+        print(f'mpmpc-replay: wrote {record} ({count} messages)', file=sys.stderr)
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-replay', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('file', metavar='FILE.mcap')
-    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
-    parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='play only these topics')
-    parser.add_argument('--loop', action='store_true', help='play again and again until Ctrl-C')
-    parser.add_argument('--no-clock', action='store_true', help='do not publish /clock')
-    parser.add_argument('--wait', type=float, default=1.0, metavar='S',
-                        help='seconds to wait for subscribers before playing (default 1)')
-    parser.add_argument('--rerun', choices=('mpc', 'mpmpc'),
-                        help='rerun this controller offline on the recorded sea instead of playing')
-    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
-                        help='with --rerun: the plant to rerun on (default: the recorded plant.model)')
-    parser.add_argument('--json', help='with --rerun: write the metrics here')
+    parser = cli_args.replay_parser()
     args = parser.parse_args(argv)
     if not 0 < args.rate <= 1e4 or args.wait < 0:
         print('mpmpc-replay: --rate must be in (0, 1e4] and --wait >= 0', file=sys.stderr)
         return 2
     try:
         if args.rerun:
-            return rerun(args.file, args.rerun, args.json, args.plant)
+            return rerun(args.file, args.rerun, args.json, args.plant, args.record)
         return replay(args.file, args.rate, args.topics, args.loop, not args.no_clock, args.wait)
     except (RecordingError, OSError) as exc:
         print(f'mpmpc-replay: {exc}', file=sys.stderr)

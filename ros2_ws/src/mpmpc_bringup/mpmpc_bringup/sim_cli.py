@@ -11,10 +11,12 @@ from typing import Mapping
 
 import numpy as np
 
+from mpmpc_bringup import cli_args
 from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_controller.saturation import run_saturation, saturated
 
 
 def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int,
@@ -42,8 +44,11 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
                                                         log.valve, dt)
                         for mode, log in logs.items()},
     }
-    for mode, log in logs.items():     # MPMPC samples after the settling time that ran as MPC
+    for mode, log in logs.items():
+        # MPMPC samples after the settling time that ran as MPC; every limit a run met (saturation)
         doc['controllers'][mode]['fallback_steps'] = int((~log.used_forecast[first:]).sum()) if mode == 'mpmpc' else 0
+        doc['controllers'][mode]['saturation'] = run_saturation(params, log.measured, log.forecast,
+                                                                log.used_forecast, log.legs, log.valve)
     if timing is None:
         steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
         timing = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
@@ -56,13 +61,18 @@ def format_table(doc: dict) -> str:
     ctrl = doc['controllers']
     modes = list(ctrl)
     rows = [('max leg error [mm]', 'error_max_mm'), ('rms leg error [mm]', 'error_rms_mm')]
-    lines = [f"plant: {doc['plant']['model']}", f"{'':28s}" + ''.join(f'{m:>12s}' for m in modes)]
-    lines += [f'{label:28s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
+    sc = doc['scenario']
+    lines = [f"sea: Hs {sc['hs_m']:g} m, T1 {sc['period_s']:g} s, heading {sc['heading_deg']:g} deg; "
+             f"{sc['duration_s']:g} s, seed {sc['seed']}, scored from {sc['settle_s']:g} s; "
+             f"plant: {doc['plant']['model']}", f"{'':34s}" + ''.join(f'{m:>12s}' for m in modes)]
+    lines += [f'{label:34s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
     for key in metrics.RESIDUAL_KEYS:
-        lines.append(f'{"residual " + key:28s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
-    lines.append(f'{"max |valve command|":28s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
-    lines.append(f'{"max leg speed [mm/s]":28s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
-    lines.append(f'{"samples scored":28s}' + ''.join(f"{ctrl[m]['samples_scored']:12d}" for m in modes))
+        lines.append(f'{"residual " + key:34s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
+    lines.append(f'{"max |valve command|":34s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
+    lines.append(f'{"max leg speed [mm/s]":34s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
+    for kind, label in SATURATION_LABELS.items():
+        lines.append(f'{label + " [samples]":34s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
+    lines.append(f'{"samples scored":34s}' + ''.join(f"{ctrl[m]['samples_scored']:12d}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
     for m in modes:
@@ -83,6 +93,24 @@ def format_table(doc: dict) -> str:
         lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
                      + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items() if v is not None))
     return '\n'.join(lines)
+
+
+SATURATION_LABELS = {'valve_clipped': 'valve command clipped', 'reference_limited': 'reference cut to stroke',
+                     'end_stop': 'leg on an end stop'}
+
+
+def saturation_warnings(doc: dict) -> list[str]:
+    """One warning line per controller whose run saturated (``controllers.<mode>.saturation``)."""
+    lines = []
+    for mode, scores in doc['controllers'].items():
+        counts = scores['saturation']
+        if not saturated(counts):
+            continue
+        parts = [f"{SATURATION_LABELS[kind]} in {sum(c)} samples (legs {' '.join(str(v) for v in c)})"
+                 for kind, c in counts.items() if any(c)]
+        lines.append(f"warning: {mode} saturated: {'; '.join(parts)}; its errors show the limits, "
+                     'not the controller')
+    return lines
 
 
 def _progress_bar(label: str):
@@ -109,17 +137,6 @@ def write_json(path: str, doc: dict) -> None:
     except BaseException:
         os.unlink(tmp)
         raise
-
-
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options ``mpmpc-sim`` and ``mpmpc-launch`` share."""
-    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
-    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds (default 200)')
-    parser.add_argument('--seed', type=int, help='sea and IMU-noise seed (default: sea.seed)')
-    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
-                        help='simulated plant (default: plant.model of the parameters)')
-    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
-    parser.add_argument('--json', help='write the metrics here')
 
 
 # The per-sample record of a run (RunLog) is held in memory until it is scored.
@@ -155,8 +172,7 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='mpmpc-sim', description=__doc__)
-    add_run_arguments(parser)
+    parser = cli_args.sim_parser()
     args = parser.parse_args(argv)
     params = run_parameters(args, 'mpmpc-sim')
     if params is None:
@@ -170,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     doc = summarize(params, logs, args.duration, seed)
     print(format_table(doc))
+    for line in saturation_warnings(doc):
+        print(f'mpmpc-sim: {line}', file=sys.stderr)
     if args.json:
         try:
             write_json(args.json, doc)
