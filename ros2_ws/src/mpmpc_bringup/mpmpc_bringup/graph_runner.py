@@ -104,12 +104,14 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
               startup_timeout_s: float = 60.0, stall_timeout_s: float = 10.0,
               extra_nodes: Callable[[Context], list[Node]] | None = None,
               extra_subscribers: int = 0, stop: threading.Event | None = None,
-              node_command: Sequence[str] = (sys.executable,), node_args: Sequence[str] = ()) -> GraphRun:
+              node_command: Sequence[str] = (sys.executable,), node_args: Sequence[str] = (),
+              report_progress: Callable[[float], None] | None = None) -> GraphRun:
     """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
 
     Setting ``stop`` (a signal handler does) ends the run between callbacks with
     KeyboardInterrupt, after the nodes and processes are shut down cleanly.
 
+    ``report_progress(fraction)`` is called as the run's samples complete (each percent).
     ``extra_nodes`` adds nodes of the launcher's process (a recorder), which
     subscribe to every topic: ``extra_subscribers`` says how many per topic so
     the start-up handshake waits for them too. ``node_command`` runs a node
@@ -188,8 +190,10 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
             executor.spin_once(timeout_sec=0.05)
             if stop is not None and stop.is_set():
                 raise KeyboardInterrupt
-            progress = monitor.step if lockstep else len(monitor.imu_stamps)
+            progress = monitor.step if lockstep else len(monitor.imu_stamps)     # samples done
             if progress != last_step:
+                if report_progress is not None and progress * 100 // n_steps != last_step * 100 // n_steps:
+                    report_progress(min(progress / n_steps, 1.0))
                 last_step, last_change = progress, time.monotonic()
             elif time.monotonic() - last_change > stall_timeout_s:
                 raise GraphError(f'the chain stalled at sample {progress}')

@@ -12,7 +12,7 @@ from mpmpc_bringup import cli_args
 from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
 from mpmpc_bringup.offline_sim import STAGES
 from mpmpc_bringup.recorder_node import launch_recorder, record_paths, writable
-from mpmpc_bringup.sim_cli import format_table, run_parameters, saturation_warnings, summarize, write_json
+from mpmpc_bringup.sim_cli import format_table, progress_bar, run_parameters, saturation_warnings, summarize, write_json
 from mpmpc_common.realtime import apply_realtime, check_realtime_arguments, realtime_argv
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
@@ -117,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.visualize:
                 extra.append(launch_visualizer(params))
             runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop,
+                                  report_progress=progress_bar(mode),
                                   extra_nodes=(lambda context, hooks=tuple(extra): [n for h in hooks for n in h(context)])
                                   if extra else None, extra_subscribers=int(mode in records),
                                   node_args=realtime_argv(args.rt_priority, args.cpus)))

@@ -113,7 +113,7 @@ def saturation_warnings(doc: dict) -> list[str]:
     return lines
 
 
-def _progress_bar(label: str):
+def progress_bar(label: str):
     if not sys.stderr.isatty():
         return None
 
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     seed = params['sea.seed']
     try:
-        logs = {m: run(params, m, args.duration, seed, _progress_bar(m)) for m in modes}
+        logs = {m: run(params, m, args.duration, seed, progress_bar(m)) for m in modes}
     except KeyboardInterrupt:
         print('\nmpmpc-sim: interrupted', file=sys.stderr)
         return 130
