@@ -1,4 +1,5 @@
-"""Tests of mpmpc_predictor: moving average, BIC order, RLS, spaced-lag AR forecast, lag compensation, warm-up, NaN handling."""
+"""Tests of mpmpc_predictor: moving average, BIC order, RLS, spaced-lag AR forecast, lag compensation, warm-up, NaN handling;
+the methods (ar, kalman, wiener) on known signals, missing samples, the per-step scores."""
 import math
 import warnings
 
@@ -6,11 +7,14 @@ import numpy as np
 import pytest
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order
 
-from mpmpc_common.parameters import load_parameters
+from mpmpc_bringup.metrics import prediction_scores
+from mpmpc_common.parameters import ParameterError, load_parameters
 from mpmpc_predictor.ar_model import (SlidingWindowRls, ar_forecast, fit_ar, prediction_error_ratio,
                                       select_order_bic)
+from mpmpc_predictor.kalman_filter import KinematicKalmanFilter, kinematic_model
 from mpmpc_predictor.motion_predictor import Forecast, MotionPredictor
 from mpmpc_predictor.moving_average import MovingAverageFilter
+from mpmpc_predictor.wiener import SlidingWindowLeastSquares
 
 T = 0.01                       # sample time [s]
 NOISE = np.deg2rad(0.01)       # IMU noise bound [rad]
@@ -222,7 +226,7 @@ def _run(predictor, roll, pitch):
 
 
 def test_warm_up_and_forecast_shape():
-    params = load_parameters()
+    params = load_parameters(None, {'predictor.method': 'ar'})
     predictor = MotionPredictor.from_params(params)
     horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
     m, max_order = params['predictor.lag_spacing'], params['predictor.max_order']
@@ -350,7 +354,7 @@ def _forecast_errors(predictor, true, meas):
 
 
 def test_noisy_narrow_band_signal_is_predicted_and_spaced_lags_beat_the_literal_model():
-    params = load_parameters()
+    params = load_parameters(None, {'predictor.method': 'ar'})
     n = 8000
     true = np.column_stack((narrow_band(n, 1.5, seed=8), narrow_band(n, 1.0, seed=9)))
     meas = np.column_stack((imu(true[:, 0], seed=10), imu(true[:, 1], seed=11)))
@@ -439,3 +443,189 @@ def test_invalid_configuration_is_refused():
         SlidingWindowRls(np.arange(40.0), 3, 1e12, spacing=5, capacity=30)
     with pytest.raises(ValueError):
         select_order_bic(np.arange(40.0), 4, spacing=9)               # 4 x 9 held back leaves 4 rows
+
+
+# ----------------------------------------------------------------------------- methods (predictor.method)
+
+def sum_of_sines(n: int) -> np.ndarray:
+    """Roll and pitch as sums of 4 and 3 sinusoids in the ship band [rad], shape (n, 2)."""
+    t = np.arange(n) * T
+    roll = sum(a * np.sin(w * t + p) for a, w, p in zip((1.2, 0.8, 0.4, 0.2), (0.55, 0.8, 1.1, 1.6), (0.3, 1, 2, 4)))
+    pitch = sum(a * np.sin(w * t + p) for a, w, p in zip((0.7, 0.5, 0.3), (0.7, 1.0, 1.45), (1.5, 0.2, 3.0)))
+    return np.deg2rad(np.column_stack((roll, pitch)))
+
+
+METHOD_PARAMS = {'ar': {}, 'kalman': {'predictor.lag_spacing': 16}, 'wiener': {}}
+
+
+def method_predictor(method: str, noise_deg: float) -> MotionPredictor:
+    return MotionPredictor.from_params(load_parameters(None, {'predictor.method': method, 'imu.noise_deg': noise_deg,
+                                                              **METHOD_PARAMS[method]}))
+
+
+@pytest.fixture(scope='module')
+def sines_run():
+    """Per method and noise half-width a [deg]: rms forecast error per horizon step (H, 2) and the predictor."""
+    n = 6000
+    truth = sum_of_sines(n)
+    ks = np.arange(3000, n - 16)
+    runs = {}
+    for method in METHOD_PARAMS:
+        for a_deg in (0.0, 0.01, 0.04):
+            a = np.deg2rad(a_deg)
+            meas = truth + np.random.default_rng(1).uniform(-a, a, truth.shape)
+            predictor = method_predictor(method, max(a_deg, 1e-4))
+            out = _run(predictor, meas[:, 0], meas[:, 1])
+            error = np.array([out[k].horizon for k in ks]) - truth[ks[:, None] + 1 + np.arange(16)]
+            runs[method, a_deg] = np.sqrt(np.mean(error ** 2, axis=0)), predictor
+    return runs
+
+
+@pytest.mark.parametrize('method', list(METHOD_PARAMS))
+def test_each_method_recovers_a_sum_of_sinusoids_to_the_noise_level(sines_run, method):
+    # A sum of sinusoids obeys a linear recursion: without noise every method predicts it to 0.2 % of its rms;
+    # with uniform noise of half-width a (sigma = a / sqrt 3) each of the 16 steps is predicted to within
+    # sigma, i.e. at least as well as a raw measurement of that future sample, and the error grows with
+    # the noise (a 4x noise gives a 2x-4x error: noise-limited, not a model floor).
+    assert sines_run[method, 0.0][0].max() < 2e-3 * sum_of_sines(6000).std()    # wiener: its ridge's bias
+    errors = {}
+    for a_deg in (0.01, 0.04):
+        sigma = np.deg2rad(a_deg) / math.sqrt(3)
+        errors[a_deg] = sines_run[method, a_deg][0]
+        assert errors[a_deg].max() < 1.1 * sigma
+    ratio = errors[0.04].max() / errors[0.01].max()
+    assert 2.0 < ratio < 4.0
+
+
+def test_wiener_error_is_its_own_noise_gain(sines_run):
+    # The forecast of step h is z^T theta_h over block means of b samples, each with noise variance
+    # sigma^2 / b, independent: its noise has rms sigma |theta_h| / sqrt(b). The error is that, plus
+    # the estimation error of theta (from the same noise), within 50 %.
+    params = load_parameters()
+    b = params['predictor.wiener.block_samples']
+    for a_deg in (0.01, 0.04):
+        rms, predictor = sines_run['wiener', a_deg]
+        theta = predictor._wiener.models[0].coeffs          # (2 blocks, 2 (H + 1)): cross-channel
+        sigma = np.deg2rad(a_deg) / math.sqrt(3)
+        gain = np.sqrt((theta ** 2).sum(axis=0) / b).reshape(2, 17)[:, 1:].T * sigma   # (H, 2)
+        assert np.all(rms < 1.5 * gain)
+        assert np.all(rms > 0.5 * gain)
+
+
+def test_ar_error_is_its_own_noise_gain(sines_run):
+    # Each step is a one-step prediction of its m-spaced sub-series from moving averages of W samples,
+    # m >= W apart, so independent: noise rms sigma |phi| / sqrt(W); the error is that within 50 %.
+    w = load_parameters()['predictor.filter_window']
+    for a_deg in (0.01, 0.04):
+        rms, predictor = sines_run['ar', a_deg]
+        sigma = np.deg2rad(a_deg) / math.sqrt(3)
+        gain = np.array([np.linalg.norm(model.coeffs) for model in predictor._models]) * sigma / math.sqrt(w)
+        assert np.all(rms < 1.5 * gain) and np.all(rms > 0.5 * gain)
+
+
+def test_sliding_window_least_squares_equals_batch_ridge_while_growing_then_sliding():
+    rng = np.random.default_rng(30)
+    features, targets, capacity, ridge = 5, 3, 40, 1e-3
+    ls = SlidingWindowLeastSquares(features, targets, capacity, 1e12, ridge)
+    z = rng.normal(size=(150, features))
+    y = z @ rng.normal(size=(features, targets)) + 0.1 * rng.normal(size=(150, targets))
+    for k in range(150):
+        ls.add(z[k], y[k])
+        rows = slice(max(0, k + 1 - capacity), k + 1)
+        stacked_z = np.vstack((z[rows], math.sqrt(ridge) * np.eye(features)))
+        stacked_y = np.vstack((y[rows], np.zeros((features, targets))))
+        expected = np.linalg.lstsq(stacked_z, stacked_y, rcond=None)[0]
+        np.testing.assert_allclose(ls.coeffs, expected, rtol=0, atol=1e-10)
+        if k % 37 == 0:
+            ls.refit()
+            np.testing.assert_allclose(ls.coeffs, expected, rtol=0, atol=1e-12)
+    assert ls.rows == capacity and ls.resets == 0
+
+
+def test_kinematic_model_is_the_closed_form_and_the_steady_state_gain_is_the_converged_filter():
+    # Two states (angle, rate), white rate noise of density q: Q = q [[T^3/3, T^2/2], [T^2/2, T]].
+    f, q = kinematic_model(2, 0.7, 0.01)
+    np.testing.assert_allclose(f, [[1.0, 0.01], [0.0, 1.0]], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(q, 0.7 * np.array([[1e-6 / 3, 5e-5], [5e-5, 0.01]]), rtol=1e-12, atol=0)
+    r = 1e-8
+    kf = KinematicKalmanFilter(4, 0.01, r, 0.01)
+    f, q = kinematic_model(4, 0.01, 0.01)
+    p = np.eye(4)
+    for _ in range(20000):          # the time-varying filter, run until it no longer changes
+        prior = f @ p @ f.T + q
+        gain = prior[:, 0] / (prior[0, 0] + r)
+        p = prior - np.outer(gain, prior[0])
+    np.testing.assert_allclose(kf.gain, gain, rtol=1e-6, atol=0)
+
+
+def test_kalman_filter_follows_a_cubic_exactly_and_skips_missing_samples():
+    # A constant-jerk model tracks a cubic without error once it has converged; a missing sample is a
+    # prediction step, after which the estimate is still the cubic's.
+    kf = KinematicKalmanFilter(4, 0.01, 1e-8, 0.01, channels=1)
+    t = np.arange(3000) * 0.01
+    cubic = 0.01 + 0.02 * t - 0.003 * t ** 2 + 1e-4 * t ** 3
+    out = [kf.update(np.array([np.nan if k == 2500 else x]))[0] for k, x in enumerate(cubic)]
+    np.testing.assert_allclose(out[2000:], cubic[2000:], rtol=0, atol=1e-9)
+
+
+def test_wiener_reports_a_missing_sample_and_fits_no_row_that_holds_it():
+    # The missing sample is counted, forecasts stay on time (the one made at it comes from the samples
+    # before it), and no least-squares row containing it is fitted: the window gets reach + H rows fewer.
+    params = load_parameters(None, {'predictor.method': 'wiener'})
+    n, gap = 3000, 2500              # the least-squares window (3000 rows) is not full yet
+    truth = sum_of_sines(n)
+    meas = truth + np.random.default_rng(3).uniform(-NOISE, NOISE, truth.shape)
+    holed = meas.copy()
+    holed[gap] = np.nan, 0.01            # one channel non-finite: the whole sample is missing
+    full, missing = MotionPredictor.from_params(params), MotionPredictor.from_params(params)
+    out_full = _run(full, meas[:, 0], meas[:, 1])
+    out_missing = _run(missing, holed[:, 0], holed[:, 1])
+    assert missing.rejected_samples == 1 and full.rejected_samples == 0
+    reach = params['predictor.wiener.blocks'] * params['predictor.wiener.block_samples']
+    horizon = missing.horizon
+    assert full._wiener.models[0].rows - missing._wiener.models[0].rows == reach + horizon
+    for k in (gap, gap + 1, gap + reach + horizon + 5, n - 1):
+        assert out_missing[k].step == k
+        np.testing.assert_array_equal(out_missing[k].horizon.shape, (horizon, 2))
+    # The forecast at the missing sample predicts the truth of the samples after it, as well as the rest do.
+    sigma = NOISE / math.sqrt(3)
+    error = out_missing[gap].horizon - truth[gap + 1:gap + 1 + horizon]
+    assert np.abs(error).max() < 3 * sigma
+    # Before the gap nothing differs.
+    np.testing.assert_array_equal(out_missing[gap - 1].horizon, out_full[gap - 1].horizon)
+
+
+def test_every_method_counts_a_missing_sample():
+    n = 2500
+    meas = sum_of_sines(n) + np.random.default_rng(4).uniform(-NOISE, NOISE, (n, 2))
+    meas[2000] = np.nan
+    for method in METHOD_PARAMS:
+        predictor = method_predictor(method, 0.01)
+        out = _run(predictor, meas[:, 0], meas[:, 1])
+        assert predictor.rejected_samples == 1, method
+        assert out[-1] is not None and out[-1].step == n - 1
+
+
+def test_forecast_per_step_scores_are_eq3_per_step():
+    # A forecast 10 % too large at step 1 and 20 % at every other step: 10 % and 20 % per step,
+    # and pooled the mean weighted by |truth| (here equal weights per step).
+    n, horizon = 400, 4
+    truth = sum_of_sines(n)
+    forecast = np.full((n, horizon, 2), np.nan)
+    for k in range(n - horizon):
+        forecast[k] = truth[k + 1:k + 1 + horizon] * np.array([1.1, 1.2, 1.2, 1.2])[:, None]
+    scores = prediction_scores(truth, truth, forecast, np.ones((n, 2), dtype=int), 50, 0)
+    np.testing.assert_allclose(scores['mu_percent_per_step']['roll'], [10, 20, 20, 20], rtol=1e-12)
+    np.testing.assert_allclose(scores['mu_percent_per_forecast']['pitch'], 100 * np.mean(
+        [np.abs(0.1 * truth[k + 1:k + 5, 1] * [1, 2, 2, 2]).sum() / np.abs(truth[k + 1:k + 5, 1]).sum()
+         for k in range(50, n - horizon)]), rtol=1e-12)
+    assert min(scores['mu_percent_per_step']['roll']) < scores['mu_percent_vs_true']['roll'] < 20
+
+
+def test_invalid_method_parameters_are_refused():
+    with pytest.raises(ParameterError, match='predictor.method'):
+        load_parameters(None, {'predictor.method': 'lstm'})
+    with pytest.raises(ParameterError, match='predictor.wiener.window_samples'):
+        load_parameters(None, {'predictor.wiener.window_samples': 32})
+    with pytest.raises(ValueError):
+        SlidingWindowLeastSquares(4, 2, 4, 1e12, 1e-3)          # capacity must exceed the features

@@ -271,3 +271,29 @@ def test_imu_noise_is_uniform_within_bounds(params):
 def test_imu_noise_reproducible_by_seed(params):
     np.testing.assert_array_equal(imu_noise(params, 9, 10000), imu_noise(params, 9, 10000))
     assert not np.array_equal(imu_noise(params, 9, 100), imu_noise(params, 10, 100))
+
+
+def test_imu_options_quantise_bias_and_drop_without_changing_the_noise(params):
+    # Resolution q: every output a multiple of q, within q/2 of truth + bias + the same noise as without the
+    # options; the drops (their own seeded stream) leave the noise of the other samples as it was.
+    seed, n = 11, 20000
+    p = dict(params, **{'sea.seed': seed, 'imu.resolution_deg': 0.01, 'imu.bias_deg': [0.05, -0.1],
+                        'imu.drop_probability': 0.02})
+    plain = Imu.from_params(dict(params, **{'sea.seed': seed}), ship_rngs(seed)[1])
+    sensor = Imu.from_params(p, ship_rngs(seed)[1])
+    truth = np.column_stack((0.3 * np.sin(0.01 * np.arange(n)), -0.2 * np.cos(0.013 * np.arange(n))))
+    reference = np.array([plain.measure(*x) for x in truth])
+    out = np.array([sensor.measure(*x) for x in truth])
+    missing = np.isnan(out).any(axis=1)
+    assert np.array_equal(np.isnan(out[:, 0]), np.isnan(out[:, 1])) and sensor.dropped == missing.sum()
+    assert abs(missing.mean() - 0.02) < 5 * math.sqrt(0.02 * 0.98 / n)
+    q = math.radians(0.01)
+    kept = out[~missing]
+    np.testing.assert_allclose(kept / q, np.round(kept / q), rtol=0, atol=1e-9)
+    expected = reference[~missing] + np.radians([0.05, -0.1])
+    assert np.all(np.abs(kept - expected) <= q / 2 + 1e-15)
+    # The same seed drops the same samples; another seed other ones.
+    again = Imu.from_params(p, ship_rngs(seed)[1])
+    np.testing.assert_array_equal(np.isnan([again.measure(*x)[0] for x in truth]), missing)
+    other = Imu.from_params(dict(p, **{'sea.seed': seed + 1}), ship_rngs(seed + 1)[1])
+    assert not np.array_equal(np.isnan([other.measure(*x)[0] for x in truth]), missing)

@@ -32,7 +32,10 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
 
     ``forecast[k, j]`` predicts the true attitude at k+1+j; as a forecast of the
     filtered signal it is compared with ``filtered[k+1+j+lag]`` (the moving
-    average lags the truth by ``lag_samples``).
+    average lags the truth by ``lag_samples``). Against the truth also per horizon
+    step j = 1 .. H (``mu_percent_per_step``: eq. 3 over every forecast's step j;
+    ``error_deg_mean_per_step``: mean |error|) and per forecast
+    (``mu_percent_per_forecast``: the mean over forecasts of each one's eq. 3 over its H steps).
     """
     n, horizon, _ = forecast.shape
     last = n - horizon - lag_samples
@@ -46,11 +49,17 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
     target = filtered[steps + lag_samples]
     # A predictor restarted in a live run (IMU gap) has no filter output for a while.
     live = np.isfinite(target).all(axis=(1, 2))
-    scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}}
+    scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}, 'mu_percent_per_step': {},
+              'error_deg_mean_per_step': {}, 'mu_percent_per_forecast': {}}
     for c, name in enumerate(('roll', 'pitch')):
+        actual = truth[steps, c]
+        error = np.abs(pred[..., c] - actual)
         scores['ar_order'][name] = int(np.median(orders[ks, c]))
-        scores['mu_percent_vs_true'][name] = 100 * prediction_error_ratio(pred[..., c], truth[steps, c])
+        scores['mu_percent_vs_true'][name] = 100 * prediction_error_ratio(pred[..., c], actual)
         scores['mu_percent_vs_filtered'][name] = 100 * prediction_error_ratio(pred[live, :, c], target[live, :, c])
+        scores['mu_percent_per_step'][name] = (100 * error.sum(axis=0) / np.abs(actual).sum(axis=0)).tolist()
+        scores['error_deg_mean_per_step'][name] = np.degrees(error.mean(axis=0)).tolist()
+        scores['mu_percent_per_forecast'][name] = float(100 * np.mean(error.sum(axis=1) / np.abs(actual).sum(axis=1)))
     return scores
 
 

@@ -6,6 +6,7 @@ the same seed are the same computation.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
@@ -112,17 +113,23 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     clock = time.perf_counter_ns
     report_every = max(1, n // 100)
     legs = plant.lengths_m
+    held = None                         # the controller's fallback reference: its last IMU sample
     start = clock()
     for k in range(n):
         roll, pitch, measured = sample(k)
+        if math.isfinite(measured[0] + measured[1]) or held is None:
+            held = measured
         t0 = clock()
         forecast = predictor.update(*measured)
         t1 = clock()
-        out = controller.step(legs, measured, None if forecast is None else forecast.horizon)
+        out = controller.step(legs, held, None if forecast is None else forecast.horizon)
         t2 = clock()
         log.legs[k] = legs
         legs = plant.step(out.valve, (roll, pitch))
         t3 = clock()
+        # As the node does in real time: the re-selections due run after the sample's chain, untimed.
+        if predictor.maintenance_due:
+            predictor.maintain()
         ns_pred[k], ns_ctrl[k], ns_plant[k] = t1 - t0, t2 - t1, t3 - t2
         log.truth[k] = roll, pitch
         log.measured[k] = measured

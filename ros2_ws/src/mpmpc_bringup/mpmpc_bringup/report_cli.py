@@ -236,9 +236,15 @@ def markdown(doc: dict, runs: list[RecordedRun], figures: list[str]) -> str:
     lines += ['', '## Ship motion and prediction', '',
               f"- ship roll {sh['roll_deg_rms']:.3f} deg rms ({sh['roll_deg_max']:.3f} max), "
               f"pitch {sh['pitch_deg_rms']:.3f} deg rms ({sh['pitch_deg_max']:.3f} max)",
-              f"- AR order (median) roll {p['ar_order']['roll']}, pitch {p['ar_order']['pitch']}; "
+              f"- predictor `{doc['predictor']['method']}`, order (median) roll {p['ar_order']['roll']}, "
+              f"pitch {p['ar_order']['pitch']}; "
               f"eq. 3 prediction error vs true motion: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
-              f"pitch {p['mu_percent_vs_true']['pitch']:.3f} %"]
+              f"pitch {p['mu_percent_vs_true']['pitch']:.3f} % (mean per forecast "
+              f"{p['mu_percent_per_forecast']['roll']:.3f} / {p['mu_percent_per_forecast']['pitch']:.3f} %)",
+              '', '| horizon step | ' + ' | '.join(str(j + 1) for j in range(len(p['mu_percent_per_step']['roll'])))
+              + ' |', '|---' * (len(p['mu_percent_per_step']['roll']) + 1) + '|']
+    lines += [f'| eq. 3 {name} [%] | ' + ' | '.join(f'{v:.3f}' for v in p['mu_percent_per_step'][name]) + ' |'
+              for name in ('roll', 'pitch')]
     t = doc['timing']
     if t['realtime_factor'] is not None:
         lines.append(f"- the recorded runs ran at {t['realtime_factor']:.1f}x real time")

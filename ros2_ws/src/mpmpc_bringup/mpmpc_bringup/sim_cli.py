@@ -15,6 +15,7 @@ from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_predictor.motion_predictor import filter_lag_samples
 
 
 def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int,
@@ -29,12 +30,13 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
     first = int(math.ceil(params['sim.settle_s'] / dt))
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
-    lag = (params['predictor.filter_window'] - 1) // 2
+    lag = filter_lag_samples(params)
     doc = {
         'scenario': {'hs_m': params['sea.hs_m'], 'period_s': params['sea.mean_period_s'],
                      'heading_deg': params['sea.heading_deg'], 'duration_s': duration_s, 'seed': seed,
                      'settle_s': params['sim.settle_s']},
         'plant': {'model': params['plant.model']},
+        'predictor': {'method': params['predictor.method']},
         'ship': metrics.ship_scores(first_log.truth),
         'prediction': metrics.prediction_scores(first_log.truth, first_log.filtered, first_log.forecast,
                                                 first_log.orders, first, lag),
@@ -65,9 +67,13 @@ def format_table(doc: dict) -> str:
     p, s, t = doc['prediction'], doc['ship'], doc['timing']
     lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
                  f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
-    lines.append(f"AR order roll {p['ar_order']['roll']}, pitch {p['ar_order']['pitch']}; "
-                 f"eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
-                 f"pitch {p['mu_percent_vs_true']['pitch']:.3f} %")
+    lines.append(f"predictor {doc['predictor']['method']}: order roll {p['ar_order']['roll']}, "
+                 f"pitch {p['ar_order']['pitch']}; eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
+                 f"pitch {p['mu_percent_vs_true']['pitch']:.3f} % (per forecast {p['mu_percent_per_forecast']['roll']:.3f} "
+                 f"/ {p['mu_percent_per_forecast']['pitch']:.3f} %)")
+    for name in ('roll', 'pitch'):
+        lines.append(f'eq. 3 per horizon step 1..{len(p["mu_percent_per_step"][name])}, {name} [%]: '
+                     + ' '.join(f'{v:.3f}' for v in p['mu_percent_per_step'][name]))
     if t['realtime_factor'] is not None:
         lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
                      + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items() if v is not None))

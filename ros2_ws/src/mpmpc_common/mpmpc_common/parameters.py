@@ -96,12 +96,29 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('ship.pitch.damping_ratio', 0.0, 2.0, 'pitch damping ratio [-]', open_low=True),
     _f('ship.pitch.gain', 0.0, 100.0, 'pitch response per unit wave slope [-]'),
     _f('imu.noise_deg', 0.0, 5.0, 'half-width of the uniform IMU noise [deg]'),
+    _f('imu.resolution_deg', 0.0, 1.0, 'IMU output resolution: roll and pitch rounded to multiples of it (0: off) [deg]'),
+    ParamSpec('imu.bias_deg', 'float_list', 'constant IMU bias on roll, pitch [deg]', -5.0, 5.0, length=2),
+    _f('imu.drop_probability', 0.0, 0.5, 'chance that a sample is missing (seeded by sea.seed) [-]'),
+    ParamSpec('predictor.method', 'str', 'forecast method: ar (paper: moving average + AR), kalman '
+              '(kinematic Kalman filter + AR), wiener (direct FIR Wiener predictor)',
+              choices=('ar', 'kalman', 'wiener')),
     ParamSpec('predictor.filter_window', 'int', 'moving-average length (odd) [samples]', 1, 51),
     _i('predictor.data_window', 8, 2000, 'AR data window N [samples]'),
     _i('predictor.max_order', 1, 40, 'largest AR order BIC may choose'),
     _i('predictor.lag_spacing', 1, 100, 'AR lag spacing m [samples]'),
     _i('predictor.reselect_period_steps', 1, 100000, 'BIC order re-selection period [samples]'),
     _f('predictor.covariance_limit', 1.0, 1e300, 'RLS covariance trace bound [-]'),
+    _i('predictor.kalman.states', 2, 6, 'kalman: integrator chain length of the kinematic model [-]'),
+    _f('predictor.kalman.process_density', 0.0, 1e6,
+       'kalman: white-noise density on the last state [rad^2/s^(2 states - 1)]', open_low=True),
+    _i('predictor.wiener.blocks', 1, 200, 'wiener: block means per channel regressed on [-]'),
+    _i('predictor.wiener.block_samples', 1, 500, 'wiener: samples averaged by each block [samples]'),
+    _i('predictor.wiener.window_samples', 2, 100000, 'wiener: least-squares window [samples]'),
+    _f('predictor.wiener.ridge', 0.0, 1.0, 'wiener: diagonal loading of the regressors\' Gram matrix [rad^2]',
+       open_low=True),
+    ParamSpec('predictor.wiener.cross_channel', 'bool', "wiener: both channels' blocks predict each channel"),
+    _i('predictor.wiener.cross_channel_rows', 1, 100000,
+       'wiener: rows in the window from which the cross-channel forecast is used [samples]'),
     _f('predictor.stale_timeout_s', 0.0, 10.0, 'IMU silence that marks the forecast stale [s]', open_low=True),
     ParamSpec('controller.mode', 'str', 'reference handling', choices=('mpc', 'mpmpc')),
     _i('controller.prediction_horizon', 1, 100, 'MPC prediction horizon N_p [samples]'),
@@ -324,6 +341,14 @@ def _check_consistency(p: Mapping[str, Any]) -> None:
                              f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order} "
                              f'at predictor.lag_spacing = {spacing} (it counts samples {spacing} apart); '
                              f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
+    regressors = p['predictor.wiener.blocks'] * (2 if p['predictor.wiener.cross_channel'] else 1)
+    if p['predictor.wiener.window_samples'] <= regressors:
+        raise ParameterError('predictor.wiener.window_samples',
+                             f"{p['predictor.wiener.window_samples']} rows cannot fit {regressors} regressors; "
+                             f'allowed: an integer > {regressors}')
+    if regressors / p['predictor.wiener.ridge'] > p['predictor.covariance_limit']:
+        raise ParameterError('predictor.wiener.ridge', f"{p['predictor.wiener.ridge']:g} starts the least squares "
+                             f'above predictor.covariance_limit; allowed: at least {regressors} / covariance_limit')
     if p['sea.omega_min_rad_s'] >= p['sea.omega_max_rad_s']:
         raise ParameterError('sea.omega_min_rad_s', 'must be below sea.omega_max_rad_s')
     for model in ('controller.model', 'plant.linear'):

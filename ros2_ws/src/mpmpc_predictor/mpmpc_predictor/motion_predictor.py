@@ -1,4 +1,10 @@
-"""Roll/pitch prediction of paper II.B: moving-average de-noising, then an AR forecast per channel."""
+"""Roll/pitch prediction: the paper's chain (II.B) and two alternatives, chosen by ``predictor.method``.
+
+- ``ar``: moving-average de-noising, then a BIC/RLS AR forecast per channel (paper II.B).
+- ``kalman``: the same AR forecast on the output of a kinematic Kalman filter instead of the moving
+  average (:mod:`mpmpc_predictor.kalman_filter`: no lag to compensate).
+- ``wiener``: the direct FIR Wiener predictor of every horizon step (:mod:`mpmpc_predictor.wiener`).
+"""
 from __future__ import annotations
 
 import math
@@ -8,7 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpmpc_predictor.ar_model import SlidingWindowRls, select_order_bic
+from mpmpc_predictor.kalman_filter import KinematicKalmanFilter
 from mpmpc_predictor.moving_average import MovingAverageFilter
+from mpmpc_predictor.wiener import WienerPredictor
+
+METHODS = ('ar', 'kalman', 'wiener')
 
 
 @dataclass(frozen=True)
@@ -24,9 +34,11 @@ class Forecast:
     horizon : np.ndarray, shape (H, 2)
         Predicted true [roll, pitch] at k+1 .. k+H [rad].
     filtered : np.ndarray, shape (2,)
-        Moving-average output at k [rad] (lags the attitude by (W-1)/2 samples).
+        De-noised measurement at k [rad]: the moving average (lags the attitude by (W-1)/2
+        samples; ``wiener`` reports it for reference, NaN while a missing sample is in it) or
+        the Kalman filter's estimate (``kalman``, no lag); see :meth:`MotionPredictor.lag_samples`.
     orders : tuple[int, int]
-        AR orders in use (roll, pitch).
+        AR orders in use (roll, pitch); ``wiener``: its regressors per channel.
     """
 
     step: int
@@ -78,10 +90,19 @@ class MotionPredictor:
         RLS covariance trace bound [1/rad^2].
     lag_spacing : int
         AR lag spacing m [samples], >= 1 (1: the paper's eq. 2).
+    denoiser : KinematicKalmanFilter or None
+        ``kalman``: replaces the moving average in front of the AR models (no lag).
+    wiener : WienerPredictor or None
+        ``wiener``: makes every forecast (the AR models are not used; the moving average only
+        gives :attr:`Forecast.filtered`). A missing sample (NaN) is then counted in
+        :attr:`rejected_samples` but kept as a gap in the time series: the forecast at it comes
+        from the samples before it, on time, instead of none. Its fit is refreshed by a batch
+        refit every ``reselect_period_steps`` samples, on the same schedule as the re-selections.
     """
 
     def __init__(self, filter_window: int, data_window: int, max_order: int, horizon: int,
-                 reselect_period_steps: int, covariance_limit: float, lag_spacing: int = 1) -> None:
+                 reselect_period_steps: int, covariance_limit: float, lag_spacing: int = 1,
+                 denoiser: KinematicKalmanFilter | None = None, wiener: WienerPredictor | None = None) -> None:
         if filter_window < 1 or filter_window % 2 == 0:
             raise ValueError(f'filter_window must be odd and >= 1, got {filter_window}')
         if max_order < 1 or data_window < 2 * max_order + 1:
@@ -94,8 +115,9 @@ class MotionPredictor:
             raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
         if lag_spacing < 1:
             raise ValueError(f'lag_spacing must be >= 1, got {lag_spacing}')
-        self._filter = MovingAverageFilter(filter_window, channels=2)
-        self._lag = (filter_window - 1) // 2
+        self._filter = MovingAverageFilter(filter_window, channels=2) if denoiser is None else denoiser
+        self._lag = (self._filter.window - 1) // 2
+        self._wiener = wiener
         self._spacing = int(lag_spacing)
         self._window_samples = int(data_window) * self._spacing
         self._max_order = int(max_order)
@@ -114,14 +136,28 @@ class MotionPredictor:
 
     @classmethod
     def from_params(cls, params: Mapping) -> MotionPredictor:
-        """Build from the flat parameter dict of ``mpmpc_common.parameters.load_parameters``."""
+        """Build ``predictor.method`` from the flat parameter dict of ``mpmpc_common.parameters.load_parameters``."""
+        method = params['predictor.method']
+        horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+        denoiser = wiener = None
+        if method == 'kalman':
+            denoiser = KinematicKalmanFilter(params['predictor.kalman.states'],
+                                             params['predictor.kalman.process_density'],
+                                             measurement_variance(params), params['timing.sample_time_s'])
+        elif method == 'wiener':
+            wiener = WienerPredictor(horizon, params['predictor.wiener.blocks'],
+                                     params['predictor.wiener.block_samples'],
+                                     params['predictor.wiener.window_samples'],
+                                     params['predictor.wiener.cross_channel'], params['predictor.covariance_limit'],
+                                     params['predictor.wiener.ridge'], params['predictor.wiener.cross_channel_rows'])
         return cls(filter_window=params['predictor.filter_window'],
                    data_window=params['predictor.data_window'],
                    max_order=params['predictor.max_order'],
-                   horizon=params['controller.model.delay_steps'] + params['controller.prediction_horizon'],
+                   horizon=horizon,
                    reselect_period_steps=params['predictor.reselect_period_steps'],
                    covariance_limit=params['predictor.covariance_limit'],
-                   lag_spacing=params['predictor.lag_spacing'])
+                   lag_spacing=params['predictor.lag_spacing'],
+                   denoiser=denoiser, wiener=wiener)
 
     @property
     def horizon(self) -> int:
@@ -140,19 +176,24 @@ class MotionPredictor:
 
     @property
     def first_forecast_sample(self) -> int:
-        """Accepted samples up to and including the one that brings the first forecast, W - 1 + max_order (m + 1) + 1."""
+        """Accepted samples up to and including the one that brings the first forecast, W - 1 + max_order (m + 1) + 1
+        (``kalman``: W = 1; ``wiener``: see :attr:`WienerPredictor.first_forecast_sample`)."""
+        if self._wiener is not None:
+            return self._wiener.first_forecast_sample
         return self._filter.window - 1 + self._first_window
 
     @property
     def lag_samples(self) -> int:
-        """Moving-average lag L = (W-1)/2 that the forecast compensates [samples]."""
+        """Lag of :attr:`Forecast.filtered` behind the attitude [samples]: (W-1)/2 of the moving average, which
+        the AR forecast compensates; 0 for the Kalman filter."""
         return self._lag
 
     @property
     def rls_resets(self) -> int:
         """RLS batch re-initialisations (covariance bound, downdate failure, non-finite value, rank-deficient
         window); the periodic BIC re-selections are not counted."""
-        return self._retired_resets + sum(model.resets for model in self._models)
+        resets = self._retired_resets + sum(model.resets for model in self._models)
+        return resets if self._wiener is None else resets + self._wiener.resets
 
     def _select(self, channel: int) -> None:
         window = np.array(self._windows[channel])
@@ -178,7 +219,10 @@ class MotionPredictor:
         Idempotent; :meth:`update` calls it before taking a new sample.
         """
         for channel in self._due:
-            self._select(channel)
+            if self._wiener is None:
+                self._select(channel)
+            else:
+                self._wiener.refit()
         self._due.clear()
 
     def update(self, roll: float, pitch: float) -> Forecast | None:
@@ -197,6 +241,8 @@ class MotionPredictor:
         if self._due:
             self.maintain()
         self._samples += 1
+        if self._wiener is not None:
+            return self._update_wiener(roll, pitch)
         if not (math.isfinite(roll) and math.isfinite(pitch)):
             self.rejected_samples += 1
             return None
@@ -232,3 +278,34 @@ class MotionPredictor:
         trajectory[1:, 1] = models[1].forecast(steps)
         return Forecast(step=self._samples - 1, current=trajectory[lag], horizon=trajectory[lag + 1:],
                         filtered=filtered, orders=self._orders)
+
+    def _update_wiener(self, roll: float, pitch: float) -> Forecast | None:
+        if math.isfinite(roll) and math.isfinite(pitch):
+            sample = np.array((roll, pitch), dtype=float)
+        else:
+            self.rejected_samples += 1
+            sample = np.full(2, math.nan)        # both channels, as for the AR chain
+        filtered = self._filter.update(sample)
+        out = self._wiener.update(sample)
+        if out is None:
+            return None
+        since = self._since_selection
+        since[0] += 1
+        if since[0] >= self._period:
+            since[0] = 0
+            self._due.append(0)
+        self._orders = (self._wiener.regressors, self._wiener.regressors)
+        return Forecast(step=self._samples - 1, current=out[0], horizon=out[1:],
+                        filtered=np.full(2, math.nan) if filtered is None else filtered, orders=self._orders)
+
+
+def measurement_variance(params: Mapping) -> float:
+    """Variance of the IMU's uniform noise on [-a, a], a^2 / 3 [rad^2], and at least that of its quantisation."""
+    noise = math.radians(params['imu.noise_deg']) ** 2 / 3.0
+    step = math.radians(params['imu.resolution_deg'])
+    return max(noise + step * step / 12.0, 1e-14)
+
+
+def filter_lag_samples(params: Mapping) -> int:
+    """Lag of the ``filtered`` attitude behind the truth for ``predictor.method`` [samples]."""
+    return 0 if params['predictor.method'] == 'kalman' else (params['predictor.filter_window'] - 1) // 2

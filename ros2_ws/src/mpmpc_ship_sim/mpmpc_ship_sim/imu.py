@@ -1,4 +1,4 @@
-"""Attitude sensor: truth plus uniform noise (paper section II.B)."""
+"""Attitude sensor: truth plus uniform noise (paper section II.B), optionally bias, quantisation and dropped samples."""
 from __future__ import annotations
 
 import math
@@ -16,6 +16,10 @@ _NOISE_BLOCK_SAMPLES = 4096
 class Imu:
     """Roll/pitch sensor with independent uniform noise in ``[-a, a]`` on each axis.
 
+    A sample is ``q round((truth + bias + noise) / q)`` (q = 0: no rounding), or missing (NaN on
+    both axes) with probability ``drop_probability``. The drops come from their own generator,
+    so the noise sequence does not depend on them.
+
     Parameters
     ----------
     noise_rad : float
@@ -23,20 +27,40 @@ class Imu:
     rng : numpy.random.Generator
         Noise source (e.g. ``ship_rngs(seed)[1]``); the same generator state
         gives the same noise sequence.
+    resolution_rad : float
+        Output resolution q [rad], >= 0.
+    bias_rad : (float, float)
+        Constant roll, pitch offset [rad].
+    drop_probability : float
+        Chance in [0, 1) that a sample is missing.
+    drop_rng : numpy.random.Generator or None
+        Source of the drops; needed when drop_probability > 0.
     """
 
-    def __init__(self, noise_rad: float, rng: np.random.Generator):
-        if not noise_rad >= 0.0:
-            raise ValueError(f'noise_rad must be >= 0, got {noise_rad}')
+    def __init__(self, noise_rad: float, rng: np.random.Generator, resolution_rad: float = 0.0,
+                 bias_rad: tuple[float, float] = (0.0, 0.0), drop_probability: float = 0.0,
+                 drop_rng: np.random.Generator | None = None):
+        if not noise_rad >= 0.0 or not resolution_rad >= 0.0:
+            raise ValueError(f'noise_rad and resolution_rad must be >= 0, got {noise_rad}, {resolution_rad}')
+        if not 0.0 <= drop_probability < 1.0 or (drop_probability > 0.0 and drop_rng is None):
+            raise ValueError(f'drop_probability must be in [0, 1) and come with drop_rng, got {drop_probability}')
         self.noise_rad = float(noise_rad)
         self._rng = rng
         self._noise: list[float] = []
         self._next = 0
+        self._resolution = float(resolution_rad)
+        self._bias = (float(bias_rad[0]), float(bias_rad[1]))
+        self._drop_probability = float(drop_probability)
+        self._drop_rng = drop_rng
+        self._drops: list[bool] = []
+        self.dropped = 0
 
     @classmethod
     def from_params(cls, params: Mapping, rng: np.random.Generator) -> 'Imu':
-        """Build from ``imu.noise_deg``."""
-        return cls(math.radians(params['imu.noise_deg']), rng)
+        """Build from ``imu.*``; the drops are seeded by ``sea.seed``."""
+        drop_rng = np.random.default_rng(np.random.SeedSequence(params['sea.seed']).spawn(3)[2])
+        return cls(math.radians(params['imu.noise_deg']), rng, math.radians(params['imu.resolution_deg']),
+                   tuple(math.radians(b) for b in params['imu.bias_deg']), params['imu.drop_probability'], drop_rng)
 
     def measure(self, roll: float, pitch: float) -> tuple[float, float]:
         """One noisy sample of the attitude.
@@ -49,16 +73,25 @@ class Imu:
         Returns
         -------
         (float, float)
-            Measured ``(roll, pitch)`` [rad].
+            Measured ``(roll, pitch)`` [rad]; NaN, NaN for a missing sample.
         """
         i = self._next
         if i == len(self._noise):
             a = self.noise_rad
             self._noise = self._rng.uniform(-a, a, 2 * _NOISE_BLOCK_SAMPLES).tolist()
+            if self._drop_probability > 0.0:
+                self._drops = (self._drop_rng.random(_NOISE_BLOCK_SAMPLES) < self._drop_probability).tolist()
             i = 0
         self._next = i + 2
         noise = self._noise
-        return roll + noise[i], pitch + noise[i + 1]
+        if self._drops and self._drops[i // 2]:
+            self.dropped += 1
+            return math.nan, math.nan
+        measured = (roll + self._bias[0] + noise[i], pitch + self._bias[1] + noise[i + 1])
+        q = self._resolution
+        if q > 0.0:
+            return q * round(measured[0] / q), q * round(measured[1] / q)
+        return measured
 
     def measure_orientation(self, roll: float, pitch: float) -> tuple[float, float, float, float]:
         """One noisy sample as the unit quaternion (x, y, z, w) an IMU message carries (yaw 0)."""

@@ -28,13 +28,27 @@
         gain: 0.2193               # pitch per unit wave slope; gives 1.0 deg rms over the band at the defaults
     imu:
       noise_deg: 0.01              # paper II.B: uniform +-0.01 deg added to roll and pitch
+      resolution_deg: 0.0          # output rounded to multiples of this (paper II.B's SINVT: 0.01 deg resolution); 0: off
+      bias_deg: [0.0, 0.0]         # constant roll, pitch offset (the SINVT's 0.1 deg accuracy bounds it); a bias is not observable from roll/pitch alone
+      drop_probability: 0.0        # chance that a sample is missing (published with a NaN orientation), seeded by sea.seed
     predictor:
+      method: wiener               # ar: the paper's moving average + AR (BIC, RLS); kalman: kinematic Kalman filter + AR; wiener: direct FIR Wiener predictor; wiener beats ar on every sea measured (docs/predictor.md)
       filter_window: 9             # moving-average length (odd: its (W-1)/2 lag is whole samples); chosen by measurement, see README
       data_window: 80              # N, counted in lag_spacing steps: 80 x 20 samples = 16 s (paper II.B: N = 50 at m = 1); chosen by measurement, see README
       max_order: 12                # BIC searches orders 1..max_order; chosen by measurement, see README
       lag_spacing: 20              # AR lags m, 2m, .., pm samples apart (1: eq. 2 literally); = (W-1)/2 + N_d + N_p: no step feeds on a prediction; by measurement, see README
       reselect_period_steps: 250   # BIC re-selects the order every this many samples (2.5 s); accuracy is the same from 30 to 300, see README
       covariance_limit: 1.0e+12    # RLS covariance trace bound; above it the window is refitted in batch
+      kalman:                      # method kalman: the de-noiser in front of the AR models
+        states: 4                  # angle, rate, acceleration, jerk (constant-jerk model); by measurement, docs/predictor.md
+        process_density: 0.01      # white noise on the jerk's derivative [rad^2/s^7]; by measurement, docs/predictor.md
+      wiener:                      # method wiener: direct least squares of every horizon step on block means of the measurements
+        blocks: 16                 # regressors per channel: 16 blocks reach 1.6 s back; by measurement, docs/predictor.md
+        block_samples: 10          # each block averages 10 samples (100 ms)
+        window_samples: 3000       # least-squares window: the last 30 s
+        ridge: 1.0e-7              # diagonal loading of the Gram matrix [rad^2]: carries the first rows (the RLS start P = I / ridge), ~the noise level of its weakest directions in a full window; by measurement, docs/predictor.md
+        cross_channel: true        # roll and pitch answer the same waves: both channels' blocks predict each
+        cross_channel_rows: 1000   # ... once the window holds 10 s of rows (twice the regressors need more); before, each channel predicts itself; by measurement, docs/predictor.md
       stale_timeout_s: 0.05        # no IMU sample for this long: the forecast is marked stale
     controller:
       mode: mpmpc                  # mpc (reference = current measurement) or mpmpc (reference = AR forecast)

@@ -1,0 +1,107 @@
+"""The forecast methods side by side (``predictor.method``): eq. 3 error, MPMPC max leg error, step time.
+
+Each method drives MPMPC through the offline simulator on the same seas: seeds 0-4 of the default
+sea and two other sea states (``config/examples/``), on the linear reference and the hydraulic plant.
+MPC, which uses no forecast, is run once per sea and plant for the ratio. ``--noise`` instead
+sweeps the IMU noise on one sea (the bound of docs/predictor.md). Figures are printed (and written
+with ``--json``), not asserted: step times on a shared 2-core machine are noisy.
+"""
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mpmpc_bringup import metrics
+from mpmpc_bringup.offline_sim import run
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters, read_ros_yaml
+from mpmpc_predictor.motion_predictor import METHODS, filter_lag_samples
+
+REPO = Path(__file__).resolve().parents[2]
+SEAS = {'default': None, 'calm_sea': REPO / 'config' / 'examples' / 'calm_sea.yaml',
+        'quartering_sea': REPO / 'config' / 'examples' / 'quartering_sea.yaml'}
+PLANTS = {'linear': read_ros_yaml(DEFAULTS_PATH.parent / 'linear_reference.yaml'), 'hydraulic': {}}
+GOAL_P99_US = 100.0
+# Each method at its own settings: the Kalman filter has no lag, so its AR lags span the horizon alone.
+METHOD_OVERRIDES = {'ar': {}, 'kalman': {'predictor.lag_spacing': 16}, 'wiener': {}}
+
+
+def scores(params: dict, mode: str, duration_s: float) -> dict:
+    """One offline run of ``mode``: eq. 3 (pooled) and the max leg error after the settling time."""
+    log = run(params, mode, duration_s, params['sea.seed'])
+    dt = params['timing.sample_time_s']
+    first = int(math.ceil(params['sim.settle_s'] / dt))
+    geometry = PlatformGeometry.from_params(params)
+    ctrl = metrics.controller_scores(geometry, log.legs, log.reference, log.truth,
+                                     params['ship.rotation_centre_depth_m'], first, log.valve, dt)
+    doc = {'error_max_mm': ctrl['error_max_mm'], 'error_rms_mm': ctrl['error_rms_mm']}
+    if mode == 'mpmpc':
+        pred = metrics.prediction_scores(log.truth, log.filtered, log.forecast, log.orders, first,
+                                         filter_lag_samples(params))
+        step_us = log.step_ns['predictor'] / 1e3
+        doc.update(mu_roll=pred['mu_percent_vs_true']['roll'], mu_pitch=pred['mu_percent_vs_true']['pitch'],
+                   step_p50_us=float(np.percentile(step_us, 50)), step_p99_us=float(np.percentile(step_us, 99)))
+    return doc
+
+
+def compare(seeds: list[int], seas: list[str], methods: list[str], duration_s: float) -> list[dict]:
+    rows = []
+    print(f"{'sea':15s} {'seed':>4s} {'plant':9s} {'method':7s} {'mu roll %':>9s} {'mu pitch %':>10s} "
+          f"{'MPMPC max mm':>12s} {'MPC max mm':>10s} {'ratio':>6s} {'p50 us':>7s} {'p99 us':>7s}", flush=True)
+    for sea in seas:
+        for seed in (seeds if sea == 'default' else seeds[:1]):
+            for plant, plant_params in PLANTS.items():
+                overrides = {**plant_params, **({} if SEAS[sea] is None else read_ros_yaml(SEAS[sea])),
+                             'sea.seed': seed}
+                mpc = scores(load_parameters(None, overrides), 'mpc', duration_s)['error_max_mm']
+                for method in methods:
+                    doc = scores(load_parameters(None, {**overrides, **METHOD_OVERRIDES[method], 'predictor.method': method}),
+                                 'mpmpc',
+                                 duration_s)
+                    rows.append({'sea': sea, 'seed': seed, 'plant': plant, 'method': method,
+                                 'mpc_error_max_mm': mpc, **doc})
+                    print(f"{sea:15s} {seed:4d} {plant:9s} {method:7s} {doc['mu_roll']:9.3f} {doc['mu_pitch']:10.3f} "
+                          f"{doc['error_max_mm']:12.3f} {mpc:10.3f} {mpc / doc['error_max_mm']:6.1f} "
+                          f"{doc['step_p50_us']:7.1f} {doc['step_p99_us']:7.1f}", flush=True)
+    return rows
+
+
+def noise_sweep(noises: list[float], methods: list[str], duration_s: float) -> list[dict]:
+    rows = []
+    print(f"{'noise deg':>9s} {'method':7s} {'mu roll %':>9s} {'mu pitch %':>10s} {'MPMPC max mm':>12s}  "
+          '(default sea, seed 0, linear plant)', flush=True)
+    for noise in noises:
+        for method in methods:
+            params = load_parameters(None, {**PLANTS['linear'], **METHOD_OVERRIDES[method], 'imu.noise_deg': noise,
+                                            'predictor.method': method})
+            doc = scores(params, 'mpmpc', duration_s)
+            rows.append({'noise_deg': noise, 'method': method, **doc})
+            print(f"{noise:9.4f} {method:7s} {doc['mu_roll']:9.3f} {doc['mu_pitch']:10.3f} {doc['error_max_mm']:12.3f}",
+                  flush=True)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument('--duration', type=float, default=200.0)
+    parser.add_argument('--seeds', type=int, nargs='+', default=[0, 1, 2, 3, 4])
+    parser.add_argument('--seas', nargs='+', choices=list(SEAS), default=list(SEAS))
+    parser.add_argument('--methods', nargs='+', choices=METHODS, default=list(METHODS))
+    parser.add_argument('--noise', type=float, nargs='+', help='IMU noise half-widths [deg] to sweep instead')
+    parser.add_argument('--json', help='write the rows here')
+    args = parser.parse_args()
+    if args.noise:
+        rows = noise_sweep(args.noise, args.methods, args.duration)
+    else:
+        rows = compare(args.seeds, args.seas, args.methods, args.duration)
+        worst = {m: max(r['step_p99_us'] for r in rows if r['method'] == m) for m in args.methods}
+        print('worst predictor step p99 [us] (goal <= %.0f): ' % GOAL_P99_US
+              + ', '.join(f'{m} {v:.1f}' for m, v in worst.items()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == '__main__':
+    main()
