@@ -215,8 +215,10 @@ def feed_predictor(ros: Harness, imu_pub, forecasts: list, stamp_ns: int, msg: I
 def predictor_under_test(ros: Harness, params, stale_s: float):
     """A PredictorNode with ``predictor.stale_timeout_s`` = ``stale_s``: its parameters, an IMU
     publisher feeding it and the record of its forecasts."""
-    p = dict(params, **{'predictor.stale_timeout_s': stale_s})
-    ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides({'predictor.stale_timeout_s': stale_s})))
+    # The paper's chain, whose answer to a rejected sample is no forecast (wiener forecasts through it).
+    values = {'predictor.stale_timeout_s': stale_s, 'predictor.method': 'ar'}
+    p = dict(params, **values)
+    ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides(values)))
     imu_pub = ros.publisher(Imu, ri.IMU)
     forecasts = ros.record(Path, ri.FORECAST)
     ros.matched([imu_pub], ros.probe.subscriptions)
@@ -274,7 +276,7 @@ def test_predictor_marks_a_silent_imu_stale_and_restarts_cleanly(ros, params):
 def test_predictor_runs_due_re_selections_between_samples_and_forecasts_as_offline(ros, params):
     """Real time: a re-selection made due by a sample runs after its forecast, without waiting for the
     next sample; the forecasts are the offline predictor's, which leaves it to its next update."""
-    values = {'predictor.reselect_period_steps': 20, 'predictor.max_order': 4}
+    values = {'predictor.reselect_period_steps': 20, 'predictor.max_order': 4, 'predictor.method': 'ar'}
     node = ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides(values)))
     p = dict(params, **values)
     imu_pub = ros.publisher(Imu, ri.IMU)

@@ -3,21 +3,26 @@
 Each method drives MPMPC through the offline simulator on the same seas: seeds 0-4 of the default
 sea and two other sea states (``config/examples/``), on the linear reference and the hydraulic plant.
 MPC, which uses no forecast, is run once per sea and plant for the ratio. ``--noise`` instead
-sweeps the IMU noise on one sea (the bound of docs/predictor.md). Figures are printed (and written
+sweeps the IMU noise on one sea (the bound of docs/predictor.md); ``--step-times`` times each
+method alone on one sea's IMU samples. Figures are printed (and written
 with ``--json``), not asserted: step times on a shared 2-core machine are noisy.
 """
 import argparse
 import json
 import math
+import time
 from pathlib import Path
 
 import numpy as np
 
 from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import run
+from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters, read_ros_yaml
-from mpmpc_predictor.motion_predictor import METHODS, filter_lag_samples
+from mpmpc_predictor.motion_predictor import METHODS, MotionPredictor, filter_lag_samples
+from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 REPO = Path(__file__).resolve().parents[2]
 SEAS = {'default': None, 'calm_sea': REPO / 'config' / 'examples' / 'calm_sea.yaml',
@@ -83,6 +88,35 @@ def noise_sweep(noises: list[float], methods: list[str], duration_s: float) -> l
     return rows
 
 
+def step_times(methods: list[str], duration_s: float) -> None:
+    """Each method alone on the IMU samples of the default sea (seed 0): update p50 / p99 and the
+    re-selection or refit (maintain, off the chain in the node) per call."""
+    params = load_parameters()
+    ship_rng, imu_rng = ship_rngs(0)
+    ship, imu = ShipMotion.from_params(params, ship_rng), Imu.from_params(params, imu_rng)
+    dt = params['timing.sample_time_s']
+    samples = [imu.measure(*ship.attitude(k * dt)) for k in range(int(round(duration_s / dt)))]
+    clock = time.perf_counter_ns
+    print(f"{'method':7s} {'update p50 us':>13s} {'p99 us':>8s} {'max us':>8s} {'maintain calls':>14s} "
+          f"{'p50 us':>8s} {'max us':>8s}  (predictor alone, default sea, seed 0)")
+    with single_threaded_blas():
+        for method in methods:
+            predictor = MotionPredictor.from_params(load_parameters(None, {**METHOD_OVERRIDES[method],
+                                                                         'predictor.method': method}))
+            update_ns, maintain_ns = [], []
+            for roll, pitch in samples:
+                t0 = clock()
+                predictor.update(roll, pitch)
+                t1 = clock()
+                update_ns.append(t1 - t0)
+                if predictor.maintenance_due:
+                    predictor.maintain()
+                    maintain_ns.append(clock() - t1)
+            u, m = np.array(update_ns) / 1e3, np.array(maintain_ns) / 1e3
+            print(f'{method:7s} {np.percentile(u, 50):13.1f} {np.percentile(u, 99):8.1f} {u.max():8.1f} {m.size:14d} '
+                  f'{np.percentile(m, 50):8.1f} {m.max():8.1f}', flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--duration', type=float, default=200.0)
@@ -91,7 +125,11 @@ def main() -> None:
     parser.add_argument('--methods', nargs='+', choices=METHODS, default=list(METHODS))
     parser.add_argument('--noise', type=float, nargs='+', help='IMU noise half-widths [deg] to sweep instead')
     parser.add_argument('--json', help='write the rows here')
+    parser.add_argument('--step-times', action='store_true', help='time each method alone instead')
     args = parser.parse_args()
+    if args.step_times:
+        step_times(args.methods, args.duration)
+        return
     if args.noise:
         rows = noise_sweep(args.noise, args.methods, args.duration)
     else:

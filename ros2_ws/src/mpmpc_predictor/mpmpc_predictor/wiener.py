@@ -29,9 +29,11 @@ class SlidingWindowLeastSquares:
     ``capacity`` rows.
 
     Rows are added (and, once the window is full, the oldest removed) with the Woodbury identity
-    on ``[P | Theta]``, ``P = (Z^T Z)^-1``, as :class:`mpmpc_predictor.ar_model.SlidingWindowRls`
-    does for one target; :meth:`refit` recomputes both from the stored rows by QR (exact again
-    after rounding has accumulated). A rank update that would break a bound (``P`` not positive,
+    on ``[P | Theta]``, ``P = (Z^T Z + ridge I)^-1``, as :class:`mpmpc_predictor.ar_model.SlidingWindowRls`
+    does for one target. The normal equations ``[Z^T Z + ridge I | Z^T Y]`` are kept alongside by
+    the same rank-one changes (their rounding adds up but is never amplified by an inverse), and
+    :meth:`refit` recomputes ``[P | Theta]`` from them by Cholesky (a QR of the 3000 stored rows took
+    ~14 ms on the loaded machine, longer than a sample). A rank update that would break a bound (``P`` not positive,
     trace above ``covariance_limit``, a non-finite value) is replaced by a refit and counted in
     :attr:`resets`. The ridge term is the usual RLS start ``P = I / ridge, Theta = 0``: it carries the
     first rows, when there are barely more of them than regressors, and fades as the window fills.
@@ -62,6 +64,7 @@ class SlidingWindowLeastSquares:
         self._count = 0
         self._limit = float(covariance_limit)
         self._state = np.hstack((np.eye(self._p) / ridge, np.zeros((self._p, int(targets)))))  # [P | Theta]
+        self._normal = np.hstack((ridge * np.eye(self._p), np.zeros((self._p, int(targets)))))  # [Z^T Z + rI | Z^T Y]
         self._trace = self._p / ridge
         self.resets = 0
 
@@ -90,6 +93,9 @@ class SlidingWindowLeastSquares:
         self._next = (self._next + 1) % ring.shape[0]
         if not full:
             self._count += 1
+        self._normal += np.outer(row[:self._p], row)
+        if out is not None:
+            self._normal -= np.outer(out[:self._p], out)
         if not self._update(row, out):
             self.resets += 1
             self.refit()
@@ -129,14 +135,22 @@ class SlidingWindowLeastSquares:
         return True
 
     def refit(self) -> None:
-        """Batch ridge least squares of the stored rows: QR of ``[Z | Y]`` over ``[sqrt(ridge) I | 0]``."""
+        """``[P | Theta]`` from the normal equations (Cholesky); from the stored rows by QR if they are not
+        numerically positive definite."""
         p = self._p
-        data = np.vstack((self._rows[:self._count], np.zeros((p, self._rows.shape[1]))))
-        data[self._count:, :p] = math.sqrt(self._ridge) * np.eye(p)
-        r_factor = np.linalg.qr(data, mode='r')             # R of the stack: its block [:p, p:] is Q^T Y
-        r_inv = solve_triangular(r_factor[:p, :p], np.eye(p))
-        inv_gram = r_inv @ r_inv.T
-        self._state = np.hstack((inv_gram, r_inv @ r_factor[:p, p:]))
+        try:
+            lower = np.linalg.cholesky(self._normal[:, :p])
+            l_inv = solve_triangular(lower, np.eye(p), lower=True)
+            inv_gram = l_inv.T @ l_inv
+            coeffs = inv_gram @ self._normal[:, p:]
+        except np.linalg.LinAlgError:
+            data = np.vstack((self._rows[:self._count], np.zeros((p, self._rows.shape[1]))))
+            data[self._count:, :p] = math.sqrt(self._ridge) * np.eye(p)
+            r_factor = np.linalg.qr(data, mode='r')         # R of the stack: its block [:p, p:] is Q^T Y
+            r_inv = solve_triangular(r_factor[:p, :p], np.eye(p))
+            inv_gram = r_inv @ r_inv.T
+            coeffs = r_inv @ r_factor[:p, p:]
+        self._state = np.hstack((inv_gram, coeffs))
         self._trace = float(inv_gram.trace())
 
 
