@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 from scipy.linalg import solve_triangular
+from scipy.linalg.blas import dger
 
 
 class SlidingWindowLeastSquares:
@@ -64,7 +65,8 @@ class SlidingWindowLeastSquares:
         self._count = 0
         self._limit = float(covariance_limit)
         self._state = np.hstack((np.eye(self._p) / ridge, np.zeros((self._p, int(targets)))))  # [P | Theta]
-        self._normal = np.hstack((ridge * np.eye(self._p), np.zeros((self._p, int(targets)))))  # [Z^T Z + rI | Z^T Y]
+        # [Z^T Z + ridge I | Z^T Y], Fortran-ordered: BLAS dger updates it in place.
+        self._normal = np.asfortranarray(np.hstack((ridge * np.eye(self._p), np.zeros((self._p, int(targets))))))
         self._trace = self._p / ridge
         self.resets = 0
 
@@ -93,9 +95,9 @@ class SlidingWindowLeastSquares:
         self._next = (self._next + 1) % ring.shape[0]
         if not full:
             self._count += 1
-        self._normal += np.outer(row[:self._p], row)
+        self._normal = dger(1.0, row[:self._p], row, a=self._normal, overwrite_a=1)
         if out is not None:
-            self._normal -= np.outer(out[:self._p], out)
+            self._normal = dger(-1.0, out[:self._p], out, a=self._normal, overwrite_a=1)
         if not self._update(row, out):
             self.resets += 1
             self.refit()
