@@ -41,6 +41,7 @@ test: venv
 
 bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
+	$(PY) tests/benchmarks/bench_predictor.py
 	$(PY) tests/benchmarks/bench_graph.py
 
 # Ten minutes of the real-time graph recorded: messages published vs recorded.

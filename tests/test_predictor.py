@@ -570,7 +570,8 @@ def test_kalman_filter_follows_a_cubic_exactly_and_skips_missing_samples():
 
 def test_wiener_reports_a_missing_sample_and_fits_no_row_that_holds_it():
     # The missing sample is counted, forecasts stay on time (the one made at it comes from the samples
-    # before it), and no least-squares row containing it is fitted: the window gets reach + H rows fewer.
+    # before it), and no least-squares row has it among its targets: the window gets H + 1 rows fewer
+    # (the block means that span it are those of the other samples).
     params = load_parameters(None, {'predictor.method': 'wiener'})
     n, gap = 3000, 2500              # the least-squares window (3000 rows) is not full yet
     truth = sum_of_sines(n)
@@ -583,7 +584,7 @@ def test_wiener_reports_a_missing_sample_and_fits_no_row_that_holds_it():
     assert missing.rejected_samples == 1 and full.rejected_samples == 0
     reach = params['predictor.wiener.blocks'] * params['predictor.wiener.block_samples']
     horizon = missing.horizon
-    assert full._wiener.models[0].rows - missing._wiener.models[0].rows == reach + horizon
+    assert full._wiener.models[0].rows - missing._wiener.models[0].rows == horizon + 1
     for k in (gap, gap + 1, gap + reach + horizon + 5, n - 1):
         assert out_missing[k].step == k
         np.testing.assert_array_equal(out_missing[k].horizon.shape, (horizon, 2))

@@ -159,9 +159,9 @@ class SlidingWindowLeastSquares:
 class WienerPredictor:
     """Roll and pitch forecast by the direct FIR Wiener predictor (see the module docstring).
 
-    A sample that is missing (a NaN roll or pitch) is no measurement: its block means average the
-    samples there are, and no row with it among its targets is fitted; the forecast made at it
-    comes from the samples before it.
+    A sample that is missing (a NaN roll or pitch) is no measurement: the block means that span it
+    average the samples there are, and no row with it among its targets is fitted; the forecast made
+    at it comes from the samples before it.
 
     Parameters
     ----------
@@ -207,7 +207,7 @@ class WienerPredictor:
         self._samples = np.full((2 * self._span, 2), np.nan)
         self._features = np.full((self._horizon + 1, 2, self._blocks), np.nan)  # ring of past regressors
         self._count = 0
-        self._last_missing = -1                 # the samples before the first count as missing
+        self._last_missing = -1                 # the samples before the first count as missing (no rows)
 
     @property
     def first_forecast_sample(self) -> int:
@@ -266,9 +266,12 @@ class WienerPredictor:
         means = means[::-1].T                                           # (2, blocks), newest block first
         ring = self._features
         ring[k % (self._horizon + 1)] = means
-        # Row t = k - H is complete: its regressors and y(t) .. y(t + H), if none of them is missing.
-        if k - self._last_missing >= reach + self._horizon:
-            z_row = ring[(k - self._horizon) % (self._horizon + 1)]
+        # Row t = k - H is complete: its regressors and y(t) .. y(t + H). It is fitted unless a target is
+        # missing or a whole block of its regressors is (a block mean is that of the samples there are).
+        z_row = ring[(k - self._horizon) % (self._horizon + 1)]
+        since = k - self._last_missing
+        if k >= reach + self._horizon - 1 and since > self._horizon and (since >= reach + self._horizon
+                                                                         or np.isfinite(z_row).all()):
             targets = ordered[span - self._horizon - 1:]
             if self._cross_model is not None:
                 self._cross_model.add(z_row.ravel(), targets.T.ravel())
@@ -278,7 +281,7 @@ class WienerPredictor:
             if self._channel_models is not None:
                 for c in (0, 1):
                     self._channel_models[c].add(z_row[c], targets[:, c])
-        if not (whole or np.isfinite(means).all()):
+        if k < reach - 1 or not (whole or np.isfinite(means).all()):
             return None
         return self._forecast(means)
 
