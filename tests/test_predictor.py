@@ -596,13 +596,15 @@ def test_wiener_reports_a_missing_sample_and_fits_no_row_that_holds_it():
     np.testing.assert_array_equal(out_missing[gap - 1].horizon, out_full[gap - 1].horizon)
 
 
-def test_every_method_counts_a_missing_sample():
+def test_every_method_starts_when_it_says_and_counts_a_missing_sample():
     n = 2500
     meas = sum_of_sines(n) + np.random.default_rng(4).uniform(-NOISE, NOISE, (n, 2))
     meas[2000] = np.nan
     for method in METHOD_PARAMS:
         predictor = method_predictor(method, 0.01)
         out = _run(predictor, meas[:, 0], meas[:, 1])
+        first = predictor.first_forecast_sample
+        assert out[first - 2] is None and out[first - 1] is not None, method
         assert predictor.rejected_samples == 1, method
         assert out[-1] is not None and out[-1].step == n - 1
 

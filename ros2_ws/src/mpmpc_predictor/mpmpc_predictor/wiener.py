@@ -13,8 +13,8 @@ compensate either).
 Regressors: the means of ``blocks`` consecutive blocks of ``block_samples`` measurements
 reaching back ``blocks * block_samples`` samples (the most recent block first), of both channels
 when ``cross_channel`` (roll and pitch answer the same waves). Targets: the row's own measurement
-(for the estimate of the present attitude) and the H after it. Row t is complete H samples later; the window holds the last ``capacity``
-complete rows.
+(for the estimate of the present attitude) and the H after it. Row t is complete H samples later;
+the window holds the last ``capacity`` complete rows.
 """
 from __future__ import annotations
 
@@ -213,7 +213,7 @@ class WienerPredictor:
     def first_forecast_sample(self) -> int:
         """Samples up to and including the first one with a forecast: the first fitted row, then as many
         rows as a channel has regressors."""
-        return self._span + self._horizon + self._blocks - 1
+        return self._blocks * self._block + self._horizon + self._blocks - 1
 
     @property
     def regressors(self) -> int:
