@@ -47,7 +47,7 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
     ks, steps = ks[scorable], steps[scorable]
     pred = forecast[ks]                                   # (m, H, 2)
     target = filtered[steps + lag_samples]
-    # A predictor restarted in a live run (IMU gap) has no filter output for a while.
+    # A predictor restarted in a live run (IMU gap) has no filter output for a while (none at all: NaN).
     live = np.isfinite(target).all(axis=(1, 2))
     scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}, 'mu_percent_per_step': {},
               'error_deg_mean_per_step': {}, 'mu_percent_per_forecast': {}}
@@ -56,7 +56,8 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
         error = np.abs(pred[..., c] - actual)
         scores['ar_order'][name] = int(np.median(orders[ks, c]))
         scores['mu_percent_vs_true'][name] = 100 * prediction_error_ratio(pred[..., c], actual)
-        scores['mu_percent_vs_filtered'][name] = 100 * prediction_error_ratio(pred[live, :, c], target[live, :, c])
+        scores['mu_percent_vs_filtered'][name] = (100 * prediction_error_ratio(pred[live, :, c], target[live, :, c])
+                                                  if live.any() else float('nan'))
         scores['mu_percent_per_step'][name] = (100 * error.sum(axis=0) / np.abs(actual).sum(axis=0)).tolist()
         scores['error_deg_mean_per_step'][name] = np.degrees(error.mean(axis=0)).tolist()
         scores['mu_percent_per_forecast'][name] = float(100 * np.mean(error.sum(axis=1) / np.abs(actual).sum(axis=1)))

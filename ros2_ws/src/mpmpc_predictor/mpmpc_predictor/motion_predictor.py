@@ -34,8 +34,8 @@ class Forecast:
     horizon : np.ndarray, shape (H, 2)
         Predicted true [roll, pitch] at k+1 .. k+H [rad].
     filtered : np.ndarray, shape (2,)
-        De-noised measurement at k [rad]: the moving average (lags the attitude by (W-1)/2
-        samples; ``wiener`` reports it for reference, NaN while a missing sample is in it) or
+        De-noised measurement at k [rad]: the moving average of the accepted samples (lags the
+        attitude by (W-1)/2 samples; ``wiener`` reports it for reference, NaN at a missing sample) or
         the Kalman filter's estimate (``kalman``, no lag); see :meth:`MotionPredictor.lag_samples`.
     orders : tuple[int, int]
         AR orders in use (roll, pitch); ``wiener``: its regressors per channel.
@@ -282,10 +282,11 @@ class MotionPredictor:
     def _update_wiener(self, roll: float, pitch: float) -> Forecast | None:
         if math.isfinite(roll) and math.isfinite(pitch):
             sample = np.array((roll, pitch), dtype=float)
+            filtered = self._filter.update(sample)    # the AR chain's filter output, for reference
         else:
             self.rejected_samples += 1
             sample = np.full(2, math.nan)        # both channels, as for the AR chain
-        filtered = self._filter.update(sample)
+            filtered = None
         out = self._wiener.update(sample)
         if out is None:
             return None
