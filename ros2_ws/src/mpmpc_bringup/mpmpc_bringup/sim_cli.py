@@ -15,6 +15,7 @@ from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_ship_sim.rao_table import RaoTable, RaoTableError
 
 
 def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int,
@@ -142,7 +143,10 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
         if args.plant is not None:
             overrides['plant.model'] = args.plant
         params = load_parameters(args.params, overrides)
-    except ParameterError as exc:
+        if params['ship.rao_file']:
+            RaoTable.from_csv(params['ship.rao_file']).check_band(params['sea.omega_min_rad_s'],
+                                                                  params['sea.omega_max_rad_s'])
+    except (ParameterError, RaoTableError) as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return None
     longest_s = max_duration_s(params)

@@ -13,6 +13,7 @@ from typing import Mapping
 import numpy as np
 from scipy import integrate
 
+from mpmpc_ship_sim.rao_table import RaoTable
 from mpmpc_ship_sim.ship_response import SecondOrderRao
 from mpmpc_ship_sim.wave_spectrum import encounter_frequency, ittc_spectrum
 
@@ -69,6 +70,10 @@ class ShipMotion:
         Band of wave frequencies [rad/s], ``0 < omega_min < omega_max``.
     rng : numpy.random.Generator
         Source of the frequency jitter and the phases (e.g. ``ship_rngs(seed)[0]``).
+    rao_table : RaoTable, optional
+        Tabulated roll and pitch RAOs at the ship's speed, by wave frequency
+        and heading; when given, they replace ``roll_rao`` and ``pitch_rao``.
+        The harmonics still oscillate at their encounter frequencies.
 
     Attributes
     ----------
@@ -82,7 +87,7 @@ class ShipMotion:
 
     def __init__(self, hs_m: float, mean_period_s: float, heading_rad: float, speed_mps: float,
                  roll_rao: SecondOrderRao, pitch_rao: SecondOrderRao, n_harmonics: int,
-                 omega_min: float, omega_max: float, rng: np.random.Generator):
+                 omega_min: float, omega_max: float, rng: np.random.Generator, rao_table: RaoTable | None = None):
         if n_harmonics < 1:
             raise ValueError(f'n_harmonics must be >= 1, got {n_harmonics}')
         if not 0.0 < omega_min < omega_max:
@@ -92,6 +97,9 @@ class ShipMotion:
         self._speed_mps = float(speed_mps)
         self._heading_rad = float(heading_rad)
         self._raos = ((roll_rao, abs(math.sin(heading_rad))), (pitch_rao, abs(math.cos(heading_rad))))
+        if rao_table is not None:
+            rao_table.check_band(omega_min, omega_max)
+        self._table = rao_table
         self._band = (float(omega_min), float(omega_max))
 
         d_omega = (omega_max - omega_min) / n_harmonics
@@ -104,7 +112,7 @@ class ShipMotion:
         # Roll and pitch as one cosine vector [roll harmonics, pitch harmonics]
         # times a block-diagonal (2n, 2) matrix of amplitudes: one cos and one
         # small matmul per sample.
-        responses = [self._rao(rao, factor, self.omega) for rao, factor in self._raos]
+        responses = self._responses(self.omega)
         self._freq = np.concatenate((self.omega_e, self.omega_e))
         self._phase = np.concatenate([phase + np.angle(r) for r in responses])
         self._coef = np.zeros((2 * n_harmonics, 2))
@@ -113,16 +121,23 @@ class ShipMotion:
 
     @classmethod
     def from_params(cls, params: Mapping, rng: np.random.Generator) -> 'ShipMotion':
-        """Build from the flat parameters ``sea.*`` and ``ship.*`` (see defaults.yaml)."""
+        """Build from the flat parameters ``sea.*`` and ``ship.*`` (see defaults.yaml); a non-empty
+        ``ship.rao_file`` is read (RaoTableError if it cannot be used) and replaces the parametric RAOs."""
+        table = RaoTable.from_csv(params['ship.rao_file']) if params['ship.rao_file'] else None
         return cls(hs_m=params['sea.hs_m'], mean_period_s=params['sea.mean_period_s'],
                    heading_rad=math.radians(params['sea.heading_deg']), speed_mps=params['ship.speed_mps'],
                    roll_rao=SecondOrderRao.from_params(params, 'roll'),
                    pitch_rao=SecondOrderRao.from_params(params, 'pitch'),
                    n_harmonics=int(params['sea.n_harmonics']), omega_min=params['sea.omega_min_rad_s'],
-                   omega_max=params['sea.omega_max_rad_s'], rng=rng)
+                   omega_max=params['sea.omega_max_rad_s'], rng=rng, rao_table=table)
 
-    def _rao(self, rao: SecondOrderRao, factor: float, omega: np.ndarray | float) -> np.ndarray:
-        return rao.response(omega, encounter_frequency(omega, self._speed_mps, self._heading_rad), factor)
+    def _responses(self, omega: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Complex roll and pitch RAOs [rad/m] at wave frequencies ``omega`` for this heading and speed."""
+        if self._table is not None:
+            return self._table.response(omega, self._heading_rad)
+        omega_e = encounter_frequency(omega, self._speed_mps, self._heading_rad)
+        roll, pitch = (rao.response(omega, omega_e, factor) for rao, factor in self._raos)
+        return roll, pitch
 
     def attitude(self, t: float) -> tuple[float, float]:
         """Roll and pitch at one instant.
@@ -194,9 +209,9 @@ class ShipMotion:
             ``(roll_rms, pitch_rms)`` [rad].
         """
         rms = []
-        for rao, factor in self._raos:
-            def density(w: float, rao=rao, factor=factor) -> float:
-                return float(abs(self._rao(rao, factor, w)) ** 2 * ittc_spectrum(w, self._hs_m, self._mean_period_s))
+        for dof in (0, 1):
+            def density(w: float, dof=dof) -> float:
+                return float(abs(self._responses(w)[dof]) ** 2 * ittc_spectrum(w, self._hs_m, self._mean_period_s))
             variance, _ = integrate.quad(density, *self._band, limit=200, epsabs=0.0, epsrel=1e-10)
             rms.append(math.sqrt(variance))
         return rms[0], rms[1]

@@ -26,6 +26,7 @@
         natural_period_s: 5.5
         damping_ratio: 0.35
         gain: 0.2193               # pitch per unit wave slope; gives 1.0 deg rms over the band at the defaults
+      rao_file: ''                 # CSV RAO table (frequency, heading, roll/pitch amplitude and phase; docs/sweep.md) replacing roll/pitch above; empty: parametric
     imu:
       noise_deg: 0.01              # paper II.B: uniform +-0.01 deg added to roll and pitch
     predictor:
@@ -105,6 +106,11 @@
       leg_max_m: 1.005
     sim:
       settle_s: 5.0                # errors are scored after this settling time
+    operability:                   # limits of mpmpc-sweep's workability (a run is operable when all four hold; maxima over the scored part of the run); see docs/sweep.md
+      leg_error_max_mm: 2.0        # no published criterion: a project choice between the paper's maximal errors at Hs 2.1 m (MPMPC 0.96 mm, MPC 4.72 mm, section IV)
+      residual_roll_deg: 2.0       # peak roll of a helideck on a small vessel in the HCA Helideck Limitations List (CAP 437 guidance: +-2 deg; +-3 deg for large units), applied to the platform's top
+      residual_pitch_deg: 2.0      # the same source, peak pitch
+      residual_heave_mm: 2.0       # no published displacement criterion (helideck criteria bound heave rate); the leg-error limit, which a common-mode leg error turns into about as much heave
     safety:                        # input checks of every subscription (mpmpc_common.input_checks); a message that fails one is dropped and counted by reason
       stamp_future_s: 0.05         # 5 samples: all nodes read one host clock (real time) and a lockstep sample leads the receiver's /clock by at most one sample; beyond is a broken clock
       stamp_past_s: 0.5            # the subscriptions' queue depth (50 samples): a queued backlog is still used (the predictor's window stays whole), anything older is a replay or a broken clock

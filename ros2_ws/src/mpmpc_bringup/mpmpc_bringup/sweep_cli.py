@@ -1,0 +1,222 @@
+"""``mpmpc-sweep``: offline runs over sea state x heading x seed x controller on Dask, with workability output.
+
+Each case is one ``mpmpc-sim`` run (same code, same numbers); its row is
+written to ``DIR/results.parquet`` as soon as it finishes, and a rerun with the
+same ``DIR`` runs only the cases not there yet.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from typing import NoReturn, TextIO
+
+from mpmpc_bringup import workability
+from mpmpc_bringup.sim_cli import run_parameters
+from mpmpc_bringup.sweep import (Case, ResultStore, SweepError, case_key, make_cases, parse_axis, run_case,
+                                 software_version)
+from mpmpc_common.parameters import ParameterError, validate
+
+PROG = 'mpmpc-sweep'
+# Connecting to a scheduler that is not there fails after this long (the acceptance bound is 10 s).
+CONNECT_TIMEOUT_S = 3.0
+# How often the result loop looks for finished cases and for Ctrl-C [s].
+POLL_S = 0.05
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f'{self.prog}: {message}\n')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description=__doc__)
+    axis = 'values and START:STOP:STEP ranges (STOP included)'
+    parser.add_argument('--hs', nargs='*', default=['2.1'], help=f'significant wave heights [m]: {axis}')
+    parser.add_argument('--period', nargs='*', default=['5.4'], help=f'ITTC mean periods T1 [s]: {axis}')
+    parser.add_argument('--heading', nargs='*', default=['165'], help=f'wave headings, 180 = head sea [deg]: {axis}')
+    parser.add_argument('--seeds', type=int, default=1, help='seeds per sea: sea.seed, sea.seed + 1, ... (default 1)')
+    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds per case (default 200)')
+    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both')
+    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
+                        help='simulated plant (default: plant.model of the parameters)')
+    parser.add_argument('--params', help='ROS 2 parameter YAML overriding some defaults')
+    parser.add_argument('--out', required=True, help='sweep directory: results.parquet, summary.md, figures')
+    parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
+                        help='worker processes of the embedded LocalCluster (default: the core count)')
+    parser.add_argument('--scheduler', help='address of a running Dask scheduler, e.g. tcp://host:8786 '
+                                            '(default: an embedded LocalCluster)')
+    parser.add_argument('--scatter', help='CSV of hs_m, period_s, probability [, heading_deg]: the operability '
+                                          'weighted by occurrence')
+    return parser
+
+
+def plan(args: argparse.Namespace) -> tuple[dict, list[tuple[Case, dict, str]]]:
+    """Base parameters and every case with its parameters and key; raises SweepError."""
+    if args.seeds < 1:
+        raise SweepError(f'--seeds: {args.seeds} must be >= 1')
+    hs = parse_axis('--hs', args.hs)
+    period = parse_axis('--period', args.period)
+    heading = parse_axis('--heading', args.heading, positive=False)
+    args.seed = None
+    base = run_parameters(args, PROG)
+    if base is None:
+        raise SweepError('')
+    seeds = [base['sea.seed'] + i for i in range(args.seeds)]
+    controllers = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
+    version = software_version()
+    planned = []
+    for case in make_cases(hs, period, heading, seeds, controllers):
+        try:
+            params = validate({**base, **case.overrides()})
+        except ParameterError as exc:
+            raise SweepError(str(exc)) from None
+        planned.append((case, params, case_key(params, case.controller, args.duration, version)))
+    return base, planned
+
+
+class Progress:
+    """Cases done / total with an ETA on one line of ``stream`` (redrawn on a terminal, every 10 % otherwise)."""
+
+    def __init__(self, total: int, done: int, stream: TextIO = sys.stderr):
+        self.total, self.done, self.stream = total, done, stream
+        self._start_done, self._start = done, time.monotonic()
+        self._tty = stream.isatty()
+        self._last_decile = -1
+
+    def advance(self) -> None:
+        self.done += 1
+        self.show()
+
+    def show(self) -> None:
+        fraction = self.done / self.total if self.total else 1.0
+        elapsed = time.monotonic() - self._start
+        ran = self.done - self._start_done
+        eta = f'{_clock(elapsed / ran * (self.total - self.done))}' if ran else '?'
+        filled = int(fraction * 30)
+        text = (f"cases {self.done}/{self.total} [{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:5.1f} % "
+                f'elapsed {_clock(elapsed)} ETA {eta}')
+        if self._tty:
+            self.stream.write('\r' + text + ('\n' if self.done == self.total else ''))
+        elif int(10 * fraction) != self._last_decile:
+            self._last_decile = int(10 * fraction)
+            self.stream.write(text + '\n')
+        self.stream.flush()
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f'{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}'
+
+
+def connect(args: argparse.Namespace):
+    """A Dask client on ``--scheduler`` or on an embedded LocalCluster; raises SweepError."""
+    from distributed import Client, LocalCluster
+    if args.scheduler:
+        try:
+            return Client(args.scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, ValueError, TypeError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise SweepError(f'--scheduler {args.scheduler}: cannot connect: {reason}') from None
+    if args.workers < 1:
+        raise SweepError(f'--workers: {args.workers} must be >= 1')
+    # The workers are started with SIGINT ignored (kept across exec): a terminal's Ctrl-C reaches the whole
+    # process group, and it is this process that stops the sweep and closes them.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        # One single-threaded process per core: a case is a serial numpy loop that holds the GIL.
+        cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=':0',
+                               scheduler_port=0, silence_logs=logging.ERROR)
+    except (OSError, RuntimeError) as exc:
+        raise SweepError(f'cannot start a LocalCluster of {args.workers} workers: {exc}') from None
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    return Client(cluster)
+
+
+def run_sweep(args: argparse.Namespace, planned: list[tuple[Case, dict, str]], store: ResultStore) -> None:
+    """Run the cases not in ``store`` on Dask, adding each row as it arrives."""
+    from distributed import as_completed
+    todo = [(case, params, key) for case, params, key in planned if key not in store]
+    client = connect(args) if todo else None
+    print(f'{PROG}: {len(planned)} cases, {len(planned) - len(todo)} already in {store.path}, running {len(todo)}',
+          file=sys.stderr)
+    if client is None:
+        return
+    progress = Progress(len(planned), len(planned) - len(todo))
+    # Ctrl-C is noted and acted on between results: raised inside Dask's client code it can be swallowed.
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    try:
+        version = software_version()
+        futures = [client.submit(run_case, params, case.controller, args.duration, key, key=f'mpmpc-case-{key}',
+                                 pure=False)
+                   for case, params, key in todo]
+        progress.show()
+        pending = as_completed(futures)
+        while not pending.is_empty():
+            if interrupted.is_set():
+                raise KeyboardInterrupt
+            batch = pending.next_batch(block=False)
+            if not batch:
+                time.sleep(POLL_S)
+            for future in batch:
+                _store_result(future, store, version)
+                progress.advance()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        cluster = client.cluster
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _store_result(future, store: ResultStore, version: str) -> None:
+    try:
+        row = future.result()
+    except Exception as exc:        # the case raised, or the workers running it were lost too often
+        reason = str(exc).splitlines()[0] if str(exc) else ''
+        raise SweepError(f'a case failed: {type(exc).__name__}: {reason}') from None
+    if row['software_version'] != version:
+        raise SweepError(f"a worker runs software version {row['software_version']}, this client "
+                         f'{version}: install the same code on every worker')
+    store.add(row)
+    future.release()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        base, planned = plan(args)
+        scatter = workability.read_scatter(args.scatter) if args.scatter else None
+        os.makedirs(args.out, exist_ok=True)
+        store = ResultStore(args.out)
+    except SweepError as exc:
+        if str(exc):                # run_parameters has printed its own line
+            print(f'{PROG}: {exc}', file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f'{PROG}: cannot use --out {args.out}: {exc.strerror}', file=sys.stderr)
+        return 2
+    try:
+        run_sweep(args, planned, store)
+    except SweepError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'\n{PROG}: interrupted: {sum(key in store for _, _, key in planned)} of {len(planned)} cases in '
+              f'{store.path}; rerun the same command to resume', file=sys.stderr)
+        return 130
+    rows = [store.rows[key] for _, _, key in planned]
+    report = workability.write_report(args.out, rows, base, scatter, args.scatter or '')
+    print(report.table)
+    print(f'{PROG}: {store.path}, {report.summary_path} and {len(report.figures)} figures', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
