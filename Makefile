@@ -42,6 +42,7 @@ test: venv
 bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
 	$(PY) tests/benchmarks/bench_graph.py
+	$(PY) tests/benchmarks/bench_sweep.py
 
 # Ten minutes of the real-time graph recorded: messages published vs recorded.
 bench-record: venv

@@ -224,3 +224,30 @@ def test_unreachable_scheduler_fails_within_10_s(tmp_path):
     assert lines[-1].startswith(f'mpmpc-sweep: --scheduler tcp://127.0.0.1:{port}: cannot connect'), lines
     assert len([line for line in lines if line.startswith('mpmpc-sweep: --scheduler')]) == 1
     assert elapsed < 10.0
+
+
+def test_operability_is_the_worst_seed_and_weighted_by_occurrence(params, tmp_path):
+    """A hand-made grid: one seed of one cell breaks the leg-error limit; a scatter table counted by hand."""
+    from mpmpc_bringup.workability import Grid, read_scatter, weighted_operability
+    rows = []
+    for heading in (150.0, 180.0):
+        for hs in (1.0, 2.0):
+            for period in (5.0, 7.0):
+                for seed in (0, 1):
+                    bad = (heading, hs, period, seed) == (150.0, 2.0, 7.0, 1)
+                    rows.append({'controller': 'mpc', 'scenario.heading_deg': heading, 'scenario.hs_m': hs,
+                                 'scenario.period_s': period, 'metrics.error_max_mm': 5.0 if bad else 1.0,
+                                 'metrics.residual_max.roll_deg': 0.1, 'metrics.residual_max.pitch_deg': 0.1,
+                                 'metrics.residual_max.heave_mm': 0.01})
+    grid = Grid.from_rows(rows)
+    operable = grid.operable('mpc', params)
+    assert operable.sum() == 7 and not operable[0, 1, 1]
+    assert grid.values['mpc']['metrics.error_max_mm'][0, 1, 1] == 5.0
+    scatter = tmp_path / 'scatter.csv'
+    # (1.5, 5) -> Hs 2 cell, operable; (0.5, 7) -> Hs 1, operable; (2, 7) -> operable at 180 deg only: half;
+    # (3, 5) is above the grid: not covered.
+    scatter.write_text('# hand-made\nhs_m,period_s,probability\n1.5,5,0.5\n0.5,7,0.3\n2,7,0.1\n3,5,0.1\n')
+    entries, source = read_scatter(str(scatter))
+    assert source == 'hand-made'
+    share, uncovered = weighted_operability(grid, operable, entries)
+    assert share == pytest.approx(0.5 + 0.3 + 0.05) and uncovered == pytest.approx(0.1)

@@ -24,6 +24,7 @@ setup(
             'mpmpc-replay = mpmpc_bringup.replay_cli:main',
             'mpmpc-report = mpmpc_bringup.report_cli:main',
             'mpmpc-identify = mpmpc_bringup.identify_cli:main',
+            'mpmpc-sweep = mpmpc_bringup.sweep_cli:main',
         ],
     },
 )

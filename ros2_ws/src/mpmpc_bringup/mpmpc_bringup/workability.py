@@ -78,8 +78,9 @@ class ScatterEntry:
     heading_deg: float | None
 
 
-def read_scatter(path: str) -> list[ScatterEntry]:
-    """A scatter table: CSV with header hs_m, period_s, probability [, heading_deg]; '#' lines are comments.
+def read_scatter(path: str) -> tuple[list[ScatterEntry], str]:
+    """A scatter table and its '#' comment lines (its source): CSV with header hs_m, period_s, probability
+    [, heading_deg].
 
     Raises SweepError (one line) for a missing file, wrong columns, a value that
     is not a finite number, a negative probability or probabilities that do
@@ -87,9 +88,11 @@ def read_scatter(path: str) -> list[ScatterEntry]:
     """
     try:
         with open(path, newline='') as f:
-            lines = [line for line in f if line.strip() and not line.lstrip().startswith('#')]
+            text = f.read(1 << 24).splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise SweepError(f'--scatter {path}: cannot read: {exc}') from None
+    lines = [line for line in text if line.strip() and not line.lstrip().startswith('#')]
+    comments = ' '.join(line.lstrip()[1:].strip() for line in text if line.lstrip().startswith('#'))
     reader = csv.reader(lines)
     header = [h.strip() for h in next(reader, [])]
     if header not in (list(SCATTER_COLUMNS), [*SCATTER_COLUMNS, 'heading_deg']):
@@ -111,7 +114,7 @@ def read_scatter(path: str) -> list[ScatterEntry]:
     total = sum(e.probability for e in entries)
     if not entries or abs(total - 1.0) > SCATTER_SUM_TOLERANCE:
         raise SweepError(f'--scatter {path}: probabilities sum to {total:.4g}, not 1')
-    return entries
+    return entries, comments
 
 
 def _cell_index(value: float, axis: Sequence[float], round_up: bool) -> int | None:
@@ -156,7 +159,7 @@ class Report:
 
 
 def write_report(out: str | Path, rows: Sequence[Mapping[str, Any]], params: Mapping[str, Any],
-                 scatter: Sequence[ScatterEntry] | None, scatter_name: str = '') -> Report:
+                 scatter: tuple[Sequence[ScatterEntry], str] | None, scatter_name: str = '') -> Report:
     """``summary.md``, heatmaps per heading and the MPMPC gain figure in ``out``; the end-of-run table."""
     from mpmpc_bringup import workability_plots
     out = Path(out)
@@ -184,7 +187,8 @@ def write_report(out: str | Path, rows: Sequence[Mapping[str, Any]], params: Map
                       for i, h in enumerate(grid.hs)]
             lines.append('')
     if scatter is not None:
-        lines += ['## Operability weighted by occurrence', '', f'Scatter table: {scatter_name}', '',
+        scatter, source = scatter
+        lines += ['## Operability weighted by occurrence', '', f'Scatter table: `{scatter_name}`. {source}', '',
                   '| controller | operable [% of time] | not covered by the grid [% of time] |', '|---|---|---|']
         for c in grid.controllers:
             share, uncovered = weighted_operability(grid, grid.operable(c, params), scatter)

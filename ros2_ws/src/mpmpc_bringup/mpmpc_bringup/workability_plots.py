@@ -77,19 +77,25 @@ def heading_figure(grid: Grid, heading_index: int, params: Mapping[str, Any], pa
 def gain_figure(grid: Grid, path: Path) -> Path:
     """MPC's max leg error over MPMPC's, one panel per heading, one colour scale."""
     n = len(grid.headings)
+    n_cols = min(n, 2)
+    n_rows = -(-n // n_cols)
     ratio = grid.values['mpc']['metrics.error_max_mm'] / grid.values['mpmpc']['metrics.error_max_mm']
-    fig, axes = plt.subplots(1, n, figsize=(4.4 * n + 1.4, 3.8), squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(4.6 * n_cols + 1.6, 3.4 * n_rows + 0.6), squeeze=False,
+                             constrained_layout=True)
     finite = ratio[np.isfinite(ratio)]
     norm = Normalize(0.0, max(1.0, float(finite.max())) if finite.size else 1.0)
     for d, heading in enumerate(grid.headings):
-        ax = axes[0, d]
+        ax = axes.flat[d]
         image = _panel(ax, grid, ratio[d], None, norm, 'magma', '{:.2f}')
         ax.set_title(f'heading {heading:g} deg', fontsize=10)
-    bar = fig.colorbar(image, ax=list(axes[0]), shrink=0.9)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    bar = fig.colorbar(image, ax=list(axes.flat), shrink=0.9)
     bar.set_label('MPC / MPMPC max leg error [-]')
     bar.ax.axhline(1.0, color='white', lw=2)
-    fig.suptitle(f'Gain of MPMPC over MPC: ratio of the max leg errors (largest over {grid.seeds} seed(s); '
-                 '> 1: MPMPC better; white line = 1)', fontsize=11)
+    fig.suptitle(f'Gain of MPMPC over MPC: MPC / MPMPC max leg error (largest over {grid.seeds} seed(s))\n'
+                 '> 1: MPMPC better (white line = 1); about 1 where both run the legs into the stroke ends',
+                 fontsize=11)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

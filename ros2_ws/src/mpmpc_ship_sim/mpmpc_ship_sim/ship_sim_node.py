@@ -21,8 +21,10 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
+from mpmpc_common.parameters import ParameterError
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
 from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.rao_table import RaoTableError
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 
@@ -35,7 +37,10 @@ class ShipSimNode(Node):
         self.dt = p['timing.sample_time_s']
         self.depth = p['ship.rotation_centre_depth_m']
         ship_rng, imu_rng = ship_rngs(p['sea.seed'])
-        self.ship = ShipMotion.from_params(p, ship_rng)
+        try:
+            self.ship = ShipMotion.from_params(p, ship_rng)
+        except RaoTableError as exc:
+            raise ParameterError('ship.rao_file', str(exc)) from None
         self.imu = Imu.from_params(p, imu_rng)
         variance = np.radians(p['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
