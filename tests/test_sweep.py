@@ -19,9 +19,13 @@ from mpmpc_bringup import sim_cli, sweep_cli
 from mpmpc_bringup.sweep import ResultStore, SweepError, case_key, comparable, flatten_doc, parse_axis
 
 # 2 Hs x 1 period x 2 headings x 2 seeds x 2 controllers = 16 runs of 12 s: long enough to be stopped midway.
-GRID = ['--hs', '1.0', '2.1', '--period', '5.4', '--heading', '150', '180', '--seeds', '2', '--duration', '12',
+# MPMPC_SWEEP_ACCEPTANCE=1: the 2 x 2 x 2 x 2-seed grid of 30 s runs (32 rows), slower.
+if os.environ.get('MPMPC_SWEEP_ACCEPTANCE') == '1':
+    PERIODS, DURATION, RUNS = ['5.4', '7.0'], '30', 32
+else:
+    PERIODS, DURATION, RUNS = ['5.4'], '12', 16
+GRID = ['--hs', '1.0', '2.1', '--period', *PERIODS, '--heading', '150', '180', '--seeds', '2', '--duration', DURATION,
         '--controller', 'both']
-RUNS = 16
 
 
 def _rows(directory: Path) -> list[dict]:
@@ -70,7 +74,7 @@ def test_sweep_rows_are_mpmpc_sim_runs(reference, tmp_path):
         params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'sea': {
             'hs_m': hs, 'mean_period_s': period, 'heading_deg': heading}}}}))
         doc_path = tmp_path / 'sim.json'
-        assert sim_cli.main(['--params', str(params), '--seed', str(seed), '--duration', '12', '--controller', 'both',
+        assert sim_cli.main(['--params', str(params), '--seed', str(seed), '--duration', DURATION, '--controller', 'both',
                              '--json', str(doc_path)]) == 0
         doc = json.loads(doc_path.read_text())
         for mode in ('mpc', 'mpmpc'):

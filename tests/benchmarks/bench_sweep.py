@@ -3,10 +3,10 @@
 Run with ``make bench`` (or ``python tests/benchmarks/bench_sweep.py --cases 16 --duration 30``). Figures
 are printed, not asserted. Goals: 2 workers >= 1.8x one (on 2 free cores), overhead <= 5 % of a case.
 
-* bare: the same cases one after another in this process, as ``mpmpc-sim`` runs them (``offline_sim.run``
-  and ``sim_cli.summarize``), without the interpreter start-up a separate ``mpmpc-sim`` would add per case.
-* sweep: ``mpmpc-sweep`` on an embedded LocalCluster, from the call to the end of its result loop (cluster
-  start and the workers' imports included: a fixed cost per sweep, reported apart).
+* bare: the cases one after another in this process, as ``mpmpc-sim`` runs them (``offline_sim.run`` and
+  ``sim_cli.summarize``), without the interpreter start-up a separate ``mpmpc-sim`` process adds per case.
+* sweep: ``sweep_cli.run_sweep`` on an embedded LocalCluster: submitting, running, collecting and writing
+  every row. The cluster's start (processes, imports, the JIT cache) is a fixed cost per sweep, timed apart.
 """
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ import time
 from mpmpc_bringup import sweep_cli
 from mpmpc_bringup.sweep import ResultStore, run_case
 
+WARM_UP_S = 8.0
+
 
 def bare_seconds(planned, duration_s: float) -> float:
     start = time.perf_counter()
@@ -27,21 +29,24 @@ def bare_seconds(planned, duration_s: float) -> float:
 
 
 def sweep_seconds(argv: list[str], workers: int) -> tuple[float, float]:
-    """Wall time of a whole sweep and of its cluster start-up [s]."""
+    """Wall time of a sweep's result loop and of its cluster's start-up [s]."""
     with tempfile.TemporaryDirectory() as out:
         args = sweep_cli.build_parser().parse_args([*argv, '--out', out, '--workers', str(workers)])
         _, planned = sweep_cli.plan(args)
+        case, params, key = planned[0]
         start = time.perf_counter()
         client = sweep_cli.connect(args)
         client.wait_for_workers(workers)
-        client.run(lambda: __import__('mpmpc_bringup.sweep'))     # the workers' imports: start-up, not work
+        client.run(run_case, params, case.controller, WARM_UP_S, key)     # imports and JIT cache on every worker
         startup = time.perf_counter() - start
-        cluster = client.cluster
-        client.close()
-        cluster.close()
-        start = time.perf_counter()
-        sweep_cli.run_sweep(args, planned, ResultStore(out))
-        return time.perf_counter() - start, startup
+        try:
+            start = time.perf_counter()
+            sweep_cli.run_sweep(args, planned, ResultStore(out), client)
+            return time.perf_counter() - start, startup
+        finally:
+            cluster = client.cluster
+            client.close()
+            cluster.close()
 
 
 def main() -> None:
@@ -49,27 +54,25 @@ def main() -> None:
     parser.add_argument('--cases', type=int, default=16, help='cases (seas x controllers), a multiple of 4')
     parser.add_argument('--duration', type=float, default=30.0, help='simulated seconds per case')
     args = parser.parse_args()
-    seeds = max(1, args.cases // 4)
-    argv = ['--hs', '1.0', '2.1', '--period', '5.4', '--heading', '165', '--seeds', str(seeds),
+    argv = ['--hs', '1.0', '2.1', '--period', '5.4', '--heading', '165', '--seeds', str(max(1, args.cases // 4)),
             '--duration', str(args.duration), '--controller', 'both']
     _, planned = sweep_cli.plan(sweep_cli.build_parser().parse_args([*argv, '--out', '.']))
     n = len(planned)
-    print(f'mpmpc-sweep benchmark: {n} cases of {args.duration:g} s, {os.cpu_count()} cores '
-          f'(load average {os.getloadavg()[0]:.1f}: other work on this machine slows every figure)')
+    print(f'mpmpc-sweep benchmark: {n} cases of {args.duration:g} s, {os.cpu_count()} cores, load average '
+          f'{os.getloadavg()[0]:.1f} at the start (other work on this machine slows every figure)')
     case, params, key = planned[0]
-    run_case(params, case.controller, 8.0, key)            # imports and JIT cache: not a case's cost
+    run_case(params, case.controller, WARM_UP_S, key)             # imports and JIT cache: not a case's cost
     bare = bare_seconds(planned, args.duration)
-    print(f'bare runs, one process:   {bare:7.1f} s = {bare / n:.2f} s a case, {60 * n / bare:6.1f} cases/min')
-    results = {}
+    print(f'bare runs, one process: {bare:6.1f} s = {bare / n:.2f} s a case = {60 * n / bare:6.1f} cases/min')
+    walls = {}
     for workers in (1, 2):
-        wall, startup = sweep_seconds(argv, workers)
-        results[workers] = wall
-        print(f'sweep, {workers} worker(s):      {wall:7.1f} s = {60 * n / wall:6.1f} cases/min '
-              f'(of which cluster start and imports ~{startup:.1f} s, a fixed cost per sweep)')
-    overhead = (results[1] - bare) / bare
-    print(f'2 workers / 1 worker: {results[1] / results[2]:.2f}x (goal >= 1.8x)')
-    print(f'per-case overhead of the 1-worker sweep over the bare runs: {100 * overhead:.1f} % '
-          f'({(results[1] - bare) / n * 1e3:.0f} ms a case, start-up included; goal <= 5 %)')
+        walls[workers], startup = sweep_seconds(argv, workers)
+        print(f'sweep, {workers} worker(s):    {walls[workers]:6.1f} s = {60 * n / walls[workers]:6.1f} cases/min '
+              f'(cluster start-up before it: {startup:.1f} s, once per sweep)')
+    print(f'2 workers / 1 worker: {walls[1] / walls[2]:.2f}x (goal >= 1.8x)')
+    print(f'per-case overhead of the sweep (1 worker) over bare runs: {100 * (walls[1] - bare) / bare:+.1f} % '
+          f'({(walls[1] - bare) / n * 1e3:+.0f} ms a case; goal <= 5 %)')
+    print(f'load average at the end: {os.getloadavg()[0]:.1f}')
 
 
 if __name__ == '__main__':

@@ -138,14 +138,21 @@ def connect(args: argparse.Namespace):
     return Client(cluster)
 
 
-def run_sweep(args: argparse.Namespace, planned: list[tuple[Case, dict, str]], store: ResultStore) -> None:
-    """Run the cases not in ``store`` on Dask, adding each row as it arrives."""
+def run_sweep(args: argparse.Namespace, planned: list[tuple[Case, dict, str]], store: ResultStore,
+              client=None) -> None:
+    """Run the cases not in ``store`` on Dask, adding each row as it arrives.
+
+    ``client`` (a ``distributed.Client``) is used and left open; without one, ``connect`` makes one (and it is
+    closed at the end).
+    """
     from distributed import as_completed
     todo = [(case, params, key) for case, params, key in planned if key not in store]
-    client = connect(args) if todo else None
+    own_client = client is None and bool(todo)
+    if own_client:
+        client = connect(args)
     print(f'{PROG}: {len(planned)} cases, {len(planned) - len(todo)} already in {store.path}, running {len(todo)}',
           file=sys.stderr)
-    if client is None:
+    if not todo:
         return
     progress = Progress(len(planned), len(planned) - len(todo))
     # Ctrl-C is noted and acted on between results: raised inside Dask's client code it can be swallowed.
@@ -169,10 +176,11 @@ def run_sweep(args: argparse.Namespace, planned: list[tuple[Case, dict, str]], s
                 progress.advance()
     finally:
         signal.signal(signal.SIGINT, previous)
-        cluster = client.cluster
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if own_client:
+            cluster = client.cluster
+            client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def _store_result(future, store: ResultStore, version: str) -> None:
