@@ -74,13 +74,14 @@ def test_sweep_rows_are_mpmpc_sim_runs(reference, tmp_path):
         params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'sea': {
             'hs_m': hs, 'mean_period_s': period, 'heading_deg': heading}}}}))
         doc_path = tmp_path / 'sim.json'
-        assert sim_cli.main(['--params', str(params), '--seed', str(seed), '--duration', DURATION, '--controller', 'both',
-                             '--json', str(doc_path)]) == 0
+        assert sim_cli.main(['--params', str(params), '--seed', str(seed), '--duration', DURATION,
+                             '--controller', 'both', '--json', str(doc_path)]) == 0
         doc = json.loads(doc_path.read_text())
         for mode in ('mpc', 'mpmpc'):
             expected = comparable(flatten_doc(doc, mode))
-            found = [r for r in rows if r['controller'] == mode and r['scenario.seed'] == seed
-                     and (r['scenario.hs_m'], r['scenario.period_s'], r['scenario.heading_deg']) == (hs, period, heading)]
+            found = [r for r in rows if (r['controller'], r['scenario.seed'], r['scenario.hs_m'],
+                                         r['scenario.period_s'], r['scenario.heading_deg'])
+                     == (mode, seed, hs, period, heading)]
             assert found == [expected]
             matched += 1
     assert matched == RUNS
@@ -92,8 +93,9 @@ def dask_cluster(tmp_path_factory):
     directory = tmp_path_factory.mktemp('cluster')
     scheduler_file = directory / 'scheduler.json'
     dask = [sys.executable, '-m', 'distributed.cli.dask_scheduler']
-    procs = [subprocess.Popen([*dask, '--host', '127.0.0.1', '--port', '0', '--dashboard-address', ':0', '--scheduler-file',
-                               str(scheduler_file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    procs = [subprocess.Popen([*dask, '--host', '127.0.0.1', '--port', '0', '--dashboard-address', ':0',
+                               '--scheduler-file', str(scheduler_file)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         end = time.monotonic() + 60
         while not scheduler_file.exists() and time.monotonic() < end:

@@ -166,38 +166,45 @@ def write_report(out: str | Path, rows: Sequence[Mapping[str, Any]], params: Map
     grid = Grid.from_rows(rows)
     report = Report(out / 'summary.md')
     for d, heading in enumerate(grid.headings):
-        report.figures.append(workability_plots.heading_figure(grid, d, params, out / f'heatmap_heading_{heading:g}.png'))
+        path = out / f'heatmap_heading_{heading:g}.png'
+        report.figures.append(workability_plots.heading_figure(grid, d, params, path))
     if grid.controllers == ['mpc', 'mpmpc']:
         report.figures.append(workability_plots.gain_figure(grid, out / 'gain_mpmpc_over_mpc.png'))
     report.table = end_table(grid, params)
-    lines = [f'# Workability sweep', '',
-             f"{len(rows)} runs: Hs {_list(grid.hs)} m x T1 {_list(grid.periods)} s x heading {_list(grid.headings)} "
-             f"deg x {grid.seeds} seed(s) x {', '.join(grid.controllers)}; duration {rows[0]['scenario.duration_s']:g} s,"
-             f" plant {rows[0]['plant.model']}. A cell's value is the largest over its seeds.", '',
-             '## Operability limits', '', '| metric | limit |', '|---|---|']
+    first = rows[0]
+    lines = ['# Workability sweep', '',
+             f'{len(rows)} runs: Hs {_list(grid.hs)} m x T1 {_list(grid.periods)} s x heading '
+             f"{_list(grid.headings)} deg x {grid.seeds} seed(s) x {', '.join(grid.controllers)}; duration "
+             f"{first['scenario.duration_s']:g} s, plant {first['plant.model']}. A cell's value is the largest "
+             'over its seeds.', '', '## Operability limits', '', '| metric | limit |', '|---|---|']
     lines += [f'| {label} | {params[limit]:g} (`{limit}`) |' for _, limit, label in LIMITS]
-    lines += ['', 'Sources of the defaults: docs/sweep.md.', '', '## Operable cells', '', '```', report.table, '```', '']
+    lines += ['', 'Sources of the defaults: docs/sweep.md.', '', '## Operable cells', '',
+              '```', report.table, '```', '']
     for d, heading in enumerate(grid.headings):
         lines += [f'### Heading {heading:g} deg', '']
         for c in grid.controllers:
-            ok = grid.operable(c, params)[d]
-            lines += [f'{c.upper()} (x = operable):', '', '| Hs [m] \\ T1 [s] | ' + ' | '.join(f'{t:g}' for t in grid.periods)
-                      + ' |', '|---' * (len(grid.periods) + 1) + '|']
-            lines += [f'| {h:g} | ' + ' | '.join('x' if ok[i, j] else '.' for j in range(len(grid.periods))) + ' |'
-                      for i, h in enumerate(grid.hs)]
-            lines.append('')
+            lines += [f'{c.upper()} (x = operable):', ''] + _cell_table(grid, grid.operable(c, params)[d]) + ['']
     if scatter is not None:
-        scatter, source = scatter
+        entries, source = scatter
         lines += ['## Operability weighted by occurrence', '', f'Scatter table: `{scatter_name}`. {source}', '',
                   '| controller | operable [% of time] | not covered by the grid [% of time] |', '|---|---|---|']
         for c in grid.controllers:
-            share, uncovered = weighted_operability(grid, grid.operable(c, params), scatter)
+            share, uncovered = weighted_operability(grid, grid.operable(c, params), entries)
             lines.append(f'| {c.upper()} | {100 * share:.1f} | {100 * uncovered:.1f} |')
-            report.table += f'\n{c.upper()}: operable {100 * share:.1f} % of the time ({100 * uncovered:.1f} % not covered)'
+            report.table += (f'\n{c.upper()}: operable {100 * share:.1f} % of the time '
+                             f'({100 * uncovered:.1f} % not covered)')
         lines.append('')
     lines += ['## Figures', ''] + [f'![{p.stem}]({p.name})' for p in report.figures] + ['']
     report.summary_path.write_text('\n'.join(lines))
     return report
+
+
+def _cell_table(grid: Grid, operable: np.ndarray) -> list[str]:
+    """Markdown table of one heading's cells, Hs down, T1 across: x operable, . not."""
+    lines = ['| Hs [m] \\ T1 [s] | ' + ' | '.join(f'{t:g}' for t in grid.periods) + ' |',
+             '|---' * (len(grid.periods) + 1) + '|']
+    return lines + [f'| {h:g} | ' + ' | '.join('x' if ok else '.' for ok in operable[i]) + ' |'
+                    for i, h in enumerate(grid.hs)]
 
 
 def end_table(grid: Grid, params: Mapping[str, Any]) -> str:
