@@ -28,8 +28,9 @@ def bare_seconds(planned, duration_s: float) -> float:
     return time.perf_counter() - start
 
 
-def sweep_seconds(argv: list[str], workers: int) -> tuple[float, float]:
-    """Wall time of a sweep's result loop and of its cluster's start-up [s]."""
+def sweep_seconds(argv: list[str], workers: int) -> tuple[float, float, float]:
+    """Wall time of a sweep's result loop, of its cluster's start-up and the sum of the cases' own wall
+    times on their workers [s]."""
     with tempfile.TemporaryDirectory() as out:
         args = sweep_cli.build_parser().parse_args([*argv, '--out', out, '--workers', str(workers)])
         _, planned = sweep_cli.plan(args)
@@ -41,8 +42,10 @@ def sweep_seconds(argv: list[str], workers: int) -> tuple[float, float]:
         startup = time.perf_counter() - start
         try:
             start = time.perf_counter()
-            sweep_cli.run_sweep(args, planned, ResultStore(out), client)
-            return time.perf_counter() - start, startup
+            store = ResultStore(out)
+            sweep_cli.run_sweep(args, planned, store, client)
+            wall = time.perf_counter() - start
+            return wall, startup, sum(r['timing.case_wall_s'] for r in store.rows.values())
         finally:
             cluster = client.cluster
             client.close()
@@ -66,12 +69,16 @@ def main() -> None:
     print(f'bare runs, one process: {bare:6.1f} s = {bare / n:.2f} s a case = {60 * n / bare:6.1f} cases/min')
     walls = {}
     for workers in (1, 2):
-        walls[workers], startup = sweep_seconds(argv, workers)
+        walls[workers], startup, in_cases = sweep_seconds(argv, workers)
         print(f'sweep, {workers} worker(s):    {walls[workers]:6.1f} s = {60 * n / walls[workers]:6.1f} cases/min '
               f'(cluster start-up before it: {startup:.1f} s, once per sweep)')
+        # Measured within the same sweep, so under the same load: the cases' own time vs the sweep's.
+        overhead = walls[workers] * workers - in_cases
+        print(f'   cases on their workers: {in_cases:6.1f} s; sweep overhead {1e3 * overhead / n:+.0f} ms a case = '
+              f'{100 * overhead / in_cases:+.1f} % (goal <= 5 %)')
     print(f'2 workers / 1 worker: {walls[1] / walls[2]:.2f}x (goal >= 1.8x)')
-    print(f'per-case overhead of the sweep (1 worker) over bare runs: {100 * (walls[1] - bare) / bare:+.1f} % '
-          f'({(walls[1] - bare) / n * 1e3:+.0f} ms a case; goal <= 5 %)')
+    print(f'1-worker sweep vs bare runs in this process: {100 * (walls[1] - bare) / bare:+.1f} % '
+          '(bare and sweep run at different moments: compare only on a quiet machine)')
     print(f'load average at the end: {os.getloadavg()[0]:.1f}')
 
 

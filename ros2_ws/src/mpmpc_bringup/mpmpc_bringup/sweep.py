@@ -16,6 +16,7 @@ import json
 import math
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -145,10 +146,12 @@ def flatten_doc(doc: Mapping[str, Any], controller: str) -> dict[str, Any]:
 
 def run_case(params: Mapping[str, Any], controller: str, duration_s: float, key: str) -> dict[str, Any]:
     """Run one case as ``mpmpc-sim --controller CONTROLLER`` does and return its row (runs on a Dask worker)."""
+    start = time.perf_counter()
     seed = params['sea.seed']
     log = run(params, controller, duration_s, seed)
     row = {'case_key': key, 'software_version': software_version()}
     row.update(flatten_doc(summarize(params, {controller: log}, duration_s, seed), controller))
+    row[TIMING_PREFIX + 'case_wall_s'] = time.perf_counter() - start      # what the case cost its worker
     return row
 
 
@@ -184,9 +187,10 @@ class ResultStore:
     def __contains__(self, key: str) -> bool:
         return key in self.rows
 
-    def add(self, row: dict[str, Any]) -> None:
-        """Keep ``row`` (a case seen again replaces its row) and rewrite the file."""
-        self.rows[row['case_key']] = row
+    def add(self, rows: Iterable[dict[str, Any]]) -> None:
+        """Keep ``rows`` (a case seen again replaces its row) and rewrite the file once."""
+        for row in rows:
+            self.rows[row['case_key']] = row
         self._write()
 
     def _write(self) -> None:

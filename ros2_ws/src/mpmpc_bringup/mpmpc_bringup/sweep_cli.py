@@ -171,8 +171,12 @@ def run_sweep(args: argparse.Namespace, planned: list[tuple[Case, dict, str]], s
             batch = pending.next_batch(block=False)
             if not batch:
                 time.sleep(POLL_S)
+                continue
+            # One rewrite for all the cases finished meanwhile: with many workers, slow rewrites of a
+            # large file make the batches larger instead of the loop slower.
+            store.add([_row(future, version) for future in batch])
             for future in batch:
-                _store_result(future, store, version)
+                future.release()
                 progress.advance()
     finally:
         signal.signal(signal.SIGINT, previous)
@@ -183,7 +187,7 @@ def run_sweep(args: argparse.Namespace, planned: list[tuple[Case, dict, str]], s
                 cluster.close()
 
 
-def _store_result(future, store: ResultStore, version: str) -> None:
+def _row(future, version: str) -> dict:
     try:
         row = future.result()
     except Exception as exc:        # the case raised, or the workers running it were lost too often
@@ -192,8 +196,7 @@ def _store_result(future, store: ResultStore, version: str) -> None:
     if row['software_version'] != version:
         raise SweepError(f"a worker runs software version {row['software_version']}, this client "
                          f'{version}: install the same code on every worker')
-    store.add(row)
-    future.release()
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
