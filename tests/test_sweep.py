@@ -169,7 +169,8 @@ def test_axes_accept_values_and_inclusive_ranges():
     assert parse_axis('--period', ['4.5:5.4:0.3']) == [4.5, 4.8, 5.1, 5.4]
     for tokens, fragment in (([], 'no values'), (['1:2'], 'START:STOP:STEP'), (['x'], 'not a number'),
                              (['3:1:1'], 'STEP > 0'), (['1:3:0'], 'STEP > 0'), (['0'], 'must be > 0'),
-                             (['1', '1'], 'repeated'), (['nan'], 'not a number')):
+                             (['1', '1'], 'repeated'), (['nan'], 'not a number'),
+                             (['0.1:20:0.001'], 'allowed: at most 1000')):
         with pytest.raises(SweepError, match=fragment):
             parse_axis('--period', tokens)
 

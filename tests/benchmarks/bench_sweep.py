@@ -75,7 +75,8 @@ def main() -> None:
         # Measured within the same sweep, so under the same load: the cases' own time vs the sweep's.
         overhead = walls[workers] * workers - in_cases
         print(f'   cases on their workers: {in_cases:6.1f} s; sweep overhead {1e3 * overhead / n:+.0f} ms a case = '
-              f'{100 * overhead / in_cases:+.1f} % (goal <= 5 %)')
+              f'{100 * overhead / in_cases:+.1f} % (goal <= 5 %); workers busy '
+              f'{100 * in_cases / (workers * walls[workers]):.0f} % of the loop')
     print(f'2 workers / 1 worker: {walls[1] / walls[2]:.2f}x (goal >= 1.8x)')
     print(f'1-worker sweep vs bare runs in this process: {100 * (walls[1] - bare) / bare:+.1f} % '
           '(bare and sweep run at different moments: compare only on a quiet machine)')

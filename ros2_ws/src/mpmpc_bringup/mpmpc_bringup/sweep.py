@@ -33,6 +33,10 @@ PACKAGES = ('mpmpc_common', 'mpmpc_ship_sim', 'mpmpc_predictor', 'mpmpc_plant', 
 TIMING_PREFIX = 'timing.'
 
 
+# More values than this on one axis is a typo in a range (0:10:0.0001), not a sweep.
+MAX_AXIS_VALUES = 1000
+
+
 class SweepError(ValueError):
     """Bad sweep input; the message is one line naming the problem."""
 
@@ -62,6 +66,8 @@ def parse_axis(name: str, tokens: Iterable[str], positive: bool = True) -> list[
         if step <= 0.0 or stop < start:
             raise SweepError(f'{name}: {token!r} needs STEP > 0 and STOP >= START')
         count = int(math.floor((stop - start) / step + 1e-9)) + 1
+        if count > MAX_AXIS_VALUES:
+            raise SweepError(f'{name}: {token!r} has {count} values; allowed: at most {MAX_AXIS_VALUES}')
         values.extend(round(start + i * step, 10) for i in range(count))
     if positive and min(values) <= 0.0:
         raise SweepError(f'{name}: {min(values):g} must be > 0')

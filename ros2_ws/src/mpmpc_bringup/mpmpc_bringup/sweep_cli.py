@@ -24,8 +24,15 @@ from mpmpc_common.parameters import ParameterError, validate
 PROG = 'mpmpc-sweep'
 # Connecting to a scheduler that is not there fails after this long (the acceptance bound is 10 s).
 CONNECT_TIMEOUT_S = 3.0
+# A sweep's plan is held in memory; beyond this it is a typo in a range (a 100 000-case sweep of 200 s runs
+# is ~1 000 core-days already).
+MAX_CASES = 100_000
 # How often the result loop looks for finished cases and for Ctrl-C [s].
 POLL_S = 0.05
+
+
+class CaseFailure(RuntimeError):
+    """A case raised, its workers were lost too often, or a worker runs other code (exit 1)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -62,12 +69,15 @@ def plan(args: argparse.Namespace) -> tuple[dict, list[tuple[Case, dict, str]]]:
     hs = parse_axis('--hs', args.hs)
     period = parse_axis('--period', args.period)
     heading = parse_axis('--heading', args.heading, positive=False)
-    args.seed = None
+    args.seed = None            # run_parameters reads mpmpc-sim's --seed; a sweep's seeds come from --seeds
     base = run_parameters(args, PROG)
     if base is None:
         raise SweepError('')
     seeds = [base['sea.seed'] + i for i in range(args.seeds)]
     controllers = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
+    count = len(hs) * len(period) * len(heading) * len(seeds) * len(controllers)
+    if count > MAX_CASES:
+        raise SweepError(f'{count} cases; allowed: at most {MAX_CASES} in one sweep')
     version = software_version()
     planned = []
     for case in make_cases(hs, period, heading, seeds, controllers):
@@ -192,15 +202,23 @@ def _row(future, version: str) -> dict:
         row = future.result()
     except Exception as exc:        # the case raised, or the workers running it were lost too often
         reason = str(exc).splitlines()[0] if str(exc) else ''
-        raise SweepError(f'a case failed: {type(exc).__name__}: {reason}') from None
+        raise CaseFailure(f'a case failed: {type(exc).__name__}: {reason}') from None
     if row['software_version'] != version:
-        raise SweepError(f"a worker runs software version {row['software_version']}, this client "
+        raise CaseFailure(f"a worker runs software version {row['software_version']}, this client "
                          f'{version}: install the same code on every worker')
     return row
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        return _main(args)
+    except KeyboardInterrupt:           # before or after the result loop (which says how far it got)
+        print(f'\n{PROG}: interrupted', file=sys.stderr)
+        return 130
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         base, planned = plan(args)
         scatter = workability.read_scatter(args.scatter) if args.scatter else None
@@ -215,15 +233,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         run_sweep(args, planned, store)
+        rows = [store.rows[key] for _, _, key in planned]
+        report = workability.write_report(args.out, rows, base, scatter, args.scatter or '')
     except SweepError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
+    except CaseFailure as exc:
+        print(f'{PROG}: {exc}; the finished cases are kept in {store.path}', file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f'{PROG}: cannot write to {args.out}: {exc}', file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f'\n{PROG}: interrupted: {sum(key in store for _, _, key in planned)} of {len(planned)} cases in '
               f'{store.path}; rerun the same command to resume', file=sys.stderr)
         return 130
-    rows = [store.rows[key] for _, _, key in planned]
-    report = workability.write_report(args.out, rows, base, scatter, args.scatter or '')
     print(report.table)
     print(f'{PROG}: {store.path}, {report.summary_path} and {len(report.figures)} figures', file=sys.stderr)
     return 0
