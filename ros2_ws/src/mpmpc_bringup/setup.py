@@ -26,6 +26,7 @@ setup(
             'mpmpc-identify = mpmpc_bringup.cli:identify',
             'mpmpc-params = mpmpc_bringup.cli:params',
             'mpmpc-visualizer = mpmpc_bringup.cli:visualizer',
+            'mpmpc-sweep = mpmpc_bringup.cli:sweep',
         ],
     },
 )

@@ -11,7 +11,8 @@ from mpmpc_bringup.cli_args import PARSERS
 MODULES = {'mpmpc-sim': 'mpmpc_bringup.sim_cli', 'mpmpc-launch': 'mpmpc_bringup.launch_cli',
            'mpmpc-record': 'mpmpc_bringup.recorder_node', 'mpmpc-replay': 'mpmpc_bringup.replay_cli',
            'mpmpc-report': 'mpmpc_bringup.report_cli', 'mpmpc-identify': 'mpmpc_bringup.identify_cli',
-           'mpmpc-params': 'mpmpc_bringup.params_cli', 'mpmpc-visualizer': 'mpmpc_bringup.visualizer_node'}
+           'mpmpc-params': 'mpmpc_bringup.params_cli', 'mpmpc-visualizer': 'mpmpc_bringup.visualizer_node',
+           'mpmpc-sweep': 'mpmpc_bringup.sweep_cli'}
 # Programs that take ROS arguments after their own (rclpy removes them).
 _ROS = {'mpmpc-record', 'mpmpc-visualizer'}
 
@@ -30,6 +31,6 @@ def _entry(prog: str):
     return lambda: run(prog)
 
 
-sim, launch, record, replay, report, identify, params, visualizer = (
+sim, launch, record, replay, report, identify, params, visualizer, sweep = (
     _entry(p) for p in ('mpmpc-sim', 'mpmpc-launch', 'mpmpc-record', 'mpmpc-replay', 'mpmpc-report',
-                        'mpmpc-identify', 'mpmpc-params', 'mpmpc-visualizer'))
+                        'mpmpc-identify', 'mpmpc-params', 'mpmpc-visualizer', 'mpmpc-sweep'))

@@ -6,6 +6,7 @@ answer at once; each program's ``main`` parses with the same parser.
 from __future__ import annotations
 
 import argparse
+import os
 
 from mpmpc_common.realtime import add_realtime_arguments
 
@@ -191,6 +192,41 @@ positions in m); /tf too where tf2_msgs is installed. Parameters as every node:
 lockstep graph.""")
 
 
+def sweep_parser() -> argparse.ArgumentParser:
+    parser = _parser('mpmpc-sweep', """\
+Offline runs over sea state x heading x seed x controller on Dask, with workability output.
+
+Each case is one mpmpc-sim run (same code, same numbers); its row is written to
+DIR/results.parquet as soon as it finishes, and a rerun with the same DIR runs only
+the cases not there yet. With no --scheduler the cases run on an embedded Dask
+LocalCluster of --workers processes.""")
+    axis = 'values and START:STOP:STEP ranges (STOP included)'
+    parser.add_argument('--hs', nargs='*', default=['2.1'], help=f'significant wave heights [m]: {axis} (default 2.1)')
+    parser.add_argument('--period', nargs='*', default=['5.4'], help=f'ITTC mean periods T1 [s]: {axis} (default 5.4)')
+    parser.add_argument('--heading', nargs='*', default=['165'],
+                        help=f'wave headings, 180 = head sea [deg]: {axis} (default 165)')
+    parser.add_argument('--seeds', type=int, default=1, help='seeds per sea: sea.seed, sea.seed + 1, ... (default 1)')
+    parser.add_argument('--duration', type=float, default=200.0, help='simulated seconds per case (default 200)')
+    parser.add_argument('--controller', choices=('mpc', 'mpmpc', 'both'), default='both',
+                        help='controllers to run on each case (default both)')
+    parser.add_argument('--plant', choices=('hydraulic', 'linear'),
+                        help='simulated plant (default: plant.model of the parameters, hydraulic)')
+    parser.add_argument('--params', metavar='FILE.yaml',
+                        help='ROS 2 parameter YAML overriding some defaults (default: none)')
+    parser.add_argument('--out', required=True, metavar='DIR',
+                        help='sweep directory: results.parquet, summary.md, figures (required)')
+    parser.add_argument('--workers', type=int, default=os.cpu_count() or 1,
+                        help='worker processes of the embedded LocalCluster (default: the core count)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='address of a running Dask scheduler, e.g. tcp://host:8786 '
+                             '(default: an embedded LocalCluster)')
+    parser.add_argument('--scatter', metavar='FILE.csv',
+                        help='CSV of hs_m, period_s, probability [, heading_deg]: the operability weighted by '
+                             'occurrence (default: none)')
+    return parser
+
+
 PARSERS = {'mpmpc-sim': sim_parser, 'mpmpc-launch': launch_parser, 'mpmpc-record': record_parser,
            'mpmpc-replay': replay_parser, 'mpmpc-report': report_parser, 'mpmpc-identify': identify_parser,
-           'mpmpc-params': params_parser, 'mpmpc-visualizer': visualizer_parser}
+           'mpmpc-params': params_parser, 'mpmpc-visualizer': visualizer_parser,
+           'mpmpc-sweep': sweep_parser}
