@@ -1,7 +1,16 @@
 import pytest
 
+from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import load_parameters
 from ros_domains import reserved_domain
+
+
+@pytest.fixture(scope='session', autouse=True)
+def blas_single_threaded():
+    """Tests step small numpy problems as the programs do: with OpenBLAS's threads a predictor run of
+    6000 samples took 194 s here instead of 2.7 s (the programs set this themselves, mpmpc_common.blas)."""
+    with single_threaded_blas():
+        yield
 
 
 @pytest.fixture(scope='session')
