@@ -16,6 +16,7 @@ import tempfile
 import time
 
 from mpmpc_bringup import sweep_cli
+from mpmpc_bringup.cli_args import sweep_parser
 from mpmpc_bringup.sweep import ResultStore, run_case
 
 WARM_UP_S = 8.0
@@ -32,7 +33,7 @@ def sweep_seconds(argv: list[str], workers: int) -> tuple[float, float, float]:
     """Wall time of a sweep's result loop, of its cluster's start-up and the sum of the cases' own wall
     times on their workers [s]."""
     with tempfile.TemporaryDirectory() as out:
-        args = sweep_cli.build_parser().parse_args([*argv, '--out', out, '--workers', str(workers)])
+        args = sweep_parser().parse_args([*argv, '--out', out, '--workers', str(workers)])
         _, planned = sweep_cli.plan(args)
         case, params, key = planned[0]
         start = time.perf_counter()
@@ -59,7 +60,7 @@ def main() -> None:
     args = parser.parse_args()
     argv = ['--hs', '1.0', '2.1', '--period', '5.4', '--heading', '165', '--seeds', str(max(1, args.cases // 4)),
             '--duration', str(args.duration), '--controller', 'both']
-    _, planned = sweep_cli.plan(sweep_cli.build_parser().parse_args([*argv, '--out', '.']))
+    _, planned = sweep_cli.plan(sweep_parser().parse_args([*argv, '--out', '.']))
     n = len(planned)
     print(f'mpmpc-sweep benchmark: {n} cases of {args.duration:g} s, {os.cpu_count()} cores, load average '
           f'{os.getloadavg()[0]:.1f} at the start (other work on this machine slows every figure)')
