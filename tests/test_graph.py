@@ -535,3 +535,14 @@ def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
         assert values and all(str(v) == last[node][k] for k, v in values.items()), node
     controller = counters['stabilizer_controller']
     assert controller['late_forecasts'] + controller['fallback_steps'] >= 20, controller   # the 40 stalled samples
+
+
+def test_lockstep_with_dropped_imu_samples_is_the_offline_simulation(ros_domain, params):
+    """IMU samples dropped now and then (imu.drop_probability: a NaN orientation on the wire): the
+    predictor counts each as missing, the controller answers its sample on the forecast or the last
+    valid attitude, as the offline loop does, so the graph still equals it."""
+    p = dict(params, **{'imu.drop_probability': 0.01, 'controller.mode': 'mpmpc'})
+    run = run_graph(p, 'mpmpc', 10.0, lockstep=True, in_process=True)
+    offline = offline_sim.run(p, 'mpmpc', 10.0, p['sea.seed'])
+    np.testing.assert_allclose(run.log.legs, offline.legs, rtol=0, atol=1e-9)
+    assert int(run.node_values['stabilizer_controller']['dropped_imu_not_finite']) > 0
