@@ -125,7 +125,7 @@ Metrics, figures and a summary table from MCAP recordings of the graph.
 
 Writes to --out DIR: metrics.json (the shape of mpmpc-sim --json, plus a recording
 section), the paper's figures as PNG (ship roll and pitch, FIGURES 2-3; raw vs filtered
-IMU, 4; AR prediction error 1 and 16 steps ahead, 5; leg displacement error, 18; the
+IMU, 4; prediction error 1 and 16 steps ahead, 5; leg displacement error, 18; the
 leg with the largest error against its reference and its valve command; platform vs
 ship attitude; residual surge/sway/heave/roll/pitch/yaw, 26-31; saturated samples
 shaded) and report.md with a table like TABLE 6. Recordings of different controllers

@@ -2,7 +2,7 @@
 
 Writes to ``--out DIR``: ``metrics.json`` (the shape of ``mpmpc-sim --json``,
 plus a ``recording`` section), the paper's figures as PNG (ship roll and pitch,
-FIGURES 2-3; raw vs filtered IMU, 4; AR prediction error, 5; leg displacement
+FIGURES 2-3; raw vs filtered IMU, 4; prediction error, 5; leg displacement
 error, 18; residual surge/sway/heave/roll/pitch/yaw, 26-31) and ``report.md``
 with a table like TABLE 6. Recordings of different controllers on the same sea
 are reported side by side; other files each get a subdirectory. A truncated
@@ -138,13 +138,13 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
         _legend_outside(ax)
     paths.append(_save(fig, os.path.join(out, 'fig04_imu_filter.png')))
 
-    # FIGURE 5: AR prediction error against the true attitude, one step and the full horizon ahead, each
+    # FIGURE 5: the prediction error against the true attitude, one step and the full horizon ahead, each
     # on its own scale (the horizon's error is ten times the one-step one); the y range is that of the
     # scored samples, so the predictor's start-up does not set it.
     settle = t[0] + params['sim.settle_s']          # scoring starts this long into the run
     horizon = first.forecast.shape[1]
-    fig, axes = _axes('FIGURE 5. AR prediction error (forecast minus true attitude)', 'error [deg]', rows=4,
-                      height=2.2)
+    fig, axes = _axes(f"FIGURE 5. Prediction error, predictor.method {params['predictor.method']} "
+                      '(forecast minus true attitude)', 'error [deg]', rows=4, height=2.2)
     panels = [(c, name, j) for c, name in ((0, 'roll'), (1, 'pitch')) for j in (0, horizon - 1)]
     for ax, (c, name, j) in zip(axes, panels):
         ks = np.arange(t.size - j - 1)
