@@ -50,6 +50,7 @@ bench: venv
 	$(PY) tests/benchmarks/bench_predictor.py
 	$(PY) tests/benchmarks/bench_graph.py
 	$(PY) tests/benchmarks/bench_sweep.py
+	$(PY) tests/benchmarks/bench_help.py
 
 # Ten minutes of the real-time graph recorded: messages published vs recorded.
 bench-record: venv
