@@ -189,8 +189,12 @@ class GraphMonitor(Node):
     def file(self, topic: str, data: bytes, ns: int) -> None:
         """File one message of ``topic`` stamped ``ns`` under its sample."""
         part = _PART[topic]
-        if self.lockstep and (ns % self.dt_ns or self.have[min(ns // self.dt_ns, self.n)] & part):
-            return         # off the chain's grid, or a copy of a sample's message: not the chain's (foreign)
+        if self.lockstep:
+            k = min(ns // self.dt_ns, self.n)
+            # The bit a message sets: the leg state of k closes sample k - 1.
+            filed = (self.have[k - 1] & _LEGS_NEXT if k > 0 else 0) if topic == ri.LEG_STATE else self.have[k] & part
+            if ns % self.dt_ns or filed:
+                return     # off the chain's grid, or a copy of a sample's message: not the chain's (foreign)
         if topic == ri.IMU:
             if not self.started:
                 return
