@@ -1,25 +1,59 @@
 # Two commands do all set-up on a fresh machine: `make demo` and `make test`.
-PYTHON ?= python3.11
-VENV := .venv
+# Python: the user's python3 when it is a supported version (a lock file exists for it), else the newest
+# supported python3.X on the PATH; `make PYTHON=/path/to/python3.12 ...` chooses one.
+SUPPORTED_PYTHONS := 3.13 3.12 3.11
+PY_VERSION_OF = $(shell $(1) -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null)
+PYTHON ?= $(firstword $(foreach p,python3 $(addprefix python,$(SUPPORTED_PYTHONS)),\
+	$(if $(filter $(SUPPORTED_PYTHONS),$(call PY_VERSION_OF,$(p))),$(p))) python3)
+VENV ?= .venv
 PY := $(VENV)/bin/python
+# The venv's own version once it exists, so that `make venv` keeps installing the lock it was made from.
+PY_VERSION := $(if $(wildcard $(PY)),$(call PY_VERSION_OF,$(PY)),$(call PY_VERSION_OF,$(PYTHON)))
+LOCK := requirements-py$(PY_VERSION).lock
 PKGS := mpmpc_common mpmpc_ship_sim mpmpc_predictor mpmpc_plant mpmpc_controller mpmpc_bringup
 STAMP := $(VENV)/.installed
 INSTALL_LOG := $(VENV)/install.log
+TESTS ?= tests
 
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 
-.PHONY: venv demo test bench bench-record clean
+.PHONY: venv lock lint demo test test-py312 bench bench-record clean
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py)
+# Exactly the lock: every package at its pinned version and nothing unpinned (--no-deps everywhere, then
+# pip check proves the lock closed); our packages editable, built with the locked setuptools.
+$(STAMP): $(LOCK) $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py)
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	@echo "installing the dependencies and our packages into $(VENV) (log: $(INSTALL_LOG))"
-	@( $(PY) -m pip install --upgrade pip && $(PY) -m pip install -r requirements.txt \
-	   && $(PY) -m pip install --no-deps $(foreach p,$(PKGS),-e ros2_ws/src/$(p)) ) > $(INSTALL_LOG) 2>&1 \
+	@echo "installing $(LOCK) and our packages into $(VENV) (log: $(INSTALL_LOG))"
+	@( $(PY) -m pip install --no-deps $$(grep -E '^(pip|setuptools|wheel)==' $(LOCK)) \
+	   && $(PY) -m pip install --no-deps -r $(LOCK) \
+	   && $(PY) -m pip install --no-deps --no-build-isolation $(foreach p,$(PKGS),-e ros2_ws/src/$(p)) \
+	   && $(PY) -m pip check ) > $(INSTALL_LOG) 2>&1 \
 	   || { tail -n 30 $(INSTALL_LOG); echo "make venv failed: see $(INSTALL_LOG)"; exit 1; }
 	@touch $@
+
+requirements-py%.lock:
+	@echo "make: Python $* is not supported (no $@): use one of $(SUPPORTED_PYTHONS), e.g." \
+	     "make PYTHON=/path/to/python3.12 $(MAKECMDGOALS), or \`make clean\` a venv of another version"; exit 2
+
+# Re-resolves every lock from requirements.txt, each under its own Python (pip-compile resolves for the
+# interpreter it runs on): pins stay unless requirements.txt needs otherwise; UPGRADE=1 moves every pin to
+# the newest release, UPGRADE_PACKAGE=numpy one package. LOCK_PYTHONS chooses which locks.
+LOCK_PYTHONS ?= $(SUPPORTED_PYTHONS)
+LOCK_TOOLS := .lock-tools
+lock: $(addprefix lock-py,$(LOCK_PYTHONS))
+lock-py%:
+	@python=$(or $(PYTHON_$(subst .,,$*)),python$*); lock=requirements-py$*.lock; tools=$(LOCK_TOOLS)/py$*; \
+	 test "$$($$python -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null)" = $* \
+	   || { echo "make lock: $$python is not Python $* (make lock PYTHON_$(subst .,,$*)=/path/to/python$*)"; exit 2; }; \
+	 echo "== $$lock ($$python)"; \
+	 test -x $$tools/bin/pip-compile || { $$python -m venv $$tools \
+	   && $$tools/bin/python -m pip install -q $$(test -f $$lock && echo -c $$lock) pip pip-tools; } || exit 1; \
+	 $$tools/bin/pip-compile --quiet --no-header --strip-extras --allow-unsafe --no-emit-index-url \
+	   --no-emit-find-links $(if $(UPGRADE),--upgrade) $(if $(UPGRADE_PACKAGE),--upgrade-package $(UPGRADE_PACKAGE)) \
+	   -o $$lock requirements.txt
 
 # The lockstep graph, both controllers on the default sea, on the hydraulic plant and on the linear
 # reference, each recorded to MCAP; the report of all four; the identification of the hydraulic HDU.
@@ -42,8 +76,16 @@ demo: venv
 	@echo "report:     out/report/report.md (TABLE 6 of both plants), out/report/hydraulic_mpc/ and linear_mpc/"
 	@echo "            (metrics.json, report.md, figures), out/report/fig10_identification.png"
 
-test: venv
-	$(PY) -m pytest -q tests
+lint: venv
+	$(VENV)/bin/ruff check .
+
+test: venv lint
+	$(PY) -m pytest -q $(TESTS)
+
+# The suite on a second Python in a venv of its own (CI: .ci/run runs a fast part of it).
+PYTHON_312 ?= python3.12
+test-py312:
+	@$(MAKE) --no-print-directory test VENV=.venv-py3.12 PYTHON=$(PYTHON_312) TESTS="$(TESTS)"
 
 bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
@@ -57,4 +99,4 @@ bench-record: venv
 	$(PY) tests/benchmarks/bench_record.py --duration 600
 
 clean:
-	rm -rf $(VENV) build install log
+	rm -rf $(VENV) .venv-py3.12 $(LOCK_TOOLS) build install log
