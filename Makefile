@@ -9,7 +9,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 # The venv's own version once it exists, so that `make venv` keeps installing the lock it was made from.
 PY_VERSION := $(if $(wildcard $(PY)),$(call PY_VERSION_OF,$(PY)),$(call PY_VERSION_OF,$(PYTHON)))
-LOCK := requirements-py$(PY_VERSION).lock
+LOCK := requirements-py$(or $(PY_VERSION),-none).lock
 PKGS := mpmpc_common mpmpc_ship_sim mpmpc_predictor mpmpc_plant mpmpc_controller mpmpc_bringup
 STAMP := $(VENV)/.installed
 INSTALL_LOG := $(VENV)/install.log
@@ -35,8 +35,9 @@ $(STAMP): $(LOCK) $(foreach p,$(PKGS),ros2_ws/src/$(p)/setup.py)
 	@touch $@
 
 requirements-py%.lock:
-	@echo "make: Python $* is not supported (no $@): use one of $(SUPPORTED_PYTHONS), e.g." \
-	     "make PYTHON=/path/to/python3.12 $(MAKECMDGOALS), or \`make clean\` a venv of another version"; exit 2
+	@echo "make: $(if $(PY_VERSION),Python $(PY_VERSION) ($(PYTHON)) is not supported (no $@),$(PYTHON) does not run):" \
+	     "use Python $(SUPPORTED_PYTHONS): make PYTHON=/path/to/python3.12 $(MAKECMDGOALS)" \
+	     "(\`make clean\` first where .venv is of another version)"; exit 2
 
 # Re-resolves every lock from requirements.txt, each under its own Python (pip-compile resolves for the
 # interpreter it runs on): pins stay unless requirements.txt needs otherwise; UPGRADE=1 moves every pin to
@@ -85,6 +86,8 @@ test: venv lint
 # The suite on a second Python in a venv of its own (CI: .ci/run runs a fast part of it).
 PYTHON_312 ?= python3.12
 test-py312:
+	@$(PYTHON_312) -c 'import sys; assert sys.version_info[:2] == (3, 12)' 2> /dev/null || { echo \
+	  "make test-py312: $(PYTHON_312) is not Python 3.12 (make test-py312 PYTHON_312=/path/to/python3.12)"; exit 2; }
 	@$(MAKE) --no-print-directory test VENV=.venv-py3.12 PYTHON=$(PYTHON_312) TESTS="$(TESTS)"
 
 bench: venv

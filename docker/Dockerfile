@@ -8,8 +8,11 @@ FROM ros:jazzy-ros-base
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-numpy python3-scipy python3-numba python3-threadpoolctl python3-yaml python3-matplotlib python3-pip \
     && rm -rf /var/lib/apt/lists/*
-# python-control and the MCAP writer are not packaged for Ubuntu 24.04.
-RUN pip3 install --no-cache-dir --break-system-packages control mcap mcap-ros2-support
+# python-control and the MCAP writer are not packaged for Ubuntu 24.04: from pip, at the versions of the
+# Python 3.12 lock (Ubuntu 24.04's Python) that CI tests; the scientific stack is Ubuntu's.
+COPY requirements-py3.12.lock /tmp/
+RUN grep -E '^(control|mcap|mcap-ros2-support|lz4|zstandard)==' /tmp/requirements-py3.12.lock > /tmp/pip-pins.txt \
+    && pip3 install --no-cache-dir --break-system-packages --no-deps -r /tmp/pip-pins.txt
 
 WORKDIR /ws
 COPY ros2_ws/src src
