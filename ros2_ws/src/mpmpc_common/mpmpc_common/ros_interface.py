@@ -102,7 +102,13 @@ def declare_parameters(node: Node, overrides: Mapping[str, Any] | None = None) -
         Naming the first bad parameter and its allowed range.
     """
     values = read_ros_yaml(DEFAULTS_PATH)
-    for name, param in node._parameter_overrides.items():   # rclpy keeps --ros-args overrides here
+    # The one read of rclpy's private ``_parameter_overrides`` (the ``--params-file`` / ``-p`` values and
+    # the constructor's ``parameter_overrides``), here alone. rclpy 7 has no public getter: the public
+    # ``declare_parameter`` applies an override only to a name it declares, so a misspelt key would be
+    # ignored silently, and ``automatically_declare_parameters_from_overrides`` declares every override
+    # without our descriptors, to be undeclared and declared again on every node. Validating the whole
+    # set first (with its cross-parameter rules) needs the overrides as they were given.
+    for name, param in node._parameter_overrides.items():
         if name == 'use_sim_time':
             continue
         values[name] = param.value

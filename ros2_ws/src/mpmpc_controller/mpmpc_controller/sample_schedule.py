@@ -1,0 +1,205 @@
+"""Which samples the controller steps, when, and in what order (no rclpy; stamps and times in ns).
+
+Step k runs once the IMU sample k and its forecast (same stamp) are both in;
+in lockstep it also waits for the leg state of sample k, in real time it uses
+the latest. If the predictor is silent for longer than
+``predictor.stale_timeout_s``, or its forecast for k is empty, step k runs as
+traditional MPC on the IMU sample; so do the samples still waiting for a
+forecast when a later one steps. In real time a forecast not in by
+``controller.forecast_wait_s`` after its IMU stamp is not waited for: the
+sample runs as traditional MPC, so a slow or stalled predictor costs
+prediction, never the command's deadline. Likewise in real time an MPMPC step
+whose forecast is usable does not wait for its IMU sample (which it needs only
+to fall back on): a reliable stream holds every later sample back until a lost
+one is repaired, ~100 ms here, and the command must not wait for that. Commands
+still go out in sample order. In real time a sample whose deadline (the plant's
+tick that applies its command, ``plant.tick_lead_s`` before the next sample)
+has passed when it would be answered is skipped: after a stall only the present
+samples are answered, never a burst of late ones. Over every sample period
+without a step the plant held its last command, so the loops' model advances
+over each with a zero input increment (or restarts from rest once the plant has
+closed its valves) before the next step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+from mpmpc_common.input_checks import held_periods, is_stale, valves_closed
+
+
+@dataclass(frozen=True)
+class DueSample:
+    """A sample to answer now.
+
+    ``attitude`` is its measured roll, pitch [rad] (2,), or the last valid one when its IMU sample is
+    not in (real time) or invalid (lockstep); None before any valid one.
+    """
+    stamp_ns: int
+    forecast: np.ndarray | None
+    imu_in: bool
+    attitude: np.ndarray | None
+
+
+class SampleSchedule:
+    """The controller's books of inputs by stamp, and the rules that turn them into steps.
+
+    Parameters
+    ----------
+    lockstep : bool
+        The graph runs on ``/clock`` and waits for every sample (``use_sim_time``).
+    sample_ns, tick_lead_ns, forecast_wait_ns, stale_timeout_ns, command_timeout_ns : int
+        Sample period, the plant's tick lead, how long a sample waits for its forecast
+        (real time), the predictor's silence that counts as stale, and the plant's command
+        timeout, after which its valves are closed [ns].
+    uses : callable
+        ``uses(forecast) -> bool``: whether the controller would step on this forecast.
+    """
+
+    def __init__(self, lockstep: bool, sample_ns: int, tick_lead_ns: int, forecast_wait_ns: int,
+                 stale_timeout_ns: int, command_timeout_ns: int, uses: Callable[[np.ndarray | None], bool]):
+        self.lockstep = lockstep
+        self.sample_ns, self.tick_lead_ns = sample_ns, tick_lead_ns
+        self.forecast_wait_ns, self.stale_timeout_ns = forecast_wait_ns, stale_timeout_ns
+        self.command_timeout_ns = command_timeout_ns
+        self.uses = uses
+        self.imu: dict[int, np.ndarray | None] = {}   # stamp -> measured roll, pitch (lockstep: None if invalid)
+        self.forecasts: dict[int, np.ndarray | None] = {}   # stamp -> (H, 2) attitudes, None: none
+        self.legs: dict[int, np.ndarray] = {}          # lockstep: stamp -> leg lengths [m]
+        self.latest_legs: np.ndarray | None = None
+        self.last_attitude: np.ndarray | None = None   # of the last valid IMU sample
+        self.last_imu_stamp = -1
+        self.last_forecast_arrival: int | None = None  # [ns] on the node's clock
+        self.done = -1                                 # stamp of the last sample answered or skipped
+        self.last_stepped: int | None = None           # stamp of the last step run
+        self.late_forecasts = 0                        # samples run without waiting longer for their forecast
+
+    @classmethod
+    def from_params(cls, params: Mapping, lockstep: bool, uses: Callable[[np.ndarray | None], bool]) -> 'SampleSchedule':
+        def ns(name: str) -> int:
+            return int(round(params[name] * 1e9))
+        return cls(lockstep, ns('timing.sample_time_s'), ns('plant.tick_lead_s'), ns('controller.forecast_wait_s'),
+                   ns('predictor.stale_timeout_s'), ns('plant.command_timeout_s'), uses)
+
+    # -- inputs ---------------------------------------------------------------
+    @property
+    def imu_newer_than(self) -> int:
+        """An IMU sample is taken only if stamped after this: the last used and the last answered."""
+        return max(self.last_imu_stamp, self.done)
+
+    def predictor_silent(self, now_ns: int) -> bool:
+        """No forecast for ``stale_timeout_ns``; in real time also before the first one."""
+        if self.last_forecast_arrival is None:
+            return not self.lockstep
+        return now_ns - self.last_forecast_arrival > self.stale_timeout_ns
+
+    def add_imu(self, stamp: int, measured: np.ndarray | None, now_ns: int) -> bool:
+        """IMU sample ``stamp`` (None: invalid, lockstep only). True if it is to run without a forecast
+        because the predictor is silent."""
+        if measured is not None:
+            self.last_attitude = measured
+        self.last_imu_stamp = stamp
+        self.imu[stamp] = measured
+        if self.predictor_silent(now_ns) and stamp not in self.forecasts:
+            self.forecasts[stamp] = None
+            return True
+        return False
+
+    def forecast_heard(self, now_ns: int) -> None:
+        """A forecast came (late ones too): the predictor is alive."""
+        self.last_forecast_arrival = now_ns
+
+    def add_forecast(self, stamp: int, attitudes: np.ndarray | None) -> None:
+        """The forecast of sample ``stamp``; None: none, the sample runs as traditional MPC."""
+        self.forecasts[stamp] = attitudes
+
+    def attitude_for(self, stamp: int) -> np.ndarray | None:
+        """The measured attitude of ``stamp`` if in and valid, else the last valid one (None before any)."""
+        measured = self.imu.get(stamp)
+        return self.last_attitude if measured is None else measured
+
+    def add_legs(self, stamp: int, legs: np.ndarray) -> bool:
+        """A leg state; True if it is the first (the loops start from it)."""
+        first = self.latest_legs is None
+        self.latest_legs = legs
+        if self.lockstep:                      # real time steps on the latest leg state
+            self.legs[stamp] = legs
+        return first
+
+    # -- steps ----------------------------------------------------------------
+    def due(self, stamp: int) -> tuple[np.ndarray, list[DueSample]] | None:
+        """What an input for ``stamp`` makes due: the leg state to step on and the samples to answer,
+        oldest first (``stamp`` last), or None if ``stamp`` cannot be answered yet.
+
+        Real time: older samples still waiting are answered first, as traditional MPC unless their
+        forecast is in. One without its IMU sample can be answered only on a usable forecast (an
+        empty forecast of a sample whose IMU sample never came answers nothing), and a usable
+        forecast answers its sample before the IMU sample only if no older one needs its own.
+        """
+        if stamp <= self.done or stamp not in self.forecasts:
+            return None
+        waiting = {s for s in (*self.imu, *self.forecasts) if self.done < s < stamp}
+        needs_imu = {s for s in waiting if s not in self.imu and not self.uses(self.forecasts[s])}
+        if stamp not in self.imu and (self.lockstep or not self.uses(self.forecasts[stamp]) or needs_imu):
+            return None
+        if self.lockstep:
+            if stamp not in self.legs:
+                return None
+            return self.legs[stamp], [self._due_sample(stamp)]
+        if self.latest_legs is None:
+            return None
+        return self.latest_legs, [self._due_sample(s) for s in sorted(waiting - needs_imu) + [stamp]]
+
+    def _due_sample(self, stamp: int) -> DueSample:
+        return DueSample(stamp, self.forecasts.get(stamp), stamp in self.imu, self.attitude_for(stamp))
+
+    def too_late(self, stamp: int, now_ns: int) -> bool:
+        """Real time: the command of ``stamp`` would miss its deadline (the sample is skipped)."""
+        return not self.lockstep and is_stale(stamp, now_ns, self.sample_ns, self.tick_lead_ns)
+
+    def gap_before(self, stamp: int) -> tuple[int, bool]:
+        """Real time: sample periods held since the last step, and whether the plant closed its valves
+        over them (then the loops restart from rest instead of holding)."""
+        if self.lockstep or self.last_stepped is None:
+            return 0, False
+        held = held_periods(stamp - self.last_stepped, self.sample_ns)
+        return held, valves_closed(held, self.sample_ns, self.command_timeout_ns)
+
+    def answered(self, stamp: int, stepped: bool) -> None:
+        """Sample ``stamp`` is done: stepped, or skipped as too late."""
+        self.done = stamp
+        if stepped:
+            self.last_stepped = stamp
+
+    def forget_through(self, stamp: int) -> None:
+        """Drop every input stamped ``stamp`` or older (called once its step has run)."""
+        for inputs in (self.imu, self.forecasts, self.legs):
+            for old in [s for s in inputs if s <= stamp]:
+                del inputs[old]
+
+    # -- real time: the forecast deadline --------------------------------------
+    def forecast_deadline_ns(self) -> int | None:
+        """When the oldest sample still waiting stops waiting for its forecast; None if none waits
+        (or lockstep, which always waits)."""
+        waiting = [s for s in self.imu if s > self.done]
+        if self.lockstep or not waiting:
+            return None
+        return min(waiting) + self.forecast_wait_ns
+
+    def expire(self, now_ns: int) -> int | None:
+        """The forecast deadline has come: the newest sample past it, to answer (the older ones on the
+        way, :meth:`due`), with no forecast if it has none; None if nothing is due.
+
+        Each sample is judged by its own stamp, so a deadline computed for an older sample changes
+        nothing. Nothing steps before the first leg state (which re-arms the deadline).
+        """
+        if self.latest_legs is None:
+            return None
+        expired = [s for s in self.imu if self.done < s <= now_ns - self.forecast_wait_ns]
+        if not expired:
+            return None
+        self.late_forecasts += sum(s not in self.forecasts for s in expired)
+        self.forecasts.setdefault(max(expired), None)
+        return max(expired)

@@ -1,0 +1,225 @@
+"""SampleSchedule: which samples the controller steps, when and in what order, on made-up stamps."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mpmpc_controller.sample_schedule import SampleSchedule
+
+MS = 1_000_000
+SAMPLE, LEAD, WAIT, STALE, TIMEOUT = 10 * MS, 2 * MS, 5 * MS, 300 * MS, 50 * MS
+HORIZON = 16
+T0 = 1_000_000 * MS                     # sample k is stamped T0 + k * SAMPLE
+LEGS = np.full(6, 0.9)
+
+
+def uses(forecast) -> bool:
+    """As StabilizerController.uses in MPMPC: (H, 2) finite attitudes."""
+    return forecast is not None and forecast.shape == (HORIZON, 2) and bool(np.isfinite(forecast).all())
+
+
+def stamp(k: int) -> int:
+    return T0 + k * SAMPLE
+
+
+def forecast(k: int) -> np.ndarray:
+    return np.full((HORIZON, 2), 0.001 * k)
+
+
+def attitude(k: int) -> np.ndarray:
+    return np.array([0.01, -0.001 * k])
+
+
+def schedule(lockstep: bool = False) -> SampleSchedule:
+    return SampleSchedule(lockstep, SAMPLE, LEAD, WAIT, STALE, TIMEOUT, uses)
+
+
+def run(s: SampleSchedule, k: int) -> list[int] | None:
+    """As the node: the samples an input for sample k makes due (k of them), answered and forgotten."""
+    due = s.due(stamp(k))
+    if due is None:
+        return None
+    _, samples = due
+    for sample in samples:
+        s.answered(sample.stamp_ns, stepped=True)
+    s.forget_through(stamp(k))
+    return [(sample.stamp_ns - T0) // SAMPLE for sample in samples]
+
+
+def started(lockstep: bool = False, through: int = 2) -> SampleSchedule:
+    """Samples 0..through answered on their forecasts, the predictor heard at each."""
+    s = schedule(lockstep)
+    s.add_legs(stamp(0), LEGS)
+    for k in range(through + 1):
+        s.forecast_heard(stamp(k))
+        s.add_forecast(stamp(k), forecast(k))
+        s.add_imu(stamp(k), attitude(k), stamp(k))
+        if lockstep:
+            s.add_legs(stamp(k), LEGS)
+        assert run(s, k) == [k]
+    return s
+
+
+def test_a_sample_steps_once_both_its_imu_sample_and_forecast_are_in_in_either_order():
+    s = started()
+    s.add_imu(stamp(3), attitude(3), stamp(3))
+    assert s.due(stamp(3)) is None                          # the forecast is awaited
+    s.add_forecast(stamp(3), forecast(3))
+    legs, [sample] = s.due(stamp(3))
+    assert sample.stamp_ns == stamp(3) and sample.imu_in and legs is LEGS
+    np.testing.assert_array_equal(sample.forecast, forecast(3))
+    np.testing.assert_array_equal(sample.attitude, attitude(3))
+    assert run(s, 3) == [3] and run(s, 3) is None           # once only
+
+
+def test_before_the_first_leg_state_nothing_steps():
+    s = schedule()
+    s.forecast_heard(stamp(0))
+    s.add_forecast(stamp(0), forecast(0))
+    s.add_imu(stamp(0), attitude(0), stamp(0))
+    assert s.due(stamp(0)) is None and s.expire(stamp(0) + WAIT) is None
+    assert s.add_legs(stamp(0), LEGS) and not s.add_legs(stamp(0), LEGS)   # the first one says so
+    assert run(s, 0) == [0]
+
+
+def test_a_silent_predictor_makes_the_sample_traditional_mpc_at_once():
+    s = schedule()
+    s.add_legs(stamp(0), LEGS)
+    assert s.predictor_silent(stamp(0))                     # real time: silent before the first forecast
+    assert not schedule(lockstep=True).predictor_silent(stamp(0))    # lockstep waits for it
+    assert s.add_imu(stamp(0), attitude(0), stamp(0))
+    [sample] = s.due(stamp(0))[1]
+    assert sample.forecast is None
+    s = started()
+    # Silent for exactly the timeout: still alive; one nanosecond more: silent.
+    assert not s.predictor_silent(stamp(2) + STALE) and s.predictor_silent(stamp(2) + STALE + 1)
+    assert s.add_imu(stamp(3), attitude(3), stamp(2) + STALE + 1)
+    assert s.due(stamp(3))[1][0].forecast is None
+    s.add_forecast(stamp(3), None)                          # an empty forecast: the same
+    s.add_imu(stamp(4), attitude(4), stamp(4))
+    assert run(s, 3) == [3]
+
+
+def test_a_late_forecast_is_waited_for_until_the_deadline_of_the_oldest_waiting_sample():
+    s = started()
+    for k in (3, 4, 5):                                     # a predictor stall: no forecasts
+        s.add_imu(stamp(k), attitude(k), stamp(k))
+        assert s.due(stamp(k)) is None
+    assert s.forecast_deadline_ns() == stamp(3) + WAIT
+    assert s.expire(stamp(3) + WAIT - 1) is None            # not before the deadline
+    # At the deadline of 4: 3 and 4 run without forecast, 5 still waits.
+    assert s.expire(stamp(4) + WAIT) == stamp(4)
+    legs, samples = s.due(stamp(4))
+    assert [x.stamp_ns for x in samples] == [stamp(3), stamp(4)]
+    assert all(x.forecast is None for x in samples)
+    assert run(s, 4) == [3, 4]
+    assert s.late_forecasts == 2
+    assert s.forecast_deadline_ns() == stamp(5) + WAIT
+    s.add_forecast(stamp(4), forecast(4))                   # a late forecast changes nothing
+    assert s.due(stamp(4)) is None
+    s.add_forecast(stamp(5), forecast(5))                   # one in time: on the forecast
+    assert run(s, 5) == [5] and s.forecast_deadline_ns() is None
+
+
+def test_lockstep_always_waits_for_the_forecast_and_the_leg_state_of_the_sample():
+    s = started(lockstep=True)
+    s.add_imu(stamp(3), attitude(3), stamp(3))
+    assert s.forecast_deadline_ns() is None
+    s.add_forecast(stamp(3), forecast(3))
+    assert s.due(stamp(3)) is None                           # the leg state of 3 is not in
+    legs3 = LEGS + 0.01
+    s.add_legs(stamp(3), legs3)
+    legs, [sample] = s.due(stamp(3))
+    assert legs is legs3
+    assert not s.too_late(stamp(3), stamp(100))             # lockstep never skips
+    assert s.gap_before(stamp(9)) == (0, False)
+
+
+def test_lockstep_answers_an_invalid_imu_sample_on_the_last_valid_attitude():
+    s = started(lockstep=True)
+    s.add_imu(stamp(3), None, stamp(3))
+    s.add_forecast(stamp(3), None)
+    s.add_legs(stamp(3), LEGS)
+    [sample] = s.due(stamp(3))[1]
+    assert sample.imu_in
+    np.testing.assert_array_equal(sample.attitude, attitude(2))
+
+
+def test_real_time_a_usable_forecast_answers_its_sample_before_the_imu_sample():
+    s = started()
+    s.add_forecast(stamp(3), forecast(3))
+    [sample] = s.due(stamp(3))[1]
+    assert not sample.imu_in
+    np.testing.assert_array_equal(sample.attitude, attitude(2))      # the last valid one, to fall back on
+    assert run(s, 3) == [3]
+    assert s.imu_newer_than == stamp(3)                     # the late IMU sample is no new sample
+    s.add_forecast(stamp(4), None)                          # an empty forecast needs its IMU sample
+    assert s.due(stamp(4)) is None
+    lockstep = started(lockstep=True)
+    lockstep.add_forecast(stamp(3), forecast(3))
+    lockstep.add_legs(stamp(3), LEGS)
+    assert lockstep.due(stamp(3)) is None
+
+
+def test_a_sample_is_not_answered_before_an_older_one_that_needs_its_imu_sample():
+    s = started()
+    s.add_forecast(stamp(3), None)
+    s.add_forecast(stamp(4), forecast(4))
+    s.add_forecast(stamp(5), forecast(5))
+    assert s.due(stamp(4)) is None and s.due(stamp(5)) is None
+    s.add_imu(stamp(3), attitude(3), stamp(3))
+    assert run(s, 3) == [3]
+    assert run(s, 5) == [4, 5]                              # 4 on its forecast, on the way to 5
+    assert s.due(stamp(4)) is None
+
+
+def test_the_deadline_rule_skips_a_sample_whose_command_would_come_after_the_plant_tick():
+    s = started()
+    deadline = stamp(3) + SAMPLE - LEAD                     # the tick before sample 4 applies command 3
+    assert not s.too_late(stamp(3), deadline - 1)
+    assert s.too_late(stamp(3), deadline)
+
+
+def test_the_loops_hold_over_the_periods_without_a_step_and_restart_after_the_plant_closed_its_valves():
+    s = schedule()
+    assert s.gap_before(stamp(0)) == (0, False)             # nothing to hold before the first step
+    s.answered(stamp(0), stepped=True)
+    assert s.gap_before(stamp(1)) == (0, False)
+    assert s.gap_before(stamp(4)) == (3, False)
+    s.answered(stamp(4), stepped=False)                     # a skipped sample is no step
+    assert s.gap_before(stamp(5)) == (4, False)
+    held = TIMEOUT // SAMPLE                                # held * SAMPLE == TIMEOUT: still open
+    assert s.gap_before(stamp(held + 1)) == (held, False)
+    assert s.gap_before(stamp(held + 2)) == (held + 1, True)
+
+
+@pytest.mark.parametrize('seed', range(20))
+def test_any_order_of_inputs_answers_each_sample_at_most_once_in_increasing_order(seed):
+    """Real time, random arrivals, losses and deadlines: the answered stamps strictly increase, and
+    every sample with its IMU sample and a usable forecast in is answered by the end."""
+    rng = np.random.default_rng(seed)
+    s = schedule()
+    s.add_legs(stamp(0), LEGS)
+    events = []
+    n = 40
+    for k in range(n):
+        if rng.random() < 0.9:
+            events.append((stamp(k) + int(rng.integers(0, 3 * SAMPLE)), 'imu', k))
+        if rng.random() < 0.8:
+            events.append((stamp(k) + int(rng.integers(0, 3 * SAMPLE)), 'forecast', k))
+    events.sort()
+    answered = []
+    for now, kind, k in events:
+        s.forecast_heard(now)
+        if kind == 'imu' and stamp(k) > s.imu_newer_than:
+            s.add_imu(stamp(k), attitude(k), now)
+        elif kind == 'forecast' and stamp(k) > s.done:
+            s.add_forecast(stamp(k), forecast(k) if rng.random() < 0.9 else None)
+        for trigger in (stamp(k), s.expire(now)):
+            if trigger is not None and (due := s.due(trigger)) is not None:
+                for sample in due[1]:
+                    answered.append(sample.stamp_ns)
+                    s.answered(sample.stamp_ns, stepped=True)
+                s.forget_through(trigger)
+    assert answered == sorted(set(answered))
+    assert s.expire(stamp(n) + WAIT) in (None, *[stamp(k) for k in range(n)])
