@@ -4,7 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mpmpc_controller.sample_schedule import SampleSchedule
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_controller.sample_schedule import SampleSchedule, ScheduledSteps
+from mpmpc_controller.stabilizer import StabilizerController
 
 MS = 1_000_000
 SAMPLE, LEAD, WAIT, STALE, TIMEOUT = 10 * MS, 2 * MS, 5 * MS, 300 * MS, 50 * MS
@@ -223,3 +226,55 @@ def test_any_order_of_inputs_answers_each_sample_at_most_once_in_increasing_orde
                 s.forget_through(trigger)
     assert answered == sorted(set(answered))
     assert s.expire(stamp(n) + WAIT) in (None, *[stamp(k) for k in range(n)])
+
+
+# --- ScheduledSteps: the due samples run on a real StabilizerController --------------------------
+
+def stepper(params):
+    controller = StabilizerController.from_params(dict(params, **{'controller.mode': 'mpmpc'}))
+    s = SampleSchedule.from_params(params, False, controller.uses)
+    legs = stabilizing_leg_lengths(PlatformGeometry.from_params(params), 0.0, 0.0,
+                                   params['ship.rotation_centre_depth_m'])
+    controller.reset(legs)
+    s.add_legs(0, legs)
+    mirror = StabilizerController.from_params(dict(params, **{'controller.mode': 'mpmpc'}))
+    mirror.reset(legs)
+    return ScheduledSteps(controller, s), mirror, legs
+
+
+def sample_at(steps: ScheduledSteps, k: int, with_forecast: bool, dt_ns: int) -> None:
+    steps.schedule.forecast_heard(T0 + k * dt_ns)
+    steps.schedule.add_forecast(T0 + k * dt_ns, np.full((steps.controller.horizon, 2), 0.01) if with_forecast else None)
+    steps.schedule.add_imu(T0 + k * dt_ns, attitude(k), T0 + k * dt_ns)
+
+
+def test_scheduled_steps_hold_over_gaps_restart_after_closed_valves_and_skip_late_samples(params):
+    steps, mirror, legs = stepper(params)
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    timeout_periods = int(params['plant.command_timeout_s'] * 1e9) // dt_ns
+    emitted = []
+
+    def run(k: int, now_ns: int) -> bool:
+        return steps.run(T0 + k * dt_ns, lambda: now_ns, lambda stamp, out, _: emitted.append((stamp, out)))
+
+    def expect(k: int, forecast: bool):
+        out = mirror.step(legs, attitude(k), np.full((mirror.horizon, 2), 0.01) if forecast else None)
+        assert emitted[-1][0] == T0 + k * dt_ns
+        np.testing.assert_array_equal(emitted[-1][1].valve, out.valve)
+    sample_at(steps, 0, True, dt_ns)
+    assert run(0, T0) and len(emitted) == 1
+    expect(0, True)
+    sample_at(steps, 3, False, dt_ns)                   # samples 1 and 2 lost: the loops hold over both
+    assert run(3, T0 + 3 * dt_ns)
+    mirror.hold(legs)
+    mirror.hold(legs)
+    expect(3, False)
+    assert (steps.held_samples, steps.fallback_steps, steps.steps) == (2, 1, 2)
+    late = 4 + timeout_periods + 1                      # past the plant's timeout: the loops restart
+    sample_at(steps, late, True, dt_ns)
+    assert run(late, T0 + late * dt_ns)
+    mirror.reset(legs)
+    expect(late, True)
+    sample_at(steps, late + 1, True, dt_ns)             # its command would come after its tick: skipped
+    assert run(late + 1, T0 + (late + 2) * dt_ns)
+    assert steps.stale_samples == 1 and len(emitted) == 3 and steps.schedule.done == T0 + (late + 1) * dt_ns

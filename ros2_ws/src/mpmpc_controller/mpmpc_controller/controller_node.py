@@ -21,8 +21,6 @@ runs as traditional MPC.
 from __future__ import annotations
 
 import sys
-import time
-from collections import deque
 
 import numpy as np
 from nav_msgs.msg import Path
@@ -38,31 +36,32 @@ from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.input_checks import (DropCounts, InputLimits, check_forecast, check_leg_state, check_orientation,
                                        check_stamp)
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
-from mpmpc_controller.sample_schedule import DueSample, SampleSchedule
+from mpmpc_controller.sample_schedule import SampleSchedule, ScheduledSteps
 from mpmpc_controller.saturation import SaturationCounter, SaturationLimits
-from mpmpc_controller.stabilizer import StabilizerController
+from mpmpc_controller.stabilizer import ControlOutput, StabilizerController
 
 
 class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('stabilizer_controller', **kwargs)
-        p = declare_parameters(self)
+        params = declare_parameters(self)
         self.lockstep = self.get_parameter('use_sim_time').value
-        self.sample_ns = int(round(p['timing.sample_time_s'] * 1e9))
+        self.sample_ns = int(round(params['timing.sample_time_s'] * 1e9))
         self.sequence_ns = self.sample_ns if self.lockstep else None     # lockstep takes each sample in turn
-        self.controller = StabilizerController.from_params(p)
-        self.schedule = SampleSchedule.from_params(p, self.lockstep, self.controller.uses)
-        self.saturation = SaturationCounter(SaturationLimits.from_params(p))
-        self.limits = InputLimits.from_params(p)
+        self.controller = StabilizerController.from_params(params)
+        self.schedule = SampleSchedule.from_params(params, self.lockstep, self.controller.uses)
+        self.steps = ScheduledSteps(self.controller, self.schedule)
+        self.saturation = SaturationCounter(SaturationLimits.from_params(params))
+        self.limits = InputLimits.from_params(params)
         self.command_pub = self.create_publisher(JointState, VALVE_COMMAND, DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, LEG_REFERENCE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values,
-                                       p['timing.sample_time_s'])
+                                       params['timing.sample_time_s'])
         # Every message as bytes, without rclpy's message objects (3-10x faster, see cdr_codec).
         self.trajectory_writer = JointTrajectoryWriter(
             LEG_NAMES, [j * self.sample_ns for j in range(1, self.controller.horizon + 1)])
-        key = load_command_key(p)
+        key = load_command_key(params)
         self.signer = None if key is None else CommandSigner(key)
         self.command_writer = JointStateWriter(LEG_NAMES, ('effort',), 0 if key is None else TAG_BYTES)
         self.create_subscription(Imu, IMU, self.on_imu, DATA_QOS, raw=True)
@@ -72,9 +71,7 @@ class ControllerNode(Node):
         self.imu_frame, self.forecast_frame = SHIP_FRAME.encode(), WORLD_FRAME.encode()
         self.leg_names = tuple(name.encode() for name in LEG_NAMES)
         self.last_forecast_stamp = self.last_legs_stamp = -1    # of the last used
-        self.steps = self.fallback_steps = self.bad_forecasts = self.bad_stamps = 0
-        self.stale_samples = self.held_samples = self.imu_late_steps = 0
-        self.step_ns: deque[int] = deque(maxlen=1000)
+        self.bad_forecasts = self.bad_stamps = 0
         # Real time: one timer, armed for the forecast deadline of the oldest waiting sample.
         self.forecast_deadline = None if self.lockstep else OneShotTimer(self, self.on_forecast_deadline)
 
@@ -87,7 +84,7 @@ class ControllerNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data)
         if decoded is None:
             return
-        stamp, frame, q = decoded
+        stamp, frame, quaternion = decoded
         if not stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
             self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
@@ -97,7 +94,7 @@ class ControllerNode(Node):
         if reason is not None:
             self.dropped.drop('imu', reason)
             return
-        reason, roll, pitch = check_orientation(self.limits, q)
+        reason, roll, pitch = check_orientation(self.limits, quaternion)
         measured = np.array([roll, pitch]) if reason is None else None
         if reason is not None:
             self.dropped.drop('imu', reason)
@@ -175,50 +172,22 @@ class ControllerNode(Node):
         self.arm_forecast_deadline()
 
     def try_step(self, stamp: int) -> None:
-        due = self.schedule.due(stamp)
-        if due is None:
-            return
-        legs, samples = due
-        for sample in samples:
-            self.step(sample, legs)
-        self.schedule.forget_through(stamp)
-        self.arm_forecast_deadline()
+        if self.steps.run(stamp, self.now_ns, self.publish):
+            self.arm_forecast_deadline()
 
-    def step(self, sample: DueSample, legs: np.ndarray) -> None:
-        if self.schedule.too_late(sample.stamp_ns, self.now_ns()):
-            self.stale_samples += 1        # its command could only be late: the plant holds the last
-            self.schedule.answered(sample.stamp_ns, stepped=False)
-            return
-        held, valves_closed = self.schedule.gap_before(sample.stamp_ns)
-        if valves_closed:
-            self.controller.reset(legs)
-        else:
-            for _ in range(held):
-                self.controller.hold(legs)
-        self.held_samples += held
-        self.imu_late_steps += not sample.imu_in
-        start = time.perf_counter_ns()
-        attitude = sample.attitude if sample.attitude is not None else np.zeros(2)
-        out = self.controller.step(legs, attitude, sample.forecast)
-        self.step_ns.append(time.perf_counter_ns() - start)
-        self.command_pub.publish(self.command_writer.encode(sample.stamp_ns, out.valve, self.signer))
-        self.reference_pub.publish(self.trajectory_writer.encode(sample.stamp_ns, out.reference_m.T))
+    def publish(self, stamp: int, out: ControlOutput, legs: np.ndarray) -> None:
+        self.command_pub.publish(self.command_writer.encode(stamp, out.valve, self.signer))
+        self.reference_pub.publish(self.trajectory_writer.encode(stamp, out.reference_m.T))
         self.saturation.count(out.valve, out.reference_limited, legs)
-        self.schedule.answered(sample.stamp_ns, stepped=True)
-        self.steps += 1
-        if self.controller.mode == 'mpmpc':
-            if out.used_forecast:
-                self.diagnostics.set(OK, 'MPMPC on the forecast')
-            else:
-                self.fallback_steps += 1
-                self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
+        if self.steps.falls_back(out):
+            self.diagnostics.set(WARN, 'no usable forecast: traditional MPC')
+        elif self.controller.mode == 'mpmpc':
+            self.diagnostics.set(OK, 'MPMPC on the forecast')
 
     def diagnostic_values(self) -> dict:
-        return {'mode': self.controller.mode, 'steps': self.steps, 'fallback_steps': self.fallback_steps,
-                'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
-                'late_forecasts': self.schedule.late_forecasts, 'imu_late_steps': self.imu_late_steps,
-                'stale_samples': self.stale_samples, 'held_samples': self.held_samples, **self.dropped.counts,
-                **self.saturation.diagnostic_values(), **step_time_values(self.step_ns)}
+        return {'mode': self.controller.mode, **self.steps.values(), 'bad_forecasts': self.bad_forecasts,
+                'bad_stamps': self.bad_stamps, **self.dropped.counts, **self.saturation.diagnostic_values(),
+                **step_time_values(self.steps.step_ns)}
 
 
 def main(argv=None) -> int:

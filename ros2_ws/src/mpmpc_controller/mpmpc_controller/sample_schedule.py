@@ -22,6 +22,8 @@ closed its valves) before the next step.
 """
 from __future__ import annotations
 
+import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
@@ -77,7 +79,8 @@ class SampleSchedule:
         self.late_forecasts = 0                        # samples run without waiting longer for their forecast
 
     @classmethod
-    def from_params(cls, params: Mapping, lockstep: bool, uses: Callable[[np.ndarray | None], bool]) -> 'SampleSchedule':
+    def from_params(cls, params: Mapping, lockstep: bool,
+                    uses: Callable[[np.ndarray | None], bool]) -> 'SampleSchedule':
         def ns(name: str) -> int:
             return int(round(params[name] * 1e9))
         return cls(lockstep, ns('timing.sample_time_s'), ns('plant.tick_lead_s'), ns('controller.forecast_wait_s'),
@@ -203,3 +206,58 @@ class SampleSchedule:
         self.late_forecasts += sum(s not in self.forecasts for s in expired)
         self.forecasts.setdefault(max(expired), None)
         return max(expired)
+
+
+class ScheduledSteps:
+    """Runs the steps a :class:`SampleSchedule` makes due on a controller, and counts them.
+
+    A sample too late for its deadline is skipped (``stale_samples``); before a step the loops hold
+    over the sample periods without one (``held_samples``), or restart from rest once the plant has
+    closed its valves. ``controller`` is a :class:`mpmpc_controller.stabilizer.StabilizerController`
+    or anything with its ``reset``, ``hold``, ``step`` and ``mode``.
+    """
+
+    def __init__(self, controller, schedule: SampleSchedule):
+        self.controller, self.schedule = controller, schedule
+        self.steps = self.fallback_steps = self.stale_samples = self.held_samples = self.imu_late_steps = 0
+        self.step_ns: deque[int] = deque(maxlen=1000)     # how long the recent controller steps took
+
+    def run(self, stamp: int, now_ns: Callable[[], int], emit: Callable[[int, object, np.ndarray], None]) -> bool:
+        """Answer what an input for ``stamp`` makes due, oldest first: ``emit(stamp, output, legs)`` for each
+        step, straight after it; ``now_ns()`` is read before each. True if anything was due."""
+        due = self.schedule.due(stamp)
+        if due is None:
+            return False
+        legs, samples = due
+        for sample in samples:
+            if self.schedule.too_late(sample.stamp_ns, now_ns()):
+                self.stale_samples += 1        # its command could only be late: the plant holds the last
+                self.schedule.answered(sample.stamp_ns, stepped=False)
+                continue
+            held, valves_closed = self.schedule.gap_before(sample.stamp_ns)
+            if valves_closed:
+                self.controller.reset(legs)
+            else:
+                for _ in range(held):
+                    self.controller.hold(legs)
+            self.held_samples += held
+            self.imu_late_steps += not sample.imu_in
+            attitude = sample.attitude if sample.attitude is not None else np.zeros(2)
+            start = time.perf_counter_ns()
+            out = self.controller.step(legs, attitude, sample.forecast)
+            self.step_ns.append(time.perf_counter_ns() - start)
+            self.schedule.answered(sample.stamp_ns, stepped=True)
+            self.steps += 1
+            self.fallback_steps += self.falls_back(out)
+            emit(sample.stamp_ns, out, legs)
+        self.schedule.forget_through(stamp)
+        return True
+
+    def falls_back(self, out) -> bool:
+        """Whether a step of MPMPC ran as traditional MPC, without a usable forecast."""
+        return self.controller.mode == 'mpmpc' and not out.used_forecast
+
+    def values(self) -> dict:
+        return {'steps': self.steps, 'fallback_steps': self.fallback_steps,
+                'late_forecasts': self.schedule.late_forecasts, 'imu_late_steps': self.imu_late_steps,
+                'stale_samples': self.stale_samples, 'held_samples': self.held_samples}

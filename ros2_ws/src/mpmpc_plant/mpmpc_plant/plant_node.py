@@ -56,16 +56,16 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('hdu_plant', **kwargs)
-        p = declare_parameters(self)
-        self.params = p
-        self.geometry = PlatformGeometry.from_params(p)
-        self.depth = p['ship.rotation_centre_depth_m']
-        self.sample_ns = int(round(p['timing.sample_time_s'] * 1e9))
-        timeout_ns = int(p['plant.command_timeout_s'] * 1e9)
+        params = declare_parameters(self)
+        self.params = params
+        self.geometry = PlatformGeometry.from_params(params)
+        self.depth = params['ship.rotation_centre_depth_m']
+        self.sample_ns = int(round(params['timing.sample_time_s'] * 1e9))
+        timeout_ns = int(params['plant.command_timeout_s'] * 1e9)
         self.lockstep = self.get_parameter('use_sim_time').value
         self.sequence_ns = self.sample_ns if self.lockstep else None     # lockstep takes each sample in turn
-        lead_ns = int(round(p['plant.tick_lead_s'] * 1e9))
-        key = load_command_key(p)
+        lead_ns = int(round(params['plant.tick_lead_s'] * 1e9))
+        key = load_command_key(params)
         self.gate = CommandGate(key, [name.encode() for name in LEG_NAMES], timeout_ns, self.sample_ns, lead_ns,
                                 self.lockstep)
         self.drop_warned_ns: int | None = None           # monotonic time of the last drop said on /diagnostics
@@ -73,14 +73,14 @@ class PlantNode(Node):
         self.legs_pub = self.create_publisher(JointState, LEG_STATE, DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, PLATFORM_POSE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values,
-                                       p['timing.sample_time_s'])
+                                       params['timing.sample_time_s'])
         # Every message as bytes, without rclpy's message objects (3-5x faster, see cdr_codec).
         self.create_subscription(JointState, VALVE_COMMAND, self.on_command, DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, SHIP_TRUE_POSE, self.on_ship_pose, DATA_QOS, raw=True)
         self.legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity'))
         self.pose_writer = PoseStampedWriter(WORLD_FRAME)
         self.plant: GuardedPlant | None = None
-        self.limits = InputLimits.from_params(p)
+        self.limits = InputLimits.from_params(params)
         self.pose_frame = WORLD_FRAME.encode()
         self.last_pose_stamp_ns: int | None = None
         self.dropped = DropCounts(['ship_pose'])
@@ -175,7 +175,8 @@ class PlantNode(Node):
         publishers = self.get_publishers_info_by_topic(VALVE_COMMAND)
         self.extra_publishers = max(len(publishers) - 1, 0)
         if self.extra_publishers:
-            nodes = ', '.join(sorted(f'{p.node_namespace.rstrip("/")}/{p.node_name}' for p in publishers))
+            nodes = ', '.join(sorted(f'{publisher.node_namespace.rstrip("/")}/{publisher.node_name}'
+                              for publisher in publishers))
             self.diagnostics.set(WARN, f'{len(publishers)} publishers on {VALVE_COMMAND}: {nodes}')
 
     def step_lockstep(self) -> None:

@@ -7,13 +7,12 @@ outside the attitude envelope or whose quaternion is not a unit one
 (``mpmpc_common.input_checks``) is dropped, counted by reason and never reaches
 the AR model; a message of a foreign frame, stamped outside the window around
 the node's clock or not newer than the last sample is not answered at all, and
-neither restarts the predictor nor keeps it alive. A gap in
-the IMU stream longer than ``predictor.stale_timeout_s`` marks the forecast
-stale and restarts the predictor: a window with a hole in it predicts nothing
-sensible. In real time the periodic AR order re-selections (~0.6 ms, every
-1.25 s) run half a sample after the sample that makes them due, once its
-forecast is out: they delay no forecast unless that timer is late, when the
-next sample runs them first. The first model, at warm-up and after a restart,
+neither restarts the predictor nor keeps it alive. A gap in the IMU stream
+longer than ``predictor.stale_timeout_s`` marks the forecast stale and restarts
+the predictor (:mod:`mpmpc_predictor.imu_watch`). In real time the periodic AR
+order re-selections (~0.6 ms, every 1.25 s) run half a sample after the sample
+that makes them due, once its forecast is out: they delay no forecast unless
+that timer is late, when the next sample runs them first. The first model, at warm-up and after a restart,
 is fitted within its sample.
 """
 from __future__ import annotations
@@ -29,11 +28,13 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, PREDICTOR_STATE, SHIP_FRAME, WORLD_FRAME,
+                                        declare_parameters, stamp_is_valid)
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
 from mpmpc_common.input_checks import DropCounts, InputLimits, check_orientation, check_stamp
 from mpmpc_common.quaternion import quaternions_from_rpy
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_predictor.imu_watch import ImuWatch
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
 
@@ -41,29 +42,26 @@ class PredictorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('predictor', **kwargs)
-        p = ri.declare_parameters(self)
-        self.params = p
-        self.dt = p['timing.sample_time_s']
+        params = declare_parameters(self)
+        self.params = params
+        self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
-        self.stale_ns = int(p['predictor.stale_timeout_s'] * 1e9)
-        self.predictor = MotionPredictor.from_params(p)
-        self.limits = InputLimits.from_params(p)
-        self.frame = ri.SHIP_FRAME.encode()
+        self.watch = ImuWatch(int(params['predictor.stale_timeout_s'] * 1e9))
+        self.predictor = MotionPredictor.from_params(params)
+        self.limits = InputLimits.from_params(params)
+        self.frame = SHIP_FRAME.encode()
         self.dropped = DropCounts(['imu'])
-        self.pub = self.create_publisher(Path, ri.FORECAST, ri.DATA_QOS)
+        self.pub = self.create_publisher(Path, FORECAST, DATA_QOS)
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
-        self.path_writer = PathWriter(self.predictor.horizon, ri.WORLD_FRAME)
-        self.empty_path_writer = PathWriter(0, ri.WORLD_FRAME)
+        self.path_writer = PathWriter(self.predictor.horizon, WORLD_FRAME)
+        self.empty_path_writer = PathWriter(0, WORLD_FRAME)
         self.horizon_ns = np.arange(1, self.predictor.horizon + 1) * self.dt_ns
         self.state_writer = DiagnosticArrayWriter(
             'predictor', '', ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch'))
-        self.state_pub = self.create_publisher(DiagnosticArray, ri.PREDICTOR_STATE, ri.DATA_QOS)
+        self.state_pub = self.create_publisher(DiagnosticArray, PREDICTOR_STATE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.pub, self.state_pub], self.diagnostic_values,
-                                       p['timing.sample_time_s'])
-        self.create_subscription(Imu, ri.IMU, self.on_imu, ri.DATA_QOS, raw=True)
-        self.last_stamp_ns: int | None = None
-        self.last_arrival_ns: int | None = None
-        self.stale = False
+                                       params['timing.sample_time_s'])
+        self.create_subscription(Imu, IMU, self.on_imu, DATA_QOS, raw=True)
         self.restarts = 0
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
         self.forecasts = self.bad_stamps = 0
@@ -71,7 +69,7 @@ class PredictorNode(Node):
         # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
         # The callback re-checks the elapsed time: a firing queued just before a reset still runs.
-        self.watchdog = self.create_timer(p['predictor.stale_timeout_s'], self.check_stale)
+        self.watchdog = self.create_timer(params['predictor.stale_timeout_s'], self.check_stale)
         # Lockstep leaves the re-selections to the next update: there no sample waits for another.
         lockstep = self.get_parameter('use_sim_time').value
         self.sequence_ns = self.dt_ns if lockstep else None         # lockstep takes each sample in turn
@@ -82,34 +80,32 @@ class PredictorNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data, 'IMU message')
         if decoded is None:
             return
-        stamp, frame, q = decoded
+        stamp, frame, quaternion = decoded
         # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
-        if not (ri.stamp_is_valid(stamp) and ri.stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
+        if not (stamp_is_valid(stamp) and stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
             self.bad_stamps += 1
             self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
             return
         # Not a new sample of this IMU (a foreign frame, a broken clock, a duplicate or an old one):
         # dropped unanswered, and it neither restarts the predictor nor counts as the IMU alive.
         reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.frame,
-                             self.last_stamp_ns, self.sequence_ns)
+                             self.watch.last_stamp_ns, self.sequence_ns)
         if reason is None:
-            reason, roll, pitch = check_orientation(self.limits, q)
+            reason, roll, pitch = check_orientation(self.limits, quaternion)
             if reason is not None:     # a sample of the IMU, but implausible: answered, never fed to the AR model
                 self.dropped.drop('imu', reason)
                 roll = pitch = math.nan            # counted and dropped inside the predictor too
         else:
             self.dropped.drop('imu', reason)
             return
-        if self.last_stamp_ns is not None and stamp - self.last_stamp_ns > self.stale_ns:
+        restart, back = self.watch.sample(stamp, self.get_clock().now().nanoseconds)
+        self.watchdog.reset()
+        if restart:
             self.retired_rejected += self.predictor.rejected_samples
             self.retired_resets += self.predictor.rls_resets
             self.predictor = MotionPredictor.from_params(self.params)
             self.restarts += 1
-        self.last_stamp_ns = stamp
-        self.last_arrival_ns = self.get_clock().now().nanoseconds
-        self.watchdog.reset()
-        if self.stale:
-            self.stale = False
+        if back:
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
         start = time.perf_counter_ns()
         forecast = self.predictor.update(roll, pitch)
@@ -135,26 +131,24 @@ class PredictorNode(Node):
         Sent for every sample, NaN and order 0 while there is no forecast.
         """
         if forecast is None:
-            (fr, fp), (order_r, order_p) = (math.nan, math.nan), (0, 0)
+            (roll, pitch), (roll_order, pitch_order) = (math.nan, math.nan), (0, 0)
         else:
-            (fr, fp), (order_r, order_p) = forecast.filtered.tolist(), forecast.orders
-        values = (repr(fr), repr(fp), str(order_r), str(order_p))
+            (roll, pitch), (roll_order, pitch_order) = forecast.filtered.tolist(), forecast.orders
+        values = (repr(roll), repr(pitch), str(roll_order), str(pitch_order))
         self.state_pub.publish(self.state_writer.encode(stamp, OK, '', values))
 
     def check_stale(self) -> None:
-        if self.last_arrival_ns is None or self.stale:
-            return
-        if self.get_clock().now().nanoseconds - self.last_arrival_ns >= self.stale_ns:
-            self.stale = True
+        now = self.get_clock().now().nanoseconds
+        if self.watch.went_silent(now):
             self.diagnostics.set(WARN, 'IMU silent: forecast stale')
             # An empty forecast says "none" to the controller.
-            self.pub.publish(self.empty_path_writer.encode(self.get_clock().now().nanoseconds, [], []))
+            self.pub.publish(self.empty_path_writer.encode(now, [], []))
 
     def diagnostic_values(self) -> dict:
         return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
-                'stale': self.stale, **self.dropped.counts, **step_time_values(self.step_ns)}
+                'stale': self.watch.stale, **self.dropped.counts, **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:
