@@ -223,11 +223,11 @@ def predictor_under_test(ros: Harness, params, values: dict):
 
 
 class ControllerProbe:
-    """Drives an MPMPC ControllerNode (real time) with legs, IMU samples and forecasts, stamped ``lead_s``
-    ahead of the clock; mirrors it with a StabilizerController held over the same gaps."""
+    """Drives an MPMPC ControllerNode (real time, parameters ``values``) with legs, IMU samples and forecasts,
+    stamped ``lead_s`` ahead of the clock; mirrors it with a StabilizerController held over the same gaps."""
 
-    def __init__(self, ros: Harness, params, stale_s: float, lead_s: float = 0.02):
-        values = {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc'}
+    def __init__(self, ros: Harness, params, stale_s: float, lead_s: float = 0.02, values: dict | None = None):
+        values = {'predictor.stale_timeout_s': stale_s, 'controller.mode': 'mpmpc', **(values or {})}
         ros.add(ControllerNode(context=ros.context, parameter_overrides=overrides(values)))
         self.ros, params = ros, dict(params, **values)
         self.dt_ns, self.timeout_ns = int(round(params['timing.sample_time_s'] * 1e9)), int(

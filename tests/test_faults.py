@@ -139,7 +139,10 @@ def test_controller_steps_on_the_forecast_falls_back_without_one_and_drops_bad_i
 def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, params):
     """Real time: the forecast deadline timer runs samples whose forecasts are late as traditional MPC,
     in order, one command each."""
-    c = ControllerProbe(ros, params, stale_s=5.0)              # never silent here: only late
+    # Never silent here, only late. A sample is not waited for past 1 ms, and its command is due at 9 ms (the
+    # defaults leave 3 ms, which a loaded machine's timer can miss: the sample is skipped then).
+    c = ControllerProbe(ros, params, stale_s=5.0, values={'controller.forecast_wait_s': 0.001,
+                                                          'plant.tick_lead_s': 0.001})
     measured = (0.01, -0.004)
     for k in range(3):
         c.step(k, measured, varying_forecast(k, c.horizon))

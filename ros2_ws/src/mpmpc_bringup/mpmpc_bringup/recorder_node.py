@@ -41,7 +41,8 @@ from mpmpc_bringup import cli_args
 from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
 from mpmpc_bringup.mcap_log import McapLogWriter, RecordingError, message_definition, qos_profiles_yaml
 from mpmpc_bringup.scene import PLATFORM, SHIP, PoseFrames, Transform, static_transforms
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS, IMU, PLATFORM_POSE,
+                                        SHIP_TRUE_POSE)
 from mpmpc_common.cdr_codec import encode_tf_message, read_pose_stamped
 from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
@@ -51,9 +52,9 @@ LEG_ERROR = '/visualization/leg_error'  # sensor_msgs/JointState of mpmpc-visual
 TF, TF_STATIC = '/tf', '/tf_static'
 TF_TYPE = 'tf2_msgs/msg/TFMessage'
 TF_MSG_TEXT = 'geometry_msgs/TransformStamped[] transforms\n'      # tf2_msgs/msg/TFMessage.msg
-RECORDED_TOPICS = {**TOPIC_TYPES, ri.DIAGNOSTICS: DiagnosticArray, ri.CLOCK: Clock, MARKERS: MarkerArray,
+RECORDED_TOPICS = {**TOPIC_TYPES, DIAGNOSTICS: DiagnosticArray, CLOCK: Clock, MARKERS: MarkerArray,
                    LEG_ERROR: JointState}
-_QOS = {ri.DIAGNOSTICS: ri.DIAGNOSTICS_QOS, ri.CLOCK: ri.CLOCK_QOS}
+_QOS = {DIAGNOSTICS: DIAGNOSTICS_QOS, CLOCK: CLOCK_QOS}
 TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
            'liveliness': 'automatic'}
 TF_STATIC_QOS = dict(TF_QOS, depth=1, durability='transient_local')
@@ -189,14 +190,14 @@ class RecorderNode(Node):
             self.counts.update({TF: 0, TF_STATIC: 0})
         for topic, msg_type in topics.items():
             self.create_subscription(msg_type, topic, partial(self.on_message, topic),
-                                     _QOS.get(topic, ri.DATA_QOS), raw=True)
+                                     _QOS.get(topic, DATA_QOS), raw=True)
         self.create_timer(0.1, self.log.flush_if_old, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def channel(self, topic: str) -> int:
         """Register ``topic`` at its first message, with the QoS its publishers offer (as rosbag2 does)."""
         offered = [qos_dict(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
         if not offered:
-            offered = [qos_dict(_QOS.get(topic, ri.DATA_QOS))]
+            offered = [qos_dict(_QOS.get(topic, DATA_QOS))]
         cid = self.log.add_channel(topic, type_name(self.types[topic]), self._definitions[topic],
                                    qos_profiles_yaml(offered))
         self.channels[topic] = cid
@@ -208,9 +209,9 @@ class RecorderNode(Node):
         wall = time.time_ns()
         # rosgraph_msgs/Clock starts with a Time too: same layout; a MarkerArray starts with its count.
         stamp = header_stamp_ns(data) if topic != MARKERS else None
-        if topic == ri.CLOCK:
+        if topic == CLOCK:
             self.now_ns = stamp
-        elif topic == ri.IMU:
+        elif topic == IMU:
             self.first_wall_ns = self.first_wall_ns or wall
             self.last_wall_ns = wall
         cid = self.channels.get(topic)
@@ -219,8 +220,8 @@ class RecorderNode(Node):
         log_ns = self.offset_ns + self.now_ns if self.sim_time else wall
         self.log.write(cid, log_ns, log_ns if stamp is None else stamp, data)
         self.counts[topic] += 1
-        if self.frames is not None and topic in (ri.SHIP_TRUE_POSE, ri.PLATFORM_POSE):
-            self.write_frames(SHIP if topic == ri.SHIP_TRUE_POSE else PLATFORM, stamp, data, log_ns)
+        if self.frames is not None and topic in (SHIP_TRUE_POSE, PLATFORM_POSE):
+            self.write_frames(SHIP if topic == SHIP_TRUE_POSE else PLATFORM, stamp, data, log_ns)
 
     def write_frames(self, which: str, stamp: int, data: bytes, log_ns: int) -> None:
         """``/tf`` of a sample once both its poses are in; ``/tf_static`` before the first."""

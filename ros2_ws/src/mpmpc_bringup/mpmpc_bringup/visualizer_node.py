@@ -24,7 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import WORLD, PlatformScene, StampPairs, roll_pitch, static_transforms
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES, LEG_STATE, SHIP_TRUE_POSE, declare_parameters
 from mpmpc_common.cdr_codec import read_joint_positions, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.node_runtime import run_node
@@ -45,19 +45,18 @@ def marker_array(scene_markers, stamp_ns: int) -> MarkerArray:
     """MarkerSpec list -> visualization_msgs/MarkerArray stamped ``stamp_ns``, frame world."""
     out = MarkerArray()
     for spec in scene_markers:
-        m = Marker()
-        m.header.stamp, m.header.frame_id = _time(stamp_ns), WORLD
-        m.ns, m.id, m.type, m.action = spec.ns, spec.id, spec.type, Marker.ADD
-        p = spec.pose
-        m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in p[:3])
-        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = (
-            float(v) for v in p[3:])
-        m.scale.x, m.scale.y, m.scale.z = (float(v) for v in spec.scale)
-        m.color = ColorRGBA(r=spec.rgba[0], g=spec.rgba[1], b=spec.rgba[2], a=spec.rgba[3])
-        m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in spec.points]
-        m.colors = [ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a)) for r, g, b, a in spec.colors]
-        m.frame_locked = False
-        out.markers.append(m)
+        marker = Marker()
+        marker.header.stamp, marker.header.frame_id = _time(stamp_ns), WORLD
+        marker.ns, marker.id, marker.type, marker.action = spec.ns, spec.id, spec.type, Marker.ADD
+        marker.pose.position.x, marker.pose.position.y, marker.pose.position.z = (float(v) for v in spec.pose[:3])
+        marker.pose.orientation.x, marker.pose.orientation.y, marker.pose.orientation.z, marker.pose.orientation.w = (
+            float(v) for v in spec.pose[3:])
+        marker.scale.x, marker.scale.y, marker.scale.z = (float(v) for v in spec.scale)
+        marker.color = ColorRGBA(r=spec.rgba[0], g=spec.rgba[1], b=spec.rgba[2], a=spec.rgba[3])
+        marker.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in spec.points]
+        marker.colors = [ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a)) for r, g, b, a in spec.colors]
+        marker.frame_locked = False
+        out.markers.append(marker)
     return out
 
 
@@ -74,14 +73,14 @@ class VisualizerNode(Node):
 
     def __init__(self, params: Mapping | None = None, **kwargs):
         super().__init__('visualizer', **kwargs)
-        p = ri.declare_parameters(self) if params is None else params
-        self.dt = p['timing.sample_time_s']
-        self.scene = PlatformScene(PlatformGeometry.from_params(p), p['ship.rotation_centre_depth_m'])
-        self.marker_pub = self.create_publisher(MarkerArray, MARKERS, ri.DATA_QOS)
-        self.error_pub = self.create_publisher(JointState, LEG_ERROR, ri.DATA_QOS)
+        params = declare_parameters(self) if params is None else params
+        self.dt = params['timing.sample_time_s']
+        self.scene = PlatformScene(PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m'])
+        self.marker_pub = self.create_publisher(MarkerArray, MARKERS, DATA_QOS)
+        self.error_pub = self.create_publisher(JointState, LEG_ERROR, DATA_QOS)
         self.tf_pub = self.create_publisher(TFMessage, '/tf', 100) if TFMessage is not None else None
-        self.create_subscription(PoseStamped, ri.SHIP_TRUE_POSE, self.on_ship_pose, ri.DATA_QOS, raw=True)
-        self.create_subscription(JointState, ri.LEG_STATE, self.on_legs, ri.DATA_QOS, raw=True)
+        self.create_subscription(PoseStamped, SHIP_TRUE_POSE, self.on_ship_pose, DATA_QOS, raw=True)
+        self.create_subscription(JointState, LEG_STATE, self.on_legs, DATA_QOS, raw=True)
         self.pairs = StampPairs('attitude', 'legs', self.dt)     # a sample's leg state may come first
         self.published = 0
         self.get_logger().info(f'publishes {MARKERS} (MarkerArray) at about '
@@ -113,7 +112,7 @@ class VisualizerNode(Node):
             return
         self.marker_pub.publish(marker_array(markers, stamp))
         errors = self.scene.tracking_error(*attitude, legs)
-        error = JointState(name=list(ri.LEG_NAMES), position=[float(e) for e in errors])
+        error = JointState(name=list(LEG_NAMES), position=[float(e) for e in errors])
         error.header.stamp, error.header.frame_id = _time(stamp), WORLD
         self.error_pub.publish(error)
         if self.tf_pub is not None:

@@ -17,7 +17,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu as ImuMsg
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, IMU, SHIP_FRAME, SHIP_TRUE_POSE, WORLD_FRAME,
+                                        declare_parameters, stamp_ns, step_from_time)
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
@@ -33,46 +34,46 @@ class ShipSimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('ship_sim', **kwargs)
-        p = ri.declare_parameters(self)
-        self.dt = p['timing.sample_time_s']
-        self.depth = p['ship.rotation_centre_depth_m']
-        ship_rng, imu_rng = ship_rngs(p['sea.seed'])
+        params = declare_parameters(self)
+        self.dt = params['timing.sample_time_s']
+        self.depth = params['ship.rotation_centre_depth_m']
+        ship_rng, imu_rng = ship_rngs(params['sea.seed'])
         try:
-            self.ship = ShipMotion.from_params(p, ship_rng)
+            self.ship = ShipMotion.from_params(params, ship_rng)
         except RaoTableError as exc:
             raise ParameterError('ship.rao_file', str(exc)) from None
-        self.imu = Imu.from_params(p, imu_rng)
-        variance = np.radians(p['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
+        self.imu = Imu.from_params(params, imu_rng)
+        variance = np.radians(params['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
         # (REP-145 style); rates and accelerations are not provided (-1).
         not_provided = [-1.0] + [0.0] * 8
-        self.imu_writer = ImuWriter(ri.SHIP_FRAME, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
+        self.imu_writer = ImuWriter(SHIP_FRAME, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
                                     not_provided, not_provided)
-        self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
-        self.imu_pub = self.create_publisher(ImuMsg, ri.IMU, ri.DATA_QOS)
-        self.pose_pub = self.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
+        self.pose_writer = PoseStampedWriter(WORLD_FRAME)
+        self.imu_pub = self.create_publisher(ImuMsg, IMU, DATA_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, SHIP_TRUE_POSE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values,
-                                       p['timing.sample_time_s'])
+                                       params['timing.sample_time_s'])
         self.step = 0
         self.lockstep = self.get_parameter('use_sim_time').value
         if self.lockstep:
-            self.create_subscription(Clock, ri.CLOCK, self.on_clock, ri.CLOCK_QOS)
+            self.create_subscription(Clock, CLOCK, self.on_clock, CLOCK_QOS)
         else:
             create_phase_locked_timer(self, int(round(self.dt * 1e9)), 0, self.publish_sample)
 
     def on_clock(self, msg: Clock) -> None:
-        k = ri.step_from_time(msg.clock, self.dt)
+        k = step_from_time(msg.clock, self.dt)
         if k == self.step:                 # each sample once, in order
-            self.publish_sample(ri.stamp_ns(msg.clock))
+            self.publish_sample(stamp_ns(msg.clock))
 
-    def publish_sample(self, stamp_ns: int | None = None) -> None:
+    def publish_sample(self, stamp: int | None = None) -> None:
         k = self.step
         roll, pitch = self.ship.attitude(k * self.dt)
         measured = self.imu.measure_orientation(roll, pitch)
-        stamp_ns = stamp_ns if stamp_ns is not None else self.get_clock().now().nanoseconds
-        self.imu_pub.publish(self.imu_writer.encode(stamp_ns, measured))   # first: it starts the chain
+        stamp = stamp if stamp is not None else self.get_clock().now().nanoseconds
+        self.imu_pub.publish(self.imu_writer.encode(stamp, measured))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
-        self.pose_pub.publish(self.pose_writer.encode(stamp_ns, [*position.tolist(), *quaternion_xyzw(roll, pitch)]))
+        self.pose_pub.publish(self.pose_writer.encode(stamp, [*position.tolist(), *quaternion_xyzw(roll, pitch)]))
         self.step = k + 1
 
     def diagnostic_values(self) -> dict:
