@@ -239,8 +239,8 @@ class ControllerProbe:
         self.commands = ros.record(JointState, ri.VALVE_COMMAND)
         self.references = ros.record(JointTrajectory, ri.LEG_REFERENCE)
         ros.matched([self.imu_pub, self.forecast_pub, self.legs_pub], ros.probe.subscriptions)
-        geometry = PlatformGeometry.from_params(params)
-        self.legs = stabilizing_leg_lengths(geometry, 0.0, 0.0, params['ship.rotation_centre_depth_m'])
+        self.geometry, self.depth = PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m']
+        self.legs = stabilizing_leg_lengths(self.geometry, 0.0, 0.0, self.depth)
         legs = JointState(name=list(ri.LEG_NAMES), position=self.legs.tolist())
         legs.header.stamp = ros.probe.get_clock().now().to_msg()
         self.legs_pub.publish(legs)
@@ -273,9 +273,16 @@ class ControllerProbe:
         return self.check(k, measured, forecast if send_forecast else None)
 
     def check(self, k: int, measured, forecast: np.ndarray | None) -> bool:
-        """Whether the command of sample k ran on ``forecast`` (the one sent): the mirror's says, stepped on
-        the same inputs after the same holds, and the command must equal the mirror's."""
-        command, _ = self.answer(k)
+        """Whether the command of sample k ran on ``forecast`` (the one sent); either way its reference and
+        command are checked. On the forecast the reference is the IK of the forecast, as traditional MPC the
+        IK of the IMU sample over the whole horizon; the command must equal the mirror's, stepped on the same
+        inputs after holding over the sample periods since its last command, as the node does."""
+        command, reference = self.answer(k)
+        fc = None if forecast is None else np.array([wire(*a) for a in forecast])
+        points = np.array([pt.positions for pt in reference.points])
+        traditional = np.repeat(self.ik(wire(*measured)[None]), self.horizon, 0)
+        used = fc is not None and np.allclose(points, self.ik(fc), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(points, self.ik(fc) if used else traditional, rtol=0, atol=1e-12)
         if self.mirrored is not None:
             held = held_periods(self.stamp(k) - self.mirrored, self.dt_ns)
             if valves_closed(held, self.dt_ns, self.timeout_ns):
@@ -283,10 +290,15 @@ class ControllerProbe:
             for _ in range(0 if valves_closed(held, self.dt_ns, self.timeout_ns) else held):
                 self.mirror.hold(self.legs)
         self.mirrored = self.stamp(k)
-        fc = None if forecast is None else np.array([wire(*a) for a in forecast])
-        out = self.mirror.step(self.legs, wire(*measured), fc)
+        out = self.mirror.step(self.legs, wire(*measured), fc if used else None)
+        assert out.used_forecast == used
         np.testing.assert_allclose(command.effort, out.valve, rtol=0, atol=1e-9)
-        return out.used_forecast
+        return used
+
+    def ik(self, attitudes: np.ndarray) -> np.ndarray:
+        """(m, 2) attitudes -> (m, 6) stroke-limited legs: the reference the controller should publish."""
+        legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth)
+        return np.clip(legs, self.geometry.leg_min_m, self.geometry.leg_max_m)
 
 
 def varying_forecast(k: int, horizon: int) -> np.ndarray:

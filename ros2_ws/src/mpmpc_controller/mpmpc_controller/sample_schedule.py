@@ -83,8 +83,9 @@ class SampleSchedule:
                     uses: Callable[[np.ndarray | None], bool]) -> 'SampleSchedule':
         def ns(name: str) -> int:
             return int(round(params[name] * 1e9))
+        # The timeouts truncated as the plant and the predictor do.
         return cls(lockstep, ns('timing.sample_time_s'), ns('plant.tick_lead_s'), ns('controller.forecast_wait_s'),
-                   ns('predictor.stale_timeout_s'), ns('plant.command_timeout_s'), uses)
+                   int(params['predictor.stale_timeout_s'] * 1e9), int(params['plant.command_timeout_s'] * 1e9), uses)
 
     # -- inputs ---------------------------------------------------------------
     @property
