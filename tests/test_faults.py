@@ -250,14 +250,16 @@ def test_lockstep_plant_follows_a_mirror_on_its_guarded_commands_and_slew_limite
 
 
 def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, params, key_file):
-    """Real time, with a key: unsigned, wrongly signed and replayed commands move no leg and are counted by
-    reason; signed ones move the legs. The second publisher on the command topic is flagged."""
+    """Real time, with a key: unsigned, wrongly signed, tampered, misnamed and replayed commands move no leg and
+    are counted by reason; signed ones move the legs. The second publisher on the command topic is flagged."""
     _, _, legs = plant_under_test(ros, {KEY_PARAMETER: key_file})
     foreign_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
     ros.matched([foreign_pub])
     signer, writer = CommandSigner(load_command_key({KEY_PARAMETER: key_file})), JointStateWriter(
         ri.LEG_NAMES, ('effort',), TAG_BYTES)
-    u, recorded, sent = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2]), [], {'bad_mac': 0, 'genuine': 0}
+    u, recorded, sent = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2]), [], dict.fromkeys(('bad_mac', 'wrong_names',
+                                                                                      'genuine'), 0)
+    misnamed = JointStateWriter([f'leg_{i}' for i in range(6, 0, -1)], ('effort',), TAG_BYTES)
 
     def every_2_ms(make, reason):
         last = [0]
@@ -276,8 +278,20 @@ def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, pa
 
     def velocities(since: float) -> np.ndarray:
         return np.array([m.velocity for t, m in legs if t > since])
+
+    def unsigned(stamp):
+        msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
+        msg.header.stamp = stamp_of(stamp)
+        return msg
+
+    def tampered(stamp):             # a genuine tag on other efforts
+        data = bytearray(writer.encode(stamp, u, signer))
+        data[-48:] = np.full(6, 1e9).tobytes()
+        return bytes(data)
     start = time.monotonic()
-    ros.spin_for(0.3, each=every_2_ms(lambda t: writer.encode(t, u, lambda *_: b'0' * TAG_BYTES), 'bad_mac'))
+    for make, reason in ((unsigned, 'bad_mac'), (lambda t: writer.encode(t, u, lambda *_: b'0' * TAG_BYTES), 'bad_mac'),
+                         (tampered, 'bad_mac'), (lambda t: misnamed.encode(t, u, signer), 'wrong_names')):
+        ros.spin_for(0.3, each=every_2_ms(make, reason))
     still, flow = np.abs(velocities(start)).max(), time.monotonic()
     ros.spin_for(0.5, each=every_2_ms(genuine, 'genuine'))                   # the controller's: the legs move
     peak = np.abs(velocities(flow)).max(axis=0)
@@ -291,7 +305,9 @@ def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, pa
     assert np.abs(velocities(replay)).max() < 0.03 * peak.min()       # the closed valves' creep only
     status = kv(ros.wait_status('hdu_plant', since=replay, values={'dropped_commands_replayed': '50'}))
     assert int(status['accepted_commands']) + int(status['dropped_commands_stale']) == sent['genuine']
-    assert status['dropped_commands_bad_mac'] == str(sent['bad_mac']) and status['command_auth'] == 'on'
+    assert [int(status[f'dropped_commands_{r}']) for r in ('bad_mac', 'wrong_names')] == [sent['bad_mac'],
+                                                                                         sent['wrong_names']]
+    assert status['command_auth'] == 'on' and status['dropped_commands_foreign_epoch'] == '0'
     assert status['extra_command_publishers'] == '1'
     assert any(s.name == '/hdu_plant' and s.level == WARN and '2 publishers' in s.message for _, s in ros.diagnostics)
 
