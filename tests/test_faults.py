@@ -35,6 +35,7 @@ from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
+from mpmpc_common.parameters import ar_lag_spacing
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plants import make_plant
@@ -179,7 +180,7 @@ def ship_samples(params, n: int) -> np.ndarray:
 def warm_up_samples(params) -> int:
     """Accepted samples up to and including the first forecast (MotionPredictor: W - 1 + p_max (m + 1) + 1)."""
     return (params['predictor.filter_window'] - 1
-            + params['predictor.max_order'] * (params['predictor.lag_spacing'] + 1) + 1)
+            + params['predictor.max_order'] * (ar_lag_spacing(params) + 1) + 1)
 
 
 class ProbeStamps:

@@ -6,7 +6,8 @@ import textwrap
 import pytest
 import yaml
 
-from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, ParameterError, ParameterErrors, flatten, load_parameters
+from mpmpc_common.parameters import (DEFAULTS_PATH, SCHEMA, ParameterError, ParameterErrors, ar_lag_spacing, flatten,
+                                     forecast_horizon, load_parameters)
 
 
 def write(tmp_path, body: str):
@@ -49,6 +50,7 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('controller: {mode: pid}', 'controller.mode', 'mpc, mpmpc'),
     ('controller: {model: {delay_steps: 2.5}}', 'controller.model.delay_steps', 'integer'),
     ('predictor: {filter_window: 4}', 'predictor.filter_window', 'odd'),
+    ('predictor: {lag_spacing: often}', 'predictor.lag_spacing', 'auto or an integer in [1, 100]'),
     ('controller: {forecast_wait_s: 0.009}', 'controller.forecast_wait_s',
      'below timing.sample_time_s - plant.tick_lead_s = 0.01 - 0.002 = 0.008'),
     ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
@@ -80,6 +82,21 @@ def test_invalid_parameters_are_refused_by_name(tmp_path, body, name, allowed):
     assert any(text in str(info.value) for text in shown), (shown, str(info.value))
     if allowed == 'unknown':
         assert str(path) in str(info.value) and 'mpmpc-params' in str(info.value)
+
+
+def test_lag_spacing_auto_follows_the_filter_and_the_horizon():
+    # The rule of the defaults: m = (W-1)/2 + N_d + N_p, so no forecast step feeds on a prediction.
+    defaults = load_parameters()
+    assert defaults['predictor.lag_spacing'] == 'auto' and ar_lag_spacing(defaults) == 4 + 6 + 10 == 20
+    assert forecast_horizon(defaults) == 16
+    changed = load_parameters(None, {'controller.prediction_horizon': 12, 'predictor.filter_window': 5,
+                                     'controller.model.delay_steps': 3})
+    assert forecast_horizon(changed) == 15 and ar_lag_spacing(changed) == 2 + 15
+    assert ar_lag_spacing(load_parameters(None, {'predictor.lag_spacing': 7})) == 7
+    with pytest.raises(ParameterError) as info:
+        load_parameters(None, {'controller.prediction_horizon': 95, 'predictor.filter_window': 9})
+    assert info.value.name == 'predictor.lag_spacing' and '= 105' in str(info.value)
+    assert 'auto or an integer in [1, 100]' in str(info.value)
 
 
 def test_unknown_key_gets_a_suggestion(tmp_path):

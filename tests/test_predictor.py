@@ -8,7 +8,7 @@ import pytest
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order
 
 from mpmpc_bringup.metrics import prediction_scores
-from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_common.parameters import ParameterError, ar_lag_spacing, load_parameters
 from mpmpc_predictor.ar_model import (SlidingWindowRls, ar_forecast, fit_ar, prediction_error_ratio,
                                       select_order_bic)
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter, kinematic_model
@@ -229,7 +229,7 @@ def test_warm_up_and_forecast_shape():
     params = load_parameters(None, {'predictor.method': 'ar'})
     predictor = MotionPredictor.from_params(params)
     horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
-    m, max_order = params['predictor.lag_spacing'], params['predictor.max_order']
+    m, max_order = ar_lag_spacing(params), params['predictor.max_order']
     # The first model comes once BIC can score every order on >= max_order + 1 rows.
     warm_up = params['predictor.filter_window'] - 1 + max_order * m + max_order + 1
     assert predictor.first_forecast_sample == warm_up

@@ -15,7 +15,7 @@ from mpmpc_bringup import cli_args
 from mpmpc_bringup import metrics
 from mpmpc_bringup.offline_sim import STAGES, RunLog, run
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters
 from mpmpc_controller.saturation import run_saturation, saturated
 from mpmpc_predictor.motion_predictor import filter_lag_samples
 from mpmpc_ship_sim.rao_table import RaoTable, RaoTableError
@@ -152,8 +152,7 @@ RUN_MEMORY_BUDGET_BYTES = 2 << 30
 
 def max_duration_s(params: Mapping) -> float:
     """Longest run whose record fits ``RUN_MEMORY_BUDGET_BYTES`` with both controllers [s]."""
-    horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
-    per_sample = 8 * (1 + 2 + 2 + 2 + 2 * horizon + 2 + 6 + 6 + 6 + len(STAGES)) + 1
+    per_sample = 8 * (1 + 2 + 2 + 2 + 2 * forecast_horizon(params) + 2 + 6 + 6 + 6 + len(STAGES)) + 1
     return RUN_MEMORY_BUDGET_BYTES / (2 * per_sample) * params['timing.sample_time_s']
 
 

@@ -68,6 +68,7 @@ class ParamSpec:
     open_low: bool = False
     choices: tuple[str, ...] = ()
     length: int | None = None
+    auto: bool = False          # the value 'auto' is allowed too: derived from other parameters
 
     @property
     def unit(self) -> str:
@@ -91,7 +92,7 @@ class ParamSpec:
         number = (lambda v: f'{int(v)}') if self.kind == 'int' else (lambda v: f'{v:g}')
         text = f'{lo}{number(self.low)}, {number(self.high)}]'
         if self.kind == 'int':
-            text = 'an integer in ' + text
+            text = ('auto or ' if self.auto else '') + 'an integer in ' + text
         elif self.kind == 'float_list':
             n = f'{self.length} ' if self.length else ''
             text = f'a list of {n}numbers, each in {text}'
@@ -141,7 +142,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec('predictor.filter_window', 'int', 'moving-average length (odd) [samples]', 1, 51),
     _i('predictor.data_window', 8, 2000, 'AR data window N [samples]'),
     _i('predictor.max_order', 1, 40, 'largest AR order BIC may choose'),
-    _i('predictor.lag_spacing', 1, 100, 'AR lag spacing m [samples]'),
+    ParamSpec('predictor.lag_spacing', 'int', 'AR lag spacing m (auto: (W-1)/2 + N_d + N_p) [samples]', 1, 100,
+              auto=True),
     _i('predictor.reselect_period_steps', 1, 100000, 'BIC order re-selection period [samples]'),
     _f('predictor.covariance_limit', 1.0, 1e300, 'RLS covariance trace bound [-]'),
     _i('predictor.kalman.states', 2, 6, 'kalman: integrator chain length of the kinematic model [-]'),
@@ -342,6 +344,8 @@ def _check_number(spec: ParamSpec, value: Any, name: str) -> float:
 def validate_value(spec: ParamSpec, value: Any) -> Any:
     """Return ``value`` converted to the spec's type, or raise ParameterError."""
     name = spec.name
+    if spec.auto and value == AUTO:
+        return value
     if spec.kind == 'str':
         if value not in spec.choices:
             raise ParameterError(name, f'{value!r} is not allowed; allowed: {spec.range_text()}')
@@ -368,6 +372,38 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
     return number
 
 
+AUTO = 'auto'
+
+
+def forecast_horizon(params: Mapping[str, Any]) -> int:
+    """H = N_d + N_p [samples]: the forecast covers the HDU delay, then the MPC's prediction horizon."""
+    return params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+
+
+def ar_lag_spacing(params: Mapping[str, Any]) -> int:
+    """``predictor.lag_spacing`` m [samples]; ``auto``: (W-1)/2 + H.
+
+    The AR model forecasts the moving average (W-1)/2 + H samples ahead; with lags that far
+    apart every forecast step is a one-step prediction of its m-spaced sub-series, from
+    measured data only (no step feeds on a prediction).
+    """
+    spacing = params['predictor.lag_spacing']
+    if spacing != AUTO:
+        return spacing
+    return (params['predictor.filter_window'] - 1) // 2 + forecast_horizon(params)
+
+
+def min_data_window(max_order: int) -> int:
+    """Shortest ``predictor.data_window`` N for ``predictor.max_order``, whatever the lag spacing m.
+
+    Every BIC candidate needs more equations than unknowns (its coefficients and the noise
+    variance) on the common sample: the window of N m samples minus the max_order m held back
+    leaves (N - max_order) m >= max_order + 2 rows, which holds for every m >= 1 when
+    N >= 2 max_order + 2.
+    """
+    return 2 * max_order + 2
+
+
 def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
     """Rules that tie several parameters together; each error names every parameter of its rule
     with its value."""
@@ -379,14 +415,16 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
              f"{p['controller.prediction_horizon']}; allowed: [1, N_p]")
     if p['predictor.filter_window'] % 2 == 0:
         fail('predictor.filter_window', f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
-    # Every BIC candidate needs more equations than unknowns on the common sample: the window of
-    # N m samples minus the max_order m held back leaves (N - max_order) m >= max_order + 2 rows.
-    max_order, spacing = p['predictor.max_order'], p['predictor.lag_spacing']
-    if p['predictor.data_window'] < 2 * max_order + 2:
+    spacing, spacing_spec = ar_lag_spacing(p), SCHEMA['predictor.lag_spacing']
+    if p['predictor.lag_spacing'] == AUTO and not spacing_spec.low <= spacing <= spacing_spec.high:
+        fail('predictor.lag_spacing', f"auto gives (predictor.filter_window - 1) / 2 + controller.model.delay_steps + "
+                                      f"controller.prediction_horizon = {spacing}; allowed: {spacing_spec.range_text()}")
+    max_order = p['predictor.max_order']
+    if p['predictor.data_window'] < min_data_window(max_order):
         fail('predictor.data_window',
              f"{p['predictor.data_window']} is too short for predictor.max_order = {max_order} "
              f'at predictor.lag_spacing = {spacing} (it counts samples {spacing} apart); '
-             f'allowed: an integer >= 2 * max_order + 2 = {2 * max_order + 2}')
+             f'allowed: an integer >= 2 * max_order + 2 = {min_data_window(max_order)}')
     blocks, cross = p['predictor.wiener.blocks'], p['predictor.wiener.cross_channel']
     regressors = blocks * (2 if cross else 1)
     if p['predictor.wiener.window_samples'] <= regressors:

@@ -16,8 +16,9 @@ import numpy as np
 
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_controller.mpc import DelayAwareMpc
 from mpmpc_common.linear_hdu import DiscreteHdu, hdu_from_params
+from mpmpc_common.parameters import forecast_horizon
+from mpmpc_controller.mpc import DelayAwareMpc
 
 MODES = ('mpc', 'mpmpc')
 
@@ -55,6 +56,10 @@ class StabilizerController:
         HDU model; its delay is N_d.
     mode : {'mpc', 'mpmpc'}
     prediction_horizon, control_horizon : int
+        N_p and N_c [samples].
+    horizon : int
+        Length of the forecast MPMPC takes and of the leg reference, N_d + N_p [samples]
+        (:func:`mpmpc_common.parameters.forecast_horizon`).
     weight : float
     observer_poles : sequence of float
     valve_limit : float
@@ -71,7 +76,7 @@ class StabilizerController:
     """
 
     def __init__(self, geometry: PlatformGeometry, model: DiscreteHdu, mode: str, prediction_horizon: int,
-                 control_horizon: int, weight: float, observer_poles, valve_limit: float,
+                 control_horizon: int, horizon: int, weight: float, observer_poles, valve_limit: float,
                  rotation_centre_depth_m: float, constraints: str = 'clip', leg_speed_limit_mps: float = np.inf,
                  extension_gain_ratio: float = 1.0):
         if mode not in MODES:
@@ -80,7 +85,7 @@ class StabilizerController:
         self.mode = mode
         self.delay_steps = model.delay_steps
         self.prediction_horizon = prediction_horizon
-        self.horizon = self.delay_steps + prediction_horizon
+        self.horizon = horizon
         self.depth_m = rotation_centre_depth_m
         self._mm = model.MM_PER_M
         self._home = geometry.home_leg_length_m
@@ -96,7 +101,7 @@ class StabilizerController:
         """Controller of the parameter set; ``mode`` overrides ``controller.mode``."""
         return cls(PlatformGeometry.from_params(params), hdu_from_params(params),
                    mode or params['controller.mode'], params['controller.prediction_horizon'],
-                   params['controller.control_horizon'], params['controller.du_weight'],
+                   params['controller.control_horizon'], forecast_horizon(params), params['controller.du_weight'],
                    params['controller.observer_poles'], params['controller.valve_limit'],
                    params['ship.rotation_centre_depth_m'], params['controller.constraints'],
                    params['controller.leg_speed_limit_mps'], params['controller.model.extension_gain_ratio'])

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpmpc_common.parameters import ar_lag_spacing, forecast_horizon, min_data_window
 from mpmpc_predictor.ar_model import SlidingWindowRls, select_order_bic
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter
 from mpmpc_predictor.moving_average import MovingAverageFilter
@@ -79,7 +80,7 @@ class MotionPredictor:
     filter_window : int
         Moving-average length W [samples], odd.
     data_window : int
-        AR data window N [samples of the m T-spaced series], >= 2 max_order + 1.
+        AR data window N [samples of the m T-spaced series], >= :func:`~mpmpc_common.parameters.min_data_window`.
     max_order : int
         Largest AR order BIC may choose.
     horizon : int
@@ -105,8 +106,8 @@ class MotionPredictor:
                  denoiser: KinematicKalmanFilter | None = None, wiener: WienerPredictor | None = None) -> None:
         if filter_window < 1 or filter_window % 2 == 0:
             raise ValueError(f'filter_window must be odd and >= 1, got {filter_window}')
-        if max_order < 1 or data_window < 2 * max_order + 1:
-            raise ValueError(f'need max_order >= 1 and data_window >= 2 max_order + 1, got '
+        if max_order < 1 or data_window < min_data_window(max_order):
+            raise ValueError(f'need max_order >= 1 and data_window >= {min_data_window(max_order)}, got '
                              f'max_order {max_order}, data_window {data_window}')
         if horizon < 1 or reselect_period_steps < 1:
             raise ValueError(f'horizon and reselect_period_steps must be >= 1, got {horizon}, '
@@ -138,7 +139,7 @@ class MotionPredictor:
     def from_params(cls, params: Mapping) -> MotionPredictor:
         """Build ``predictor.method`` from the flat parameter dict of ``mpmpc_common.parameters.load_parameters``."""
         method = params['predictor.method']
-        horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+        horizon = forecast_horizon(params)
         denoiser = wiener = None
         if method == 'kalman':
             denoiser = KinematicKalmanFilter(params['predictor.kalman.states'],
@@ -156,7 +157,7 @@ class MotionPredictor:
                    horizon=horizon,
                    reselect_period_steps=params['predictor.reselect_period_steps'],
                    covariance_limit=params['predictor.covariance_limit'],
-                   lag_spacing=params['predictor.lag_spacing'],
+                   lag_spacing=ar_lag_spacing(params),
                    denoiser=denoiser, wiener=wiener)
 
     @property

@@ -37,7 +37,7 @@
       filter_window: 9             # moving-average length (odd: its (W-1)/2 lag is whole samples); chosen by measurement, see README
       data_window: 80              # N, counted in lag_spacing steps: 80 x 20 samples = 16 s (paper II.B: N = 50 at m = 1); chosen by measurement, see README
       max_order: 12                # BIC searches orders 1..max_order; chosen by measurement, see README
-      lag_spacing: 20              # AR lags m, 2m, .., pm samples apart (1: eq. 2 literally); = (W-1)/2 + N_d + N_p: no step feeds on a prediction; by measurement, see README
+      lag_spacing: auto            # AR lags m, 2m, .., pm samples apart (1: eq. 2 literally); auto = (W-1)/2 + N_d + N_p = 20: no step feeds on a prediction; by measurement, see README
       reselect_period_steps: 250   # BIC re-selects the order every this many samples (2.5 s); accuracy is the same from 30 to 300, see README
       covariance_limit: 1.0e+12    # RLS covariance trace bound; above it the window is refitted in batch
       kalman:                      # method kalman: the de-noiser in front of the AR models
