@@ -25,7 +25,7 @@ from sensor_msgs.msg import JointState
 
 from mpmpc_bringup import offline_sim
 from mpmpc_bringup.graph_runner import run_graph
-from mpmpc_bringup.sim_cli import summarize
+from mpmpc_bringup.metrics import summarize
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.node_runtime import make_executor
 

@@ -31,13 +31,13 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
 from mpmpc_bringup import replay_cli, report_cli
-from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
-from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording
+from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording, type_name
+from mpmpc_bringup.metrics import summarize
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder_node import (LEG_ERROR, MARKERS, RECORDED_TOPICS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE,
-                                         type_name)
-from mpmpc_bringup.recording import _effort, _imu, _path, _pose, _position
-from mpmpc_bringup.sim_cli import summarize
+from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS, RECORDED_TOPICS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
+from mpmpc_bringup.run_decoder import (TOPIC_TYPES, imu_roll_pitch, joint_efforts, joint_positions, path_roll_pitch,
+                                       pose_roll_pitch)
+from mpmpc_common.cdr_codec import header_stamp_ns
 from ros_domains import reserved_domain
 
 BIN = Path(sys.executable).parent
@@ -182,16 +182,16 @@ def test_fast_cdr_reader_equals_rclpy(recorded):
     from mpmpc_common.ros_interface import rpy_from_quaternion
     rec = read_recording(str(recorded['mpmpc']))
     for data in rec.topics['/imu'].data[::97]:
-        assert _imu(data) == rpy_from_quaternion(deserialize_message(data, Imu).orientation)[:2]
+        assert imu_roll_pitch(data) == rpy_from_quaternion(deserialize_message(data, Imu).orientation)[:2]
     for data in rec.topics['/ship/true_pose'].data[::97]:
-        assert _pose(data) == rpy_from_quaternion(deserialize_message(data, PoseStamped).pose.orientation)[:2]
+        assert pose_roll_pitch(data) == rpy_from_quaternion(deserialize_message(data, PoseStamped).pose.orientation)[:2]
     for data in rec.topics['/forecast'].data[::97]:
         msg = deserialize_message(data, PathMsg)
-        assert _path(data) == [rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
+        assert path_roll_pitch(data) == [rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
     for topic in ('/hdu/leg_state', '/stabilizer/valve_command'):
         for data in rec.topics[topic].data[::97]:
             msg = deserialize_message(data, JointState)
-            assert (_position(data), _effort(data)) == (tuple(msg.position), tuple(msg.effort))
+            assert (joint_positions(data), joint_efforts(data)) == (tuple(msg.position), tuple(msg.effort))
 
 
 # -- 2: report = offline simulator ----------------------------------------------------
@@ -421,7 +421,6 @@ def test_bad_input_is_refused_with_exit_code_2(recorded, tmp_path, capsys):
     log.write(cid, 1, 1, serialize_message(DiagnosticArray()))
     log.close()
     broken = tmp_path / 'broken.mcap'           # an intact file with every topic, but its IMU message is no Imu
-    from mpmpc_bringup.graph_monitor import TOPIC_TYPES
     log = McapLogWriter(str(broken), 'test')
     for topic, msg_type in TOPIC_TYPES.items():
         name = f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.sim_cli import summarize
+from mpmpc_bringup.metrics import summarize
 
 DURATION = 30.0
 

@@ -17,7 +17,7 @@ from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import (LINE_LIST, PLATFORM, SHIP, PlatformScene, PoseFrames,
                                  matrix_from_quaternion, static_transforms)
-from mpmpc_bringup.sim_cli import summarize
+from mpmpc_bringup.metrics import summarize
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import (base_pose_in_inertial, euler_from_matrix, leg_lengths, residual_motion,

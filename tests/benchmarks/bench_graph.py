@@ -71,7 +71,7 @@ def fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
 def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, hogs: int = 0,
             rt_priority: int = 0) -> None:
     from mpmpc_bringup.graph_runner import run_graph
-    from mpmpc_bringup.sim_cli import summarize
+    from mpmpc_bringup.metrics import summarize
     from mpmpc_common.parameters import load_parameters
     from mpmpc_common.realtime import apply_realtime, realtime_argv
     import null_algorithms

@@ -4,7 +4,7 @@ Run with ``make bench`` (or ``python tests/benchmarks/bench_sweep.py --cases 16 
 are printed, not asserted. Goals: 2 workers >= 1.8x one (on 2 free cores), overhead <= 5 % of a case.
 
 * bare: the cases one after another in this process, as ``mpmpc-sim`` runs them (``offline_sim.run`` and
-  ``sim_cli.summarize``), without the interpreter start-up a separate ``mpmpc-sim`` process adds per case.
+  ``metrics.summarize``), without the interpreter start-up a separate ``mpmpc-sim`` process adds per case.
 * sweep: ``sweep_cli.run_sweep`` on an embedded LocalCluster: submitting, running, collecting and writing
   every row. The cluster's start (processes, imports, the JIT cache) is a fixed cost per sweep, timed apart.
 """

@@ -9,35 +9,25 @@ sends on the topic is neither the run's record nor a sample's completion.
 """
 from __future__ import annotations
 
-import struct
 import time
 from functools import partial
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, JointState
-from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_bringup.offline_sim import RunLog
+from mpmpc_bringup.run_decoder import TOPIC_TYPES, decode_run
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import read_joint_command
+from mpmpc_common.cdr_codec import header_stamp_ns, read_joint_command
 from mpmpc_common.command_auth import load_command_key
-from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import command_deadline_ns
-from mpmpc_common.kinematics import stabilizing_leg_lengths
 
 NODE_PUBLISHES = {'ship_sim': (ri.IMU, ri.SHIP_TRUE_POSE), 'predictor': (ri.FORECAST, ri.PREDICTOR_STATE),
                   'stabilizer_controller': (ri.VALVE_COMMAND, ri.LEG_REFERENCE),
                   'hdu_plant': (ri.LEG_STATE, ri.PLATFORM_POSE)}
-TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
-               ri.PREDICTOR_STATE: DiagnosticArray, ri.VALVE_COMMAND: JointState,
-               ri.LEG_REFERENCE: JointTrajectory, ri.LEG_STATE: JointState, ri.PLATFORM_POSE: PoseStamped}
 # Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:
 # every topic of sample k, with the leg state of k+1 standing for the plant's step.
 _PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
@@ -53,16 +43,6 @@ _DRAIN_S = 0.5
 # no longer than STEADY_WAIT_S: a graph that never gets there still runs and reports its misses.
 _STEADY_S = 1.0
 STEADY_WAIT_S = 5.0
-
-
-def header_stamp_ns(data: bytes) -> int:
-    """Header stamp of a serialized message that starts with std_msgs/Header.
-
-    CDR: a 4-byte encapsulation (byte 1 = 1 for little endian), then
-    builtin_interfaces/Time as int32 sec, uint32 nanosec.
-    """
-    sec, nanosec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
-    return sec * 1_000_000_000 + nanosec
 
 
 class GraphMonitor(Node):
@@ -95,14 +75,7 @@ class GraphMonitor(Node):
         self.params = params
         self.extra = extra_subscribers
         self.command_key = load_command_key(params)
-        horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
-        n = n_steps
-        self.truth, self.measured = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
-        self.filtered, self.orders = np.full((n, 2), np.nan), np.zeros((n, 2), dtype=int)
-        self.forecast = np.full((n, horizon, 2), np.nan)
-        self.legs, self.valve = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
-        self.platform = np.full((n, 7), np.nan)
-        self.have = np.zeros(n + 1, dtype=np.int64)
+        self.have = np.zeros(n_steps + 1, dtype=np.int64)
         self.imu_stamps: list[int] = []
         self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
         self.early: dict[int, list] = {}           # real time: stamp -> (topic, data) in before its IMU sample
@@ -280,47 +253,16 @@ class GraphMonitor(Node):
         return all(self.report_ns.get(node, 0) > end_ns for node in NODE_PUBLISHES)
 
     # -- results --------------------------------------------------------------
-    def decode(self) -> None:
-        """Deserialize what the run filed into the per-sample arrays."""
-        def each(topic):
-            for k, data in self.raw[topic]:
-                yield k, deserialize_message(data, TOPIC_TYPES[topic])
-        for k, msg in each(ri.IMU):
-            self.measured[k] = ri.rpy_from_quaternion(msg.orientation)[:2]
-        for k, msg in each(ri.SHIP_TRUE_POSE):
-            self.truth[k] = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
-        for k, msg in each(ri.FORECAST):
-            if msg.poses:
-                self.forecast[k] = [ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
-        for k, msg in each(ri.PREDICTOR_STATE):
-            values = {kv.key: kv.value for kv in msg.status[0].values}
-            self.filtered[k] = float(values['filtered_roll']), float(values['filtered_pitch'])
-            self.orders[k] = int(values['order_roll']), int(values['order_pitch'])
-        for k, msg in each(ri.VALVE_COMMAND):
-            self.valve[k] = msg.effort
-        for k, msg in each(ri.LEG_STATE):
-            self.legs[k] = msg.position
-        for k, msg in each(ri.PLATFORM_POSE):
-            p, q = msg.pose.position, msg.pose.orientation
-            self.platform[k] = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-
     def run_log(self) -> RunLog:
         """The record as the offline simulator's ``RunLog`` (samples not received stay NaN)."""
-        self.decode()
-        geometry = PlatformGeometry.from_params(self.params)
-        reference = stabilizing_leg_lengths(geometry, self.truth[:, 0], self.truth[:, 1],
-                                            self.params['ship.rotation_centre_depth_m'])
-        return RunLog(self.mode, np.arange(self.n) * self.dt, self.truth, self.measured, self.filtered,
-                      self.forecast, self.orders, self.legs, reference, self.valve,
-                      (self.mode == 'mpmpc') & np.isfinite(self.forecast[:, 0, 0]), {},
-                      self.end_wall - self.start_wall)
+        return decode_run(self.params, self.mode, self.raw, self.n, self.end_wall - self.start_wall)
 
-    def graph_scores(self, executor: str, processes: int) -> dict:
-        """The ``graph`` section of the launcher's JSON."""
+    def graph_scores(self, log: RunLog, executor: str, processes: int) -> dict:
+        """The ``graph`` section of the launcher's JSON; ``log`` is :meth:`run_log`'s."""
         stamps = np.array(self.imu_stamps, dtype=np.int64)
         span = (stamps[-1] - stamps[0]) / 1e9 if stamps.size > 1 else 0.0
         rate = (stamps.size - 1) / span if span > 0 else 0.0
-        missing = int(np.sum(~np.isfinite(self.valve[:, 0])))
+        missing = int(np.sum(~np.isfinite(log.valve[:, 0])))
         # Latency and deadline are the plant's: IMU stamp -> the command's arrival there; a
         # sample's command that never reached the plant is a missed deadline too.
         arrived = [self.plant_latency[s] for s in self.imu_stamps[:self.n] if s in self.plant_latency]

@@ -206,8 +206,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         spin_until(lambda: monitor.reported_after(settled_ns), 3.0 + 2 * DIAGNOSTICS_PERIOD_S,
                    'a node sent no report after the run')
         spin_until(lambda: False, 0.1, None)     # the recorder's copy of those reports (same executor)
-        return GraphRun(monitor.run_log(),
-                        monitor.graph_scores('EventsExecutor', 1 if in_process else 1 + len(NODES)),
+        log = monitor.run_log()
+        return GraphRun(log, monitor.graph_scores(log, 'EventsExecutor', 1 if in_process else 1 + len(NODES)),
                         monitor.node_values)
 
 

@@ -32,6 +32,11 @@ PROFILE = 'ros2'
 MESSAGE_ENCODING = 'cdr'
 SCHEMA_ENCODING = 'ros2msg'
 QOS_METADATA_KEY = 'offered_qos_profiles'
+# Metadata record names of an mpmpc recording.
+RUN = 'mpmpc.run'
+PARAMS = 'mpmpc.params'
+SOFTWARE = 'mpmpc.software'
+END = 'mpmpc.recording_end'
 MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
 _RECORD_HEAD = struct.Struct('<BQ')       # opcode, record length
 
@@ -48,6 +53,11 @@ class RecordingError(Exception):
 
 
 # -- message definitions ----------------------------------------------------------
+def type_name(msg_type) -> str:
+    """Message class -> 'pkg/msg/Name'."""
+    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
 def share_directories() -> list[str]:
     """``<prefix>/share`` of every AMENT_PREFIX_PATH entry, then of this Python's prefix."""
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p] + [sys.prefix]

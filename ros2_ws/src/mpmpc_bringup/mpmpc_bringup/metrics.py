@@ -1,13 +1,17 @@
 """Scores of a run, in the shape of ``mpmpc-sim --json`` (mm and degrees: this is an edge)."""
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import numpy as np
 
+from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion
+from mpmpc_controller.saturation import run_saturation
 from mpmpc_predictor.ar_model import prediction_error_ratio
+from mpmpc_predictor.motion_predictor import filter_lag_samples
 
 RESIDUAL_KEYS = ('surge_mm', 'sway_mm', 'heave_mm', 'roll_deg', 'pitch_deg', 'yaw_deg')
 _RESIDUAL_SCALE = np.array([1e3, 1e3, 1e3, *np.degrees([1.0, 1.0, 1.0])])
@@ -92,3 +96,88 @@ def timing_scores(step_ns: Mapping[str, np.ndarray], simulated_s: float, wall_s:
     return {'realtime_factor': simulated_s / wall_s,
             'step_us_p50': {s: float(np.percentile(v, 50) / 1e3) for s, v in step_ns.items()},
             'step_us_p99': {s: float(np.percentile(v, 99) / 1e3) for s, v in step_ns.items()}}
+
+
+def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, seed: int,
+              timing: dict | None = None) -> dict:
+    """The ``--json`` document of one or two runs on the same sea.
+
+    ``timing`` replaces the section computed from the logs' step times (the
+    graph measures its stages in the nodes).
+    """
+    first_log = next(iter(logs.values()))
+    dt = params['timing.sample_time_s']
+    first = int(math.ceil(params['sim.settle_s'] / dt))
+    geometry = PlatformGeometry.from_params(params)
+    depth = params['ship.rotation_centre_depth_m']
+    lag = filter_lag_samples(params)
+    doc = {
+        'scenario': {'hs_m': params['sea.hs_m'], 'period_s': params['sea.mean_period_s'],
+                     'heading_deg': params['sea.heading_deg'], 'duration_s': duration_s, 'seed': seed,
+                     'settle_s': params['sim.settle_s']},
+        'plant': {'model': params['plant.model']},
+        'predictor': {'method': params['predictor.method']},
+        'ship': ship_scores(first_log.truth),
+        'prediction': prediction_scores(first_log.truth, first_log.filtered, first_log.forecast,
+                                                first_log.orders, first, lag),
+        'controllers': {mode: controller_scores(geometry, log.legs, log.reference, log.truth, depth, first,
+                                                        log.valve, dt)
+                        for mode, log in logs.items()},
+    }
+    for mode, log in logs.items():
+        # MPMPC samples after the settling time that ran as MPC; every limit a run met (saturation)
+        doc['controllers'][mode]['fallback_steps'] = int((~log.used_forecast[first:]).sum()) if mode == 'mpmpc' else 0
+        doc['controllers'][mode]['saturation'] = run_saturation(params, log.measured, log.forecast,
+                                                                log.used_forecast, log.legs, log.valve)
+    if timing is None:
+        steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
+        timing = timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
+    doc['timing'] = timing
+    return doc
+
+
+def format_table(doc: dict) -> str:
+    """A short plain-text table of the headline numbers."""
+    ctrl = doc['controllers']
+    modes = list(ctrl)
+    rows = [('max leg error [mm]', 'error_max_mm'), ('rms leg error [mm]', 'error_rms_mm')]
+    sc = doc['scenario']
+    lines = [f"sea: Hs {sc['hs_m']:g} m, T1 {sc['period_s']:g} s, heading {sc['heading_deg']:g} deg; "
+             f"{sc['duration_s']:g} s, seed {sc['seed']}, scored from {sc['settle_s']:g} s; "
+             f"plant: {doc['plant']['model']}", f"{'':34s}" + ''.join(f'{m:>12s}' for m in modes)]
+    lines += [f'{label:34s}' + ''.join(f'{ctrl[m][key]:12.3f}' for m in modes) for label, key in rows]
+    for key in RESIDUAL_KEYS:
+        lines.append(f'{"residual " + key:34s}' + ''.join(f"{ctrl[m]['residual_max'][key]:12.4f}" for m in modes))
+    lines.append(f'{"max |valve command|":34s}' + ''.join(f"{ctrl[m]['valve_command_max']:12.3f}" for m in modes))
+    lines.append(f'{"max leg speed [mm/s]":34s}' + ''.join(f"{ctrl[m]['leg_speed_max_mm_s']:12.1f}" for m in modes))
+    for kind, label in SATURATION_LABELS.items():
+        lines.append(f'{label + " [samples]":34s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
+    lines.append(f'{"samples scored":34s}' + ''.join(f"{ctrl[m]['samples_scored']:12d}" for m in modes))
+    if len(modes) == 2:
+        lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
+    for m in modes:
+        c = ctrl[m]
+        if c['samples_scored'] < c['samples_after_settle']:
+            lines.append(f"warning: {m}: {c['samples_after_settle'] - c['samples_scored']} of "
+                         f"{c['samples_after_settle']} samples after settling missing, not scored")
+        if c['fallback_steps']:
+            lines.append(f"warning: {m}: {c['fallback_steps']} of {c['samples_after_settle']} samples ran as "
+                         "traditional MPC (no forecast in time)")
+    p, s, t = doc['prediction'], doc['ship'], doc['timing']
+    lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
+                 f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
+    lines.append(f"predictor {doc['predictor']['method']}: order roll {p['ar_order']['roll']}, "
+                 f"pitch {p['ar_order']['pitch']}; eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
+                 f"pitch {p['mu_percent_vs_true']['pitch']:.3f} % (per forecast {p['mu_percent_per_forecast']['roll']:.3f} "
+                 f"/ {p['mu_percent_per_forecast']['pitch']:.3f} %)")
+    for name in ('roll', 'pitch'):
+        lines.append(f'eq. 3 per horizon step 1..{len(p["mu_percent_per_step"][name])}, {name} [%]: '
+                     + ' '.join(f'{v:.3f}' for v in p['mu_percent_per_step'][name]))
+    if t['realtime_factor'] is not None:
+        lines.append(f"real-time factor {t['realtime_factor']:.0f}x; step p99 [us]: "
+                     + ', '.join(f'{k} {v:.1f}' for k, v in t['step_us_p99'].items() if v is not None))
+    return '\n'.join(lines)
+
+
+SATURATION_LABELS = {'valve_clipped': 'valve command clipped', 'reference_limited': 'reference cut to stroke',
+                     'end_stop': 'leg on an end stop'}

@@ -38,11 +38,12 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 from mpmpc_bringup import cli_args
-from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
-from mpmpc_bringup.mcap_log import McapLogWriter, RecordingError, message_definition, qos_profiles_yaml
+from mpmpc_bringup.mcap_log import (END, PARAMS, RUN, SOFTWARE, McapLogWriter, RecordingError, message_definition,
+                                    qos_profiles_yaml, type_name)
+from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.scene import PLATFORM, SHIP, PoseFrames, Transform, static_transforms
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import encode_tf_message, read_pose_stamped
+from mpmpc_common.cdr_codec import encode_tf_message, header_stamp_ns, read_pose_stamped
 from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
 
@@ -57,18 +58,6 @@ _QOS = {ri.DIAGNOSTICS: ri.DIAGNOSTICS_QOS, ri.CLOCK: ri.CLOCK_QOS}
 TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
            'liveliness': 'automatic'}
 TF_STATIC_QOS = dict(TF_QOS, depth=1, durability='transient_local')
-# Metadata record names.
-RUN = 'mpmpc.run'
-PARAMS = 'mpmpc.params'
-SOFTWARE = 'mpmpc.software'
-END = 'mpmpc.recording_end'
-
-
-def type_name(msg_type) -> str:
-    """Message class -> 'pkg/msg/Name'."""
-    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
-
-
 def qos_dict(qos: QoSProfile) -> dict:
     """An rclpy QoS profile in the terms of :func:`mcap_log.qos_profiles_yaml`."""
     def duration(d):

@@ -20,20 +20,14 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 
-from mpmpc_bringup.graph_monitor import TOPIC_TYPES, header_stamp_ns
-from mpmpc_bringup.mcap_log import Recording, RecordingError, read_recording
+from mpmpc_bringup.mcap_log import END, PARAMS, RUN, Recording, RecordingError, read_recording, type_name
 from mpmpc_bringup.offline_sim import STAGES, RunLog
-from mpmpc_bringup.recorder_node import END, PARAMS, RUN, type_name
+from mpmpc_bringup.run_decoder import (SCORED_TOPICS, TOPIC_TYPES, UnreadableMessage, decode_samples,
+                                       imu_roll_pitch, pose_roll_pitch, run_log)
 from mpmpc_common import ros_interface as ri
-from mpmpc_common.cdr_codec import (read_imu_orientation, read_joint_state, read_path_orientations,
-                                    read_pose_stamped)
-from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.parameters import ParameterError, load_parameters, validate
-from mpmpc_common.quaternion import rpy_from_quaternion
+from mpmpc_common.cdr_codec import header_stamp_ns
+from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters, validate
 
-# What a sample needs to count (the leg reference and platform pose are recorded, not scored).
-NEEDED = (ri.IMU, ri.SHIP_TRUE_POSE, ri.FORECAST, ri.PREDICTOR_STATE, ri.VALVE_COMMAND, ri.LEG_STATE)
 SEA_TOPICS = (ri.IMU, ri.SHIP_TRUE_POSE)
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
@@ -146,47 +140,12 @@ def _stamps(data: list[bytes]) -> np.ndarray:
     return np.fromiter((header_stamp_ns(d) for d in data), dtype=np.int64, count=len(data))
 
 
-def _roll_pitch(xyzw) -> tuple[float, float]:
-    return rpy_from_quaternion(*xyzw)[:2]
-
-
-def _imu(data: bytes) -> tuple[float, float]:
-    """sensor_msgs/Imu -> measured (roll, pitch)."""
-    return _roll_pitch(read_imu_orientation(data)[2])
-
-
-def _pose(data: bytes) -> tuple[float, float]:
-    """geometry_msgs/PoseStamped -> (roll, pitch)."""
-    return _roll_pitch(read_pose_stamped(data)[2][3:])
-
-
-def _path(data: bytes) -> list[tuple[float, float]]:
-    """nav_msgs/Path -> (roll, pitch) of each pose."""
-    return [_roll_pitch(q) for q in read_path_orientations(data)[2].tolist()]
-
-
-def _position(data: bytes) -> tuple:
-    """sensor_msgs/JointState -> positions."""
-    return read_joint_state(data)[1]
-
-
-def _effort(data: bytes) -> tuple:
-    """sensor_msgs/JointState -> efforts."""
-    return read_joint_state(data)[3]
-
-
 def _decoded(path: str, topic: str, read: Callable[[bytes], Any], data: bytes) -> Any:
     """``read(data)``, or a RecordingError naming the file and topic of a message that cannot be read."""
     try:
         return read(data)
     except (ValueError, KeyError, IndexError, RuntimeError) as exc:     # RuntimeError: rclpy's deserializer
         raise RecordingError(f'{path}: a {topic} message cannot be read: {exc}') from None
-
-
-def _predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
-    values = {kv.key: kv.value for kv in deserialize_message(data, DiagnosticArray).status[0].values}
-    return ((float(values['filtered_roll']), float(values['filtered_pitch'])),
-            (int(values['order_roll']), int(values['order_pitch'])))
 
 
 def _last_diagnostics(rec: Recording) -> dict:
@@ -206,7 +165,7 @@ def _mode(rec: Recording, node_values: dict, params: dict) -> str:
 
 def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str, np.ndarray], int]:
     """Per needed topic, the sample index of each message (-1: none); and the number of samples."""
-    stamps = {t: _stamps(rec.topics[t].data) for t in NEEDED}
+    stamps = {t: _stamps(rec.topics[t].data) for t in SCORED_TOPICS}
     if lockstep:
         index = {t: np.rint(s / dt_ns).astype(np.int64) for t, s in stamps.items()}
         n = int(index[ri.IMU].max()) + 1
@@ -214,7 +173,7 @@ def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str,
     imu = stamps[ri.IMU]
     position = {int(s): i for i, s in enumerate(imu.tolist())}
     index = {t: np.array([position.get(int(s), -1) for s in stamps[t].tolist()], dtype=np.int64)
-             for t in NEEDED if t != ri.LEG_STATE}
+             for t in SCORED_TOPICS if t != ri.LEG_STATE}
     # The newest leg state received before the next IMU sample stands for a sample.
     imu_arrival = rec.topics[ri.IMU].log_time
     legs_arrival = rec.topics[ri.LEG_STATE].log_time
@@ -240,12 +199,12 @@ def load_run(path: str) -> RecordedRun:
     RecordingError
         Not MCAP, nothing recoverable, or a needed topic has no message.
     """
-    rec = read_recording(path, NEEDED + (ri.DIAGNOSTICS,))
+    rec = read_recording(path, SCORED_TOPICS + (ri.DIAGNOSTICS,))
     check_topic_types(rec)
-    missing = [t for t in NEEDED if t not in rec.topics or not rec.topics[t].data]
+    missing = [t for t in SCORED_TOPICS if t not in rec.topics or not rec.topics[t].data]
     if missing:
         raise RecordingError(f'{path}: no messages on {", ".join(missing)} (a recording of the mpmpc graph '
-                             f'needs {", ".join(NEEDED)})')
+                             f'needs {", ".join(SCORED_TOPICS)})')
     notes: list[str] = []
     params = _params(rec, notes)
     run_meta = rec.metadata.get(RUN, {})
@@ -259,66 +218,36 @@ def load_run(path: str) -> RecordedRun:
     index, n = _sample_index(rec, lockstep, dt_ns)
     expected = int(run_meta['n_steps']) if 'n_steps' in run_meta else None
 
-    horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
-    truth, measured = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
-    filtered, orders = np.full((n, 2), np.nan), np.zeros((n, 2), dtype=int)
-    forecast = np.full((n, horizon, 2), np.nan)
-    legs, valve = np.full((n, 6), np.nan), np.full((n, 6), np.nan)
-    have = np.zeros((len(NEEDED), n), dtype=bool)
-
-    def each(topic, read):
-        """(sample, read(message)) of ``topic``; a message that cannot be read ends the reading."""
-        ks = index[topic]
-        msgs = rec.topics[topic].data
-        row = NEEDED.index(topic)
+    messages = {}
+    for topic in SCORED_TOPICS:
+        ks, data = index[topic].tolist(), rec.topics[topic].data
         if topic == ri.LEG_STATE and not lockstep:       # ks: per sample, which message
-            pairs = ((k, msgs[j]) for k, j in enumerate(ks.tolist()) if j >= 0)
+            messages[topic] = [(k, data[j]) for k, j in enumerate(ks) if j >= 0]
         else:
-            pairs = ((k, msg) for k, msg in zip(ks.tolist(), msgs) if 0 <= k < n)
-        for k, data in pairs:
-            value = _decoded(path, topic, read, data)
-            have[row, k] = True
-            yield k, value
-    for k, value in each(ri.IMU, _imu):
-        measured[k] = value
-    for k, value in each(ri.SHIP_TRUE_POSE, _pose):
-        truth[k] = value
-    for k, poses in each(ri.FORECAST, _path):
-        if len(poses) == horizon:
-            forecast[k] = poses
-    for k, (filt, order) in each(ri.PREDICTOR_STATE, _predictor_state):
-        filtered[k], orders[k] = filt, order
-    for k, value in each(ri.VALVE_COMMAND, _effort):
-        valve[k] = value
-    for k, value in each(ri.LEG_STATE, _position):
-        legs[k] = value
+            messages[topic] = list(zip(ks, data))
+    try:
+        samples = decode_samples(messages, n, forecast_horizon(params))
+    except UnreadableMessage as exc:
+        raise RecordingError(f'{path}: {exc}') from None
 
-    complete = have.all(axis=0)
+    complete = samples.received.all(axis=0)
     if not complete.any():
-        raise RecordingError(f'{path}: no sample has all of {", ".join(NEEDED)}: nothing to score')
+        raise RecordingError(f'{path}: no sample has all of {", ".join(SCORED_TOPICS)}: nothing to score')
     first = int(np.argmax(complete))
     last = n if expected is None else min(n, first + expected)      # the planned run ends here
     end = last - int(np.argmax(complete[first:last][::-1]))         # after the last complete sample
     incomplete = ~complete[first:end]
-    legs[first:end][incomplete] = np.nan        # a sample that lacks a message is not scored
+    samples.legs[first:end][incomplete] = np.nan        # a sample that lacks a message is not scored
     edges = np.flatnonzero(np.diff(np.concatenate(([0], incomplete.astype(np.int8), [0]))))
     gaps = [(int(a), int(b - a)) for a, b in zip(edges[::2], edges[1::2])]
     if first:
         notes.append(f'the first {first} samples lack some topics (the recorder joined late, or the chain was '
                      f'not running yet) and are not scored')
-    window = slice(first, end)
-    geometry = PlatformGeometry.from_params(params)
-    reference = stabilizing_leg_lengths(geometry, truth[window, 0], truth[window, 1],
-                                        params['ship.rotation_centre_depth_m'])
-    fc = forecast[window]
-    samples = end - first
     end_meta = rec.metadata.get(END, {})
     wall_s = None
     if end_meta.get('first_imu_wall_ns') and int(end_meta['last_imu_wall_ns']) > int(end_meta['first_imu_wall_ns']):
         wall_s = (int(end_meta['last_imu_wall_ns']) - int(end_meta['first_imu_wall_ns'])) / 1e9
-    log = RunLog(mode, (first + np.arange(samples)) * dt, truth[window], measured[window], filtered[window], fc,
-                 orders[window], legs[window], reference, valve[window],
-                 (mode == 'mpmpc') & np.isfinite(fc[:, 0, 0]), {}, wall_s or 0.0)
+    log = run_log(params, mode, samples, slice(first, end), wall_s or 0.0)
     return RecordedRun(path, params, mode, int(params['sea.seed']), clock, log, expected, gaps, rec,
                        node_values, wall_s, notes)
 
@@ -371,8 +300,8 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
         pose = pose_by_stamp.get(stamp)
         if pose is None:
             break
-        measured.append(_decoded(path, ri.IMU, _imu, data))
-        truth.append(_decoded(path, ri.SHIP_TRUE_POSE, _pose, pose))
+        measured.append(_decoded(path, ri.IMU, imu_roll_pitch, data))
+        truth.append(_decoded(path, ri.SHIP_TRUE_POSE, pose_roll_pitch, pose))
     if not truth:
         raise RecordingError(f'{path}: no IMU sample with its true ship pose: no sea to rerun')
     return params, _mode(rec, _last_diagnostics(rec), params), np.array(truth), np.array(measured)

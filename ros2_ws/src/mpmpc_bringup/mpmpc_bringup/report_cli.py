@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import RecordingError  # noqa: E402
 from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
-from mpmpc_bringup.sim_cli import format_table, summarize  # noqa: E402
+from mpmpc_bringup.metrics import format_table, summarize  # noqa: E402
 from mpmpc_common.geometry import PlatformGeometry  # noqa: E402
 from mpmpc_common.kinematics import residual_motion  # noqa: E402
 from mpmpc_controller.saturation import saturation_flags  # noqa: E402

@@ -8,11 +8,11 @@ from typing import Mapping
 
 import numpy as np
 
-from mpmpc_bringup.graph_monitor import TOPIC_TYPES
-from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml
+from mpmpc_bringup.mcap_log import (END, PARAMS, RUN, SOFTWARE, McapLogWriter, message_definition, qos_profiles_yaml,
+                                    type_name)
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.recorder_node import (END, PARAMS, RUN, SOFTWARE, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE, TF_QOS,
-                                         TF_STATIC_QOS, qos_dict, type_name)
+from mpmpc_bringup.recorder_node import TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE, TF_QOS, TF_STATIC_QOS, qos_dict
+from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, PathWriter, PoseStampedWriter,

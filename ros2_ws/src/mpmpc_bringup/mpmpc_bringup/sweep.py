@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.sim_cli import summarize
+from mpmpc_bringup.metrics import summarize
 
 # Parameters that judge results but do not change a run: left out of the case key.
 _NOT_IN_KEY = ('operability.',)

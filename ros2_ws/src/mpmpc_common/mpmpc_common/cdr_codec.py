@@ -456,6 +456,17 @@ def _decode(data: bytes, what: str, read):
         raise ValueError(f'truncated {what} message: {exc}') from None
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """Header stamp [ns] of a serialized message that starts with std_msgs/Header, unchecked (the fast path
+    of filing every message by its stamp).
+
+    CDR: a 4-byte encapsulation (byte 1 = 1 for little endian), then
+    builtin_interfaces/Time as int32 sec, uint32 nanosec.
+    """
+    sec, nanosec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 4)
+    return sec * _NS + nanosec
+
+
 def read_imu_orientation(data: bytes) -> tuple[int, bytes, tuple[float, float, float, float]]:
     """Header stamp [ns], frame id (bytes) and orientation (x, y, z, w) of a serialized ``sensor_msgs/Imu``.
 

@@ -1,0 +1,149 @@
+"""The graph's serialized messages, filed by sample, decoded into the offline simulator's ``RunLog``.
+
+One decoder for both records of a graph run: what the launcher's monitor filed
+during the run and what a recording holds (:mod:`mpmpc_bringup.recording`). It
+reads the CDR bytes with :mod:`mpmpc_common.cdr_codec` and needs no node.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Mapping
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Imu, JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from mpmpc_bringup.offline_sim import RunLog
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import read_imu_orientation, read_joint_state, read_path_orientations, read_pose_stamped
+from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_common.parameters import forecast_horizon
+from mpmpc_common.quaternion import rpy_from_quaternion
+
+TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
+               ri.PREDICTOR_STATE: DiagnosticArray, ri.VALVE_COMMAND: JointState,
+               ri.LEG_REFERENCE: JointTrajectory, ri.LEG_STATE: JointState, ri.PLATFORM_POSE: PoseStamped}
+# What a sample needs to be scored (the leg reference and platform pose are recorded, not scored).
+SCORED_TOPICS = (ri.IMU, ri.SHIP_TRUE_POSE, ri.FORECAST, ri.PREDICTOR_STATE, ri.VALVE_COMMAND, ri.LEG_STATE)
+
+
+class UnreadableMessage(ValueError):
+    """A filed message is not what its topic carries."""
+
+
+def _roll_pitch(xyzw) -> tuple[float, float]:
+    return rpy_from_quaternion(*xyzw)[:2]
+
+
+def imu_roll_pitch(data: bytes) -> tuple[float, float]:
+    """sensor_msgs/Imu -> measured (roll, pitch) [rad]."""
+    return _roll_pitch(read_imu_orientation(data)[2])
+
+
+def pose_roll_pitch(data: bytes) -> tuple[float, float]:
+    """geometry_msgs/PoseStamped -> (roll, pitch) [rad]."""
+    return _roll_pitch(read_pose_stamped(data)[2][3:])
+
+
+def path_roll_pitch(data: bytes) -> list[tuple[float, float]]:
+    """nav_msgs/Path -> (roll, pitch) [rad] of each pose."""
+    return [_roll_pitch(q) for q in read_path_orientations(data)[2].tolist()]
+
+
+def joint_positions(data: bytes) -> tuple:
+    """sensor_msgs/JointState -> positions."""
+    return read_joint_state(data)[1]
+
+
+def joint_efforts(data: bytes) -> tuple:
+    """sensor_msgs/JointState -> efforts."""
+    return read_joint_state(data)[3]
+
+
+def predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
+    """The predictor's per-sample diagnostic_msgs/DiagnosticArray -> filtered (roll, pitch) [rad], AR orders."""
+    values = {kv.key: kv.value for kv in deserialize_message(data, DiagnosticArray).status[0].values}
+    return ((float(values['filtered_roll']), float(values['filtered_pitch'])),
+            (int(values['order_roll']), int(values['order_pitch'])))
+
+
+_READERS = {ri.IMU: imu_roll_pitch, ri.SHIP_TRUE_POSE: pose_roll_pitch, ri.FORECAST: path_roll_pitch,
+            ri.PREDICTOR_STATE: predictor_state, ri.VALVE_COMMAND: joint_efforts, ri.LEG_STATE: joint_positions}
+
+
+@dataclass
+class SampleArrays:
+    """The scored topics of samples 0 .. n-1, NaN (orders 0) where a sample has no message.
+
+    ``received[i, k]``: sample k has a message of ``SCORED_TOPICS[i]`` (a forecast path of
+    another length than H counts as received, with no forecast).
+    """
+
+    truth: np.ndarray        # (n, 2) [rad]
+    measured: np.ndarray     # (n, 2) [rad]
+    filtered: np.ndarray     # (n, 2) [rad]
+    orders: np.ndarray       # (n, 2) int
+    forecast: np.ndarray     # (n, H, 2) [rad]
+    legs: np.ndarray         # (n, 6) [m]
+    valve: np.ndarray        # (n, 6)
+    received: np.ndarray     # (len(SCORED_TOPICS), n) bool
+
+
+def decode_samples(messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int, horizon: int) -> SampleArrays:
+    """Decode ``messages[topic]``, (sample k, serialized message) pairs, of the scored topics.
+
+    Pairs with k outside 0 .. n-1 are skipped. Raises UnreadableMessage naming the topic of the
+    first message that cannot be read.
+    """
+    out = SampleArrays(np.full((n, 2), np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan),
+                       np.zeros((n, 2), dtype=int), np.full((n, horizon, 2), np.nan),
+                       np.full((n, 6), np.nan), np.full((n, 6), np.nan),
+                       np.zeros((len(SCORED_TOPICS), n), dtype=bool))
+    for row, topic in enumerate(SCORED_TOPICS):
+        read = _READERS[topic]
+        for k, data in messages.get(topic, ()):
+            if not 0 <= k < n:
+                continue
+            try:
+                value = read(data)
+            except (ValueError, KeyError, IndexError, RuntimeError) as exc:  # RuntimeError: rclpy's deserializer
+                raise UnreadableMessage(f'a {topic} message cannot be read: {exc}') from None
+            out.received[row, k] = True
+            if topic == ri.IMU:
+                out.measured[k] = value
+            elif topic == ri.SHIP_TRUE_POSE:
+                out.truth[k] = value
+            elif topic == ri.FORECAST:
+                if len(value) == horizon:      # an empty path: no forecast
+                    out.forecast[k] = value
+            elif topic == ri.PREDICTOR_STATE:
+                out.filtered[k], out.orders[k] = value
+            elif topic == ri.VALVE_COMMAND:
+                out.valve[k] = value
+            else:
+                out.legs[k] = value
+    return out
+
+
+def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wall_s: float) -> RunLog:
+    """The samples of ``window`` as a ``RunLog`` (t = k dt of each), the reference computed from the truth."""
+    dt = params['timing.sample_time_s']
+    truth, forecast = samples.truth[window], samples.forecast[window]
+    reference = stabilizing_leg_lengths(PlatformGeometry.from_params(params), truth[:, 0], truth[:, 1],
+                                        params['ship.rotation_centre_depth_m'])
+    first = window.start or 0
+    return RunLog(mode, (first + np.arange(truth.shape[0])) * dt, truth, samples.measured[window],
+                  samples.filtered[window], forecast, samples.orders[window], samples.legs[window], reference,
+                  samples.valve[window], (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s)
+
+
+def decode_run(params: Mapping, mode: str, messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int,
+               wall_s: float) -> RunLog:
+    """All n samples of ``messages`` as a ``RunLog`` (what was not received stays NaN)."""
+    samples = decode_samples(messages, n, forecast_horizon(params))
+    return run_log(params, mode, samples, slice(0, n), wall_s)
