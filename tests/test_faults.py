@@ -42,7 +42,7 @@ from mpmpc_plant.plants import make_plant
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_predictor.predictor_node import PredictorNode
-from mpmpc_ship_sim.imu import Imu as ImuSensor
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 from mpmpc_ship_sim.ship_sim_node import ShipSimNode
 
@@ -156,17 +156,17 @@ def imu_msg(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0, orientation: Q
     msg = Imu()
     msg.header.stamp = stamp_of(stamp_ns)
     msg.header.frame_id = ri.SHIP_FRAME
-    msg.orientation = orientation if orientation is not None else ri.quaternion_from_rpy(roll, pitch)
+    msg.orientation = orientation if orientation is not None else ri.quaternion_msg_from_rpy(roll, pitch)
     return msg
 
 
 def wire(roll: float, pitch: float) -> np.ndarray:
     """The attitude a node reads back from the quaternion it is sent."""
-    return np.array(ri.rpy_from_quaternion(ri.quaternion_from_rpy(roll, pitch))[:2])
+    return np.array(ri.rpy_from_quaternion_msg(ri.quaternion_msg_from_rpy(roll, pitch))[:2])
 
 
 def path_attitudes(path: Path) -> np.ndarray:
-    return np.array([ri.rpy_from_quaternion(p.pose.orientation)[:2] for p in path.poses]).reshape(-1, 2)
+    return np.array([ri.rpy_from_quaternion_msg(p.pose.orientation)[:2] for p in path.poses]).reshape(-1, 2)
 
 
 def ship_samples(params, n: int) -> np.ndarray:
@@ -376,7 +376,7 @@ class ControllerProbe:
         for j, (roll, pitch) in enumerate(attitudes if attitudes is not None else [], start=1):
             pose = PoseStamped()
             pose.header.stamp = stamp_of(self.stamp(k) + j * self.dt_ns)
-            pose.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+            pose.pose.orientation = ri.quaternion_msg_from_rpy(roll, pitch)
             path.poses.append(pose)
         self.forecast_pub.publish(path)
 
@@ -618,7 +618,7 @@ def ship_pose(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0) -> PoseStamp
     msg = PoseStamped()
     msg.header.stamp = stamp_of(stamp_ns)
     msg.header.frame_id = ri.WORLD_FRAME
-    msg.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+    msg.pose.orientation = ri.quaternion_msg_from_rpy(roll, pitch)
     return msg
 
 
@@ -963,7 +963,7 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
         worst, attitude = 0.0, None
         for _, kind, msg in events:
             if kind == 'truth':
-                attitude = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
+                attitude = ri.rpy_from_quaternion_msg(msg.pose.orientation)[:2]
             elif attitude is not None:
                 target = stabilizing_leg_lengths(geometry, *attitude, depth)
                 worst = max(worst, float(np.abs(np.array(msg.position) - target).max()) * 1e3)
@@ -1112,7 +1112,7 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
 
     def quaternion():
         if rng.random() < 0.5:
-            return ri.quaternion_from_rpy(rng.normal() * 0.5, rng.normal() * 0.5)
+            return ri.quaternion_msg_from_rpy(rng.normal() * 0.5, rng.normal() * 0.5)
         return Quaternion(x=number(), y=number(), z=number(), w=number())
 
     def frame(good: str) -> str:

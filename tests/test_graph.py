@@ -2,7 +2,7 @@
 
 A lockstep run of the graph is the offline simulation, computed by the same
 step-wise objects in the same order; the only difference is the wire. The IMU
-reports a quaternion in both (``Imu.measure_orientation``), so the predictor sees
+reports a quaternion in both (``ImuSensor.measure_orientation``), so the predictor sees
 bit-identical samples; forecasts cross the wire as quaternions too, which costs
 roundoff (~1e-16) only.
 """

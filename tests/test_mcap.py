@@ -179,15 +179,15 @@ def test_fast_cdr_reader_equals_rclpy(recorded):
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import Imu, JointState
 
-    from mpmpc_common.ros_interface import rpy_from_quaternion
+    from mpmpc_common.ros_interface import rpy_from_quaternion_msg
     rec = read_recording(str(recorded['mpmpc']))
     for data in rec.topics['/imu'].data[::97]:
-        assert imu_roll_pitch(data) == rpy_from_quaternion(deserialize_message(data, Imu).orientation)[:2]
+        assert imu_roll_pitch(data) == rpy_from_quaternion_msg(deserialize_message(data, Imu).orientation)[:2]
     for data in rec.topics['/ship/true_pose'].data[::97]:
-        assert pose_roll_pitch(data) == rpy_from_quaternion(deserialize_message(data, PoseStamped).pose.orientation)[:2]
+        assert pose_roll_pitch(data) == rpy_from_quaternion_msg(deserialize_message(data, PoseStamped).pose.orientation)[:2]
     for data in rec.topics['/forecast'].data[::97]:
         msg = deserialize_message(data, PathMsg)
-        assert path_roll_pitch(data) == [rpy_from_quaternion(p.pose.orientation)[:2] for p in msg.poses]
+        assert path_roll_pitch(data) == [rpy_from_quaternion_msg(p.pose.orientation)[:2] for p in msg.poses]
     for topic in ('/hdu/leg_state', '/stabilizer/valve_command'):
         for data in rec.topics[topic].data[::97]:
             msg = deserialize_message(data, JointState)

@@ -11,10 +11,10 @@ from mpmpc_common.kinematics import rotation_matrix
 def test_quaternion_matches_scipy_and_our_rotation_convention():
     rng = np.random.default_rng(0)
     for roll, pitch, yaw in rng.uniform(-1.2, 1.2, size=(100, 3)):
-        q = ri.quaternion_from_rpy(roll, pitch, yaw)
+        q = ri.quaternion_msg_from_rpy(roll, pitch, yaw)
         R = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
         np.testing.assert_allclose(R, rotation_matrix(roll, pitch, yaw), atol=1e-12)
-        np.testing.assert_allclose(ri.rpy_from_quaternion(q), (roll, pitch, yaw), atol=1e-12)
+        np.testing.assert_allclose(ri.rpy_from_quaternion_msg(q), (roll, pitch, yaw), atol=1e-12)
         assert math.isclose(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2, 1.0, rel_tol=1e-12)
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize, signal
 
-from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 from mpmpc_ship_sim.ship_response import SecondOrderRao
 from mpmpc_ship_sim.wave_spectrum import GRAVITY_MPS2, encounter_frequency, ittc_spectrum
@@ -251,7 +251,7 @@ def test_realisation_rejects_an_empty_band(params):
 # --- IMU -------------------------------------------------------------------------
 
 def imu_noise(params, seed, n):
-    imu = Imu.from_params(params, ship_rngs(seed)[1])
+    imu = ImuSensor.from_params(params, ship_rngs(seed)[1])
     return np.array([imu.measure(0.3, -0.2) for _ in range(n)]) - (0.3, -0.2)
 
 
@@ -279,8 +279,8 @@ def test_imu_options_quantise_bias_and_drop_without_changing_the_noise(params):
     seed, n = 11, 20000
     p = dict(params, **{'sea.seed': seed, 'imu.resolution_deg': 0.01, 'imu.bias_deg': [0.05, -0.1],
                         'imu.drop_probability': 0.02})
-    plain = Imu.from_params(dict(params, **{'sea.seed': seed}), ship_rngs(seed)[1])
-    sensor = Imu.from_params(p, ship_rngs(seed)[1])
+    plain = ImuSensor.from_params(dict(params, **{'sea.seed': seed}), ship_rngs(seed)[1])
+    sensor = ImuSensor.from_params(p, ship_rngs(seed)[1])
     truth = np.column_stack((0.3 * np.sin(0.01 * np.arange(n)), -0.2 * np.cos(0.013 * np.arange(n))))
     reference = np.array([plain.measure(*x) for x in truth])
     out = np.array([sensor.measure(*x) for x in truth])
@@ -293,7 +293,7 @@ def test_imu_options_quantise_bias_and_drop_without_changing_the_noise(params):
     expected = reference[~missing] + np.radians([0.05, -0.1])
     assert np.all(np.abs(kept - expected) <= q / 2 + 1e-15)
     # The same seed drops the same samples; another seed other ones.
-    again = Imu.from_params(p, ship_rngs(seed)[1])
+    again = ImuSensor.from_params(p, ship_rngs(seed)[1])
     np.testing.assert_array_equal(np.isnan([again.measure(*x)[0] for x in truth]), missing)
-    other = Imu.from_params(dict(p, **{'sea.seed': seed + 1}), ship_rngs(seed + 1)[1])
+    other = ImuSensor.from_params(dict(p, **{'sea.seed': seed + 1}), ship_rngs(seed + 1)[1])
     assert not np.array_equal(np.isnan([other.measure(*x)[0] for x in truth]), missing)

@@ -21,7 +21,7 @@ from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters, read_ros_yaml
 from mpmpc_predictor.motion_predictor import METHODS, MotionPredictor, filter_lag_samples
-from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 REPO = Path(__file__).resolve().parents[2]
@@ -93,7 +93,7 @@ def step_times(methods: list[str], duration_s: float) -> None:
     re-selection or refit (maintain, off the chain in the node) per call."""
     params = load_parameters()
     ship_rng, imu_rng = ship_rngs(0)
-    ship, imu = ShipMotion.from_params(params, ship_rng), Imu.from_params(params, imu_rng)
+    ship, imu = ShipMotion.from_params(params, ship_rng), ImuSensor.from_params(params, imu_rng)
     dt = params['timing.sample_time_s']
     samples = [imu.measure(*ship.attitude(k * dt)) for k in range(int(round(duration_s / dt)))]
     clock = time.perf_counter_ns

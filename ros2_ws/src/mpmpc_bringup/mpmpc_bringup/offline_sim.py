@@ -20,7 +20,7 @@ from mpmpc_controller.saturation import SaturationCounter, SaturationLimits
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plants import make_plant
 from mpmpc_predictor.motion_predictor import MotionPredictor
-from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 STAGES = ('predictor', 'controller', 'plant')
@@ -85,7 +85,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     if sea is None:
         ship_rng, imu_rng = ship_rngs(seed)
         ship = ShipMotion.from_params(params, ship_rng)
-        imu = Imu.from_params(params, imu_rng)
+        imu = ImuSensor.from_params(params, imu_rng)
         attitude0 = ship.attitude(0.0)
 
         def sample(k: int):

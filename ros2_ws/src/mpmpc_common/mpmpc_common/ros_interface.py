@@ -14,9 +14,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
-from mpmpc_common.quaternion import rpy_from_quaternion as rpy_from_xyzw
 from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, read_ros_yaml, validate
+from mpmpc_common.quaternion import quaternion_from_rpy, rpy_from_quaternion
 
 # Topics: name -> (message type name, what it carries).
 CLOCK = '/clock'
@@ -47,15 +46,15 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabil
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
+def quaternion_msg_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
     """ZYX (yaw-pitch-roll) Euler angles [rad] -> geometry_msgs/Quaternion."""
-    x, y, z, w = quaternion_xyzw(roll, pitch, yaw)
+    x, y, z, w = quaternion_from_rpy(roll, pitch, yaw)
     return Quaternion(x=x, y=y, z=z, w=w)
 
 
-def rpy_from_quaternion(q: Quaternion) -> tuple[float, float, float]:
+def rpy_from_quaternion_msg(q: Quaternion) -> tuple[float, float, float]:
     """geometry_msgs/Quaternion -> ZYX Euler angles (roll, pitch, yaw) [rad]."""
-    return rpy_from_xyzw(q.x, q.y, q.z, q.w)
+    return rpy_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 def time_from_step(step: int, sample_time_s: float) -> Time:

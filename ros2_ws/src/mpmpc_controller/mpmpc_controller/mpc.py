@@ -182,8 +182,9 @@ class DelayAwareMpc:
         # Observer on the cylinder's incremental model (dx_p, y); its input is du(k - d).
         A4, B4, C4 = incremental_augmented(model.A, model.B[:, None], model.C[None, :])
         self.K_ob = observer_gain(A4, C4, observer_poles)
-        self._A4t = A4.T.copy()
-        self._B4 = B4[:, 0].copy()
+        # The six legs' states are rows, so the observer's state matrix acts from the right, transposed.
+        self._observer_a_transposed = A4.T.copy()
+        self._observer_b = B4[:, 0].copy()
         self.n_legs = n_legs
         self.reset(np.zeros(n_legs))
 
@@ -245,7 +246,8 @@ class DelayAwareMpc:
         # Eq. 17: the estimate for k+1 from y(k) and the increment reaching the cylinder now.
         du_in = self._du_line[:, 0] if self.delay_steps else du
         innovation = displacement_mm - self._xhat[:, 3]
-        self._xhat = self._xhat @ self._A4t + np.outer(du_in, self._B4) + np.outer(innovation, self.K_ob)
+        self._xhat = (self._xhat @ self._observer_a_transposed + np.outer(du_in, self._observer_b)
+                      + np.outer(innovation, self.K_ob))
         if self.delay_steps:
             self._du_line = np.concatenate([self._du_line[:, 1:], du[:, None]], axis=1)
         self._u = u

@@ -13,7 +13,7 @@ from mpmpc_common.quaternion import quaternion_from_rpy
 _NOISE_BLOCK_SAMPLES = 4096
 
 
-class Imu:
+class ImuSensor:
     """Roll/pitch sensor with independent uniform noise in ``[-a, a]`` on each axis.
 
     A sample is ``q round((truth + bias + noise) / q)`` (q = 0: no rounding), or missing (NaN on
@@ -56,7 +56,7 @@ class Imu:
         self.dropped = 0
 
     @classmethod
-    def from_params(cls, params: Mapping, rng: np.random.Generator) -> 'Imu':
+    def from_params(cls, params: Mapping, rng: np.random.Generator) -> 'ImuSensor':
         """Build from ``imu.*``; the drops are seeded by ``sea.seed``."""
         drop_rng = np.random.default_rng(np.random.SeedSequence(params['sea.seed']).spawn(3)[2])
         return cls(math.radians(params['imu.noise_deg']), rng, math.radians(params['imu.resolution_deg']),

@@ -15,7 +15,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu as ImuMsg
+from sensor_msgs.msg import Imu
 
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
@@ -23,7 +23,7 @@ from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
 from mpmpc_common.parameters import ParameterError
 from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
-from mpmpc_ship_sim.imu import Imu
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.rao_table import RaoTableError
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
@@ -41,7 +41,7 @@ class ShipSimNode(Node):
             self.ship = ShipMotion.from_params(p, ship_rng)
         except RaoTableError as exc:
             raise ParameterError('ship.rao_file', str(exc)) from None
-        self.imu = Imu.from_params(p, imu_rng)
+        self.imu = ImuSensor.from_params(p, imu_rng)
         variance = np.radians(p['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
         # (REP-145 style); rates and accelerations are not provided (-1).
@@ -49,7 +49,7 @@ class ShipSimNode(Node):
         self.imu_writer = ImuWriter(ri.SHIP_FRAME, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
                                     not_provided, not_provided)
         self.pose_writer = PoseStampedWriter(ri.WORLD_FRAME)
-        self.imu_pub = self.create_publisher(ImuMsg, ri.IMU, ri.DATA_QOS)
+        self.imu_pub = self.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values,
                                        p['timing.sample_time_s'])
