@@ -24,7 +24,8 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from mpmpc_bringup.graph_monitor import STEADY_WAIT_S, GraphMonitor
+from mpmpc_bringup.graph_monitor import GraphMonitor
+from mpmpc_bringup.node_reports import STEADY_WAIT_S
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
@@ -131,12 +132,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
         stack.enter_context(single_threaded_blas())    # for the nodes composed here (see node_runtime)
-        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))    # mode 0700
-        key_file = os.path.join(tmp, 'command.key')
-        write_key_file(key_file)
-        params[KEY_PARAMETER] = key_file
-        params_file = os.path.join(tmp, 'params.yaml')
-        write_params_file(params, params_file, lockstep)
+        params_file = _write_run_files(stack, params, lockstep)
         context = Context()
         rclpy.init(args=['--ros-args', *enclave_args('launcher'), '--params-file', params_file], context=context,
                    signal_handler_options=SignalHandlerOptions.NO)
@@ -150,65 +146,106 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         if in_process:
             nodes += [cls(context=context) for cls, _ in NODES]
         else:
-            for _, module in NODES:
-                processes.append(subprocess.Popen(
-                    [*node_command, '-m', module, *node_args, '--ros-args', *enclave_args(module),
-                     '--params-file', params_file],
-                    stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent))
+            processes += _start_node_processes(params_file, node_command, node_args)
         for node in nodes:
             executor.add_node(node)
             stack.callback(node.destroy_node)
         freeze_startup_heap()                # before the first sample: it collects once, ~60 ms
         stack.callback(gc.unfreeze)
-
-        def spin_until(condition: Callable[[], bool], timeout_s: float, what: str | None) -> bool:
-            """Spin until ``condition``; past ``timeout_s``, GraphError(what), or False if ``what`` is None."""
-            deadline = time.monotonic() + timeout_s
-            while not condition():
-                executor.spin_once(timeout_sec=0.05)
-                if stop is not None and stop.is_set():
-                    raise KeyboardInterrupt
-                ended = ended_node(processes)
-                if ended:
-                    raise NodeFailed(f'{ended} during the run')
-                if time.monotonic() > deadline:
-                    if what is None:
-                        return False
-                    raise GraphError(what)
-            return True
-
-        spin_until(monitor.ready, startup_timeout_s, 'the graph did not come up: publishers not all matched')
-        if not lockstep:
-            monitor.watch_steadiness()
-            if not spin_until(lambda: monitor.steady, STEADY_WAIT_S, None):
-                print(f'mpmpc: the chain did not answer 1 s of samples in a row within their deadline in '
-                      f'{STEADY_WAIT_S:g} s after discovery ({monitor.on_time_streak} in a row at the end); '
-                      'starting anyway', file=sys.stderr)
-        monitor.start()
-        last_step, last_change = -1, time.monotonic()
-        while not monitor.done:
-            executor.spin_once(timeout_sec=0.05)
-            if stop is not None and stop.is_set():
-                raise KeyboardInterrupt
-            progress = monitor.step if lockstep else len(monitor.imu_stamps)     # samples done
-            if progress != last_step:
-                if report_progress is not None and progress * 100 // n_steps != last_step * 100 // n_steps:
-                    report_progress(min(progress / n_steps, 1.0))
-                last_step, last_change = progress, time.monotonic()
-            elif time.monotonic() - last_change > stall_timeout_s:
-                raise GraphError(f'the chain stalled at sample {progress}')
-            ended = ended_node(processes)
-            if ended:
-                raise NodeFailed(f'{ended} during the run')
-        # The nodes' account of the run: each one's report sent after it (in real time stamped after the
-        # last sample's deadline, so the plant's lists every command that met it).
-        settled_ns = 0 if lockstep else max(time.time_ns(), monitor.imu_stamps[-1] + monitor.dt_ns)
-        spin_until(lambda: monitor.reported_after(settled_ns), 3.0 + 2 * DIAGNOSTICS_PERIOD_S,
-                   'a node sent no report after the run')
-        spin_until(lambda: False, 0.1, None)     # the recorder's copy of those reports (same executor)
+        spinner = _Spinner(executor, processes, stop)
+        _come_up(spinner, monitor, startup_timeout_s)
+        _run_samples(spinner, monitor, n_steps, stall_timeout_s, report_progress)
+        _collect_accounts(spinner, monitor)
         log = monitor.run_log()
         return GraphRun(log, monitor.graph_scores(log, 'EventsExecutor', 1 if in_process else 1 + len(NODES)),
-                        monitor.node_values)
+                        monitor.reports.node_values)
+
+
+def _write_run_files(stack: ExitStack, params: dict[str, Any], lockstep: bool) -> str:
+    """The run's command key and parameter file in a private temporary directory (gone with ``stack``);
+    names the key in ``params``; returns the parameter file's path."""
+    tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))    # mode 0700
+    key_file = os.path.join(tmp, 'command.key')
+    write_key_file(key_file)
+    params[KEY_PARAMETER] = key_file
+    params_file = os.path.join(tmp, 'params.yaml')
+    write_params_file(params, params_file, lockstep)
+    return params_file
+
+
+def _start_node_processes(params_file: str, node_command: Sequence[str],
+                          node_args: Sequence[str]) -> list[subprocess.Popen]:
+    """One process per node of ``NODES``, each dying with the launcher."""
+    return [subprocess.Popen([*node_command, '-m', module, *node_args, '--ros-args', *enclave_args(module),
+                              '--params-file', params_file],
+                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
+            for _, module in NODES]
+
+
+class _Spinner:
+    """Spins the launcher's executor, ending with KeyboardInterrupt when ``stop`` is set and with NodeFailed
+    when a node process ends."""
+
+    def __init__(self, executor, processes: Sequence[subprocess.Popen], stop: threading.Event | None):
+        self.executor, self.processes, self.stop = executor, processes, stop
+
+    def spin_once(self) -> None:
+        self.executor.spin_once(timeout_sec=0.05)
+        if self.stop is not None and self.stop.is_set():
+            raise KeyboardInterrupt
+        ended = ended_node(self.processes)
+        if ended:
+            raise NodeFailed(f'{ended} during the run')
+
+    def until(self, condition: Callable[[], bool], timeout_s: float, what: str | None) -> bool:
+        """Spin until ``condition``; past ``timeout_s``, GraphError(what), or False if ``what`` is None."""
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            self.spin_once()
+            if time.monotonic() > deadline:
+                if what is None:
+                    return False
+                raise GraphError(what)
+        return True
+
+
+def _come_up(spinner: _Spinner, monitor: GraphMonitor, startup_timeout_s: float) -> None:
+    """The handshake, then (real time) until the chain answers steadily within its deadlines."""
+    spinner.until(monitor.ready, startup_timeout_s, 'the graph did not come up: publishers not all matched')
+    if not monitor.lockstep:
+        reports = monitor.reports
+        reports.watch_steadiness()
+        if not spinner.until(lambda: reports.steady, STEADY_WAIT_S, None):
+            print(f'mpmpc: the chain did not answer 1 s of samples in a row within their deadline in '
+                  f'{STEADY_WAIT_S:g} s after discovery ({reports.on_time_streak} in a row at the end); '
+                  'starting anyway', file=sys.stderr)
+
+
+def _run_samples(spinner: _Spinner, monitor: GraphMonitor, n_steps: int, stall_timeout_s: float,
+                 report_progress: Callable[[float], None] | None) -> None:
+    """From sample 0 to the last; GraphError when no sample completes for ``stall_timeout_s``."""
+    recorder = monitor.recorder
+    recorder.start()
+    last_step, last_change = -1, time.monotonic()
+    while not recorder.done:
+        spinner.spin_once()
+        progress = recorder.samples_done
+        if progress != last_step:
+            if report_progress is not None and progress * 100 // n_steps != last_step * 100 // n_steps:
+                report_progress(min(progress / n_steps, 1.0))
+            last_step, last_change = progress, time.monotonic()
+        elif time.monotonic() - last_change > stall_timeout_s:
+            raise GraphError(f'the chain stalled at sample {progress}')
+
+
+def _collect_accounts(spinner: _Spinner, monitor: GraphMonitor) -> None:
+    """The nodes' account of the run: each one's report sent after it (in real time stamped after the
+    last sample's deadline, so the plant's lists every command that met it)."""
+    recorder = monitor.recorder
+    settled_ns = 0 if monitor.lockstep else max(time.time_ns(), recorder.imu_stamps[-1] + monitor.dt_ns)
+    spinner.until(lambda: monitor.reports.reported_after(settled_ns, monitor.lockstep),
+                  3.0 + 2 * DIAGNOSTICS_PERIOD_S, 'a node sent no report after the run')
+    spinner.until(lambda: False, 0.1, None)     # the recorder's copy of those reports (same executor)
 
 
 def _stop(processes: list[subprocess.Popen]) -> None:

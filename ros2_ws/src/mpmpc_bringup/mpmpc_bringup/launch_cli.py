@@ -51,7 +51,7 @@ def node_counters(node_values: dict) -> dict:
     """The nodes' own counters (integer values of their last ``/diagnostics`` report), by node.
 
     They count from each node's start, the start-up handshake included, up to a report sent after
-    the run's end (``GraphMonitor.reported_after``): the numbers a recording's last reports hold.
+    the run's end (``NodeReports.reported_after``): the numbers a recording's last reports hold.
     """
     return {node: {key: int(value) for key, value in values.items()
                    if not key.startswith('matched ') and value.lstrip('-').isdigit()}

@@ -1,0 +1,166 @@
+"""The record of a graph run: every chain message filed under its sample, without ROS.
+
+Messages come serialized and are filed by the header stamp read straight from
+the CDR bytes (every graph message starts with std_msgs/Header); decoding
+waits until the run is over (:mod:`mpmpc_bringup.run_decoder`). In lockstep
+sample k is stamped k dt and is complete when every topic of it is in, with
+the leg state of k+1 standing for the plant's step; the clock's owner then
+starts sample k+1. In real time the IMU samples are numbered as they come
+(each with the ship's true pose of its stamp), the chain's answers carry their
+stamps, and the newest leg state and platform pose stand for the latest sample.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, Mapping
+
+import numpy as np
+
+from mpmpc_bringup.offline_sim import RunLog
+from mpmpc_bringup.run_decoder import TOPIC_TYPES, decode_run
+from mpmpc_common import ros_interface as ri
+from mpmpc_common.cdr_codec import header_stamp_ns
+
+# Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:
+# every topic of sample k, with the leg state of k+1 standing for the plant's step.
+_PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
+_LEGS_NEXT = _PART[ri.LEG_STATE]
+_COMPLETE = sum(_PART.values())
+# Real time: IMU samples and true poses kept waiting for their partner of the same stamp, at most.
+_UNPAIRED_MAX = 200
+# Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
+_ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
+_DRAIN_S = 0.5
+
+
+class RunRecorder:
+    """Files ``n_steps`` samples of a graph run; in lockstep, says when the next sample may start.
+
+    Parameters
+    ----------
+    n_steps : int
+        Samples to record.
+    sample_time_ns : int
+    lockstep : bool
+    start_sample : callable or None
+        Lockstep: called with k when sample k may start (every message of k - 1 is in).
+    """
+
+    def __init__(self, n_steps: int, sample_time_ns: int, lockstep: bool,
+                 start_sample: Callable[[int], None] | None = None):
+        self.n = n_steps
+        self.dt_ns = sample_time_ns
+        self.lockstep = lockstep
+        self.start_sample = start_sample
+        self.received = np.zeros(n_steps + 1, dtype=np.int64)    # per sample: the _PART bits filed
+        self.raw: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in TOPIC_TYPES}
+        self.imu_stamps: list[int] = []
+        self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
+        self.before_imu: dict[int, list] = {}      # real time: stamp -> (topic, data) in before its IMU sample
+        self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
+        self.unpaired: dict[str, dict[int, bytes]] = {ri.IMU: {}, ri.SHIP_TRUE_POSE: {}}   # real time, by stamp
+        self.step = 0                               # lockstep: the sample in progress
+        self.closed = False                         # real time: the IMU sample after the last one came
+        self.started = False
+        self.start_wall = self.end_wall = 0.0
+
+    def start(self) -> None:
+        """Sample 0 starts: IMU samples count from now on."""
+        self.started = True
+        self.start_wall = time.perf_counter()
+        if self.lockstep and self.start_sample is not None:
+            self.start_sample(0)
+
+    @property
+    def samples_done(self) -> int:
+        """Lockstep: complete samples; real time: IMU samples numbered."""
+        return self.step if self.lockstep else len(self.imu_stamps)
+
+    @property
+    def done(self) -> bool:
+        if self.lockstep:
+            return self.step >= self.n
+        if len(self.imu_stamps) < self.n:
+            return False
+        return self.received[self.n - 1] & _ANSWERS == _ANSWERS or time.perf_counter() - self.end_wall > _DRAIN_S
+
+    def add(self, topic: str, data: bytes) -> None:
+        """One serialized message of ``topic``."""
+        ns = header_stamp_ns(data)
+        if self.lockstep or topic not in self.unpaired or not self.started:
+            self.file(topic, data, ns)
+            return
+        # Real time: a run sample is an IMU sample with the ship's true pose of its stamp, as the ship
+        # sends them; a foreign /imu message (or pose) has no partner and is not numbered as a sample.
+        other = ri.SHIP_TRUE_POSE if topic == ri.IMU else ri.IMU
+        partner = self.unpaired[other].pop(ns, None)
+        if partner is None:
+            waiting = self.unpaired[topic]
+            waiting.setdefault(ns, data)                 # the first to come: the ship's, not a later copy
+            if len(waiting) > _UNPAIRED_MAX:             # a flood of foreign messages: keep the last to come
+                del waiting[next(iter(waiting))]
+            return
+        imu, pose = (data, partner) if topic == ri.IMU else (partner, data)
+        self.file(ri.IMU, imu, ns)
+        self.file(ri.SHIP_TRUE_POSE, pose, ns)
+
+    def file(self, topic: str, data: bytes, ns: int) -> None:
+        """File one message of ``topic`` stamped ``ns`` under its sample."""
+        part = _PART[topic]
+        if self.lockstep:
+            k = min(ns // self.dt_ns, self.n)
+            # The bit a message sets: the leg state of k closes sample k - 1.
+            filed = ((self.received[k - 1] & _LEGS_NEXT if k > 0 else 0) if topic == ri.LEG_STATE
+                     else self.received[k] & part)
+            if ns % self.dt_ns or filed:
+                return     # off the chain's grid, or a copy of a sample's message: not the chain's (foreign)
+        if topic == ri.IMU:
+            if not self.started:
+                return
+            if not self.lockstep and len(self.imu_stamps) >= self.n:
+                self.closed = True
+                return
+            if not self.lockstep:
+                self.index[ns] = len(self.imu_stamps)
+                self.end_wall = time.perf_counter()
+            self.imu_stamps.append(ns)
+            if not self.lockstep:
+                # The newest leg state and platform pose stand for this sample until newer ones come.
+                for held_topic, held in self.newest.items():
+                    self.raw[held_topic].append((len(self.imu_stamps) - 1, held))
+                if self.before_imu:      # anything of this stamp may be in already (the chain runs in other processes)
+                    for waiting_topic, waiting_data in self.before_imu.pop(ns, ()):
+                        self.file(waiting_topic, waiting_data, ns)
+                    self.before_imu = {s: v for s, v in self.before_imu.items() if s > ns}
+        if self.lockstep:
+            k = ns // self.dt_ns
+            if topic == ri.LEG_STATE:          # leg state k+1 closes sample k
+                if k < self.n:
+                    self.raw[topic].append((k, data))
+                k, part = k - 1, _LEGS_NEXT
+        elif topic in (ri.LEG_STATE, ri.PLATFORM_POSE):
+            self.newest[topic] = data
+            if self.closed:
+                return
+            k = len(self.imu_stamps) - 1       # real time: the newest stands for the latest IMU sample
+        else:
+            k = self.index.get(ns, -1)
+            if k < 0 and self.started and len(self.imu_stamps) < self.n:
+                self.before_imu.setdefault(ns, []).append((topic, data))
+                return
+        if not 0 <= k < self.n:
+            return
+        if topic != ri.LEG_STATE or not self.lockstep:
+            self.raw[topic].append((k, data))
+        self.received[k] |= part
+        if self.lockstep and k == self.step:
+            while self.step < self.n and self.received[self.step] == _COMPLETE:
+                self.step += 1
+                if self.step >= self.n:
+                    self.end_wall = time.perf_counter()
+                elif self.start_sample is not None:
+                    self.start_sample(self.step)
+
+    def run_log(self, params: Mapping, mode: str) -> RunLog:
+        """The record as the offline simulator's ``RunLog`` (samples not received stay NaN)."""
+        return decode_run(params, mode, self.raw, self.n, self.end_wall - self.start_wall)
