@@ -1,0 +1,84 @@
+"""One owner per fact and one decoder: the horizon, the lag spacing and the run record agree everywhere.
+
+The predictor, the controller, the launcher's run recorder (the graph monitor's, without
+ROS) and the recording reader all take H = N_d + N_p from the parameters; here N_p is
+changed and a run's messages go through both decoders. The report reads recordings
+without loading any node module.
+"""
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from mpmpc_bringup.mcap_log import read_recording
+from mpmpc_bringup.offline_sim import run
+from mpmpc_bringup.recorder_node import run_metadata
+from mpmpc_bringup.recording import load_run
+from mpmpc_bringup.run_decoder import TOPIC_TYPES
+from mpmpc_bringup.run_mcap import write_run_mcap
+from mpmpc_bringup.run_recorder import RunRecorder
+from mpmpc_common.parameters import load_parameters
+from mpmpc_controller.stabilizer import StabilizerController
+from mpmpc_predictor.motion_predictor import MotionPredictor
+
+DURATION_S = 8.0
+SEED = 4
+
+
+def recorded_run(tmp_path, overrides):
+    params = load_parameters(None, overrides)
+    log = run(params, 'mpmpc', DURATION_S, SEED)
+    path = tmp_path / 'run.mcap'
+    write_run_mcap(str(path), params, log, run_metadata(params, 'mpmpc', 'lockstep', 'test', DURATION_S))
+    return params, log, path
+
+
+def test_a_changed_prediction_horizon_reaches_predictor_controller_monitor_and_reader(tmp_path):
+    n_p, n_d, window = 14, 6, 9
+    params, log, path = recorded_run(tmp_path, {'controller.prediction_horizon': n_p, 'predictor.method': 'ar'})
+    horizon = n_d + n_p
+    assert params['predictor.lag_spacing'] == 'auto'
+    predictor = MotionPredictor.from_params(params)
+    assert predictor.horizon == horizon and predictor.lag_spacing == (window - 1) // 2 + n_d + n_p
+    controller = StabilizerController.from_params(params)
+    assert controller.horizon == horizon
+    assert controller.uses(np.zeros((horizon, 2))) and not controller.uses(np.zeros((16, 2)))
+    # The offline run: the predictor's forecasts have H steps and the controller took them.
+    assert log.forecast.shape[1] == horizon
+    assert log.used_forecast.sum() > 0.5 * log.t.size
+
+    # The launcher's monitor files the run's messages (lockstep) and decodes them into the same run.
+    recording = read_recording(str(path))
+    n = log.t.size
+    recorder = RunRecorder(n, int(round(params['timing.sample_time_s'] * 1e9)), lockstep=True)
+    recorder.start()
+    for topic in TOPIC_TYPES:
+        for data in recording.topics[topic].data if topic in recording.topics else ():
+            recorder.add(topic, data)
+    monitored = recorder.run_log(params, 'mpmpc')
+    # The reader finds the same forecasts in the file.
+    read = load_run(str(path)).log
+    for got in (monitored, read):
+        assert got.forecast.shape == log.forecast.shape
+        np.testing.assert_array_equal(got.used_forecast, log.used_forecast)
+        np.testing.assert_allclose(got.forecast, log.forecast, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(got.legs, log.legs)
+        np.testing.assert_array_equal(got.valve, log.valve)
+    np.testing.assert_array_equal(monitored.forecast, read.forecast)
+
+
+def test_the_report_loads_no_node_module(tmp_path):
+    _, _, path = recorded_run(tmp_path, {})
+    out = tmp_path / 'report'
+    probe = ('import json, sys\n'
+             'from mpmpc_bringup import report_cli\n'
+             f'code = report_cli.main([{str(path)!r}, "--out", {str(out)!r}])\n'
+             'loaded = sorted(m for m in sys.modules if m.startswith("mpmpc") and (m.endswith("_node")\n'
+             '                or m.rsplit(".", 1)[-1] in ("graph_monitor", "graph_runner")))\n'
+             'print(json.dumps({"code": code, "node_modules": loaded}))\n')
+    done = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result == {'code': 0, 'node_modules': []}
+    assert (out / 'metrics.json').exists()
