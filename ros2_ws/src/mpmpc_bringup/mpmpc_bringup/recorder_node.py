@@ -58,6 +58,8 @@ _QOS = {ri.DIAGNOSTICS: ri.DIAGNOSTICS_QOS, ri.CLOCK: ri.CLOCK_QOS}
 TF_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile',
            'liveliness': 'automatic'}
 TF_STATIC_QOS = dict(TF_QOS, depth=1, durability='transient_local')
+
+
 def qos_dict(qos: QoSProfile) -> dict:
     """An rclpy QoS profile in the terms of :func:`mcap_log.qos_profiles_yaml`."""
     def duration(d):

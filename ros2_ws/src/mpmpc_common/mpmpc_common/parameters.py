@@ -417,8 +417,9 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
         fail('predictor.filter_window', f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
     spacing, spacing_spec = ar_lag_spacing(p), SCHEMA['predictor.lag_spacing']
     if p['predictor.lag_spacing'] == AUTO and not spacing_spec.low <= spacing <= spacing_spec.high:
-        fail('predictor.lag_spacing', f"auto gives (predictor.filter_window - 1) / 2 + controller.model.delay_steps + "
-                                      f"controller.prediction_horizon = {spacing}; allowed: {spacing_spec.range_text()}")
+        fail('predictor.lag_spacing', 'auto gives (predictor.filter_window - 1) / 2 + controller.model.delay_steps '
+                                      f'+ controller.prediction_horizon = {spacing}; '
+                                      f'allowed: {spacing_spec.range_text()}')
     max_order = p['predictor.max_order']
     if p['predictor.data_window'] < min_data_window(max_order):
         fail('predictor.data_window',
