@@ -26,12 +26,13 @@ from mpmpc_common.command_auth import write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
 from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_common.parameters import ar_lag_spacing
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
-from mpmpc_ship_sim.imu import Imu as ImuSensor
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 WARN, OK = DiagnosticStatus.WARN, DiagnosticStatus.OK
@@ -146,17 +147,17 @@ def imu_msg(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0, orientation: Q
     msg = Imu()
     msg.header.stamp = stamp_of(stamp_ns)
     msg.header.frame_id = ri.SHIP_FRAME
-    msg.orientation = orientation if orientation is not None else ri.quaternion_from_rpy(roll, pitch)
+    msg.orientation = orientation if orientation is not None else ri.quaternion_msg_from_rpy(roll, pitch)
     return msg
 
 
 def wire(roll: float, pitch: float) -> np.ndarray:
     """The attitude a node reads back from the quaternion it is sent."""
-    return np.array(ri.rpy_from_quaternion(ri.quaternion_from_rpy(roll, pitch))[:2])
+    return np.array(ri.rpy_from_quaternion_msg(ri.quaternion_msg_from_rpy(roll, pitch))[:2])
 
 
 def path_attitudes(path: Path) -> np.ndarray:
-    return np.array([ri.rpy_from_quaternion(pose.pose.orientation)[:2] for pose in path.poses]).reshape(-1, 2)
+    return np.array([ri.rpy_from_quaternion_msg(pose.pose.orientation)[:2] for pose in path.poses]).reshape(-1, 2)
 
 
 def ship_samples(params, n: int) -> np.ndarray:
@@ -170,7 +171,7 @@ def ship_samples(params, n: int) -> np.ndarray:
 def warm_up_samples(params) -> int:
     """Accepted samples up to and including the first forecast (MotionPredictor: W - 1 + p_max (m + 1) + 1)."""
     return (params['predictor.filter_window'] - 1
-            + params['predictor.max_order'] * (params['predictor.lag_spacing'] + 1) + 1)
+            + params['predictor.max_order'] * (ar_lag_spacing(params) + 1) + 1)
 
 
 class ProbeStamps:
@@ -201,7 +202,7 @@ def ship_pose(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0) -> PoseStamp
     msg = PoseStamped()
     msg.header.stamp = stamp_of(stamp_ns)
     msg.header.frame_id = ri.WORLD_FRAME
-    msg.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+    msg.pose.orientation = ri.quaternion_msg_from_rpy(roll, pitch)
     return msg
 
 
@@ -255,7 +256,7 @@ class ControllerProbe:
         for j, (roll, pitch) in enumerate(attitudes if attitudes is not None else [], start=1):
             pose = PoseStamped()
             pose.header.stamp = stamp_of(self.stamp(k) + j * self.dt_ns)
-            pose.pose.orientation = ri.quaternion_from_rpy(roll, pitch)
+            pose.pose.orientation = ri.quaternion_msg_from_rpy(roll, pitch)
             path.poses.append(pose)
         self.forecast_pub.publish(path)
 

@@ -46,7 +46,7 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
 
     def quaternion():
         if rng.random() < 0.5:
-            return ri.quaternion_from_rpy(rng.normal() * 0.5, rng.normal() * 0.5)
+            return ri.quaternion_msg_from_rpy(rng.normal() * 0.5, rng.normal() * 0.5)
         return Quaternion(x=number(), y=number(), z=number(), w=number())
 
     def frame(good: str) -> str:

@@ -43,7 +43,7 @@ from mpmpc_common.command_auth import ACCEPTED, DROP_REASONS, CommandGate, load_
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp, limit_step
 from mpmpc_common.kinematics import residual_motion
-from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
+from mpmpc_common.quaternion import quaternion_from_rpy
 from mpmpc_common.ros_interface import (DATA_QOS, LEG_NAMES, LEG_STATE, PLATFORM_POSE, SHIP_TRUE_POSE, VALVE_COMMAND,
                                         WORLD_FRAME, declare_parameters)
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
@@ -228,7 +228,7 @@ class PlantNode(Node):
         lengths, attitude = due
         self.residual = residual_motion(self.geometry, lengths, *attitude, self.depth, initial_pose=self.residual)
         x, y, z, roll, pitch, yaw = self.residual.tolist()
-        pose = (x, y, z + self.geometry.home_height_m, *quaternion_xyzw(roll, pitch, yaw))
+        pose = (x, y, z + self.geometry.home_height_m, *quaternion_from_rpy(roll, pitch, yaw))
         self.pose_pub.publish(self.pose_writer.encode(stamp_ns, pose))
 
     def diagnostic_values(self) -> dict:

@@ -15,7 +15,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu as ImuMsg
+from sensor_msgs.msg import Imu
 
 from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, IMU, SHIP_FRAME, SHIP_TRUE_POSE, WORLD_FRAME,
                                         declare_parameters, stamp_ns, step_from_time)
@@ -23,8 +23,8 @@ from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
 from mpmpc_common.parameters import ParameterError
-from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
-from mpmpc_ship_sim.imu import Imu
+from mpmpc_common.quaternion import quaternion_from_rpy
+from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.rao_table import RaoTableError
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
@@ -42,7 +42,7 @@ class ShipSimNode(Node):
             self.ship = ShipMotion.from_params(params, ship_rng)
         except RaoTableError as exc:
             raise ParameterError('ship.rao_file', str(exc)) from None
-        self.imu = Imu.from_params(params, imu_rng)
+        self.imu = ImuSensor.from_params(params, imu_rng)
         variance = np.radians(params['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
         # (REP-145 style); rates and accelerations are not provided (-1).
@@ -50,7 +50,7 @@ class ShipSimNode(Node):
         self.imu_writer = ImuWriter(SHIP_FRAME, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
                                     not_provided, not_provided)
         self.pose_writer = PoseStampedWriter(WORLD_FRAME)
-        self.imu_pub = self.create_publisher(ImuMsg, IMU, DATA_QOS)
+        self.imu_pub = self.create_publisher(Imu, IMU, DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, SHIP_TRUE_POSE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values,
                                        params['timing.sample_time_s'])
@@ -73,7 +73,7 @@ class ShipSimNode(Node):
         stamp = stamp if stamp is not None else self.get_clock().now().nanoseconds
         self.imu_pub.publish(self.imu_writer.encode(stamp, measured))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
-        self.pose_pub.publish(self.pose_writer.encode(stamp, [*position.tolist(), *quaternion_xyzw(roll, pitch)]))
+        self.pose_pub.publish(self.pose_writer.encode(stamp, [*position.tolist(), *quaternion_from_rpy(roll, pitch)]))
         self.step = k + 1
 
     def diagnostic_values(self) -> dict:
