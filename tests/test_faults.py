@@ -332,7 +332,7 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
         worst, attitude = 0.0, None
         for _, kind, msg in events:
             if kind == 'truth':
-                attitude = ri.rpy_from_quaternion(msg.pose.orientation)[:2]
+                attitude = ri.rpy_from_quaternion_msg(msg.pose.orientation)[:2]
             elif attitude is not None:
                 target = stabilizing_leg_lengths(geometry, *attitude, depth)
                 worst = max(worst, float(np.abs(np.array(msg.position) - target).max()) * 1e3)
