@@ -205,8 +205,10 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
     def lateness_ms(records, phase_ns: int) -> np.ndarray:
         stamps = np.array([ri.stamp_ns(m.header.stamp) for _, m in records], dtype=np.int64)
         return ((stamps - phase_ns) % dt_ns) / 1e6
-    # Timers wake late by a fraction of a millisecond here; an unlocked phase would be anywhere in the 10 ms.
-    assert np.median(lateness_ms(imu, 0)) < 1.0
+    # Each tick publishes the sample of its grid point (RealTimeSampleClock), one period apart when on time;
+    # timers wake late by a fraction of a millisecond here, an unlocked phase would be anywhere in the 10 ms.
+    assert (lateness_ms(imu, 0) == 0).all()
+    assert np.median(np.diff([ri.stamp_ns(m.header.stamp) for _, m in imu])) == dt_ns
     assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 1.0    # the first comes with the first ship pose
 
 

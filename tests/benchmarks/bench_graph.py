@@ -6,7 +6,10 @@ where the plant receives the command (stamp of the IMU sample to arrival), and
 a missed deadline is a command that comes after the plant's tick due to apply it
 (``input_checks.command_deadline_ns``). Two more tables run five processes in
 real time beside two busy processes, without and with ``--rt-priority``. Lockstep: the
-speed-up over real time of ``--lockstep`` simulated seconds. Each configuration
+speed-up over real time of ``--lockstep`` simulated seconds. Each real-time run is
+set beside the offline run of its seed (which lockstep equals) on the same samples
+of the sea: its max leg error there (``offl mm``), how far apart the two runs' legs
+are (``legs Δ mm``), and the samples the ship's timer skipped. Each configuration
 runs in a fresh launcher process, so no run inherits another's heap or threads.
 Figures are printed, not asserted.
 
@@ -27,6 +30,8 @@ import signal
 import subprocess
 import sys
 import time
+
+import numpy as np
 
 PERIOD_S = 0.01
 
@@ -68,6 +73,22 @@ def fmt(value: float | None, width: int = 8, digits: int = 3) -> str:
     return f'{value:{width}.{digits}f}' if value is not None else '-'.rjust(width)
 
 
+def offline_on_the_same_samples(params: dict, log) -> tuple[float, float]:
+    """The offline run of the seed (lockstep equals it) over the samples a real-time run's log holds.
+
+    Returns its max leg error over the same scored samples and the largest difference of the two
+    runs' legs [mm]. A real-time run that met every deadline and skipped no sample is the same run.
+    """
+    from mpmpc_bringup.offline_sim import run
+    dt = params['timing.sample_time_s']
+    steps = np.round(log.t / dt).astype(int)
+    first = int(np.ceil(params['sim.settle_s'] / dt))
+    offline = run(params, log.mode, (steps[-1] + 1) * dt, params['sea.seed'])
+    take = steps[first:]
+    error_mm = np.abs(offline.legs[take] - offline.reference[take]) * 1e3
+    return float(error_mm.max()), float(np.nanmax(np.abs(log.legs[first:] - offline.legs[take])) * 1e3)
+
+
 def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, hogs: int = 0,
             rt_priority: int = 0) -> None:
     from mpmpc_bringup.graph_runner import run_graph
@@ -99,6 +120,9 @@ def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, 
     line = (f"{g['clock']:9s} {g['processes']:9d} {g['rate_hz']:9.3f} {g['deadline_misses']:7d} "
             f"{fmt(lat['p50'])} {fmt(lat['p99'])} {fmt(lat['max'])} {duration / run.log.wall_s:11.1f} "
             f"{scores['fallback_steps']:8d} {fmt(scores['error_max_mm'], 7)}")
+    if not lockstep:
+        offline_mm, legs_apart_mm = offline_on_the_same_samples(params, run.log)
+        line += f" {fmt(offline_mm, 7)} {fmt(legs_apart_mm, 9, 4)} {int(run.node_values['ship_sim'].get('skipped_samples', 0)):7d}"
     if machine is not None and report:
         line += (f" {fmt(report['steal_percent'], 7, 1)} {fmt(report['late_p99_ms'])} "
                  f"{fmt(report['late_max_ms'])} {report['stalls']:7d}")
@@ -127,7 +151,8 @@ def main() -> None:
                 args.hogs, args.rt_priority)
         return
     header = (f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
-              f"{'lat max':>8s} {'x real time':>11s} {'fallback':>8s} {'err mm':>7s} {'steal %':>7s} "
+              f"{'lat max':>8s} {'x real time':>11s} {'fallback':>8s} {'err mm':>7s} {'offl mm':>7s} {'legs Δ mm':>9s} "
+              f"{'skipped':>7s} {'steal %':>7s} "
               f"{'bare p99':>8s} {'bare max':>8s} {'stalls':>7s}")
     five_realtime = CONFIGS.index((False, False))
     tables = [('the graph', [], range(len(CONFIGS))),

@@ -97,7 +97,8 @@ class GraphMonitor(Node):
 
     def run_log(self) -> RunLog:
         """The record as the offline simulator's ``RunLog`` (samples not received stay NaN)."""
-        return self.recorder.run_log(self.params, self.mode)
+        first = self.reports.node_values.get('ship_sim', {}).get('first_sample_stamp_ns')
+        return self.recorder.run_log(self.params, self.mode, None if first is None else int(first))
 
     def graph_scores(self, log: RunLog, executor: str, processes: int) -> dict:
         """The ``graph`` section of the launcher's JSON; ``log`` is :meth:`run_log`'s."""
@@ -118,4 +119,5 @@ class GraphMonitor(Node):
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},
                 'missing_commands': missing, 'executor': executor, 'processes': processes,
+                'first_sample_step': int(round(log.t[0] / self.dt)),
                 'clock': 'lockstep' if self.lockstep else 'realtime'}

@@ -7,7 +7,7 @@ reads the CDR bytes with :mod:`mpmpc_common.cdr_codec` and needs no node.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Mapping
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -143,7 +143,28 @@ def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wa
 
 
 def decode_run(params: Mapping, mode: str, messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int,
-               wall_s: float) -> RunLog:
-    """All n samples of ``messages`` as a ``RunLog`` (what was not received stays NaN)."""
+               wall_s: float, steps: np.ndarray | None = None) -> RunLog:
+    """All n samples of ``messages`` as a ``RunLog`` (what was not received stays NaN).
+
+    ``steps`` places sample i at t = steps[i] * dt in the sea (default: i).
+    """
     samples = decode_samples(messages, n, forecast_horizon(params))
-    return run_log(params, mode, samples, slice(0, n), wall_s)
+    log = run_log(params, mode, samples, slice(0, n), wall_s)
+    if steps is not None:
+        log.t = steps * params['timing.sample_time_s']
+    return log
+
+
+def sea_steps(imu_stamps: Sequence[int], first_sample_stamp_ns: int | None, sample_time_ns: int, n: int) -> np.ndarray:
+    """Index k in the sea (the ship at t = k dt) of each of a real-time run's n samples.
+
+    The ship stamps its sample k at its first sample's stamp plus k periods
+    (``RealTimeSampleClock``); samples past the last IMU stamp continue one a
+    period. Without the ship's first stamp, the samples count from 0.
+    """
+    steps = np.arange(n)
+    if first_sample_stamp_ns is not None and len(imu_stamps):
+        stamps = np.asarray(imu_stamps[:n], dtype=np.int64)
+        steps[:stamps.size] = (stamps - first_sample_stamp_ns) // sample_time_ns
+        steps[stamps.size:] = steps[stamps.size - 1] + np.arange(1, n - stamps.size + 1)
+    return steps

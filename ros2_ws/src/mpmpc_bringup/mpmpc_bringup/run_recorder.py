@@ -17,7 +17,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.run_decoder import TOPIC_TYPES, decode_run
+from mpmpc_bringup.run_decoder import TOPIC_TYPES, decode_run, sea_steps
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import header_stamp_ns
 
@@ -161,6 +161,10 @@ class RunRecorder:
                 elif self.start_sample is not None:
                     self.start_sample(self.step)
 
-    def run_log(self, params: Mapping, mode: str) -> RunLog:
-        """The record as the offline simulator's ``RunLog`` (samples not received stay NaN)."""
-        return decode_run(params, mode, self.raw, self.n, self.end_wall - self.start_wall)
+    def run_log(self, params: Mapping, mode: str, first_sample_stamp_ns: int | None = None) -> RunLog:
+        """The record as the offline simulator's ``RunLog`` (samples not received stay NaN).
+
+        Real time: ``first_sample_stamp_ns``, the ship's sample 0, places the samples in the sea.
+        """
+        steps = None if self.lockstep else sea_steps(self.imu_stamps, first_sample_stamp_ns, self.dt_ns, self.n)
+        return decode_run(params, mode, self.raw, self.n, self.end_wall - self.start_wall, steps)

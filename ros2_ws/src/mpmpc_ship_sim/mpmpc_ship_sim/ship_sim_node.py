@@ -3,7 +3,8 @@
 Publishes the measured (noisy) roll and pitch as ``sensor_msgs/Imu`` and the
 true pose of the lower platform in the inertial frame for evaluation.
 Real time: a wall-clock timer firing on the whole periods of the system
-clock, so samples fall on the same grid as the other nodes' timers.
+clock, so samples fall on the same grid as the other nodes' timers; each tick
+publishes the sample of its grid point (``RealTimeSampleClock``).
 Lockstep (``use_sim_time``): one sample per ``/clock`` step, sample k at
 t = k * dt.
 """
@@ -26,6 +27,7 @@ from mpmpc_common.parameters import ParameterError
 from mpmpc_common.quaternion import quaternion_from_rpy
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.rao_table import RaoTableError
+from mpmpc_ship_sim.sample_clock import RealTimeSampleClock
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 
@@ -54,31 +56,39 @@ class ShipSimNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, SHIP_TRUE_POSE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values,
                                        params['timing.sample_time_s'])
-        self.step = 0
+        self.step = 0                      # the next sample in lockstep
+        self.published = 0
         self.lockstep = self.get_parameter('use_sim_time').value
+        self.sample_clock = RealTimeSampleClock(int(round(self.dt * 1e9)))
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, CLOCK_QOS)
         else:
-            create_phase_locked_timer(self, int(round(self.dt * 1e9)), 0, self.publish_sample)
+            create_phase_locked_timer(self, int(round(self.dt * 1e9)), 0, self.on_tick)
 
     def on_clock(self, msg: Clock) -> None:
         k = step_from_time(msg.clock, self.dt)
         if k == self.step:                 # each sample once, in order
-            self.publish_sample(stamp_ns(msg.clock))
+            self.publish_sample(k, stamp_ns(msg.clock))
+            self.step = k + 1
 
-    def publish_sample(self, stamp: int | None = None) -> None:
-        k = self.step
+    def on_tick(self) -> None:
+        self.publish_sample(*self.sample_clock.tick(self.get_clock().now().nanoseconds))
+
+    def publish_sample(self, k: int, stamp: int) -> None:
         roll, pitch = self.ship.attitude(k * self.dt)
         measured = self.imu.measure_orientation(roll, pitch)
-        stamp = stamp if stamp is not None else self.get_clock().now().nanoseconds
         self.imu_pub.publish(self.imu_writer.encode(stamp, measured))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
         self.pose_pub.publish(self.pose_writer.encode(stamp, [*position.tolist(), *quaternion_from_rpy(roll, pitch)]))
-        self.step = k + 1
+        self.published += 1
 
     def diagnostic_values(self) -> dict:
-        return {'samples': self.step, 'lockstep': self.lockstep}
-
+        values = {'samples': self.published, 'lockstep': self.lockstep}
+        if not self.lockstep and self.sample_clock.first_stamp_ns is not None:
+            # The launcher places a run's samples in the sea by these (sample k at t = k * dt).
+            values['first_sample_stamp_ns'] = self.sample_clock.first_stamp_ns
+            values['skipped_samples'] = self.sample_clock.skipped
+        return values
 
 def main(argv=None) -> int:
     return run_node(ShipSimNode, argv)
