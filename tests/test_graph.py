@@ -28,6 +28,7 @@ from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_bringup.metrics import summarize
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.node_runtime import make_executor
+from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
     """Every number of two summarize() documents agrees to ``tol`` (relative, or absolute below 1)."""
@@ -193,6 +194,13 @@ def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, p
     assert have_legs.mean() >= 0.9 and np.ptp(log.legs[have_legs], axis=0).min() > 0
     assert log.used_forecast[n // 2:].mean() >= 0.8
     assert int(run.node_values['hdu_plant']['steps']) >= 0.8 * n
+    # Each sample stands where it is in the sea: the true attitude recorded is the ship's at the sample's
+    # time, which is past the seconds the start-up took and grows by a sample (or more: a skipped tick).
+    ship = ShipMotion.from_params(params, ship_rngs(params['sea.seed'])[0])
+    np.testing.assert_allclose(log.truth, [ship.attitude(t) for t in log.t], rtol=0, atol=1e-12)
+    steps = np.round(log.t / dt).astype(int)
+    assert steps[0] == graph['first_sample_step'] > 0 and (np.diff(steps) >= 1).all()
+    assert 0 <= steps[-1] - steps[0] + 1 - n <= int(run.node_values['ship_sim']['skipped_samples'])
     # The record scores like an offline run (what mpmpc-launch --clock realtime prints); a short settling here.
     scores = summarize(dict(params, **{'sim.settle_s': 1.0}), {'mpmpc': log}, duration_s, params['sea.seed'],
                        timing={})
