@@ -34,11 +34,11 @@
       drop_probability: 0.0        # chance that a sample is missing (published with a NaN orientation), seeded by sea.seed
     predictor:
       method: wiener               # ar: the paper's moving average + AR (BIC, RLS); kalman: kinematic Kalman filter + AR; wiener: direct FIR Wiener predictor; wiener beats ar on every sea measured (docs/predictor.md)
-      filter_window: 9             # moving-average length (odd: its (W-1)/2 lag is whole samples); chosen by measurement, see README
-      data_window: 80              # N, counted in lag_spacing steps: 80 x 20 samples = 16 s (paper II.B: N = 50 at m = 1); chosen by measurement, see README
-      max_order: 12                # BIC searches orders 1..max_order; chosen by measurement, see README
-      lag_spacing: auto            # AR lags m, 2m, .., pm samples apart (1: eq. 2 literally); auto = (W-1)/2 + N_d + N_p = 20: no step feeds on a prediction; by measurement, see README
-      reselect_period_steps: 250   # BIC re-selects the order every this many samples (2.5 s); accuracy is the same from 30 to 300, see README
+      filter_window: 9             # moving-average length (odd: its (W-1)/2 lag is whole samples); chosen by measurement, see docs/modelling.md
+      data_window: 80              # N, counted in lag_spacing steps: 80 x 20 samples = 16 s (paper II.B: N = 50 at m = 1); chosen by measurement, see docs/modelling.md
+      max_order: 12                # BIC searches orders 1..max_order; chosen by measurement, see docs/modelling.md
+      lag_spacing: auto            # AR lags m, 2m, .., pm samples apart (1: eq. 2 literally); auto = (W-1)/2 + N_d + N_p = 20: no step feeds on a prediction; by measurement, see docs/modelling.md
+      reselect_period_steps: 250   # BIC re-selects the order every this many samples (2.5 s); accuracy is the same from 30 to 300, see docs/modelling.md
       covariance_limit: 1.0e+12    # RLS covariance trace bound; above it the window is refitted in batch
       kalman:                      # method kalman: the de-noiser in front of the AR models
         states: 4                  # angle, rate, acceleration, jerk (constant-jerk model); by measurement, docs/predictor.md
@@ -54,7 +54,7 @@
     controller:
       mode: mpmpc                  # mpc (reference = current measurement) or mpmpc (reference = AR forecast)
       prediction_horizon: 10       # paper TABLE 4: N_p = 10
-      control_horizon: 3           # N_c: TABLE 4 is garbled; chosen by measurement (see README)
+      control_horizon: 3           # N_c: TABLE 4 is garbled; chosen by measurement (see docs/modelling.md)
       du_weight: 0.5               # paper TABLE 4: weight on the input increments, with y in mm (eq. 10's unit)
       observer_poles: [0.6, 0.62, 0.64, 0.66]  # discrete poles of the eq. 17 observer (pole placement)
       valve_limit: 10.0            # |u| bound of the valve command (eq. 10 input units)
