@@ -14,9 +14,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from mpmpc_common.quaternion import quaternion_from_rpy as quaternion_xyzw
-from mpmpc_common.quaternion import rpy_from_quaternion as rpy_from_xyzw
 from mpmpc_common.parameters import DEFAULTS_PATH, SCHEMA, read_ros_yaml, validate
+from mpmpc_common.quaternion import quaternion_from_rpy, rpy_from_quaternion
 
 # Topics: name -> (message type name, what it carries).
 CLOCK = '/clock'
@@ -47,15 +46,15 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabil
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def quaternion_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
+def quaternion_msg_from_rpy(roll: float, pitch: float, yaw: float = 0.0) -> Quaternion:
     """ZYX (yaw-pitch-roll) Euler angles [rad] -> geometry_msgs/Quaternion."""
-    x, y, z, w = quaternion_xyzw(roll, pitch, yaw)
+    x, y, z, w = quaternion_from_rpy(roll, pitch, yaw)
     return Quaternion(x=x, y=y, z=z, w=w)
 
 
-def rpy_from_quaternion(q: Quaternion) -> tuple[float, float, float]:
+def rpy_from_quaternion_msg(q: Quaternion) -> tuple[float, float, float]:
     """geometry_msgs/Quaternion -> ZYX Euler angles (roll, pitch, yaw) [rad]."""
-    return rpy_from_xyzw(q.x, q.y, q.z, q.w)
+    return rpy_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 def time_from_step(step: int, sample_time_s: float) -> Time:
@@ -102,7 +101,13 @@ def declare_parameters(node: Node, overrides: Mapping[str, Any] | None = None) -
         Naming the first bad parameter and its allowed range.
     """
     values = read_ros_yaml(DEFAULTS_PATH)
-    for name, param in node._parameter_overrides.items():   # rclpy keeps --ros-args overrides here
+    # The one read of rclpy's private ``_parameter_overrides`` (the ``--params-file`` / ``-p`` values and
+    # the constructor's ``parameter_overrides``), here alone. rclpy 7 has no public getter: the public
+    # ``declare_parameter`` applies an override only to a name it declares, so a misspelt key would be
+    # ignored silently, and ``automatically_declare_parameters_from_overrides`` declares every override
+    # without our descriptors, to be undeclared and declared again on every node. Validating the whole
+    # set first (with its cross-parameter rules) needs the overrides as they were given.
+    for name, param in node._parameter_overrides.items():
         if name == 'use_sim_time':
             continue
         values[name] = param.value
