@@ -1,4 +1,5 @@
 """The offline closed loop: MPMPC beats MPC on the same sea; seeds make runs repeatable."""
+import copy
 import json
 import math
 import subprocess
@@ -7,8 +8,10 @@ import sys
 import numpy as np
 import pytest
 
+from mpmpc_bringup import metrics, offline_sim, sim_cli
 from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.sim_cli import summarize
+from mpmpc_predictor.motion_predictor import filter_lag_samples
 
 DURATION = 30.0
 
@@ -67,3 +70,49 @@ def test_same_seed_same_numbers_other_seed_other_sea(tmp_path):
     assert set(a['controllers']['mpmpc']) >= keys
     assert len(a['controllers']['mpmpc']['leg_error_max_mm']) == 6
     assert all(math.isfinite(v) for v in a['controllers']['mpmpc']['residual_max'].values())
+
+
+def test_blocks_handed_over_are_the_record(params, runs, monkeypatch):
+    # A run scored as it goes hands over exactly the samples it would have kept, block after block.
+    for module in (offline_sim, sim_cli):       # 3000 samples: four full blocks and a part
+        monkeypatch.setattr(module, 'BLOCK_SAMPLES', 700)
+    blocks = []
+    scorer = metrics.RunScorer(params, 'mpmpc', filter_lag_samples(params), prediction=True)
+
+    def take(block):
+        blocks.append(copy.deepcopy(block))
+        scorer.add(block)
+    summary = run(params, 'mpmpc', DURATION, seed=3, blocks=take)
+    whole = runs['mpmpc']
+    # ... and scores them as the whole record in the same blocks does, to the last bit
+    expected = summarize(params, {'mpmpc': whole}, DURATION, 3)
+    assert sim_cli.document(params, {'mpmpc': scorer}, DURATION, 3, expected['timing']) == expected
+    assert [len(b.t) for b in blocks] == [700] * 4 + [200]
+    for name in ('t', 'truth', 'measured', 'filtered', 'forecast', 'orders', 'legs', 'reference', 'valve',
+                 'used_forecast'):
+        np.testing.assert_array_equal(np.concatenate([getattr(b, name) for b in blocks]), getattr(whole, name))
+    assert summary.t.size == 0 and summary.saturation == whole.saturation
+    assert all(summary.step_ns[s].size == whole.t.size for s in summary.step_ns)
+
+
+def test_scores_do_not_depend_on_the_blocks(params, runs, monkeypatch):
+    # Accumulated block by block, the scores equal those of the run in one block but for the order of sums.
+    one = summarize(params, runs, DURATION, 3)
+    monkeypatch.setattr(sim_cli, 'BLOCK_SAMPLES', 333)
+    monkeypatch.setattr(metrics, 'BLOCK_SAMPLES', 333)
+    many = summarize(params, runs, DURATION, 3)
+    del one['timing'], many['timing']
+
+    def leaves(doc, path=''):
+        if isinstance(doc, dict):
+            for key, value in doc.items():
+                yield from leaves(value, f'{path}.{key}')
+        elif isinstance(doc, list):
+            for i, value in enumerate(doc):
+                yield from leaves(value, f'{path}[{i}]')
+        else:
+            yield path, doc
+    pairs = list(zip(leaves(one), leaves(many)))
+    assert all(a[0] == b[0] for a, b in pairs)
+    for (path, a), (_, b) in pairs:
+        assert (a == pytest.approx(b, rel=1e-12)) if isinstance(a, float) else a == b, path

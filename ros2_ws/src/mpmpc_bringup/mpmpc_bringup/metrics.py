@@ -1,13 +1,20 @@
-"""Scores of a run, in the shape of ``mpmpc-sim --json`` (mm and degrees: this is an edge)."""
+"""Scores of a run, in the shape of ``mpmpc-sim --json`` (mm and degrees: this is an edge).
+
+Every score is accumulated block by block (:class:`RunScorer`), so a run need not be held whole:
+the offline simulator hands its record over in blocks as it goes. Sums over blocks add in another
+order than one sum over the run (differences ~1e-16 relative); maxima and counts are exact.
+"""
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import numpy as np
 
+from mpmpc_bringup.offline_sim import BLOCK_SAMPLES
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion
-from mpmpc_predictor.ar_model import prediction_error_ratio
+from mpmpc_controller.saturation import SATURATION_KINDS, saturation_flags
 
 RESIDUAL_KEYS = ('surge_mm', 'sway_mm', 'heave_mm', 'roll_deg', 'pitch_deg', 'yaw_deg')
 _RESIDUAL_SCALE = np.array([1e3, 1e3, 1e3, *np.degrees([1.0, 1.0, 1.0])])
@@ -17,17 +24,50 @@ def _deg(x: float) -> float:
     return float(np.degrees(x))
 
 
-def ship_scores(truth: np.ndarray) -> dict:
-    """rms and max of the true roll and pitch, (n, 2) [rad] -> degrees; samples without one (NaN) left out."""
-    truth = truth[np.isfinite(truth).all(axis=1)]
-    return {'roll_deg_rms': _deg(np.sqrt(np.mean(truth[:, 0] ** 2))),
-            'roll_deg_max': _deg(np.abs(truth[:, 0]).max()),
-            'pitch_deg_rms': _deg(np.sqrt(np.mean(truth[:, 1] ** 2))),
-            'pitch_deg_max': _deg(np.abs(truth[:, 1]).max())}
+def _ratio(error_sum: float, scale: float) -> float:
+    """Eq. 3, ``sum |predicted - actual| / sum |actual|``, from its two sums."""
+    if not scale > 0.0:
+        raise ValueError('actual is identically zero: eq. 3 is undefined')
+    return error_sum / scale
 
 
-def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndarray, orders: np.ndarray,
-                      first: int, lag_samples: int) -> dict:
+def _finite_max(values: np.ndarray, axis=None):
+    """Max of ``values`` ignoring NaN (-inf where there is none), without nanmax's warning."""
+    return np.where(np.isnan(values), -np.inf, values).max(axis=axis, initial=-np.inf)
+
+
+def _median_of_counts(counts: np.ndarray) -> int:
+    """``int(np.median(x))`` of the non-negative integers x whose histogram is ``counts``."""
+    total = int(counts.sum())
+    if total == 0:
+        raise ValueError('no forecast to score')
+    cumulative = np.cumsum(counts)
+    low, high = np.searchsorted(cumulative, [(total - 1) // 2 + 1, total // 2 + 1])
+    return int((low + high) / 2)
+
+
+class ShipScorer:
+    """rms and max of the true roll and pitch [rad] -> degrees; samples without one (NaN) left out."""
+
+    def __init__(self) -> None:
+        self._square_sum = np.zeros(2)
+        self._max = np.zeros(2)
+        self._count = 0
+
+    def add(self, truth: np.ndarray) -> None:
+        """A block of (m, 2) true roll, pitch [rad]."""
+        truth = truth[np.isfinite(truth).all(axis=1)]
+        self._square_sum += (truth ** 2).sum(axis=0)
+        self._max = np.maximum(self._max, np.abs(truth).max(axis=0, initial=0.0))
+        self._count += len(truth)
+
+    def scores(self) -> dict:
+        rms = np.sqrt(self._square_sum / self._count)
+        return {'roll_deg_rms': _deg(rms[0]), 'roll_deg_max': _deg(self._max[0]),
+                'pitch_deg_rms': _deg(rms[1]), 'pitch_deg_max': _deg(self._max[1])}
+
+
+class PredictionScorer:
     """Eq. 3 pooled over every forecast made from sample ``first`` on and every horizon step.
 
     ``forecast[k, j]`` predicts the true attitude at k+1+j; as a forecast of the
@@ -36,55 +76,215 @@ def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndar
     step j = 1 .. H (``mu_percent_per_step``: eq. 3 over every forecast's step j;
     ``error_deg_mean_per_step``: mean |error|) and per forecast
     (``mu_percent_per_forecast``: the mean over forecasts of each one's eq. 3 over its H steps).
+    A forecast is scored once the blocks hold its last target; those of the last H + lag samples
+    of a run never are.
     """
-    n, horizon, _ = forecast.shape
-    last = n - horizon - lag_samples
-    ks = np.arange(first, last)
-    ks = ks[np.isfinite(forecast[ks, 0, 0])]
-    steps = ks[:, None] + 1 + np.arange(horizon)[None, :]
-    # A recording's gaps have no true attitude to score a forecast against.
-    scorable = np.isfinite(truth[steps]).all(axis=(1, 2))
-    ks, steps = ks[scorable], steps[scorable]
-    pred = forecast[ks]                                   # (m, H, 2)
-    target = filtered[steps + lag_samples]
-    # A predictor restarted in a live run (IMU gap) has no filter output for a while (none at all: NaN).
-    live = np.isfinite(target).all(axis=(1, 2))
-    scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}, 'mu_percent_per_step': {},
-              'error_deg_mean_per_step': {}, 'mu_percent_per_forecast': {}}
-    for c, name in enumerate(('roll', 'pitch')):
-        actual = truth[steps, c]
-        error = np.abs(pred[..., c] - actual)
-        scores['ar_order'][name] = int(np.median(orders[ks, c]))
-        scores['mu_percent_vs_true'][name] = 100 * prediction_error_ratio(pred[..., c], actual)
-        scores['mu_percent_vs_filtered'][name] = (100 * prediction_error_ratio(pred[live, :, c], target[live, :, c])
-                                                  if live.any() else float('nan'))
-        scores['mu_percent_per_step'][name] = (100 * error.sum(axis=0) / np.abs(actual).sum(axis=0)).tolist()
-        scores['error_deg_mean_per_step'][name] = np.degrees(error.mean(axis=0)).tolist()
-        scores['mu_percent_per_forecast'][name] = float(100 * np.mean(error.sum(axis=1) / np.abs(actual).sum(axis=1)))
-    return scores
+
+    def __init__(self, first: int, lag_samples: int, horizon: int) -> None:
+        self._first = int(first)
+        self._lag = int(lag_samples)
+        self._horizon = int(horizon)
+        self._carry: tuple[np.ndarray, ...] | None = None   # the samples whose forecasts wait for targets
+        self._start = 0                                       # sample index of the carry's first row
+        h = self._horizon
+        self._sums = {key: np.zeros(2) for key in ('error', 'scale', 'error_live', 'scale_live', 'per_forecast')}
+        self._step_error, self._step_scale = np.zeros((h, 2)), np.zeros((h, 2))
+        self._forecasts = 0
+        self._live = 0
+        self._orders = [np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)]
+
+    def add(self, truth: np.ndarray, filtered: np.ndarray, forecast: np.ndarray, orders: np.ndarray) -> None:
+        """The next block of samples: (m, 2) truth and filtered [rad], (m, H, 2) forecasts, (m, 2) orders."""
+        block = (truth, filtered, forecast, orders)
+        if self._carry is not None:
+            block = tuple(np.concatenate((c, b)) for c, b in zip(self._carry, block))
+        truth, filtered, forecast, orders = block
+        reach = self._horizon + self._lag             # a forecast's last target is this many samples on
+        scorable_until = len(truth) - reach
+        start = self._start
+        self._score(truth, filtered, forecast, orders, max(self._first - start, 0), scorable_until)
+        keep = max(scorable_until, 0)
+        self._carry = tuple(a[keep:].copy() for a in block)     # a block may be a view of a reused buffer
+        self._start = start + keep
+
+    def _score(self, truth, filtered, forecast, orders, begin: int, end: int) -> None:
+        horizon = self._horizon
+        ks = np.arange(begin, end)
+        ks = ks[np.isfinite(forecast[ks, 0, 0])]
+        steps = ks[:, None] + 1 + np.arange(horizon)[None, :]
+        # A recording's gaps have no true attitude to score a forecast against.
+        scorable = np.isfinite(truth[steps]).all(axis=(1, 2))
+        ks, steps = ks[scorable], steps[scorable]
+        pred = forecast[ks]                                   # (m, H, 2)
+        target = filtered[steps + self._lag]
+        # A predictor restarted in a live run (IMU gap) has no filter output for a while (none at all: NaN).
+        live = np.isfinite(target).all(axis=(1, 2))
+        actual = truth[steps]
+        error = np.abs(pred - actual)
+        scale = np.abs(actual)
+        sums = self._sums
+        sums['error'] += error.sum(axis=(0, 1))
+        sums['scale'] += scale.sum(axis=(0, 1))
+        sums['error_live'] += np.abs(pred[live] - target[live]).sum(axis=(0, 1))
+        sums['scale_live'] += np.abs(target[live]).sum(axis=(0, 1))
+        sums['per_forecast'] += (error.sum(axis=1) / scale.sum(axis=1)).sum(axis=0)
+        self._step_error += error.sum(axis=0)
+        self._step_scale += scale.sum(axis=0)
+        self._forecasts += len(ks)
+        self._live += int(live.sum())
+        for c in (0, 1):
+            counts = np.bincount(orders[ks, c].astype(np.int64))
+            if counts.size > self._orders[c].size:
+                counts[:self._orders[c].size] += self._orders[c]
+                self._orders[c] = counts
+            else:
+                self._orders[c][:counts.size] += counts
+
+    def scores(self) -> dict:
+        s = self._sums
+        scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}, 'mu_percent_per_step': {},
+                  'error_deg_mean_per_step': {}, 'mu_percent_per_forecast': {}}
+        for c, name in enumerate(('roll', 'pitch')):
+            scores['ar_order'][name] = _median_of_counts(self._orders[c])
+            scores['mu_percent_vs_true'][name] = 100 * _ratio(float(s['error'][c]), float(s['scale'][c]))
+            scores['mu_percent_vs_filtered'][name] = (100 * _ratio(float(s['error_live'][c]), float(s['scale_live'][c]))
+                                                      if self._live else float('nan'))
+            scores['mu_percent_per_step'][name] = (100 * self._step_error[:, c] / self._step_scale[:, c]).tolist()
+            scores['error_deg_mean_per_step'][name] = np.degrees(self._step_error[:, c] / self._forecasts).tolist()
+            scores['mu_percent_per_forecast'][name] = float(100 * s['per_forecast'][c] / self._forecasts)
+        return scores
 
 
-def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: np.ndarray, truth: np.ndarray,
-                      depth_m: float, first: int, valve: np.ndarray, sample_time_s: float) -> dict:
+class ControllerScorer:
     """Leg errors (legs minus the IK of the true motion), the platform's residual motion, and how hard
     the legs were driven: the largest valve command and leg speed.
 
     Samples from ``first`` on; a sample whose legs or true attitude are missing (NaN: a gap of a
     recording) is left out (and a speed needs both its samples).
     """
-    speed_mm_s = np.abs(np.diff(legs[first:], axis=0)) * 1e3 / sample_time_s
-    drive = {'valve_command_max': float(np.nanmax(np.abs(valve[first:]))),
-             'leg_speed_max_mm_s': float(np.nanmax(speed_mm_s)) if np.isfinite(speed_mm_s).any() else float('nan')}
-    scored = np.isfinite(legs[first:]).all(axis=1) & np.isfinite(truth[first:]).all(axis=1)
-    legs, reference, truth = legs[first:][scored], reference[first:][scored], truth[first:][scored]
-    error_mm = (legs - reference) * 1e3
-    residual = residual_motion(geometry, legs, truth[:, 0], truth[:, 1], depth_m)
-    residual_max = np.abs(residual).max(axis=0) * _RESIDUAL_SCALE
-    return {'samples_scored': int(scored.sum()), 'samples_after_settle': int(scored.size),
-            'leg_error_max_mm': [float(v) for v in np.abs(error_mm).max(axis=0)],
-            'error_max_mm': float(np.abs(error_mm).max()),
-            'error_rms_mm': float(np.sqrt(np.mean(error_mm ** 2))),
-            'residual_max': {k: float(v) for k, v in zip(RESIDUAL_KEYS, residual_max)}, **drive}
+
+    def __init__(self, geometry: PlatformGeometry, depth_m: float, first: int, sample_time_s: float) -> None:
+        self._geometry = geometry
+        self._depth = float(depth_m)
+        self._first = int(first)
+        self._dt = float(sample_time_s)
+        self._start = 0                          # sample index of the next block
+        self._last_legs: np.ndarray | None = None
+        self._valve_max = self._speed_max = -np.inf
+        self._error_max = np.full(6, -np.inf)
+        self._residual_max = np.full(6, -np.inf)
+        self._square_sum = 0.0
+        self._scored = self._after_settle = 0
+
+    def add(self, legs: np.ndarray, reference: np.ndarray, truth: np.ndarray, valve: np.ndarray) -> None:
+        """The next block: (m, 6) legs and their reference [m], (m, 2) truth [rad], (m, 6) valve commands."""
+        skip = max(self._first - self._start, 0)
+        self._start += len(legs)
+        legs, reference, truth, valve = legs[skip:], reference[skip:], truth[skip:], valve[skip:]
+        if not len(legs):
+            return
+        chained = legs if self._last_legs is None else np.concatenate((self._last_legs, legs))
+        self._last_legs = legs[-1:].copy()
+        self._speed_max = max(self._speed_max, _finite_max(np.abs(np.diff(chained, axis=0)) * 1e3 / self._dt))
+        self._valve_max = max(self._valve_max, _finite_max(np.abs(valve)))
+        scored = np.isfinite(legs).all(axis=1) & np.isfinite(truth).all(axis=1)
+        self._after_settle += scored.size
+        legs, reference, truth = legs[scored], reference[scored], truth[scored]
+        if not len(legs):
+            return
+        self._scored += len(legs)
+        error_mm = (legs - reference) * 1e3
+        self._error_max = np.maximum(self._error_max, np.abs(error_mm).max(axis=0))
+        self._square_sum += float((error_mm ** 2).sum())
+        residual = residual_motion(self._geometry, legs, truth[:, 0], truth[:, 1], self._depth)
+        self._residual_max = np.maximum(self._residual_max, np.abs(residual).max(axis=0))
+
+    def scores(self) -> dict:
+        if not self._scored:
+            raise ValueError('no sample after the settling time to score')
+        nan = float('nan')
+        residual_max = self._residual_max * _RESIDUAL_SCALE
+        return {'samples_scored': self._scored, 'samples_after_settle': self._after_settle,
+                'leg_error_max_mm': [float(v) for v in self._error_max],
+                'error_max_mm': float(self._error_max.max()),
+                'error_rms_mm': float(np.sqrt(self._square_sum / (6 * self._scored))),
+                'residual_max': {k: float(v) for k, v in zip(RESIDUAL_KEYS, residual_max)},
+                'valve_command_max': float(self._valve_max) if self._valve_max > -np.inf else nan,
+                'leg_speed_max_mm_s': float(self._speed_max) if self._speed_max > -np.inf else nan}
+
+
+class RunScorer:
+    """Every score of one controller's run, from its record block by block (:meth:`add`).
+
+    ``prediction``: also the ship's and the forecasts' scores (those of the first run on a sea).
+    """
+
+    def __init__(self, params: Mapping, mode: str, lag_samples: int, prediction: bool) -> None:
+        dt = params['timing.sample_time_s']
+        self.first = int(math.ceil(params['sim.settle_s'] / dt))
+        self.mode = mode
+        self._params = params
+        self._geometry = PlatformGeometry.from_params(params)
+        self._depth = params['ship.rotation_centre_depth_m']
+        horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+        self.ship = ShipScorer() if prediction else None
+        self.prediction = PredictionScorer(self.first, lag_samples, horizon) if prediction else None
+        self.controller = ControllerScorer(self._geometry, self._depth, self.first, dt)
+        self._fallback = 0
+        self._start = 0
+        self._saturation = {kind: np.zeros(6, dtype=np.int64) for kind in SATURATION_KINDS}
+
+    def add(self, log) -> None:
+        """The next block of a run's record: a ``RunLog`` of consecutive samples (``reference`` filled)."""
+        if self.ship is not None:
+            self.ship.add(log.truth)
+            self.prediction.add(log.truth, log.filtered, log.forecast, log.orders)
+        self.controller.add(log.legs, log.reference, log.truth, log.valve)
+        skip = max(self.first - self._start, 0)
+        self._start += len(log.t)
+        if self.mode == 'mpmpc':
+            self._fallback += int((~log.used_forecast[skip:]).sum())
+        flags = saturation_flags(self._params, log.measured, log.forecast, log.used_forecast, log.legs, log.valve)
+        for kind in SATURATION_KINDS:
+            self._saturation[kind] += flags[kind].sum(axis=0)
+
+    def controller_scores(self) -> dict:
+        """``controllers.<mode>``: :class:`ControllerScorer`'s, the MPMPC samples after the settling time that
+        ran as MPC (``fallback_steps``) and every limit the run met (``saturation``)."""
+        return {**self.controller.scores(), 'fallback_steps': self._fallback,
+                'saturation': {kind: [int(c) for c in counts] for kind, counts in self._saturation.items()}}
+
+
+def _blocks(n: int):
+    return ((start, min(start + BLOCK_SAMPLES, n)) for start in range(0, n, BLOCK_SAMPLES))
+
+
+def ship_scores(truth: np.ndarray) -> dict:
+    """rms and max of the true roll and pitch, (n, 2) [rad] -> degrees; samples without one (NaN) left out."""
+    scorer = ShipScorer()
+    for a, b in _blocks(len(truth)):
+        scorer.add(truth[a:b])
+    return scorer.scores()
+
+
+def prediction_scores(truth: np.ndarray, filtered: np.ndarray, forecast: np.ndarray, orders: np.ndarray,
+                      first: int, lag_samples: int) -> dict:
+    """:class:`PredictionScorer`'s scores of a whole run: (n, 2) truth and filtered [rad], (n, H, 2)
+    forecasts, (n, 2) orders."""
+    scorer = PredictionScorer(first, lag_samples, forecast.shape[1])
+    for a, b in _blocks(len(truth)):
+        scorer.add(truth[a:b], filtered[a:b], forecast[a:b], orders[a:b])
+    return scorer.scores()
+
+
+def controller_scores(geometry: PlatformGeometry, legs: np.ndarray, reference: np.ndarray, truth: np.ndarray,
+                      depth_m: float, first: int, valve: np.ndarray, sample_time_s: float) -> dict:
+    """:class:`ControllerScorer`'s scores of a whole run: (n, 6) legs and reference [m], (n, 2) truth
+    [rad], (n, 6) valve commands."""
+    scorer = ControllerScorer(geometry, depth_m, first, sample_time_s)
+    for a, b in _blocks(len(legs)):
+        scorer.add(legs[a:b], reference[a:b], truth[a:b], valve[a:b])
+    return scorer.scores()
 
 
 def timing_scores(step_ns: Mapping[str, np.ndarray], simulated_s: float, wall_s: float) -> dict:

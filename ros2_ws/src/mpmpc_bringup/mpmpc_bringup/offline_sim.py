@@ -24,6 +24,8 @@ from mpmpc_ship_sim.imu import Imu
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 STAGES = ('predictor', 'controller', 'plant')
+# Samples per block handed to ``run``'s ``blocks`` (and scored at once: the vectorised scores need ~2.5 kB a sample).
+BLOCK_SAMPLES = 8192
 
 
 @dataclass
@@ -63,9 +65,14 @@ class RunLog:
     saturation: dict | None = None
 
 
+_SAMPLE_FIELDS = ('t', 'truth', 'measured', 'filtered', 'forecast', 'orders', 'legs', 'reference', 'valve',
+                  'used_forecast')
+
+
 def run(params: Mapping, mode: str, duration_s: float, seed: int,
         progress: Callable[[float], None] | None = None,
-        sea: tuple[np.ndarray, np.ndarray] | None = None) -> RunLog:
+        sea: tuple[np.ndarray, np.ndarray] | None = None,
+        blocks: Callable[[RunLog], None] | None = None) -> RunLog:
     """Simulate ``duration_s`` seconds of one controller on the sea of ``seed``.
 
     The platform starts stabilised and at rest on the ship's attitude at t = 0.
@@ -73,13 +80,28 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
     ``sea`` replaces the simulated ship and IMU by recorded samples: ``(truth,
     measured)``, each (m, 2) roll and pitch [rad] of samples k = 0 .. m-1; the
     run then lasts at most m samples and ``seed`` is not used.
+    ``blocks`` (if given) takes the record as it comes, in consecutive blocks of up to
+    ``BLOCK_SAMPLES`` samples (each a ``RunLog`` without step times), and the record is not kept:
+    memory stays flat however long the run. The returned ``RunLog`` then holds the step times,
+    the wall time and the saturation counts, and no samples.
     """
     with single_threaded_blas():        # small matrices, step by step: BLAS threads only cost
-        return _run(params, mode, duration_s, seed, progress, sea)
+        return _run(params, mode, duration_s, seed, progress, sea, blocks)
+
+
+def _empty_log(mode: str, n: int, horizon: int) -> RunLog:
+    return RunLog(mode, np.empty(n), np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),
+                  np.full((n, horizon, 2), np.nan), np.zeros((n, 2), dtype=int), np.empty((n, 6)),
+                  np.empty((n, 6)), np.empty((n, 6)), np.zeros(n, dtype=bool))
+
+
+def log_block(log: RunLog, start: int, stop: int) -> RunLog:
+    """Samples ``start`` .. ``stop - 1`` of ``log`` (views; no step times)."""
+    return RunLog(log.mode, *(getattr(log, name)[start:stop] for name in _SAMPLE_FIELDS))
 
 
 def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Callable[[float], None] | None,
-         sea: tuple[np.ndarray, np.ndarray] | None) -> RunLog:
+         sea: tuple[np.ndarray, np.ndarray] | None, blocks: Callable[[RunLog], None] | None) -> RunLog:
     dt = params['timing.sample_time_s']
     n = int(round(duration_s / dt))
     if sea is None:
@@ -109,17 +131,27 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     controller.reset(plant.lengths_m)
     saturation = SaturationCounter(SaturationLimits.from_params(params))
 
-    log = RunLog(mode, np.arange(n) * dt, np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),
-                 np.full((n, horizon, 2), np.nan), np.zeros((n, 2), dtype=int), np.empty((n, 6)),
-                 np.empty((n, 6)), np.empty((n, 6)), np.zeros(n, dtype=bool),
-                 {s: np.empty(n, dtype=np.int64) for s in STAGES})
+    size = n if blocks is None else min(n, BLOCK_SAMPLES)
+    log = _empty_log(mode, size, horizon)
+    log.step_ns = {s: np.empty(n, dtype=np.int64) for s in STAGES}
     ns_pred, ns_ctrl, ns_plant = (log.step_ns[s] for s in STAGES)
+
+    def hand_over(stop: int) -> None:           # samples stop - used .. stop - 1 are in log[:used]
+        used = (stop - 1) % size + 1
+        block = log_block(log, 0, used)
+        block.t[:] = np.arange(stop - used, stop) * dt
+        block.reference[:] = stabilizing_leg_lengths(geometry, block.truth[:, 0], block.truth[:, 1], depth)
+        blocks(block)
+        log.filtered[:] = np.nan
+        log.forecast[:] = np.nan
+        log.orders[:] = 0
     clock = time.perf_counter_ns
     report_every = max(1, n // 100)
     legs = plant.lengths_m
     held = None                         # the controller's fallback reference: its last IMU sample
     start = clock()
     for k in range(n):
+        i = k % size
         roll, pitch, measured = sample(k)
         if math.isfinite(measured[0] + measured[1]) or held is None:
             held = measured
@@ -129,26 +161,33 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         out = controller.step(legs, held, None if forecast is None else forecast.horizon)
         t2 = clock()
         saturation.count(out.valve, out.reference_limited, legs)
-        log.legs[k] = legs
+        log.legs[i] = legs
         legs = plant.step(out.valve, (roll, pitch))
         t3 = clock()
         # As the node does in real time: the re-selections due run after the sample's chain, untimed.
         if predictor.maintenance_due:
             predictor.maintain()
         ns_pred[k], ns_ctrl[k], ns_plant[k] = t1 - t0, t2 - t1, t3 - t2
-        log.truth[k] = roll, pitch
-        log.measured[k] = measured
-        log.valve[k] = out.valve
-        log.used_forecast[k] = out.used_forecast
+        log.truth[i] = roll, pitch
+        log.measured[i] = measured
+        log.valve[i] = out.valve
+        log.used_forecast[i] = out.used_forecast
         if forecast is not None:
-            log.forecast[k] = forecast.horizon
-            log.filtered[k] = forecast.filtered
-            log.orders[k] = forecast.orders
+            log.forecast[i] = forecast.horizon
+            log.filtered[i] = forecast.filtered
+            log.orders[i] = forecast.orders
+        if blocks is not None and (i == size - 1 or k == n - 1):
+            hand_over(k + 1)
         if progress is not None and k % report_every == 0:
             progress(k / n)
     log.wall_s = (clock() - start) * 1e-9
     log.saturation = saturation.as_dict()
-    log.reference = stabilizing_leg_lengths(geometry, log.truth[:, 0], log.truth[:, 1], depth)
+    if blocks is None:
+        log.t = np.arange(n) * dt
+        log.reference = stabilizing_leg_lengths(geometry, log.truth[:, 0], log.truth[:, 1], depth)
+    else:
+        log = RunLog(mode, *(getattr(log, name)[:0] for name in _SAMPLE_FIELDS), log.step_ns, log.wall_s,
+                     log.saturation)
     if progress is not None:
         progress(1.0)
     return log

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import tempfile
@@ -13,10 +12,9 @@ import numpy as np
 
 from mpmpc_bringup import cli_args
 from mpmpc_bringup import metrics
-from mpmpc_bringup.offline_sim import STAGES, RunLog, run
-from mpmpc_common.geometry import PlatformGeometry
+from mpmpc_bringup.offline_sim import BLOCK_SAMPLES, STAGES, RunLog, log_block, run
 from mpmpc_common.parameters import ParameterError, load_parameters
-from mpmpc_controller.saturation import run_saturation, saturated
+from mpmpc_controller.saturation import saturated
 from mpmpc_predictor.motion_predictor import filter_lag_samples
 from mpmpc_ship_sim.rao_table import RaoTable, RaoTableError
 
@@ -28,35 +26,37 @@ def summarize(params: Mapping, logs: Mapping[str, RunLog], duration_s: float, se
     ``timing`` replaces the section computed from the logs' step times (the
     graph measures its stages in the nodes).
     """
-    first_log = next(iter(logs.values()))
-    dt = params['timing.sample_time_s']
-    first = int(math.ceil(params['sim.settle_s'] / dt))
-    geometry = PlatformGeometry.from_params(params)
-    depth = params['ship.rotation_centre_depth_m']
     lag = filter_lag_samples(params)
-    doc = {
+    scorers = {}
+    for mode, log in logs.items():
+        scorers[mode] = metrics.RunScorer(params, mode, lag, prediction=not scorers)
+        for start in range(0, len(log.t), BLOCK_SAMPLES):
+            scorers[mode].add(log_block(log, start, start + BLOCK_SAMPLES))
+    return document(params, scorers, duration_s, seed, logs_timing(logs, duration_s) if timing is None else timing)
+
+
+def logs_timing(logs: Mapping[str, RunLog], duration_s: float) -> dict:
+    """The ``timing`` section of runs of ``duration_s`` each, from their step times."""
+    first_log = next(iter(logs.values()))
+    steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
+    return metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
+
+
+def document(params: Mapping, scorers: Mapping[str, metrics.RunScorer], duration_s: float, seed: int,
+             timing: dict) -> dict:
+    """The ``--json`` document from the scorers of one or two runs (the first scored the prediction)."""
+    first = next(iter(scorers.values()))
+    return {
         'scenario': {'hs_m': params['sea.hs_m'], 'period_s': params['sea.mean_period_s'],
                      'heading_deg': params['sea.heading_deg'], 'duration_s': duration_s, 'seed': seed,
                      'settle_s': params['sim.settle_s']},
         'plant': {'model': params['plant.model']},
         'predictor': {'method': params['predictor.method']},
-        'ship': metrics.ship_scores(first_log.truth),
-        'prediction': metrics.prediction_scores(first_log.truth, first_log.filtered, first_log.forecast,
-                                                first_log.orders, first, lag),
-        'controllers': {mode: metrics.controller_scores(geometry, log.legs, log.reference, log.truth, depth, first,
-                                                        log.valve, dt)
-                        for mode, log in logs.items()},
+        'ship': first.ship.scores(),
+        'prediction': first.prediction.scores(),
+        'controllers': {mode: scorer.controller_scores() for mode, scorer in scorers.items()},
+        'timing': timing,
     }
-    for mode, log in logs.items():
-        # MPMPC samples after the settling time that ran as MPC; every limit a run met (saturation)
-        doc['controllers'][mode]['fallback_steps'] = int((~log.used_forecast[first:]).sum()) if mode == 'mpmpc' else 0
-        doc['controllers'][mode]['saturation'] = run_saturation(params, log.measured, log.forecast,
-                                                                log.used_forecast, log.legs, log.valve)
-    if timing is None:
-        steps = {s: np.concatenate([log.step_ns[s] for log in logs.values()]) for s in first_log.step_ns}
-        timing = metrics.timing_scores(steps, duration_s * len(logs), sum(log.wall_s for log in logs.values()))
-    doc['timing'] = timing
-    return doc
 
 
 def format_table(doc: dict) -> str:
@@ -146,19 +146,23 @@ def write_json(path: str, doc: dict) -> None:
         raise
 
 
-# The per-sample record of a run (RunLog) is held in memory until it is scored.
+# The per-sample record of a run (RunLog) is held in memory until it is scored (mpmpc-sim keeps
+# only its step times).
 RUN_MEMORY_BUDGET_BYTES = 2 << 30
 
 
-def max_duration_s(params: Mapping) -> float:
-    """Longest run whose record fits ``RUN_MEMORY_BUDGET_BYTES`` with both controllers [s]."""
+def max_duration_s(params: Mapping, whole_record: bool = True) -> float:
+    """Longest run whose record (``whole_record``; else its step times alone) fits
+    ``RUN_MEMORY_BUDGET_BYTES`` with both controllers [s]."""
     horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
-    per_sample = 8 * (1 + 2 + 2 + 2 + 2 * horizon + 2 + 6 + 6 + 6 + len(STAGES)) + 1
+    samples = 1 + 2 + 2 + 2 + 2 * horizon + 2 + 6 + 6 + 6 if whole_record else 0
+    per_sample = 8 * (samples + len(STAGES)) + whole_record
     return RUN_MEMORY_BUDGET_BYTES / (2 * per_sample) * params['timing.sample_time_s']
 
 
-def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
-    """The validated parameters of a run, or None after printing why not (the caller exits 2)."""
+def run_parameters(args: argparse.Namespace, prog: str, whole_record: bool = True) -> dict | None:
+    """The validated parameters of a run, or None after printing why not (the caller exits 2);
+    ``whole_record``: see :func:`max_duration_s`."""
     try:
         overrides = {}
         if args.seed is not None:
@@ -172,7 +176,7 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
     except (ParameterError, RaoTableError) as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return None
-    longest_s = max_duration_s(params)
+    longest_s = max_duration_s(params, whole_record)
     if not params['sim.settle_s'] + 1.0 < args.duration <= longest_s:
         print(f"{prog}: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
               f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's record is held in "
@@ -184,17 +188,21 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
 def main(argv: list[str] | None = None) -> int:
     parser = cli_args.sim_parser()
     args = parser.parse_args(argv)
-    params = run_parameters(args, 'mpmpc-sim')
+    params = run_parameters(args, 'mpmpc-sim', whole_record=False)
     if params is None:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     seed = params['sea.seed']
+    lag = filter_lag_samples(params)
+    scorers, logs = {}, {}
     try:
-        logs = {m: run(params, m, args.duration, seed, progress_bar(m)) for m in modes}
+        for m in modes:         # scored as it runs: only the step times are kept
+            scorers[m] = metrics.RunScorer(params, m, lag, prediction=not scorers)
+            logs[m] = run(params, m, args.duration, seed, progress_bar(m), blocks=scorers[m].add)
     except KeyboardInterrupt:
         print('\nmpmpc-sim: interrupted', file=sys.stderr)
         return 130
-    doc = summarize(params, logs, args.duration, seed)
+    doc = document(params, scorers, args.duration, seed, logs_timing(logs, args.duration))
     print(format_table(doc))
     for line in saturation_warnings(doc):
         print(f'mpmpc-sim: {line}', file=sys.stderr)
