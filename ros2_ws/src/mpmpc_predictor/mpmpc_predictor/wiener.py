@@ -61,6 +61,8 @@ class SlidingWindowLeastSquares:
         self._p = int(features)
         self._ridge = float(ridge)
         self._rows = np.empty((int(capacity), self._p + int(targets)))   # ring of [z | y]
+        self._out = np.empty(self._p + int(targets))                     # the row leaving a full window
+        self._u_t = np.empty((2, self._p))                               # the z of the rows in and out
         self._next = 0
         self._count = 0
         self._limit = float(covariance_limit)
@@ -87,11 +89,15 @@ class SlidingWindowLeastSquares:
 
     def add(self, z: np.ndarray, y: np.ndarray) -> None:
         """Append the row (z, y); the oldest row leaves a full window."""
-        row = np.concatenate((z, y))
         ring = self._rows
         full = self._count == ring.shape[0]
-        out = ring[self._next].copy() if full else None
-        ring[self._next] = row
+        out = None
+        if full:
+            out = self._out
+            out[:] = ring[self._next]
+        row = ring[self._next]
+        row[:self._p] = z
+        row[self._p:] = y
         self._next = (self._next + 1) % ring.shape[0]
         if not full:
             self._count += 1
@@ -118,7 +124,9 @@ class SlidingWindowLeastSquares:
             new_state = state - np.outer(k, proj)
             trace = self._trace - float(k @ g)
         else:                                               # one row in, one out: C = diag(1, -1)
-            u_t = np.stack((row[:p], out[:p]))
+            u_t = self._u_t
+            u_t[0] = row[:p]
+            u_t[1] = out[:p]
             proj = u_t @ state
             g = proj[:, :p]
             (s00, s01), (s10, s11) = (g @ u_t.T).tolist()
@@ -258,7 +266,7 @@ class WienerPredictor:
         blocks = ordered[span - reach:].reshape(self._blocks, self._block, 2)
         whole = k - self._last_missing >= reach                         # no missing sample in the blocks
         if whole:
-            means = blocks.mean(axis=1)
+            means = np.add.reduce(blocks, axis=1) / self._block      # = blocks.mean(axis=1), bit for bit
         else:                                          # the mean of the samples there are; NaN if none
             seen = np.isfinite(blocks)
             with np.errstate(invalid='ignore', divide='ignore'):
@@ -283,11 +291,11 @@ class WienerPredictor:
                     self._channel_models[c].add(z_row[c], targets[:, c])
         if k < reach - 1 or not (whole or np.isfinite(means).all()):
             return None
-        return self._forecast(means)
+        return self._forecast(means, ring[k % (self._horizon + 1)])
 
-    def _forecast(self, means: np.ndarray) -> np.ndarray | None:
-        if self._channel_models is None:
-            return (means.ravel() @ self._cross_model.coeffs).reshape(2, self._horizon + 1).T
+    def _forecast(self, means: np.ndarray, stored: np.ndarray) -> np.ndarray | None:
+        if self._channel_models is None:        # ``stored``: the means, contiguous (no copy to ravel)
+            return (stored.ravel() @ self._cross_model.coeffs).reshape(2, self._horizon + 1).T
         if self._channel_models[0].rows < self._blocks:
             return None
         return np.column_stack([means[c] @ self._channel_models[c].coeffs for c in (0, 1)])
