@@ -9,7 +9,7 @@ INSTALL_LOG := $(VENV)/install.log
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 
-.PHONY: venv demo test bench bench-record clean
+.PHONY: venv demo test bench bench-record soak clean
 
 venv: $(STAMP)
 
@@ -52,8 +52,13 @@ bench: venv
 	$(PY) tests/benchmarks/bench_sweep.py
 	$(PY) tests/benchmarks/bench_help.py
 
-# Ten minutes of the real-time graph recorded: messages published vs recorded.
+# Ten minutes of the real-time graph recorded: messages published vs recorded, and RSS growth.
 bench-record: venv
+	$(PY) tests/benchmarks/bench_record.py --duration 600
+
+# Long runs: mpmpc-sim --duration 3600 (peak RSS, growth after the first minute), then bench-record.
+soak: venv
+	$(PY) tests/benchmarks/bench_soak.py --durations 3600
 	$(PY) tests/benchmarks/bench_record.py --duration 600
 
 clean:

@@ -4,6 +4,10 @@ Run with ``make bench``. Figures are printed, not asserted: timing on a shared
 2-core machine is noisy, so compare ratios within one run.
 """
 import argparse
+import os
+import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -18,6 +22,7 @@ GOALS_US = {'predictor': 100.0, 'controller': 200.0}
 QP_GOAL_US = 300.0
 HYDRAULIC_GOAL_P99_US = 1000.0
 OFFLINE_GOAL = {'hydraulic': 30.0, 'linear': 100.0}           # real-time factors
+SIM_GOAL = 100.0                                                # mpmpc-sim on the defaults (issue 13)
 REPO = Path(__file__).resolve().parents[2]
 # Where the constraints bind: a rougher sea, and limits the QP has to meet (README: constrained MPC).
 BINDING = REPO / 'config' / 'examples' / 'rough_sea_tight_limits.yaml'
@@ -45,12 +50,31 @@ def bench_hydraulic_plant(params, steps: int = 5000) -> None:
           f'{first_s:.2f} s (JIT compile, or the numba cache)')
 
 
+def bench_sim_cli(duration_s: float) -> None:
+    """``mpmpc-sim`` on the defaults as a user runs it, with and without OPENBLAS_NUM_THREADS in its environment."""
+    print(f'mpmpc-sim --duration {duration_s:g} (both controllers, hydraulic plant), own process '
+          f'(goal >= {SIM_GOAL:.0f}x)')
+    for label, blas_threads in (('OPENBLAS_NUM_THREADS=1', '1'), ('OPENBLAS_NUM_THREADS unset', None)):
+        env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
+        if blas_threads is not None:
+            env['OPENBLAS_NUM_THREADS'] = blas_threads
+        out = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', f'{duration_s:g}'],
+                             env=env, capture_output=True, text=True, check=True).stdout
+        line = next(line for line in out.splitlines() if line.startswith('real-time factor'))
+        factor = re.match(r'real-time factor (\d+)x', line).group(1)
+        print(f'  {label:28s} {factor:>5s}x   ({line})')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument('--duration', type=float, default=200.0)
     parser.add_argument('--seed', type=int, default=0)
     args = parser.parse_args()
+    load = os.getloadavg()
+    print(f'load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores (timing is '
+          'indicative when it exceeds ~1)')
     params = load_parameters()
+    bench_sim_cli(args.duration)
     with single_threaded_blas():
         bench_hydraulic_plant(params)
     print(f'offline simulator, {args.duration:g} s simulated per controller, seed {args.seed}')

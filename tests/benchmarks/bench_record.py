@@ -6,7 +6,10 @@ Runs the graph in real time in one process for ``--duration`` seconds (default
 send (``rclpy`` ``Publisher.publish`` wrapped in this process). Per topic it
 compares the messages published between the first and the last recorded stamp
 with the messages in the file: equal counts mean nothing was lost while the
-recorder ran. Run with ``make bench-record``; figures are printed, not asserted.
+recorder ran. It also samples the RSS of this process (launcher, recorder and,
+in one process, the nodes) and of any node processes every second, and prints
+how much each grew after the first minute. Run with ``make bench-record`` or
+``make soak``; figures are printed, not asserted.
 """
 import argparse
 import os
@@ -23,6 +26,7 @@ from mpmpc_bringup.mcap_log import read_recording
 from mpmpc_bringup.recorder_node import RECORDED_TOPICS, launch_recorder
 from mpmpc_common.parameters import load_parameters
 from mpmpc_common.ros_interface import stamp_ns
+from rss import RssSampler
 
 published: dict[str, list[int]] = defaultdict(list)
 _publish = Publisher.publish
@@ -49,9 +53,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = args.keep or os.path.join(tmp, 'bench.mcap')
         start = time.perf_counter()
-        run = run_graph(params, args.mode, args.duration, lockstep=False, in_process=True,
-                        extra_nodes=launch_recorder(path, params, args.mode, args.duration, False, True),
-                        extra_subscribers=1)
+        with RssSampler() as sampler:
+            run = run_graph(params, args.mode, args.duration, lockstep=False, in_process=True,
+                            extra_nodes=launch_recorder(path, params, args.mode, args.duration, False, True),
+                            extra_subscribers=1)
         wall = time.perf_counter() - start
         read_start = time.perf_counter()
         rec = read_recording(path)
@@ -80,6 +85,8 @@ def main() -> None:
               f'{size / 1e6 / (args.duration / 60):.1f} MB per minute), {rec.chunks} chunks, '
               f'read back in {read_s:.1f} s; messages lost while recording: {lost_total}')
         print("'before': sent before the recorder's subscription matched; 'after': sent after it closed")
+        print(f'resident memory (load average {os.getloadavg()[0]:.2f}):')
+        print(sampler.table(after_s=60.0))
 
 
 if __name__ == '__main__':
