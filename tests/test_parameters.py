@@ -168,6 +168,7 @@ def test_a_node_refuses_a_bad_parameter_file_in_one_line(tmp_path, text, reason)
 
 
 def test_a_duration_beyond_the_memory_budget_is_refused_up_front():
-    proc = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', '1e5'],
+    # mpmpc-sim keeps only its step times (24 B a sample and controller): 2 GiB hold ~447 000 s.
+    proc = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', '1e6'],
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2 and 'at most' in proc.stderr and 'Traceback' not in proc.stderr

@@ -88,13 +88,16 @@ class RssSampler:
         """Per process: RSS after ``after_s``, at the end, the peak, and the growth between [MB]."""
         lines = [f"{'process':22s} {'RSS @%.0fs MB' % after_s:>12s} {'end MB':>8s} {'peak MB':>8s} "
                  f"{'growth MB':>10s} {'MB/min':>7s}"]
+        short = 0
         for name, series in self.samples.items():
             late = [(t, r) for t, r in series if t >= after_s]
             if len(late) < 2:
-                lines.append(f'{name:22s} (ran less than {after_s:.0f} s) peak {max(r for _, r in series) / 1e6:.1f} MB')
+                short += 1
                 continue
             (t0, r0), (t1, r1) = late[0], late[-1]
             growth = (r1 - r0) / 1e6
             lines.append(f'{name:22s} {r0 / 1e6:12.1f} {r1 / 1e6:8.1f} {max(r for _, r in series) / 1e6:8.1f} '
                          f'{growth:10.1f} {growth / max((t1 - t0) / 60.0, 1e-9):7.2f}')
+        if short:
+            lines.append(f'({short} short-lived processes left out: sampled less than {after_s:.0f} s in)')
         return '\n'.join(lines)

@@ -179,8 +179,9 @@ def run_parameters(args: argparse.Namespace, prog: str, whole_record: bool = Tru
     longest_s = max_duration_s(params, whole_record)
     if not params['sim.settle_s'] + 1.0 < args.duration <= longest_s:
         print(f"{prog}: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
-              f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's record is held in "
-              f"memory: {RUN_MEMORY_BUDGET_BYTES >> 20} MiB)", file=sys.stderr)
+              f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's "
+              f"{'record is' if whole_record else 'step times are'} held in memory: {RUN_MEMORY_BUDGET_BYTES >> 20} MiB)",
+              file=sys.stderr)
         return None
     return params
 
