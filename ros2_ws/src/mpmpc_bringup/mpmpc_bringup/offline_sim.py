@@ -45,7 +45,7 @@ class RunLog:
     valve : (n, 6) valve commands u(k)
     used_forecast : (n,) bool
     step_ns : dict stage -> (n,) int step times [ns]
-    wall_s : float, wall time of the loop [s]
+    wall_s : float, wall time of the loop [s] (without the time ``run``'s ``blocks`` took)
     saturation : dict kind -> six per-leg counts the controller's steps saw (``saturation``), or None
     """
 
@@ -149,6 +149,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     report_every = max(1, n // 100)
     legs = plant.lengths_m
     held = None                         # the controller's fallback reference: its last IMU sample
+    scoring_ns = 0                      # the time ``blocks`` took: not the loop's
     start = clock()
     for k in range(n):
         i = k % size
@@ -177,10 +178,12 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
             log.filtered[i] = forecast.filtered
             log.orders[i] = forecast.orders
         if blocks is not None and (i == size - 1 or k == n - 1):
+            t4 = clock()
             hand_over(k + 1)
+            scoring_ns += clock() - t4
         if progress is not None and k % report_every == 0:
             progress(k / n)
-    log.wall_s = (clock() - start) * 1e-9
+    log.wall_s = (clock() - start - scoring_ns) * 1e-9
     log.saturation = saturation.as_dict()
     if blocks is None:
         log.t = np.arange(n) * dt
