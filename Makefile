@@ -18,7 +18,7 @@ TESTS ?= tests
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 
-.PHONY: venv lock lint demo test test-py312 bench bench-record clean
+.PHONY: venv lock lint demo test test-py312 bench bench-record soak clean
 
 venv: $(STAMP)
 
@@ -97,8 +97,13 @@ bench: venv
 	$(PY) tests/benchmarks/bench_sweep.py
 	$(PY) tests/benchmarks/bench_help.py
 
-# Ten minutes of the real-time graph recorded: messages published vs recorded.
+# Ten minutes of the real-time graph recorded: messages published vs recorded, and RSS growth.
 bench-record: venv
+	$(PY) tests/benchmarks/bench_record.py --duration 600
+
+# Long runs: mpmpc-sim --duration 3600 (peak RSS, growth after the first minute), then bench-record.
+soak: venv
+	$(PY) tests/benchmarks/bench_soak.py --durations 3600
 	$(PY) tests/benchmarks/bench_record.py --duration 600
 
 clean:

@@ -9,10 +9,12 @@ import tempfile
 from typing import Mapping
 
 from mpmpc_bringup import cli_args
-from mpmpc_bringup.metrics import SATURATION_LABELS, format_table, summarize
+from mpmpc_bringup import metrics
+from mpmpc_bringup.metrics import SATURATION_LABELS, document, format_table, logs_timing
 from mpmpc_bringup.offline_sim import STAGES, run
 from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters
 from mpmpc_controller.saturation import saturated
+from mpmpc_predictor.motion_predictor import filter_lag_samples
 from mpmpc_ship_sim.rao_table import RaoTable, RaoTableError
 
 
@@ -56,18 +58,22 @@ def write_json(path: str, doc: dict) -> None:
         raise
 
 
-# The per-sample record of a run (RunLog) is held in memory until it is scored.
+# The per-sample record of a run (RunLog) is held in memory until it is scored (mpmpc-sim keeps
+# only its step times).
 RUN_MEMORY_BUDGET_BYTES = 2 << 30
 
 
-def max_duration_s(params: Mapping) -> float:
-    """Longest run whose record fits ``RUN_MEMORY_BUDGET_BYTES`` with both controllers [s]."""
-    per_sample = 8 * (1 + 2 + 2 + 2 + 2 * forecast_horizon(params) + 2 + 6 + 6 + 6 + len(STAGES)) + 1
+def max_duration_s(params: Mapping, whole_record: bool = True) -> float:
+    """Longest run whose record (``whole_record``; else its step times alone) fits
+    ``RUN_MEMORY_BUDGET_BYTES`` with both controllers [s]."""
+    samples = 1 + 2 + 2 + 2 + 2 * forecast_horizon(params) + 2 + 6 + 6 + 6 if whole_record else 0
+    per_sample = 8 * (samples + len(STAGES)) + whole_record
     return RUN_MEMORY_BUDGET_BYTES / (2 * per_sample) * params['timing.sample_time_s']
 
 
-def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
-    """The validated parameters of a run, or None after printing why not (the caller exits 2)."""
+def run_parameters(args: argparse.Namespace, prog: str, whole_record: bool = True) -> dict | None:
+    """The validated parameters of a run, or None after printing why not (the caller exits 2);
+    ``whole_record``: see :func:`max_duration_s`."""
     try:
         overrides = {}
         if args.seed is not None:
@@ -81,11 +87,12 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
     except (ParameterError, RaoTableError) as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return None
-    longest_s = max_duration_s(params)
+    longest_s = max_duration_s(params, whole_record)
     if not params['sim.settle_s'] + 1.0 < args.duration <= longest_s:
         print(f"{prog}: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
-              f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's record is held in "
-              f"memory: {RUN_MEMORY_BUDGET_BYTES >> 20} MiB)", file=sys.stderr)
+              f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's "
+              f"{'record is' if whole_record else 'step times are'} held in memory: {RUN_MEMORY_BUDGET_BYTES >> 20} MiB)",
+              file=sys.stderr)
         return None
     return params
 
@@ -93,17 +100,21 @@ def run_parameters(args: argparse.Namespace, prog: str) -> dict | None:
 def main(argv: list[str] | None = None) -> int:
     parser = cli_args.sim_parser()
     args = parser.parse_args(argv)
-    params = run_parameters(args, 'mpmpc-sim')
+    params = run_parameters(args, 'mpmpc-sim', whole_record=False)
     if params is None:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     seed = params['sea.seed']
+    lag = filter_lag_samples(params)
+    scorers, logs = {}, {}
     try:
-        logs = {m: run(params, m, args.duration, seed, progress_bar(m)) for m in modes}
+        for m in modes:         # scored as it runs: only the step times are kept
+            scorers[m] = metrics.RunScorer(params, m, lag, prediction=not scorers)
+            logs[m] = run(params, m, args.duration, seed, progress_bar(m), blocks=scorers[m].add)
     except KeyboardInterrupt:
         print('\nmpmpc-sim: interrupted', file=sys.stderr)
         return 130
-    doc = summarize(params, logs, args.duration, seed)
+    doc = document(params, scorers, args.duration, seed, logs_timing(logs, args.duration))
     print(format_table(doc))
     for line in saturation_warnings(doc):
         print(f'mpmpc-sim: {line}', file=sys.stderr)
