@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from mpmpc_bringup import metrics, offline_sim, sim_cli
+from mpmpc_bringup import metrics, offline_sim
 from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.metrics import summarize
 from mpmpc_predictor.motion_predictor import filter_lag_samples
@@ -74,7 +74,7 @@ def test_same_seed_same_numbers_other_seed_other_sea(tmp_path):
 
 def test_blocks_handed_over_are_the_record(params, runs, monkeypatch):
     # A run scored as it goes hands over exactly the samples it would have kept, block after block.
-    for module in (offline_sim, sim_cli):       # 3000 samples: four full blocks and a part
+    for module in (offline_sim, metrics):       # 3000 samples: four full blocks and a part
         monkeypatch.setattr(module, 'BLOCK_SAMPLES', 700)
     blocks = []
     scorer = metrics.RunScorer(params, 'mpmpc', filter_lag_samples(params), prediction=True)
@@ -98,7 +98,6 @@ def test_blocks_handed_over_are_the_record(params, runs, monkeypatch):
 def test_scores_do_not_depend_on_the_blocks(params, runs, monkeypatch):
     # Accumulated block by block, the scores equal those of the run in one block but for the order of sums.
     one = summarize(params, runs, DURATION, 3)
-    monkeypatch.setattr(sim_cli, 'BLOCK_SAMPLES', 333)
     monkeypatch.setattr(metrics, 'BLOCK_SAMPLES', 333)
     many = summarize(params, runs, DURATION, 3)
     del one['timing'], many['timing']
@@ -116,3 +115,18 @@ def test_scores_do_not_depend_on_the_blocks(params, runs, monkeypatch):
     assert all(a[0] == b[0] for a, b in pairs)
     for (path, a), (_, b) in pairs:
         assert (a == pytest.approx(b, rel=1e-12)) if isinstance(a, float) else a == b, path
+
+
+def test_a_run_without_a_forecast_to_score_says_so_and_scores_the_legs(params, runs):
+    """A live run whose predictor made no forecast after the settling time (a restarted predictor, a
+    silent IMU) still gets its leg scores; the prediction's are NaN with 0 forecasts, and the table warns."""
+    log = copy.deepcopy(runs['mpmpc'])
+    log.forecast[:] = np.nan
+    log.used_forecast[:] = False
+    doc = summarize(params, {'mpmpc': log}, DURATION, 0, timing={'realtime_factor': None})
+    prediction = doc['prediction']
+    assert prediction['forecasts_scored'] == 0 and math.isnan(prediction['mu_percent_vs_true']['roll'])
+    assert summarize(params, {'mpmpc': runs['mpmpc']}, DURATION, 0, timing={})['prediction']['forecasts_scored'] > 0
+    scores = doc['controllers']['mpmpc']
+    assert scores['fallback_steps'] == scores['samples_after_settle'] and math.isfinite(scores['error_max_mm'])
+    assert 'no forecast after the settling time' in metrics.format_table(doc)

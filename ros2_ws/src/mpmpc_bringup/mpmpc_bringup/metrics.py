@@ -143,8 +143,17 @@ class PredictionScorer:
 
     def scores(self) -> dict:
         s = self._sums
-        scores = {'ar_order': {}, 'mu_percent_vs_true': {}, 'mu_percent_vs_filtered': {}, 'mu_percent_per_step': {},
-                  'error_deg_mean_per_step': {}, 'mu_percent_per_forecast': {}}
+        scores = {'forecasts_scored': int(self._forecasts), 'ar_order': {}, 'mu_percent_vs_true': {},
+                  'mu_percent_vs_filtered': {}, 'mu_percent_per_step': {}, 'error_deg_mean_per_step': {},
+                  'mu_percent_per_forecast': {}}
+        if not self._forecasts:         # a run with no forecast after the settling time: nothing to score
+            nan, steps = float('nan'), self._step_error.shape[0]
+            for name in ('roll', 'pitch'):
+                scores['ar_order'][name] = 0
+                for key in ('mu_percent_vs_true', 'mu_percent_vs_filtered', 'mu_percent_per_forecast'):
+                    scores[key][name] = nan
+                scores['mu_percent_per_step'][name] = scores['error_deg_mean_per_step'][name] = [nan] * steps
+            return scores
         for c, name in enumerate(('roll', 'pitch')):
             scores['ar_order'][name] = _median_of_counts(self._orders[c])
             scores['mu_percent_vs_true'][name] = 100 * _ratio(float(s['error'][c]), float(s['scale'][c]))
@@ -363,6 +372,8 @@ def format_table(doc: dict) -> str:
             lines.append(f"warning: {m}: {c['fallback_steps']} of {c['samples_after_settle']} samples ran as "
                          "traditional MPC (no forecast in time)")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']
+    if not p['forecasts_scored']:
+        lines.append('warning: no forecast after the settling time: the prediction is not scored')
     lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
                  f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
     lines.append(f"predictor {doc['predictor']['method']}: order roll {p['ar_order']['roll']}, "
