@@ -9,6 +9,8 @@ import json
 import subprocess
 import sys
 
+import struct
+
 import numpy as np
 
 from mpmpc_bringup.mcap_log import read_recording
@@ -18,7 +20,7 @@ from mpmpc_bringup.recording import load_run
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.run_mcap import write_run_mcap
 from mpmpc_bringup.run_recorder import RunRecorder
-from mpmpc_common.parameters import load_parameters
+from mpmpc_common.parameters import forecast_horizon, load_parameters
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
@@ -51,7 +53,8 @@ def test_a_changed_prediction_horizon_reaches_predictor_controller_monitor_and_r
     # The launcher's monitor files the run's messages (lockstep) and decodes them into the same run.
     recording = read_recording(str(path))
     n = log.t.size
-    recorder = RunRecorder(n, int(round(params['timing.sample_time_s'] * 1e9)), lockstep=True)
+    recorder = RunRecorder(n, int(round(params['timing.sample_time_s'] * 1e9)), forecast_horizon(params),
+                           lockstep=True)
     recorder.start()
     for topic in TOPIC_TYPES:
         for data in recording.topics[topic].data if topic in recording.topics else ():
@@ -82,3 +85,25 @@ def test_the_report_loads_no_node_module(tmp_path):
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result == {'code': 0, 'node_modules': []}
     assert (out / 'metrics.json').exists()
+
+
+def test_the_monitor_drops_an_unreadable_message_and_files_the_chains(tmp_path):
+    """A message of a scored topic that cannot be read (a foreign publisher's) is dropped and counted,
+    not filed: the chain's own message of that sample is filed when it comes, and the record holds
+    no more than the run's samples however many messages come."""
+    params, log, path = recorded_run(tmp_path, {})
+    recording = read_recording(str(path))
+    n = log.t.size
+    recorder = RunRecorder(n, int(round(params['timing.sample_time_s'] * 1e9)), forecast_horizon(params),
+                           lockstep=True)
+    recorder.start()
+    stamp = struct.pack('<iI', 0, 5 * int(round(params['timing.sample_time_s'] * 1e9)))     # sample 5's
+    broken = b'\x00\x01\x00\x00' + stamp + b'\xff' * 8                                   # then no valid body
+    for topic in TOPIC_TYPES:
+        for data in recording.topics[topic].data if topic in recording.topics else ():
+            if topic == '/hdu/leg_state' and data[4:12] == stamp:
+                recorder.add(topic, broken)           # ahead of the chain's own, with its stamp
+            recorder.add(topic, data)
+    assert recorder.unreadable >= 1
+    monitored = recorder.run_log(params, 'mpmpc')
+    np.testing.assert_array_equal(monitored.legs, log.legs)

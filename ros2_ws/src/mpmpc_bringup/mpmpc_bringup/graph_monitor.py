@@ -29,6 +29,7 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.command_auth import load_command_key
 from mpmpc_common.input_checks import command_deadline_ns
+from mpmpc_common.parameters import forecast_horizon
 
 
 class GraphMonitor(Node):
@@ -60,9 +61,10 @@ class GraphMonitor(Node):
         self.command_key = load_command_key(params)
         # A command is due at the plant's tick that applies it (input_checks.command_deadline_ns).
         deadline_ns = command_deadline_ns(0, self.dt_ns, int(round(params['plant.tick_lead_s'] * 1e9)))
-        self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers)
         self.clock_pub = self.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS) if lockstep else None
-        self.recorder = RunRecorder(n_steps, self.dt_ns, lockstep, self.publish_clock if lockstep else None)
+        self.recorder = RunRecorder(n_steps, self.dt_ns, forecast_horizon(params), lockstep,
+                                    self.publish_clock if lockstep else None)
+        self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers, self.recorder.command_latency)
         for topic, msg_type in TOPIC_TYPES.items():
             self.create_subscription(msg_type, topic, partial(self.on_message, topic), ri.DATA_QOS, raw=True)
         self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, ri.DIAGNOSTICS_QOS)
@@ -102,22 +104,21 @@ class GraphMonitor(Node):
 
     def graph_scores(self, log: RunLog, executor: str, processes: int) -> dict:
         """The ``graph`` section of the launcher's JSON; ``log`` is :meth:`run_log`'s."""
-        n, imu_stamps, plant_latency = self.recorder.n, self.recorder.imu_stamps, self.reports.plant_latency
-        stamps = np.array(imu_stamps, dtype=np.int64)
+        stamps = self.recorder.imu_stamps
         span = (stamps[-1] - stamps[0]) / 1e9 if stamps.size > 1 else 0.0
         rate = (stamps.size - 1) / span if span > 0 else 0.0
         missing = int(np.sum(~np.isfinite(log.valve[:, 0])))
         # Latency and deadline are the plant's: IMU stamp -> the command's arrival there; a
         # sample's command that never reached the plant is a missed deadline too.
-        arrived = [plant_latency[s] for s in imu_stamps[:n] if s in plant_latency]
-        lat = np.array(arrived, dtype=float) / 1e6
-        unanswered = min(n, len(imu_stamps)) - len(arrived)
+        latency_ns = self.recorder.latency_ns[:stamps.size]
+        lat = latency_ns[latency_ns >= 0] / 1e6
+        unanswered = stamps.size - lat.size
         deadline_ms = self.reports.deadline_ns / 1e6
         return {'rate_hz': rate if not self.lockstep else 1.0 / self.dt,
                 'deadline_misses': int(np.sum(lat >= deadline_ms)) + unanswered if not self.lockstep else 0,
                 'latency_ms': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},
-                'missing_commands': missing, 'executor': executor, 'processes': processes,
+                'missing_commands': missing, 'unreadable_messages': self.recorder.unreadable, 'executor': executor, 'processes': processes,
                 'first_sample_step': int(round(log.t[0] / self.dt)),
                 'clock': 'lockstep' if self.lockstep else 'realtime'}

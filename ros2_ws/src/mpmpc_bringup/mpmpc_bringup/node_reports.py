@@ -7,6 +7,7 @@ run's latency figures), and whether each node's last report covers the run.
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 from mpmpc_common import ros_interface as ri
 
@@ -30,15 +31,18 @@ class NodeReports:
         Latency within which a command meets its plant tick.
     extra_subscribers : int
         Subscribers besides the graph's own on every topic (a recorder).
+    command_latency : callable, optional
+        Takes each (IMU stamp, latency [ns]) the plant reports for a command.
     """
 
-    def __init__(self, sample_time_s: float, deadline_ns: int, extra_subscribers: int = 0):
+    def __init__(self, sample_time_s: float, deadline_ns: int, extra_subscribers: int = 0,
+                 command_latency: Callable[[int, int], None] | None = None):
         self.dt = sample_time_s
+        self.command_latency = command_latency
         self.deadline_ns = deadline_ns
         self.extra = extra_subscribers
         self.matched: dict[str, dict[str, int]] = {}
         self.node_values: dict[str, dict[str, str]] = {}
-        self.plant_latency: dict[int, int] = {}    # real time: command stamp -> latency at the plant [ns]
         self.report_ns: dict[str, int] = {}        # node -> header stamp of its latest report
         self.reports_after_end: dict[str, int] = {}    # node -> reports that came after the run's end
         self.on_time_streak = 0                    # real time: commands in a row within their deadline,
@@ -53,7 +57,8 @@ class NodeReports:
         if node == 'hdu_plant':
             for pair in values.get('command_latencies_ns', '').split():
                 stamp, latency = map(int, pair.split(':'))
-                self.plant_latency[stamp] = latency
+                if self.command_latency is not None:
+                    self.command_latency(stamp, latency)
                 if self.streak_from_ns is not None and stamp >= self.streak_from_ns:
                     self.on_time_streak = self.on_time_streak + 1 if latency < self.deadline_ns else 0
         self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()

@@ -22,7 +22,6 @@ from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import read_imu_orientation, read_joint_state, read_path_orientations, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.parameters import forecast_horizon
 from mpmpc_common.quaternion import rpy_from_quaternion
 
 TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
@@ -94,39 +93,50 @@ class SampleArrays:
     received: np.ndarray     # (len(SCORED_TOPICS), n) bool
 
 
+def empty_samples(n: int, horizon: int) -> SampleArrays:
+    """``SampleArrays`` of n samples with nothing received: NaN, orders 0."""
+    return SampleArrays(np.full((n, 2), np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan),
+                        np.zeros((n, 2), dtype=int), np.full((n, horizon, 2), np.nan),
+                        np.full((n, 6), np.nan), np.full((n, 6), np.nan),
+                        np.zeros((len(SCORED_TOPICS), n), dtype=bool))
+
+
+def store_message(out: SampleArrays, topic: str, k: int, data: bytes) -> None:
+    """Decode one serialized message of a scored ``topic`` into sample k of ``out``.
+
+    Raises UnreadableMessage naming the topic when it cannot be read (``out`` unchanged).
+    """
+    try:
+        value = _READERS[topic](data)
+    except (ValueError, KeyError, IndexError, RuntimeError) as exc:  # RuntimeError: rclpy's deserializer
+        raise UnreadableMessage(f'a {topic} message cannot be read: {exc}') from None
+    out.received[SCORED_TOPICS.index(topic), k] = True
+    if topic == ri.IMU:
+        out.measured[k] = value
+    elif topic == ri.SHIP_TRUE_POSE:
+        out.truth[k] = value
+    elif topic == ri.FORECAST:
+        if len(value) == out.forecast.shape[1]:      # an empty path: no forecast
+            out.forecast[k] = value
+    elif topic == ri.PREDICTOR_STATE:
+        out.filtered[k], out.orders[k] = value
+    elif topic == ri.VALVE_COMMAND:
+        out.valve[k] = value
+    else:
+        out.legs[k] = value
+
+
 def decode_samples(messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int, horizon: int) -> SampleArrays:
     """Decode ``messages[topic]``, (sample k, serialized message) pairs, of the scored topics.
 
     Pairs with k outside 0 .. n-1 are skipped. Raises UnreadableMessage naming the topic of the
     first message that cannot be read.
     """
-    out = SampleArrays(np.full((n, 2), np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan),
-                       np.zeros((n, 2), dtype=int), np.full((n, horizon, 2), np.nan),
-                       np.full((n, 6), np.nan), np.full((n, 6), np.nan),
-                       np.zeros((len(SCORED_TOPICS), n), dtype=bool))
-    for row, topic in enumerate(SCORED_TOPICS):
-        read = _READERS[topic]
+    out = empty_samples(n, horizon)
+    for topic in SCORED_TOPICS:
         for k, data in messages.get(topic, ()):
-            if not 0 <= k < n:
-                continue
-            try:
-                value = read(data)
-            except (ValueError, KeyError, IndexError, RuntimeError) as exc:  # RuntimeError: rclpy's deserializer
-                raise UnreadableMessage(f'a {topic} message cannot be read: {exc}') from None
-            out.received[row, k] = True
-            if topic == ri.IMU:
-                out.measured[k] = value
-            elif topic == ri.SHIP_TRUE_POSE:
-                out.truth[k] = value
-            elif topic == ri.FORECAST:
-                if len(value) == horizon:      # an empty path: no forecast
-                    out.forecast[k] = value
-            elif topic == ri.PREDICTOR_STATE:
-                out.filtered[k], out.orders[k] = value
-            elif topic == ri.VALVE_COMMAND:
-                out.valve[k] = value
-            else:
-                out.legs[k] = value
+            if 0 <= k < n:
+                store_message(out, topic, k, data)
     return out
 
 
@@ -140,19 +150,6 @@ def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wa
     return RunLog(mode, (first + np.arange(truth.shape[0])) * dt, truth, samples.measured[window],
                   samples.filtered[window], forecast, samples.orders[window], samples.legs[window], reference,
                   samples.valve[window], (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s)
-
-
-def decode_run(params: Mapping, mode: str, messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int,
-               wall_s: float, steps: np.ndarray | None = None) -> RunLog:
-    """All n samples of ``messages`` as a ``RunLog`` (what was not received stays NaN).
-
-    ``steps`` places sample i at t = steps[i] * dt in the sea (default: i).
-    """
-    samples = decode_samples(messages, n, forecast_horizon(params))
-    log = run_log(params, mode, samples, slice(0, n), wall_s)
-    if steps is not None:
-        log.t = steps * params['timing.sample_time_s']
-    return log
 
 
 def sea_steps(imu_stamps: Sequence[int], first_sample_stamp_ns: int | None, sample_time_ns: int, n: int) -> np.ndarray:

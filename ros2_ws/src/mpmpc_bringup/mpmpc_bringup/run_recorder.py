@@ -1,8 +1,10 @@
 """The record of a graph run: every chain message filed under its sample, without ROS.
 
 Messages come serialized and are filed by the header stamp read straight from
-the CDR bytes (every graph message starts with std_msgs/Header); decoding
-waits until the run is over (:mod:`mpmpc_bringup.run_decoder`). In lockstep
+the CDR bytes (every graph message starts with std_msgs/Header); the scored
+ones are decoded as they are filed into arrays of the run's samples, so what
+the record holds is fixed by its length (:mod:`mpmpc_bringup.run_decoder`;
+a message that cannot be read is dropped and counted). In lockstep
 sample k is stamped k dt and is complete when every topic of it is in, with
 the leg state of k+1 standing for the plant's step; the clock's owner then
 starts sample k+1. In real time the IMU samples are numbered as they come
@@ -17,7 +19,8 @@ from typing import Callable, Mapping
 import numpy as np
 
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.run_decoder import TOPIC_TYPES, decode_run, sea_steps
+from mpmpc_bringup.run_decoder import (SCORED_TOPICS, TOPIC_TYPES, UnreadableMessage, empty_samples, run_log,
+                                      sea_steps, store_message)
 from mpmpc_common import ros_interface as ri
 from mpmpc_common.cdr_codec import header_stamp_ns
 
@@ -31,6 +34,8 @@ _UNPAIRED_MAX = 200
 # Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
 _ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
 _DRAIN_S = 0.5
+# Real time: IMU stamps kept to file the chain's answers under their sample (they come within a few).
+_INDEX_KEPT = 1000
 
 
 class RunRecorder:
@@ -41,21 +46,26 @@ class RunRecorder:
     n_steps : int
         Samples to record.
     sample_time_ns : int
+    horizon : int
+        Forecast horizon H [samples].
     lockstep : bool
     start_sample : callable or None
         Lockstep: called with k when sample k may start (every message of k - 1 is in).
     """
 
-    def __init__(self, n_steps: int, sample_time_ns: int, lockstep: bool,
+    def __init__(self, n_steps: int, sample_time_ns: int, horizon: int, lockstep: bool,
                  start_sample: Callable[[int], None] | None = None):
         self.n = n_steps
         self.dt_ns = sample_time_ns
         self.lockstep = lockstep
         self.start_sample = start_sample
         self.received = np.zeros(n_steps + 1, dtype=np.int64)    # per sample: the _PART bits filed
-        self.raw: dict[str, list[tuple[int, bytes]]] = {topic: [] for topic in TOPIC_TYPES}
-        self.imu_stamps: list[int] = []
-        self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
+        self.samples = empty_samples(n_steps, horizon)
+        self.unreadable = 0                         # chain messages dropped: they could not be read
+        self._imu_stamps = np.zeros(n_steps, dtype=np.int64)
+        self.imu_count = 0
+        self.latency_ns = np.full(n_steps, -1, dtype=np.int64)   # real time: IMU stamp -> command at the plant
+        self.index: dict[int, int] = {}            # real time: recent IMU stamps -> sample index
         self.before_imu: dict[int, list] = {}      # real time: stamp -> (topic, data) in before its IMU sample
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
         self.unpaired: dict[str, dict[int, bytes]] = {ri.IMU: {}, ri.SHIP_TRUE_POSE: {}}   # real time, by stamp
@@ -72,15 +82,20 @@ class RunRecorder:
             self.start_sample(0)
 
     @property
+    def imu_stamps(self) -> np.ndarray:
+        """Stamps of the samples numbered so far [ns]."""
+        return self._imu_stamps[:self.imu_count]
+
+    @property
     def samples_done(self) -> int:
         """Lockstep: complete samples; real time: IMU samples numbered."""
-        return self.step if self.lockstep else len(self.imu_stamps)
+        return self.step if self.lockstep else self.imu_count
 
     @property
     def done(self) -> bool:
         if self.lockstep:
             return self.step >= self.n
-        if len(self.imu_stamps) < self.n:
+        if self.imu_count < self.n:
             return False
         return self.received[self.n - 1] & _ANSWERS == _ANSWERS or time.perf_counter() - self.end_wall > _DRAIN_S
 
@@ -117,17 +132,20 @@ class RunRecorder:
         if topic == ri.IMU:
             if not self.started:
                 return
-            if not self.lockstep and len(self.imu_stamps) >= self.n:
+            if not self.lockstep and self.imu_count >= self.n:
                 self.closed = True
                 return
             if not self.lockstep:
-                self.index[ns] = len(self.imu_stamps)
+                self.index[ns] = self.imu_count
+                if len(self.index) > _INDEX_KEPT:
+                    del self.index[next(iter(self.index))]
                 self.end_wall = time.perf_counter()
-            self.imu_stamps.append(ns)
+            self._imu_stamps[self.imu_count] = ns
+            self.imu_count += 1
             if not self.lockstep:
                 # The newest leg state and platform pose stand for this sample until newer ones come.
                 for held_topic, held in self.newest.items():
-                    self.raw[held_topic].append((len(self.imu_stamps) - 1, held))
+                    self._store(held_topic, self.imu_count - 1, held)
                 if self.before_imu:      # anything of this stamp may be in already (the chain runs in other processes)
                     for waiting_topic, waiting_data in self.before_imu.pop(ns, ()):
                         self.file(waiting_topic, waiting_data, ns)
@@ -135,23 +153,23 @@ class RunRecorder:
         if self.lockstep:
             k = ns // self.dt_ns
             if topic == ri.LEG_STATE:          # leg state k+1 closes sample k
-                if k < self.n:
-                    self.raw[topic].append((k, data))
+                if k < self.n and not self._store(topic, k, data):
+                    return
                 k, part = k - 1, _LEGS_NEXT
         elif topic in (ri.LEG_STATE, ri.PLATFORM_POSE):
             self.newest[topic] = data
             if self.closed:
                 return
-            k = len(self.imu_stamps) - 1       # real time: the newest stands for the latest IMU sample
+            k = self.imu_count - 1             # real time: the newest stands for the latest IMU sample
         else:
             k = self.index.get(ns, -1)
-            if k < 0 and self.started and len(self.imu_stamps) < self.n:
+            if k < 0 and self.started and self.imu_count < self.n:
                 self.before_imu.setdefault(ns, []).append((topic, data))
                 return
         if not 0 <= k < self.n:
             return
-        if topic != ri.LEG_STATE or not self.lockstep:
-            self.raw[topic].append((k, data))
+        if (topic != ri.LEG_STATE or not self.lockstep) and not self._store(topic, k, data):
+            return
         self.received[k] |= part
         if self.lockstep and k == self.step:
             while self.step < self.n and self.received[self.step] == _COMPLETE:
@@ -161,10 +179,28 @@ class RunRecorder:
                 elif self.start_sample is not None:
                     self.start_sample(self.step)
 
+    def _store(self, topic: str, k: int, data: bytes) -> bool:
+        """Decode a scored topic's message into sample k; False (counted) when it cannot be read."""
+        if topic in SCORED_TOPICS:
+            try:
+                store_message(self.samples, topic, k, data)
+            except UnreadableMessage:
+                self.unreadable += 1
+                return False
+        return True
+
+    def command_latency(self, stamp_ns: int, latency_ns: int) -> None:
+        """Real time: the plant's latency of the command for the IMU sample stamped ``stamp_ns``."""
+        k = self.index.get(stamp_ns)
+        if k is not None:
+            self.latency_ns[k] = latency_ns
+
     def run_log(self, params: Mapping, mode: str, first_sample_stamp_ns: int | None = None) -> RunLog:
         """The record as the offline simulator's ``RunLog`` (samples not received stay NaN).
 
         Real time: ``first_sample_stamp_ns``, the ship's sample 0, places the samples in the sea.
         """
-        steps = None if self.lockstep else sea_steps(self.imu_stamps, first_sample_stamp_ns, self.dt_ns, self.n)
-        return decode_run(params, mode, self.raw, self.n, self.end_wall - self.start_wall, steps)
+        log = run_log(params, mode, self.samples, slice(0, self.n), self.end_wall - self.start_wall)
+        if not self.lockstep:
+            log.t = sea_steps(self.imu_stamps, first_sample_stamp_ns, self.dt_ns, self.n) * params['timing.sample_time_s']
+        return log
