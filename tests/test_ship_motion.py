@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy import integrate, optimize, signal
 
+from mpmpc_common.parameters import measurement_variance
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 from mpmpc_ship_sim.ship_response import SecondOrderRao
@@ -297,3 +298,14 @@ def test_imu_options_quantise_bias_and_drop_without_changing_the_noise(params):
     np.testing.assert_array_equal(np.isnan([again.measure(*x)[0] for x in truth]), missing)
     other = ImuSensor.from_params(dict(p, **{'sea.seed': seed + 1}), ship_rngs(seed + 1)[1])
     assert not np.array_equal(np.isnan([other.measure(*x)[0] for x in truth]), missing)
+
+
+@pytest.mark.parametrize('resolution_deg', [0.0, 0.02])
+def test_measurement_variance_is_the_variance_of_the_imu_error(params, resolution_deg):
+    # The IMU's reported covariance (and the Kalman filter's R): the error's variance, noise plus rounding.
+    p = dict(params, **{'imu.resolution_deg': resolution_deg})
+    n = 100000
+    sensor = ImuSensor.from_params(p, ship_rngs(12)[1])
+    truth = 0.3 * np.sin(0.0123 * np.arange(n))
+    error = np.array([sensor.measure(x, 0.0)[0] for x in truth]) - truth
+    np.testing.assert_allclose(error.var(), measurement_variance(p), rtol=0.02)

@@ -393,6 +393,15 @@ def ar_lag_spacing(params: Mapping[str, Any]) -> int:
     return (params['predictor.filter_window'] - 1) // 2 + forecast_horizon(params)
 
 
+def measurement_variance(params: Mapping[str, Any]) -> float:
+    """Variance of an IMU angle [rad^2]: uniform noise on [-a, a] (a^2 / 3) plus quantisation to q (q^2 / 12).
+
+    What the IMU reports as its covariance and the Kalman filter assumes (kept > 0 for it)."""
+    noise = math.radians(params['imu.noise_deg']) ** 2 / 3.0
+    step = math.radians(params['imu.resolution_deg'])
+    return max(noise + step * step / 12.0, 1e-14)
+
+
 def min_data_window(max_order: int) -> int:
     """Shortest ``predictor.data_window`` N for ``predictor.max_order``, whatever the lag spacing m.
 

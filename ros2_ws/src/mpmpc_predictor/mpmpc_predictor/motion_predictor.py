@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpmpc_common.parameters import ar_lag_spacing, forecast_horizon, min_data_window
+from mpmpc_common.parameters import ar_lag_spacing, forecast_horizon, measurement_variance, min_data_window
 from mpmpc_predictor.ar_model import SlidingWindowRls, select_order_bic
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter
 from mpmpc_predictor.moving_average import MovingAverageFilter
@@ -299,13 +299,6 @@ class MotionPredictor:
         self._orders = (self._wiener.regressors, self._wiener.regressors)
         return Forecast(step=self._samples - 1, current=out[0], horizon=out[1:],
                         filtered=np.full(2, math.nan) if filtered is None else filtered, orders=self._orders)
-
-
-def measurement_variance(params: Mapping) -> float:
-    """Variance of the IMU's uniform noise on [-a, a], a^2 / 3 [rad^2], and at least that of its quantisation."""
-    noise = math.radians(params['imu.noise_deg']) ** 2 / 3.0
-    step = math.radians(params['imu.resolution_deg'])
-    return max(noise + step * step / 12.0, 1e-14)
 
 
 def filter_lag_samples(params: Mapping) -> int:

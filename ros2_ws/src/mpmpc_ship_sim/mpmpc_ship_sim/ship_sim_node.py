@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -22,7 +21,7 @@ from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, IMU, SHIP_FR
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
-from mpmpc_common.parameters import ParameterError
+from mpmpc_common.parameters import ParameterError, measurement_variance
 from mpmpc_common.quaternion import quaternion_from_rpy
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.rao_table import RaoTableError
@@ -43,7 +42,7 @@ class ShipSimNode(Node):
         except RaoTableError as exc:
             raise ParameterError('ship.rao_file', str(exc)) from None
         self.imu = ImuSensor.from_params(params, imu_rng)
-        variance = np.radians(params['imu.noise_deg']) ** 2 / 3.0     # uniform noise on [-a, a]
+        variance = measurement_variance(params)
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
         # (REP-145 style); rates and accelerations are not provided (-1).
         not_provided = [-1.0] + [0.0] * 8
