@@ -17,9 +17,10 @@ Reasons, checked in this order (the first that applies is the one counted):
     or a reordered sample is used once, never stepped again.
 ``out_of_sequence``
     Lockstep only: not the sample after the last one used (its stamp plus one
-    sample); the first one must lie on the sample grid, not ahead of the clock. The chain waits for each sample in turn, so a message stamped
-    off the grid or ahead of it (a foreign publisher) would otherwise take the
-    place of the next sample and stall the chain.
+    sample); the first one must lie on the sample grid, not ahead of the clock.
+    The chain waits for each sample in turn, so a message stamped off the grid
+    or ahead of it (a foreign publisher) would otherwise take the place of the
+    next sample and stall the chain.
 ``not_finite``, ``not_unit``, ``envelope``, ``jump``, ``names``, ``stroke``
     Values: non-finite, a quaternion whose norm is off 1 by more than
     ``safety.quaternion_tolerance``, roll or pitch beyond
@@ -84,6 +85,11 @@ class InputLimits:
                    math.radians(params['safety.attitude_jump_deg']),
                    math.radians(params['safety.ship_rate_limit_deg_s']) * params['timing.sample_time_s'],
                    params['platform.leg_min_m'] - margin, params['platform.leg_max_m'] + margin)
+
+
+def stamp_is_valid(ns: int) -> bool:
+    """A sample stamp the chain can answer: from 0 up to (not including) 2^31 s, Time's int32 seconds."""
+    return 0 <= ns < 2**31 * 1_000_000_000
 
 
 def check_stamp(limits: InputLimits, stamp_ns: int, now_ns: int, frame: bytes, expected_frame: bytes,

@@ -133,7 +133,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
               'CSV table of roll and pitch RAOs (docs/sweep.md) replacing the parametric response; '
               'empty: the parametric response of ship.roll.* and ship.pitch.*'),
     _f('imu.noise_deg', 0.0, 5.0, 'half-width of the uniform IMU noise [deg]'),
-    _f('imu.resolution_deg', 0.0, 1.0, 'IMU output resolution: roll and pitch rounded to multiples of it (0: off) [deg]'),
+    _f('imu.resolution_deg', 0.0, 1.0,
+       'IMU output resolution: roll and pitch rounded to multiples of it (0: off) [deg]'),
     ParamSpec('imu.bias_deg', 'float_list', 'constant IMU bias on roll, pitch [deg]', -5.0, 5.0, length=2),
     _f('imu.drop_probability', 0.0, 0.5, 'chance that a sample is missing (seeded by sea.seed) [-]'),
     ParamSpec('predictor.method', 'str', 'forecast method: ar (paper: moving average + AR), kalman '
@@ -217,8 +218,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
        open_low=True),
     _f('plant.hydraulic.valve_rated_flow_m3_s', 0.0, 1.0,
        'hydraulic plant: flow of one metering edge fully open at the rated drop [m^3/s]', open_low=True),
-    _f('plant.hydraulic.valve_rated_drop_pa', 0.0, 1e8, 'hydraulic plant: pressure drop per edge of the rated flow [Pa]',
-       open_low=True),
+    _f('plant.hydraulic.valve_rated_drop_pa', 0.0, 1e8,
+       'hydraulic plant: pressure drop per edge of the rated flow [Pa]', open_low=True),
     _f('plant.hydraulic.valve_laminar_pressure_pa', 0.0, 1e7,
        'hydraulic plant: laminar-turbulent transition drop of the orifice law [Pa]', open_low=True),
     _f('plant.hydraulic.spool_natural_freq_rad_s', 0.0, 1e5, 'hydraulic plant: spool natural frequency [rad/s]',
@@ -461,7 +462,8 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
                                            f'platform.leg_max_m = {lmax:g} m)')
     dt, lead = p['timing.sample_time_s'], p['plant.tick_lead_s']
     if lead >= dt:
-        fail('plant.tick_lead_s', f'{lead:g} s is a whole sample or more; allowed: below timing.sample_time_s = {dt:g} s')
+        fail('plant.tick_lead_s',
+             f'{lead:g} s is a whole sample or more; allowed: below timing.sample_time_s = {dt:g} s')
     # A sample whose forecast is not waited for any longer must still reach the plant's tick.
     elif p['controller.forecast_wait_s'] >= dt - lead:
         fail('controller.forecast_wait_s',

@@ -73,11 +73,6 @@ def stamp_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def stamp_is_valid(ns: int) -> bool:
-    """A sample stamp the chain can answer: from 0 up to (not including) 2^31 s, Time's int32 seconds."""
-    return 0 <= ns < 2**31 * 1_000_000_000
-
-
 def _descriptor(name: str) -> ParameterDescriptor:
     spec = SCHEMA[name]
     desc = ParameterDescriptor(name=name, description=f'{spec.description}; allowed: {spec.range_text()}')

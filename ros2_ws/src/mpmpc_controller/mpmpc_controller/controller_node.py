@@ -10,13 +10,9 @@ too late (``stale_samples``) or the loops held over a gap (``held_samples``). Wi
 (random per start), a sequence number and a MAC (:mod:`mpmpc_common.command_auth`), which the plant
 checks.
 
-Every input passes ``mpmpc_common.input_checks`` first (stamp window around the node's clock, frame,
-finite and plausible values, newer than the last used); the others are dropped, counted by reason,
-and never make a step, so the loops step exactly once per valid sample stamp. In lockstep only the
-sample after the last one is taken, and an IMU sample whose stamp passes but whose values do not is
-answered all the same (the chain waits for its command), on the forecast or else on the last valid
-attitude. A forecast whose stamp and frame pass but whose poses do not is no forecast: its sample
-runs as traditional MPC.
+Every input is checked and booked by :class:`mpmpc_controller.controller_inputs.ControllerInputs`
+(its docstring has the rules); an input that fails is dropped, counted by reason, and never makes a
+step, so the loops step exactly once per valid sample stamp.
 """
 from __future__ import annotations
 
@@ -29,13 +25,13 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, LEG_NAMES, LEG_REFERENCE, LEG_STATE, SHIP_FRAME,
-                                        VALVE_COMMAND, WORLD_FRAME, declare_parameters, stamp_is_valid)
+                                        VALVE_COMMAND, WORLD_FRAME, declare_parameters)
 from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, read_imu_orientation,
                                     read_joint_positions, read_path_orientations)
 from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
-from mpmpc_common.input_checks import (DropCounts, InputLimits, check_forecast, check_leg_state, check_orientation,
-                                       check_stamp)
+from mpmpc_common.input_checks import InputLimits
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_controller.controller_inputs import ControllerInputs
 from mpmpc_controller.sample_schedule import SampleSchedule, ScheduledSteps
 from mpmpc_controller.saturation import SaturationCounter, SaturationLimits
 from mpmpc_controller.stabilizer import ControlOutput, StabilizerController
@@ -48,12 +44,10 @@ class ControllerNode(Node):
         params = declare_parameters(self)
         self.lockstep = self.get_parameter('use_sim_time').value
         self.sample_ns = int(round(params['timing.sample_time_s'] * 1e9))
-        self.sequence_ns = self.sample_ns if self.lockstep else None     # lockstep takes each sample in turn
         self.controller = StabilizerController.from_params(params)
         self.schedule = SampleSchedule.from_params(params, self.lockstep, self.controller.uses)
         self.steps = ScheduledSteps(self.controller, self.schedule)
         self.saturation = SaturationCounter(SaturationLimits.from_params(params))
-        self.limits = InputLimits.from_params(params)
         self.command_pub = self.create_publisher(JointState, VALVE_COMMAND, DATA_QOS)
         self.reference_pub = self.create_publisher(JointTrajectory, LEG_REFERENCE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.command_pub, self.reference_pub], self.diagnostic_values,
@@ -67,90 +61,51 @@ class ControllerNode(Node):
         self.create_subscription(Imu, IMU, self.on_imu, DATA_QOS, raw=True)
         self.create_subscription(Path, FORECAST, self.on_forecast, DATA_QOS, raw=True)
         self.create_subscription(JointState, LEG_STATE, self.on_legs, DATA_QOS, raw=True)
-        self.dropped = DropCounts(['imu', 'forecast', 'leg_state'])
-        self.imu_frame, self.forecast_frame = SHIP_FRAME.encode(), WORLD_FRAME.encode()
-        self.leg_names = tuple(name.encode() for name in LEG_NAMES)
-        self.last_forecast_stamp = self.last_legs_stamp = -1    # of the last used
-        self.bad_forecasts = self.bad_stamps = 0
+        self.inputs = ControllerInputs(InputLimits.from_params(params), self.schedule, self.sample_ns,
+                                       SHIP_FRAME.encode(), WORLD_FRAME.encode(), [name.encode() for name in LEG_NAMES])
         # Real time: one timer, armed for the forecast deadline of the oldest waiting sample.
         self.forecast_deadline = None if self.lockstep else OneShotTimer(self, self.on_forecast_deadline)
 
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    # -- inputs ---------------------------------------------------------------
+    # -- inputs: decoded here, checked and booked by ControllerInputs ----------
     def on_imu(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/Imu``."""
         decoded = self.diagnostics.read(read_imu_orientation, data)
         if decoded is None:
             return
-        stamp, frame, quaternion = decoded
-        if not stamp_is_valid(stamp):        # its command could not be stamped
-            self.bad_stamps += 1
-            self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
-            return
-        reason = check_stamp(self.limits, stamp, self.now_ns(), frame, self.imu_frame, self.schedule.imu_newer_than,
-                             self.sequence_ns)
-        if reason is not None:
-            self.dropped.drop('imu', reason)
-            return
-        reason, roll, pitch = check_orientation(self.limits, quaternion)
-        measured = np.array([roll, pitch]) if reason is None else None
-        if reason is not None:
-            self.dropped.drop('imu', reason)
-            if not self.lockstep:              # real time: the plant holds the last command over it
-                return
-        if self.schedule.add_imu(stamp, measured, self.now_ns()):
-            self.diagnostics.set(WARN, 'forecast missing: traditional MPC')
-        self.try_step(stamp)
-        if stamp > self.schedule.done:
-            self.arm_forecast_deadline()
+        stamp, warning = self.inputs.imu(*decoded, self.now_ns())
+        if warning is not None:
+            self.diagnostics.set(WARN, warning)
+        if stamp is not None:
+            self.try_step(stamp)
+            if stamp > self.schedule.done:
+                self.arm_forecast_deadline()
 
     def on_forecast(self, data: bytes) -> None:
-        """A serialized ``nav_msgs/Path``; no poses means no forecast for its stamp.
-
-        A malformed one is dropped and counted; a stream of them reads as a silent predictor.
-        """
+        """A serialized ``nav_msgs/Path``; no poses means no forecast for its stamp."""
         try:
-            stamp, frame, orientations = read_path_orientations(data)
+            decoded = read_path_orientations(data)
         except ValueError as exc:
-            self.bad_forecasts += 1
-            self.diagnostics.set(WARN, f'malformed forecast ignored: {exc}')
+            self.diagnostics.set(WARN, self.inputs.forecast_malformed(exc))
             return
-        now = self.now_ns()
-        reason = check_stamp(self.limits, stamp, now, frame, self.forecast_frame,
-                             max(self.last_forecast_stamp, self.schedule.done), self.sequence_ns)
-        if reason in (None, 'not_newer'):      # a late forecast: the predictor is alive all the same
-            self.schedule.forecast_heard(now)
-        if reason is not None:
-            self.dropped.drop('forecast', reason)
-            return
-        self.last_forecast_stamp = stamp
-        reason, attitudes = check_forecast(self.limits, orientations, self.schedule.attitude_for(stamp))
-        if reason is not None:                 # no forecast for this sample: traditional MPC at once
-            self.dropped.drop('forecast', reason)
-        self.schedule.add_forecast(stamp, attitudes)
-        self.try_step(stamp)
+        stamp = self.inputs.forecast(*decoded, self.now_ns())
+        if stamp is not None:
+            self.try_step(stamp)
 
     def on_legs(self, data: bytes) -> None:
-        """A serialized ``sensor_msgs/JointState``: the six leg lengths [m]; anything else is dropped."""
+        """A serialized ``sensor_msgs/JointState``: the six leg lengths [m]."""
         decoded = self.diagnostics.read(read_joint_positions, data)
         if decoded is None:
             return
-        stamp, frame, names, position = decoded
-        reason = check_stamp(self.limits, stamp, self.now_ns(), frame, b'', self.last_legs_stamp, self.sequence_ns)
-        if reason is None:
-            reason = check_leg_state(self.limits, names, self.leg_names, position)
-        if reason is not None:
-            self.dropped.drop('leg_state', reason)
+        stamp, first_legs = self.inputs.legs(*decoded, self.now_ns())
+        if stamp is None:
             return
-        self.last_legs_stamp = stamp
-        legs = np.array(position)
-        first = self.schedule.add_legs(stamp, legs)
-        if first:
-            self.controller.reset(legs)
+        if first_legs is not None:
+            self.controller.reset(first_legs)
         self.try_step(stamp)
-        if first:
+        if first_legs is not None:
             self.arm_forecast_deadline()     # samples that came before the legs wait no longer
 
     # -- the steps ------------------------------------------------------------
@@ -185,9 +140,8 @@ class ControllerNode(Node):
             self.diagnostics.set(OK, 'MPMPC on the forecast')
 
     def diagnostic_values(self) -> dict:
-        return {'mode': self.controller.mode, **self.steps.values(), 'bad_forecasts': self.bad_forecasts,
-                'bad_stamps': self.bad_stamps, **self.dropped.counts, **self.saturation.diagnostic_values(),
-                **step_time_values(self.steps.step_ns)}
+        return {'mode': self.controller.mode, **self.steps.values(), **self.inputs.values(),
+                **self.saturation.diagnostic_values(), **step_time_values(self.steps.step_ns)}
 
 
 def main(argv=None) -> int:

@@ -29,9 +29,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, PREDICTOR_STATE, SHIP_FRAME, WORLD_FRAME,
-                                        declare_parameters, stamp_is_valid)
+                                        declare_parameters)
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
-from mpmpc_common.input_checks import DropCounts, InputLimits, check_orientation, check_stamp
+from mpmpc_common.input_checks import DropCounts, InputLimits, check_orientation, check_stamp, stamp_is_valid
 from mpmpc_common.quaternion import quaternions_from_rpy
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_predictor.imu_watch import ImuWatch
