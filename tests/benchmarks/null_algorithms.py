@@ -74,9 +74,9 @@ def replaced_algorithms() -> Iterator[None]:
         _replace(stack, StabilizerController, 'step', _control)
         _replace(stack, GuardedPlant, 'step', _hold)
         _replace(stack, mpmpc_common.kinematics, 'residual_motion', _residual)
-        plant_node = sys.modules.get('mpmpc_plant.plant_node')    # it imports residual_motion by name
-        if plant_node is not None:
-            _replace(stack, plant_node, 'residual_motion', _residual)
+        plant_core = sys.modules.get('mpmpc_plant.plant_core')    # it imports residual_motion by name
+        if plant_core is not None:
+            _replace(stack, plant_core, 'residual_motion', _residual)
         yield
 
 
