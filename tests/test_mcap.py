@@ -34,7 +34,8 @@ from mpmpc_bringup import replay_cli, report_cli
 from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording, type_name
 from mpmpc_bringup.metrics import summarize
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS, RECORDED_TOPICS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
+from mpmpc_bringup.recorder import LEG_ERROR, MARKERS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
+from mpmpc_bringup.recorder_node import RECORDED_TOPICS
 from mpmpc_bringup.run_decoder import (TOPIC_TYPES, imu_roll_pitch, joint_efforts, joint_positions, path_roll_pitch,
                                        pose_roll_pitch)
 from mpmpc_common.cdr_codec import header_stamp_ns

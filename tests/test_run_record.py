@@ -13,7 +13,7 @@ import numpy as np
 
 from mpmpc_bringup.mcap_log import read_recording
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder_node import run_metadata
+from mpmpc_bringup.recorder import run_metadata
 from mpmpc_bringup.recording import load_run
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.run_mcap import write_run_mcap

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS
+from mpmpc_bringup.recorder import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import (LINE_LIST, PLATFORM, SHIP, PlatformScene, PoseFrames,
                                  matrix_from_quaternion, static_transforms)
 from mpmpc_bringup.metrics import summarize

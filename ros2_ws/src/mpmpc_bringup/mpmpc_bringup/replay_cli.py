@@ -168,7 +168,7 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None,
     if json_path:
         write_json(json_path, doc)
     if record:
-        from mpmpc_bringup.recorder_node import run_metadata
+        from mpmpc_bringup.recorder import run_metadata
         from mpmpc_bringup.run_mcap import write_run_mcap
         count = write_run_mcap(record, params, log, run_metadata(params, mode, 'lockstep', 'mpmpc-replay --rerun',
                                                                  n * dt))

@@ -11,7 +11,7 @@ import numpy as np
 from mpmpc_bringup.mcap_log import (END, PARAMS, RUN, SOFTWARE, McapLogWriter, message_definition, qos_profiles_yaml,
                                     type_name)
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.recorder_node import TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE, TF_QOS, TF_STATIC_QOS, qos_dict
+from mpmpc_bringup.recorder import TF, TF_MSG_TEXT, TF_QOS, TF_STATIC, TF_STATIC_QOS, TF_TYPE, qos_dict, tf_tuples
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
 from mpmpc_common import ros_interface as ri
@@ -24,15 +24,11 @@ from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
 _NOT_PROVIDED = [-1.0] + [0.0] * 8
 
 
-def _tf(transforms) -> list[tuple]:
-    return [(t.parent, t.child, t.translation, t.rotation) for t in transforms]
-
-
 def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[str, Mapping[str, str]]) -> int:
     """Write ``log`` to ``path``; returns the number of messages.
 
     ``metadata`` holds the ``mpmpc.run`` / ``mpmpc.params`` / ``mpmpc.software`` records
-    (``recorder_node.run_metadata`` with clock 'lockstep').
+    (``recorder.run_metadata`` with clock 'lockstep').
     """
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
     offset = int(metadata[RUN].get('log_time_offset_ns', 0))
@@ -61,7 +57,7 @@ def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[st
         counts[channel] = counts.get(channel, 0) + 1
     g_e, g_r_e = base_pose_in_inertial(log.truth[:, 0], log.truth[:, 1], depth)
     residual = np.zeros(6)
-    put(static_channel, 0, encode_tf_message(0, _tf(static_transforms(depth))))
+    put(static_channel, 0, encode_tf_message(0, tf_tuples(static_transforms(depth))))
     for k in range(log.t.size):
         stamp = k * dt_ns
         roll, pitch = log.truth[k]
@@ -83,7 +79,7 @@ def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[st
         r_p = rotation_matrix(*residual[3:])
         put(channels[ri.PLATFORM_POSE], stamp, pose.encode(stamp, (*g_p, *quaternion_from_matrix(r_p))))
         if on_display_grid(stamp, params['timing.sample_time_s']):
-            put(tf_channel, stamp, encode_tf_message(stamp, _tf(frame_transforms(g_e[k], g_r_e[k], g_p, r_p, depth))))
+            put(tf_channel, stamp, encode_tf_message(stamp, tf_tuples(frame_transforms(g_e[k], g_r_e[k], g_p, r_p, depth))))
     topics = {cid: topic for topic, cid in channels.items()} | {tf_channel: TF, static_channel: TF_STATIC}
     writer.close({END: {'messages': json.dumps({topics[c]: n for c, n in counts.items()})}})
     return sum(counts.values())
