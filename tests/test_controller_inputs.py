@@ -1,4 +1,4 @@
-"""ControllerInputs: which decoded inputs the controller books, and what it says about the others."""
+"""ControllerInputs: which decoded inputs the controller takes, and what it says about the others."""
 from __future__ import annotations
 
 import numpy as np
@@ -36,22 +36,22 @@ def dropped(i: ControllerInputs) -> dict[str, int]:
 
 
 @pytest.mark.parametrize('lockstep', [True, False])
-def test_a_valid_imu_sample_is_booked_with_its_attitude(params, lockstep):
+def test_a_valid_imu_sample_is_taken_with_its_attitude(params, lockstep):
     i = inputs(params, lockstep)
-    booked, _ = i.imu(stamp(0), SHIP, LEVEL, stamp(0))
-    assert booked == stamp(0)
+    taken, _ = i.imu(stamp(0), SHIP, LEVEL, stamp(0))
+    assert taken == stamp(0)
     np.testing.assert_allclose(i.schedule.imu[stamp(0)], (0.01, -0.02), atol=1e-12)
     assert dropped(i) == {}
 
 
-@pytest.mark.parametrize('lockstep, booked', [(True, True), (False, False)])
-def test_an_imu_sample_with_bad_values_is_answered_in_lockstep_only(params, lockstep, booked):
-    # Lockstep: the chain waits for its command, so the sample is booked without an attitude.
+@pytest.mark.parametrize('lockstep, taken', [(True, True), (False, False)])
+def test_an_imu_sample_with_bad_values_is_answered_in_lockstep_only(params, lockstep, taken):
+    # Lockstep: the chain waits for its command, so the sample is taken without an attitude.
     i = inputs(params, lockstep)
     stamp_in, _ = i.imu(stamp(0), SHIP, (0.0, 0.0, 0.0, 2.0), stamp(0))
-    assert (stamp_in == stamp(0)) is booked
-    assert (stamp(0) in i.schedule.imu) is booked
-    if booked:
+    assert (stamp_in == stamp(0)) is taken
+    assert (stamp(0) in i.schedule.imu) is taken
+    if taken:
         assert i.schedule.imu[stamp(0)] is None
     assert dropped(i) == {'dropped_imu_not_unit': 1}
 
@@ -59,8 +59,8 @@ def test_an_imu_sample_with_bad_values_is_answered_in_lockstep_only(params, lock
 def test_an_imu_stamp_no_command_can_carry_is_a_bad_stamp(params):
     i = inputs(params, lockstep=False)
     for bad in (-SAMPLE, 2**31 * 1_000_000_000):
-        booked, warning = i.imu(bad, SHIP, LEVEL, bad)
-        assert booked is None and 'invalid stamp' in warning
+        taken, warning = i.imu(bad, SHIP, LEVEL, bad)
+        assert taken is None and 'invalid stamp' in warning
     assert i.bad_stamps == 2 and i.schedule.imu == {} and dropped(i) == {}
 
 
@@ -84,8 +84,8 @@ def test_lockstep_takes_only_the_sample_after_the_last(params):
 
 def test_real_time_imu_before_any_forecast_runs_without_one_and_says_so(params):
     i = inputs(params, lockstep=False)
-    booked, warning = i.imu(stamp(0), SHIP, LEVEL, stamp(0))
-    assert booked == stamp(0) and 'traditional MPC' in warning
+    taken, warning = i.imu(stamp(0), SHIP, LEVEL, stamp(0))
+    assert taken == stamp(0) and 'traditional MPC' in warning
     assert stamp(0) in i.schedule.forecasts and i.schedule.forecasts[stamp(0)] is None
     # Lockstep waits for the predictor's first forecast instead.
     i = inputs(params, lockstep=True)
@@ -93,7 +93,7 @@ def test_real_time_imu_before_any_forecast_runs_without_one_and_says_so(params):
     assert stamp(0) not in i.schedule.forecasts
 
 
-def test_a_valid_forecast_is_booked_as_attitudes(params):
+def test_a_valid_forecast_is_taken_as_attitudes(params):
     i = inputs(params, lockstep=False)
     assert i.forecast(stamp(0), WORLD, forecast_of(0.01, -0.02), stamp(0)) == stamp(0)
     np.testing.assert_allclose(i.schedule.forecasts[stamp(0)], np.tile((0.01, -0.02), (HORIZON, 1)), atol=1e-12)
@@ -143,8 +143,8 @@ def test_legs_the_first_starts_the_loops_and_bad_ones_are_dropped(params):
     home = [0.9] * 6
     assert i.legs(stamp(0), b'', NAMES[::-1], home, stamp(0)) == (None, None)
     assert i.legs(stamp(0), b'', NAMES, [0.9] * 5 + [params['platform.leg_max_m'] + 0.1], stamp(0)) == (None, None)
-    booked, first = i.legs(stamp(0), b'', NAMES, home, stamp(0))
-    assert booked == stamp(0)
+    taken, first = i.legs(stamp(0), b'', NAMES, home, stamp(0))
+    assert taken == stamp(0)
     np.testing.assert_array_equal(first, home)
     assert i.legs(stamp(1), b'', NAMES, home, stamp(1)) == (stamp(1), None)     # only the first starts them
     assert i.legs(stamp(1), b'', NAMES, home, stamp(1)) == (None, None)

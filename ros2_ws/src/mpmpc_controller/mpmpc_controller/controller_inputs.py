@@ -1,9 +1,9 @@
-"""The controller's inputs, checked and booked in its schedule (no rclpy; stamps and times in ns).
+"""The controller's inputs, checked and added to its schedule (no rclpy; stamps and times in ns).
 
 Every decoded input passes ``mpmpc_common.input_checks`` first (stamp window around the node's
 clock, frame, finite and plausible values, newer than the last used); the others are dropped,
 counted by reason, and never make a step. In lockstep only the sample after the last one is taken,
-and an IMU sample whose stamp passes but whose values do not is booked all the same (the chain
+and an IMU sample whose stamp passes but whose values do not is taken all the same (the chain
 waits for its command; it is answered on the forecast or else on the last valid attitude); in real
 time it is dropped (the plant holds the last command over it). An IMU stamp outside what a command
 can carry is dropped as a bad stamp. A forecast whose stamp passes or is merely not newer tells
@@ -22,7 +22,7 @@ from mpmpc_controller.sample_schedule import SampleSchedule
 
 
 class ControllerInputs:
-    """Checks each decoded input and books the valid ones in ``schedule``.
+    """Checks each decoded input and adds the valid ones to ``schedule``.
 
     Each method returns the stamp to try a step for (None: the input was dropped) and, where the
     node should say something on ``/diagnostics``, a WARN message.
@@ -51,7 +51,7 @@ class ControllerInputs:
         self.bad_forecasts = self.bad_stamps = 0
 
     def imu(self, stamp: int, frame: bytes, quaternion: Sequence[float], now_ns: int) -> tuple[int | None, str | None]:
-        """An IMU sample: its stamp if booked, and a WARN if it is to run without a forecast."""
+        """An IMU sample: its stamp if taken, and a WARN if it is to run without a forecast."""
         if not stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
             return None, 'IMU sample with an invalid stamp dropped'
@@ -76,7 +76,7 @@ class ControllerInputs:
         return f'malformed forecast ignored: {error}'
 
     def forecast(self, stamp: int, frame: bytes, orientations: np.ndarray, now_ns: int) -> int | None:
-        """A forecast (no poses: none for its stamp): its stamp if booked."""
+        """A forecast (no poses: none for its stamp): its stamp if taken."""
         reason = check_stamp(self.limits, stamp, now_ns, frame, self.forecast_frame,
                              max(self.last_forecast_stamp, self.schedule.done), self.sequence_ns)
         if reason in (None, 'not_newer'):      # a late forecast: the predictor is alive all the same
@@ -93,7 +93,7 @@ class ControllerInputs:
 
     def legs(self, stamp: int, frame: bytes, names: Sequence[bytes], position: Sequence[float],
              now_ns: int) -> tuple[int | None, np.ndarray | None]:
-        """A leg state [m]: its stamp if booked, and its lengths if it is the first (the loops start from it)."""
+        """A leg state [m]: its stamp if taken, and its lengths if it is the first (the loops start from it)."""
         reason = check_stamp(self.limits, stamp, now_ns, frame, b'', self.last_legs_stamp, self.sequence_ns)
         if reason is None:
             reason = check_leg_state(self.limits, names, self.leg_names, position)

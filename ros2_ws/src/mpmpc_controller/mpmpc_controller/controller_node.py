@@ -10,7 +10,7 @@ too late (``stale_samples``) or the loops held over a gap (``held_samples``). Wi
 (random per start), a sequence number and a MAC (:mod:`mpmpc_common.command_auth`), which the plant
 checks.
 
-Every input is checked and booked by :class:`mpmpc_controller.controller_inputs.ControllerInputs`
+Every input is checked and taken by :class:`mpmpc_controller.controller_inputs.ControllerInputs`
 (its docstring has the rules); an input that fails is dropped, counted by reason, and never makes a
 step, so the loops step exactly once per valid sample stamp.
 """
@@ -69,7 +69,7 @@ class ControllerNode(Node):
     def now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    # -- inputs: decoded here, checked and booked by ControllerInputs ----------
+    # -- inputs: decoded here, checked and taken by ControllerInputs -----------
     def on_imu(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/Imu``."""
         decoded = self.diagnostics.read(read_imu_orientation, data)

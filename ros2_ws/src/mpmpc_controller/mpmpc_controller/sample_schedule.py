@@ -46,7 +46,7 @@ class DueSample:
 
 
 class SampleSchedule:
-    """The controller's books of inputs by stamp, and the rules that turn them into steps.
+    """The controller's inputs by stamp, and the rules that turn them into steps.
 
     Parameters
     ----------
