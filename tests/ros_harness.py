@@ -21,7 +21,9 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS, FORECAST, IMU, LEG_NAMES, LEG_REFERENCE,
+                                        LEG_STATE, SHIP_FRAME, SHIP_TRUE_POSE, VALVE_COMMAND, WORLD_FRAME,
+                                        quaternion_msg_from_rpy, rpy_from_quaternion_msg, stamp_ns)
 from mpmpc_common.command_auth import write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
@@ -47,7 +49,7 @@ class Harness:
         self.nodes: list[Node] = []
         self.probe = self.add(Node('probe', context=context))
         self.diagnostics: list[tuple[float, DiagnosticStatus]] = []
-        self.record(DiagnosticArray, ri.DIAGNOSTICS, qos=ri.DIAGNOSTICS_QOS,
+        self.record(DiagnosticArray, DIAGNOSTICS, qos=DIAGNOSTICS_QOS,
                     into=self.diagnostics, unpack=lambda m: m.status)
 
     def add(self, node: Node) -> Node:
@@ -62,9 +64,9 @@ class Harness:
         node.destroy_node()
 
     def publisher(self, msg_type, topic: str):
-        return self.probe.create_publisher(msg_type, topic, ri.DATA_QOS)
+        return self.probe.create_publisher(msg_type, topic, DATA_QOS)
 
-    def record(self, msg_type, topic: str, qos=ri.DATA_QOS, into: list | None = None, unpack=None) -> list:
+    def record(self, msg_type, topic: str, qos=DATA_QOS, into: list | None = None, unpack=None) -> list:
         """Append (monotonic arrival time, message) for each message (or each item ``unpack`` yields)."""
         into = [] if into is None else into
 
@@ -146,18 +148,18 @@ def stamp_of(ns: int):
 def imu_msg(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0, orientation: Quaternion | None = None) -> Imu:
     msg = Imu()
     msg.header.stamp = stamp_of(stamp_ns)
-    msg.header.frame_id = ri.SHIP_FRAME
-    msg.orientation = orientation if orientation is not None else ri.quaternion_msg_from_rpy(roll, pitch)
+    msg.header.frame_id = SHIP_FRAME
+    msg.orientation = orientation if orientation is not None else quaternion_msg_from_rpy(roll, pitch)
     return msg
 
 
 def wire(roll: float, pitch: float) -> np.ndarray:
     """The attitude a node reads back from the quaternion it is sent."""
-    return np.array(ri.rpy_from_quaternion_msg(ri.quaternion_msg_from_rpy(roll, pitch))[:2])
+    return np.array(rpy_from_quaternion_msg(quaternion_msg_from_rpy(roll, pitch))[:2])
 
 
 def path_attitudes(path: Path) -> np.ndarray:
-    return np.array([ri.rpy_from_quaternion_msg(pose.pose.orientation)[:2] for pose in path.poses]).reshape(-1, 2)
+    return np.array([rpy_from_quaternion_msg(pose.pose.orientation)[:2] for pose in path.poses]).reshape(-1, 2)
 
 
 def ship_samples(params, n: int) -> np.ndarray:
@@ -191,9 +193,9 @@ class ProbeStamps:
         return self.ns[k]
 
 
-def by_stamp(records: list, stamp_ns: int):
+def by_stamp(records: list, stamp: int):
     for _, msg in records:
-        if ri.stamp_ns(msg.header.stamp) == stamp_ns:
+        if stamp_ns(msg.header.stamp) == stamp:
             return msg
     return None
 
@@ -201,8 +203,8 @@ def by_stamp(records: list, stamp_ns: int):
 def ship_pose(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0) -> PoseStamped:
     msg = PoseStamped()
     msg.header.stamp = stamp_of(stamp_ns)
-    msg.header.frame_id = ri.WORLD_FRAME
-    msg.pose.orientation = ri.quaternion_msg_from_rpy(roll, pitch)
+    msg.header.frame_id = WORLD_FRAME
+    msg.pose.orientation = quaternion_msg_from_rpy(roll, pitch)
     return msg
 
 
@@ -213,7 +215,7 @@ def predictor_under_test(ros: Harness, params, values: dict):
     its parameters, an IMU publisher, the record of its forecasts and ``feed`` (a sample, then its answer)."""
     values = {'predictor.method': 'ar', **values}
     node = ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides(values)))
-    imu_pub, forecasts = ros.publisher(Imu, ri.IMU), ros.record(Path, ri.FORECAST)
+    imu_pub, forecasts = ros.publisher(Imu, IMU), ros.record(Path, FORECAST)
     ros.matched([imu_pub], ros.probe.subscriptions)
 
     def feed(stamp_ns: int, msg: Imu) -> Path:
@@ -235,14 +237,14 @@ class ControllerProbe:
             params['plant.command_timeout_s'] * 1e9)
         self.stamp = ProbeStamps(ros, int(lead_s * 1e9))
         self.horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
-        self.imu_pub, self.forecast_pub = ros.publisher(Imu, ri.IMU), ros.publisher(Path, ri.FORECAST)
-        self.legs_pub = ros.publisher(JointState, ri.LEG_STATE)
-        self.commands = ros.record(JointState, ri.VALVE_COMMAND)
-        self.references = ros.record(JointTrajectory, ri.LEG_REFERENCE)
+        self.imu_pub, self.forecast_pub = ros.publisher(Imu, IMU), ros.publisher(Path, FORECAST)
+        self.legs_pub = ros.publisher(JointState, LEG_STATE)
+        self.commands = ros.record(JointState, VALVE_COMMAND)
+        self.references = ros.record(JointTrajectory, LEG_REFERENCE)
         ros.matched([self.imu_pub, self.forecast_pub, self.legs_pub], ros.probe.subscriptions)
         self.geometry, self.depth = PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m']
         self.legs = stabilizing_leg_lengths(self.geometry, 0.0, 0.0, self.depth)
-        legs = JointState(name=list(ri.LEG_NAMES), position=self.legs.tolist())
+        legs = JointState(name=list(LEG_NAMES), position=self.legs.tolist())
         legs.header.stamp = ros.probe.get_clock().now().to_msg()
         self.legs_pub.publish(legs)
         self.mirror = StabilizerController.from_params(params, 'mpmpc')
@@ -252,11 +254,11 @@ class ControllerProbe:
     def forecast(self, k: int, attitudes: np.ndarray | None) -> None:
         """Publish the forecast of sample k: (H, 2) attitudes, or None for an empty (stale) Path."""
         path = Path()
-        path.header.stamp, path.header.frame_id = stamp_of(self.stamp(k)), ri.WORLD_FRAME
+        path.header.stamp, path.header.frame_id = stamp_of(self.stamp(k)), WORLD_FRAME
         for j, (roll, pitch) in enumerate(attitudes if attitudes is not None else [], start=1):
             pose = PoseStamped()
             pose.header.stamp = stamp_of(self.stamp(k) + j * self.dt_ns)
-            pose.pose.orientation = ri.quaternion_msg_from_rpy(roll, pitch)
+            pose.pose.orientation = quaternion_msg_from_rpy(roll, pitch)
             path.poses.append(pose)
         self.forecast_pub.publish(path)
 
@@ -311,8 +313,8 @@ def varying_forecast(k: int, horizon: int) -> np.ndarray:
 def plant_under_test(ros: Harness, values: dict | None = None, attitude=(0.0, 0.0)):
     """A PlantNode started on a first ship pose: publishers of ship poses and commands, its leg states."""
     ros.add(PlantNode(context=ros.context, parameter_overrides=overrides(values or {})))
-    pose_pub, command_pub = ros.publisher(PoseStamped, ri.SHIP_TRUE_POSE), ros.publisher(JointState, ri.VALVE_COMMAND)
-    legs = ros.record(JointState, ri.LEG_STATE)
+    pose_pub, command_pub = ros.publisher(PoseStamped, SHIP_TRUE_POSE), ros.publisher(JointState, VALVE_COMMAND)
+    legs = ros.record(JointState, LEG_STATE)
     ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
     lockstep = (values or {}).get('use_sim_time', False)      # the sim clock starts at 0, the system clock is now
     pose_pub.publish(ship_pose(0 if lockstep else ros.probe.get_clock().now().nanoseconds, *attitude))

@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import LEG_NAMES
 from mpmpc_common.cdr_codec import JointStateWriter, read_joint_command
 from mpmpc_common.command_auth import (ACCEPTED, KEY_PARAMETER, TAG_BYTES, CommandGate, CommandKey, CommandSigner,
                                        load_command_key, write_key_file)
 from mpmpc_common.parameters import ParameterError
 
-NAMES = tuple(name.encode() for name in ri.LEG_NAMES)
+NAMES = tuple(name.encode() for name in LEG_NAMES)
 DT, LEAD, HANDOVER = 10_000_000, 2_000_000, 50_000_000          # [ns]
 MS = 1_000_000
 
@@ -25,7 +25,7 @@ def key() -> CommandKey:
 
 
 def command(signer: CommandSigner | None, stamp_ns: int, u=(0.1, -0.2, 0.3, -0.4, 0.5, -0.6)) -> bytes:
-    writer = JointStateWriter(ri.LEG_NAMES, ('effort',), TAG_BYTES if signer else 0)
+    writer = JointStateWriter(LEG_NAMES, ('effort',), TAG_BYTES if signer else 0)
     return writer.encode(stamp_ns, u, signer)
 
 

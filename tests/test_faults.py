@@ -19,7 +19,8 @@ from geometry_msgs.msg import PoseStamped, Quaternion
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, IMU, LEG_NAMES, LEG_STATE, PLATFORM_POSE, SHIP_TRUE_POSE,
+                                        VALVE_COMMAND, rpy_from_quaternion_msg, stamp_ns)
 from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.command_auth import KEY_PARAMETER, TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.geometry import PlatformGeometry
@@ -127,7 +128,7 @@ def test_controller_steps_on_the_forecast_falls_back_without_one_and_drops_bad_i
                 imu_msg(c.stamp(8), orientation=Quaternion(x=math.nan, w=1.0))):     # and a NaN copy of the next
         c.imu_pub.publish(msg)
     assert c.step(8, measured, varying_forecast(8, c.horizon))
-    stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
+    stamps = [stamp_ns(m.header.stamp) for _, m in c.commands]
     assert stamps == [c.stamp(k) for k in range(9)]          # one command per sample, none for the others
     status = kv(ros.wait_status('stabilizer_controller', values={'steps': '9', 'bad_forecasts': '1'}))
     assert (status['bad_messages'], status['bad_stamps'], status['dropped_imu_not_finite']) == ('2', '1', '1')
@@ -153,7 +154,7 @@ def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, par
     for k in (3, 4, 5):
         c.forecast(k, varying_forecast(k, c.horizon))         # late: changes nothing
     assert c.step(6, measured, varying_forecast(6, c.horizon))
-    stamps = [ri.stamp_ns(m.header.stamp) for _, m in c.commands]
+    stamps = [stamp_ns(m.header.stamp) for _, m in c.commands]
     assert stamps == [c.stamp(k) for k in range(7)]
     ros.wait_status('stabilizer_controller', values={'steps': '7', 'late_forecasts': '3'})
 
@@ -166,7 +167,7 @@ def test_plant_holds_the_legs_when_commands_go_silent_and_reports_every_command_
     u = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2])
 
     def command(stamp=None):
-        msg = JointState(name=list(ri.LEG_NAMES), effort=list(u))
+        msg = JointState(name=list(LEG_NAMES), effort=list(u))
         msg.header.stamp = stamp_of(ros.probe.get_clock().now().nanoseconds if stamp is None else stamp)
         command_pub.publish(msg)
     ros.spin_for(0.5, each=command)                    # commands flow: the legs move
@@ -197,13 +198,13 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
     """Real time: the ship samples on the system clock's whole periods and the plant advances
     plant.tick_lead_s before each sample, not at the random phases of their start times."""
     dt_ns, lead_ns = int(round(params['timing.sample_time_s'] * 1e9)), 3_000_000
-    imu, legs = ros.record(Imu, ri.IMU), ros.record(JointState, ri.LEG_STATE)
+    imu, legs = ros.record(Imu, IMU), ros.record(JointState, LEG_STATE)
     ros.add(PlantNode(context=ros.context, parameter_overrides=overrides({'plant.tick_lead_s': lead_ns / 1e9})))
     ros.add(ShipSimNode(context=ros.context))
     ros.spin_until(lambda: len(imu) > 50 and len(legs) > 50, 20.0, 'samples and leg states')
 
     def lateness_ms(records, phase_ns: int) -> np.ndarray:
-        stamps = np.array([ri.stamp_ns(m.header.stamp) for _, m in records], dtype=np.int64)
+        stamps = np.array([stamp_ns(m.header.stamp) for _, m in records], dtype=np.int64)
         return ((stamps - phase_ns) % dt_ns) / 1e6
     # Timers wake late by a fraction of a millisecond here; an unlocked phase would be anywhere in the 10 ms.
     assert np.median(lateness_ms(imu, 0)) < 1.0
@@ -213,8 +214,8 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
 def test_lockstep_plant_follows_a_mirror_on_its_guarded_commands_and_slew_limited_base(ros, params):
     """Command k and ship pose k step to k+1; wild commands are bounded by the guard, a ship pose that
     jumps 10 degrees is slewed, the platform pose stands on the slewed base; malformed bytes are dropped."""
-    clock_pub = ros.probe.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS)      # as the launcher's monitor
-    platform = ros.record(PoseStamped, ri.PLATFORM_POSE)
+    clock_pub = ros.probe.create_publisher(Clock, CLOCK, CLOCK_QOS)      # as the launcher's monitor
+    platform = ros.record(PoseStamped, PLATFORM_POSE)
     pose_pub, command_pub, legs = plant_under_test(ros, {'use_sim_time': True})
     dt_ns, limit = int(round(params['timing.sample_time_s'] * 1e9)), params['plant.guard.valve_limit']
     step = math.radians(params['safety.ship_rate_limit_deg_s']) * params['timing.sample_time_s']
@@ -227,7 +228,7 @@ def test_lockstep_plant_follows_a_mirror_on_its_guarded_commands_and_slew_limite
             for pub in (command_pub, pose_pub):
                 pub.publish(MALFORMED)
         u = rng.uniform(-100 * limit, 100 * limit, 6) if k % 3 else np.zeros(6)
-        msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
+        msg = JointState(name=list(LEG_NAMES), effort=u.tolist())
         msg.header.stamp = stamp_of(k * dt_ns)
         command_pub.publish(msg)
         if k:                  # the step to k+1 needs the ship pose of k too, whichever comes first
@@ -253,10 +254,10 @@ def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, pa
     """Real time, with a key: unsigned, wrongly signed, tampered, misnamed and replayed commands move no leg and
     are counted by reason; signed ones move the legs. The second publisher on the command topic is flagged."""
     _, _, legs = plant_under_test(ros, {KEY_PARAMETER: key_file})
-    foreign_pub = ros.publisher(JointState, ri.VALVE_COMMAND)
+    foreign_pub = ros.publisher(JointState, VALVE_COMMAND)
     ros.matched([foreign_pub])
     signer, writer = CommandSigner(load_command_key({KEY_PARAMETER: key_file})), JointStateWriter(
-        ri.LEG_NAMES, ('effort',), TAG_BYTES)
+        LEG_NAMES, ('effort',), TAG_BYTES)
     u, recorded, sent = np.array([0.5, -0.5, 0.3, -0.3, 0.2, -0.2]), [], dict.fromkeys(('bad_mac', 'wrong_names',
                                                                                       'genuine'), 0)
     misnamed = JointStateWriter([f'leg_{i}' for i in range(6, 0, -1)], ('effort',), TAG_BYTES)
@@ -280,7 +281,7 @@ def test_plant_moves_only_for_commands_signed_by_the_accepted_controller(ros, pa
         return np.array([m.velocity for t, m in legs if t > since])
 
     def unsigned(stamp):
-        msg = JointState(name=list(ri.LEG_NAMES), effort=u.tolist())
+        msg = JointState(name=list(LEG_NAMES), effort=u.tolist())
         msg.header.stamp = stamp_of(stamp)
         return msg
 
@@ -322,8 +323,8 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
     nodes = {cls.__name__: ros.add(cls(context=ros.context, **({'parameter_overrides': keyed} if keyed_node else {})))
              for cls, keyed_node in ((ShipSimNode, False), (PredictorNode, False), (ControllerNode, True),
                                      (PlantNode, True))}
-    commands, legs = ros.record(JointState, ri.VALVE_COMMAND), ros.record(JointState, ri.LEG_STATE)
-    imu, truth = ros.record(Imu, ri.IMU), ros.record(PoseStamped, ri.SHIP_TRUE_POSE)
+    commands, legs = ros.record(JointState, VALVE_COMMAND), ros.record(JointState, LEG_STATE)
+    imu, truth = ros.record(Imu, IMU), ros.record(PoseStamped, SHIP_TRUE_POSE)
     geometry, depth = PlatformGeometry.from_params(params), params['ship.rotation_centre_depth_m']
 
     def tracking_error_mm(since: float) -> float:
@@ -332,7 +333,7 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
         worst, attitude = 0.0, None
         for _, kind, msg in events:
             if kind == 'truth':
-                attitude = ri.rpy_from_quaternion_msg(msg.pose.orientation)[:2]
+                attitude = rpy_from_quaternion_msg(msg.pose.orientation)[:2]
             elif attitude is not None:
                 target = stabilizing_leg_lengths(geometry, *attitude, depth)
                 worst = max(worst, float(np.abs(np.array(msg.position) - target).max()) * 1e3)
@@ -350,8 +351,8 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
     up = time.monotonic()
     ros.spin_until(lambda: sum(t > up for t, _ in commands) >= 200, 30.0, 'commands of the new controller')
     assert commands[-1][1].header.frame_id[:16] != first_epoch
-    newest = max(ri.stamp_ns(m.header.stamp) for _, m in imu)          # commands for the present samples
-    assert max(ri.stamp_ns(m.header.stamp) for _, m in commands) > newest - 0.5e9
+    newest = max(stamp_ns(m.header.stamp) for _, m in imu)          # commands for the present samples
+    assert max(stamp_ns(m.header.stamp) for _, m in commands) > newest - 0.5e9
     status = kv(ros.wait_status('hdu_plant', since=time.monotonic(), level=OK, contains='flowing',
                                 values={'command_handovers': '1'}))
     assert status['dropped_commands_foreign_epoch'] == '0' and status['dropped_commands_bad_mac'] == '0'

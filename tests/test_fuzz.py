@@ -9,7 +9,8 @@ from geometry_msgs.msg import PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_NAMES, LEG_STATE, SHIP_FRAME, SHIP_TRUE_POSE, VALVE_COMMAND,
+                                        WORLD_FRAME, quaternion_msg_from_rpy)
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
@@ -25,10 +26,10 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
     commanding and every leg stays inside the stroke (the hydraulic end stops deflect by 0.13 mm)."""
     for cls in (ShipSimNode, PredictorNode, ControllerNode, PlantNode):
         ros.add(cls(context=ros.context))
-    commands, legs = ros.record(JointState, ri.VALVE_COMMAND), ros.record(JointState, ri.LEG_STATE)
+    commands, legs = ros.record(JointState, VALVE_COMMAND), ros.record(JointState, LEG_STATE)
     pubs = {topic: ros.publisher(kind, topic) for topic, kind in
-            ((ri.IMU, Imu), (ri.FORECAST, Path), (ri.LEG_STATE, JointState), (ri.SHIP_TRUE_POSE, PoseStamped),
-             (ri.VALVE_COMMAND, JointState))}
+            ((IMU, Imu), (FORECAST, Path), (LEG_STATE, JointState), (SHIP_TRUE_POSE, PoseStamped),
+             (VALVE_COMMAND, JointState))}
     ros.spin_until(lambda: len(commands) >= 50, 30.0, 'commands of the running graph')
     rng = np.random.default_rng(7)
     clock = ros.probe.get_clock()
@@ -46,39 +47,39 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
 
     def quaternion():
         if rng.random() < 0.5:
-            return ri.quaternion_msg_from_rpy(rng.normal() * 0.5, rng.normal() * 0.5)
+            return quaternion_msg_from_rpy(rng.normal() * 0.5, rng.normal() * 0.5)
         return Quaternion(x=number(), y=number(), z=number(), w=number())
 
     def frame(good: str) -> str:
-        return [good, good, '', 'camera', ri.WORLD_FRAME, ri.SHIP_FRAME][rng.integers(6)]
+        return [good, good, '', 'camera', WORLD_FRAME, SHIP_FRAME][rng.integers(6)]
 
     def fuzz() -> None:
         topic = list(pubs)[rng.integers(len(pubs))]
-        if topic == ri.IMU:
+        if topic == IMU:
             msg = Imu(orientation=quaternion())
-            msg.header.frame_id = frame(ri.SHIP_FRAME)
-        elif topic == ri.SHIP_TRUE_POSE:
+            msg.header.frame_id = frame(SHIP_FRAME)
+        elif topic == SHIP_TRUE_POSE:
             msg = PoseStamped()
-            msg.header.frame_id = frame(ri.WORLD_FRAME)
+            msg.header.frame_id = frame(WORLD_FRAME)
             msg.pose.orientation = quaternion()
             msg.pose.position.z = number()
-        elif topic == ri.FORECAST:
+        elif topic == FORECAST:
             msg = Path()
-            msg.header.frame_id = frame(ri.WORLD_FRAME)
+            msg.header.frame_id = frame(WORLD_FRAME)
             for _ in range(int(rng.choice([0, 16, 16, int(rng.integers(1, 30))]))):
                 pose = PoseStamped()
                 pose.pose.orientation = quaternion()
                 msg.poses.append(pose)
-        elif topic == ri.VALVE_COMMAND:
+        elif topic == VALVE_COMMAND:
             # Without a key file the plant takes any well-named command: only its guard stands between
             # these and the legs. Marked by their frame id, so the graph's own commands can be told apart.
             n = int(rng.choice([6, 6, int(rng.integers(0, 9))]))
-            names = list(ri.LEG_NAMES[:n]) if rng.random() < 0.7 else [f'leg_{i}' for i in rng.permutation(n)]
+            names = list(LEG_NAMES[:n]) if rng.random() < 0.7 else [f'leg_{i}' for i in rng.permutation(n)]
             msg = JointState(name=names, effort=[number() for _ in range(n)])
             msg.header.frame_id = 'fuzz'
         else:
             n = int(rng.choice([6, 6, int(rng.integers(0, 9))]))
-            names = list(ri.LEG_NAMES[:n]) if rng.random() < 0.7 else [f'leg_{i}' for i in rng.permutation(n)]
+            names = list(LEG_NAMES[:n]) if rng.random() < 0.7 else [f'leg_{i}' for i in rng.permutation(n)]
             msg = JointState(name=names, position=[0.905 + 0.1 * number() for _ in range(n)])
             msg.header.frame_id = frame('')
         msg.header.stamp = stamp()
@@ -100,7 +101,7 @@ def test_fuzzed_inputs_crash_nothing_and_keep_the_legs_in_the_stroke(ros, params
     samples = (time.monotonic() - t0) / params['timing.sample_time_s']
     assert own_commands() - start > 0.5 * samples, (own_commands() - start, samples)   # the graph kept commanding
     lo, hi = params['platform.leg_min_m'], params['platform.leg_max_m']
-    positions = np.array([m.position for _, m in legs if len(m.position) == 6 and list(m.name) == list(ri.LEG_NAMES)
+    positions = np.array([m.position for _, m in legs if len(m.position) == 6 and list(m.name) == list(LEG_NAMES)
                           and m.header.frame_id == '' and np.isfinite(m.position).all()
                           and lo - 0.05 < min(m.position) and max(m.position) < hi + 0.05])
     assert len(positions) > 100

@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from mpmpc_bringup import offline_sim
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_bringup.metrics import summarize
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import DATA_QOS, DIAGNOSTICS, IMU, SHIP_FRAME, VALVE_COMMAND, stamp_ns
 from mpmpc_common.node_runtime import make_executor
 
 def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
@@ -96,7 +96,8 @@ _INTRUDER = """
 import signal, sys, numpy as np, rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (DATA_QOS, IMU, LEG_NAMES, LEG_STATE, SHIP_FRAME, SHIP_TRUE_POSE,
+                                        VALVE_COMMAND, WORLD_FRAME)
 from mpmpc_common.node_runtime import make_executor
 context = Context()
 rclpy.init(args=[], context=context)
@@ -134,10 +135,10 @@ def run_beside(script: str, params, duration_s: float, in_process: bool):
 _FOREIGN = _INTRUDER + """
 from sensor_msgs.msg import JointState
 from mpmpc_common.cdr_codec import read_joint_command
-pub = node.create_publisher(JointState, ri.VALVE_COMMAND, ri.DATA_QOS)
+pub = node.create_publisher(JointState, VALVE_COMMAND, DATA_QOS)
 sent, seen = [0], set()
 def on_legs(data):
-    msg = JointState(name=list(ri.LEG_NAMES), effort=[1e9] * 6)
+    msg = JointState(name=list(LEG_NAMES), effort=[1e9] * 6)
     msg.header.stamp.sec = int.from_bytes(data[4:8], 'little', signed=True)
     msg.header.stamp.nanosec = int.from_bytes(data[8:12], 'little')
     pub.publish(msg)
@@ -150,8 +151,8 @@ def on_command(data):
     pub.publish(data[:-48] + np.full(6, 1e9).tobytes())
     pub.publish(bytes(data))
     sent[0] += 2
-node.create_subscription(JointState, ri.LEG_STATE, on_legs, ri.DATA_QOS, raw=True)
-node.create_subscription(JointState, ri.VALVE_COMMAND, on_command, ri.DATA_QOS, raw=True)
+node.create_subscription(JointState, LEG_STATE, on_legs, DATA_QOS, raw=True)
+node.create_subscription(JointState, VALVE_COMMAND, on_command, DATA_QOS, raw=True)
 """ + _INTRUDER_SPIN
 
 
@@ -221,7 +222,7 @@ def _first_command(timeout_s: float) -> bool:
     try:
         node = Node('ctrl_c_watch', context=context)
         seen = []
-        node.create_subscription(JointState, ri.VALVE_COMMAND, seen.append, ri.DATA_QOS, raw=True)
+        node.create_subscription(JointState, VALVE_COMMAND, seen.append, DATA_QOS, raw=True)
         executor = make_executor(context)
         executor.add_node(node)
         deadline = time.monotonic() + timeout_s
@@ -363,8 +364,8 @@ def test_a_stalled_controller_answers_no_burst_of_late_samples_afterwards(ros_do
     rclpy.init(args=[], context=context)
     node = Node('stall_probe', context=context)
     arrivals: list[tuple[int, int]] = []             # (arrival, stamp) [ns] of each command
-    node.create_subscription(JointState, ri.VALVE_COMMAND, lambda m: arrivals.append(
-        (node.get_clock().now().nanoseconds, ri.stamp_ns(m.header.stamp))), ri.DATA_QOS)
+    node.create_subscription(JointState, VALVE_COMMAND, lambda m: arrivals.append(
+        (node.get_clock().now().nanoseconds, stamp_ns(m.header.stamp))), DATA_QOS)
     executor = make_executor(context)
     executor.add_node(node)
     runner.start()
@@ -411,14 +412,14 @@ def test_a_launch_scores_its_run_despite_foreign_imu_messages(ros_domain, tmp_pa
     sent = 0
     try:
         node = Node('foreign_imu', context=context)
-        pub = node.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
+        pub = node.create_publisher(Imu, IMU, DATA_QOS)
         deadline = time.monotonic() + 60.0
         while launcher.poll() is None and time.monotonic() < deadline:
             msg = Imu()
             now = node.get_clock().now().nanoseconds
             stamp = now + int(rng.choice([0, 3_000_000, -2 * 10**9, 5 * 10**9]))
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(stamp, 0), 10**9)
-            msg.header.frame_id = str(rng.choice([ri.SHIP_FRAME, 'camera', '']))
+            msg.header.frame_id = str(rng.choice([SHIP_FRAME, 'camera', '']))
             msg.orientation.w = float(rng.choice([1.0, math.nan, 1e9, 0.0]))
             pub.publish(msg)
             sent += 1
@@ -459,15 +460,15 @@ def test_a_lockstep_sea_beyond_the_attitude_envelope_holds_but_never_stalls(ros_
 _OFF_GRID = _INTRUDER + """
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import Imu
-imu_pub = node.create_publisher(Imu, ri.IMU, ri.DATA_QOS)
-pose_pub = node.create_publisher(PoseStamped, ri.SHIP_TRUE_POSE, ri.DATA_QOS)
+imu_pub = node.create_publisher(Imu, IMU, DATA_QOS)
+pose_pub = node.create_publisher(PoseStamped, SHIP_TRUE_POSE, DATA_QOS)
 sent, seen = [0], set()
 def stamped(msg, stamp_ns, frame):
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(stamp_ns, 0), 10**9)
     msg.header.frame_id = frame
     return msg
 def on_imu(msg):
-    if msg.header.frame_id != ri.SHIP_FRAME or msg.header.stamp.nanosec % 10_000_000:
+    if msg.header.frame_id != SHIP_FRAME or msg.header.stamp.nanosec % 10_000_000:
         return                                   # its own
     stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
     if stamp in seen:                            # its own copy of the previous sample, or a repeat
@@ -475,14 +476,14 @@ def on_imu(msg):
     seen.add(stamp)
     seen.add(stamp - 10_000_000)
     for ahead in (3_000_000, 15_000_000, -10_000_000):
-        imu = stamped(Imu(), stamp + ahead, ri.SHIP_FRAME)
+        imu = stamped(Imu(), stamp + ahead, SHIP_FRAME)
         imu.orientation.x, imu.orientation.w = 0.01, 0.99995
         imu_pub.publish(imu)
-        pose = stamped(PoseStamped(), stamp + ahead, ri.WORLD_FRAME)
+        pose = stamped(PoseStamped(), stamp + ahead, WORLD_FRAME)
         pose.pose.orientation.y, pose.pose.orientation.w = 0.01, 0.99995
         pose_pub.publish(pose)
         sent[0] += 2
-node.create_subscription(Imu, ri.IMU, on_imu, ri.DATA_QOS)
+node.create_subscription(Imu, IMU, on_imu, DATA_QOS)
 """ + _INTRUDER_SPIN
 
 
@@ -527,7 +528,7 @@ def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
     assert launcher.returncode == 0, err
     counters = json.loads(out.read_text())['graph']['nodes']['mpmpc']
     last = {}
-    for m in read_ros2_messages(str(mcap), topics=[ri.DIAGNOSTICS]):
+    for m in read_ros2_messages(str(mcap), topics=[DIAGNOSTICS]):
         for status in m.ros_msg.status:
             last[status.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in status.values}
     assert set(counters) == set(last) == {'ship_sim', 'predictor', 'stabilizer_controller', 'hdu_plant'}

@@ -140,7 +140,8 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
     for channel in summary.channels.values():
         schema = summary.schemas[channel.schema_id]
         assert channel.message_encoding == 'cdr' and schema.encoding == 'ros2msg'
-        assert schema.name == (TF_TYPE if channel.topic in (TF, TF_STATIC) else type_name(RECORDED_TOPICS[channel.topic]))
+        expected = TF_TYPE if channel.topic in (TF, TF_STATIC) else type_name(RECORDED_TOPICS[channel.topic])
+        assert schema.name == expected
         sections = schema.data.decode().split('\n' + '=' * 80 + '\n')
         assert sections[0] == (TF_MSG_TEXT if schema.name == TF_TYPE else _msg_file(schema.name))
         deps = [s.split('\n', 1) for s in sections[1:]]
@@ -185,7 +186,8 @@ def test_fast_cdr_reader_equals_rclpy(recorded):
     for data in rec.topics['/imu'].data[::97]:
         assert imu_roll_pitch(data) == rpy_from_quaternion_msg(deserialize_message(data, Imu).orientation)[:2]
     for data in rec.topics['/ship/true_pose'].data[::97]:
-        assert pose_roll_pitch(data) == rpy_from_quaternion_msg(deserialize_message(data, PoseStamped).pose.orientation)[:2]
+        orientation = deserialize_message(data, PoseStamped).pose.orientation
+        assert pose_roll_pitch(data) == rpy_from_quaternion_msg(orientation)[:2]
     for data in rec.topics['/forecast'].data[::97]:
         msg = deserialize_message(data, PathMsg)
         assert path_roll_pitch(data) == [rpy_from_quaternion_msg(p.pose.orientation)[:2] for p in msg.poses]
@@ -236,7 +238,7 @@ def test_report_metrics_equal_offline_simulator(recorded, params, tmp_path):
         assert image.shape[0] > 300 and len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 50, name
     table = (out / 'report.md').read_text()
     assert '(cf. TABLE 6)' in table and '| traditional MPC | MPMPC | MPC / MPMPC |' in table
-    surge = doc['controllers']['mpc']['residual_max']['surge_mm'], doc['controllers']['mpmpc']['residual_max']['surge_mm']
+    surge = [doc['controllers'][mode]['residual_max']['surge_mm'] for mode in ('mpc', 'mpmpc')]
     assert f'| surge [mm] | {surge[0]:.4f} | {surge[1]:.4f} | {surge[0] / surge[1]:.2f} |' in table
 
 
@@ -358,7 +360,8 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     dt_ns = 10_000_000
     gapped = tmp_path / 'gapped.mcap'
     _copy_without(recorded['mpmpc'], gapped, lambda topic, stamp: (
-        (topic == '/hdu/leg_state' and 600 <= stamp // dt_ns < 700) or (topic == '/forecast' and stamp == 1000 * dt_ns)))
+        (topic == '/hdu/leg_state' and 600 <= stamp // dt_ns < 700)
+        or (topic == '/forecast' and stamp == 1000 * dt_ns)))
     out = tmp_path / 'report'
     assert report_cli.main([str(gapped), '--out', str(out)]) == 1
     captured = capsys.readouterr()

@@ -18,7 +18,7 @@ from mpmpc_bringup.recorder import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import (LINE_LIST, PLATFORM, SHIP, PlatformScene, PoseFrames,
                                  matrix_from_quaternion, static_transforms)
 from mpmpc_bringup.metrics import summarize
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import IMU, LEG_STATE, SHIP_TRUE_POSE
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import (base_pose_in_inertial, euler_from_matrix, leg_lengths, residual_motion,
                                      rotation_matrix, stabilizing_leg_lengths)
@@ -110,7 +110,8 @@ def visualized(tmp_path_factory):
 
 def _decoded(path):
     with open(path, 'rb') as f:
-        for _, channel, message, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, decoded in reader.iter_decoded_messages():
             yield channel.topic, message.log_time, decoded
 
 
@@ -126,13 +127,13 @@ def test_recording_decodes_with_mcap_ros2_at_real_times_and_markers_match_the_ki
         log_times.append(log_time)
         if topic == MARKERS:
             markers.append(msg)
-        elif topic == ri.LEG_STATE:
+        elif topic == LEG_STATE:
             legs[_stamp(msg.header)] = np.array(msg.position)
-        elif topic == ri.SHIP_TRUE_POSE:
+        elif topic == SHIP_TRUE_POSE:
             o = msg.pose.orientation
             attitude[_stamp(msg.header)] = rpy_from_quaternion(o.x, o.y, o.z, o.w)[:2]
     n = int(round(DURATION / params['timing.sample_time_s']))
-    assert counts[ri.IMU] == n and counts['/tf_static'] == 1
+    assert counts[IMU] == n and counts['/tf_static'] == 1
     assert counts[MARKERS] == counts['/tf'] == counts[LEG_ERROR] == -(-n // 3)      # every third sample, ~33 Hz
     assert min(log_times) > YEAR_2000_NS
     geometry = PlatformGeometry.from_params(params)

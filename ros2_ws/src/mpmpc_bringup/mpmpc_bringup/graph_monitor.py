@@ -25,7 +25,8 @@ from mpmpc_bringup.node_reports import NodeReports
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.run_recorder import RunRecorder
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS, VALVE_COMMAND,
+                                        stamp_ns, time_from_step)
 from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.command_auth import load_command_key
 from mpmpc_common.input_checks import command_deadline_ns
@@ -61,11 +62,11 @@ class GraphMonitor(Node):
         # A command is due at the plant's tick that applies it (input_checks.command_deadline_ns).
         deadline_ns = command_deadline_ns(0, self.dt_ns, int(round(params['plant.tick_lead_s'] * 1e9)))
         self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers)
-        self.clock_pub = self.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS) if lockstep else None
+        self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if lockstep else None
         self.recorder = RunRecorder(n_steps, self.dt_ns, lockstep, self.publish_clock if lockstep else None)
         for topic, msg_type in TOPIC_TYPES.items():
-            self.create_subscription(msg_type, topic, partial(self.on_message, topic), ri.DATA_QOS, raw=True)
-        self.create_subscription(DiagnosticArray, ri.DIAGNOSTICS, self.on_diagnostics, ri.DIAGNOSTICS_QOS)
+            self.create_subscription(msg_type, topic, partial(self.on_message, topic), DATA_QOS, raw=True)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
 
     def ready(self) -> bool:
         """True once every node reported all its publishers matched (and /clock is matched)."""
@@ -74,11 +75,11 @@ class GraphMonitor(Node):
 
     def publish_clock(self, k: int) -> None:
         """Lockstep: sample ``k`` starts."""
-        self.clock_pub.publish(Clock(clock=ri.time_from_step(k, self.dt)))
+        self.clock_pub.publish(Clock(clock=time_from_step(k, self.dt)))
 
     def on_message(self, topic: str, data: bytes) -> None:
         """A serialized graph message; a valve command without the run's MAC is not the chain's."""
-        if topic == ri.VALVE_COMMAND and self.command_key is not None and not self.authentic(data):
+        if topic == VALVE_COMMAND and self.command_key is not None and not self.authentic(data):
             return
         self.recorder.add(topic, data)
 
@@ -93,7 +94,7 @@ class GraphMonitor(Node):
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             self.reports.add(status.name.rsplit('/', 1)[-1], {kv.key: kv.value for kv in status.values},
-                             ri.stamp_ns(msg.header.stamp), bool(self.recorder.end_wall))
+                             stamp_ns(msg.header.stamp), bool(self.recorder.end_wall))
 
     def run_log(self) -> RunLog:
         """The record as the offline simulator's ``RunLog`` (samples not received stay NaN)."""

@@ -118,10 +118,11 @@ def main(argv: list[str] | None = None) -> int:
                 extra.append(launch_recorder(records[mode], params, mode, args.duration, lockstep, args.in_process))
             if args.visualize:
                 extra.append(launch_visualizer(params))
+            extra_nodes = None if not extra else (
+                lambda context, hooks=tuple(extra): [n for h in hooks for n in h(context)])
             runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop,
-                                  report_progress=progress_bar(mode),
-                                  extra_nodes=(lambda context, hooks=tuple(extra): [n for h in hooks for n in h(context)])
-                                  if extra else None, extra_subscribers=int(mode in records),
+                                  report_progress=progress_bar(mode), extra_nodes=extra_nodes,
+                                  extra_subscribers=int(mode in records),
                                   node_args=realtime_argv(args.rt_priority, args.cpus)))
             if mode in records:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',

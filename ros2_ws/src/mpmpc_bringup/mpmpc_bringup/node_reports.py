@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import time
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE, PREDICTOR_STATE,
+                                        SHIP_TRUE_POSE, SUBSCRIBERS, VALVE_COMMAND)
 
-NODE_PUBLISHES = {'ship_sim': (ri.IMU, ri.SHIP_TRUE_POSE), 'predictor': (ri.FORECAST, ri.PREDICTOR_STATE),
-                  'stabilizer_controller': (ri.VALVE_COMMAND, ri.LEG_REFERENCE),
-                  'hdu_plant': (ri.LEG_STATE, ri.PLATFORM_POSE)}
+NODE_PUBLISHES = {'ship_sim': (IMU, SHIP_TRUE_POSE), 'predictor': (FORECAST, PREDICTOR_STATE),
+                  'stabilizer_controller': (VALVE_COMMAND, LEG_REFERENCE),
+                  'hdu_plant': (LEG_STATE, PLATFORM_POSE)}
 # Real time: after the handshake a run waits until the plant has had this long of commands in a row,
 # each within its deadline (the first moments after discovery carried stalls of 100-150 ms here), but
 # no longer than STEADY_WAIT_S: a graph that never gets there still runs and reports its misses.
@@ -63,7 +64,7 @@ class NodeReports:
         """Every node reported all its publishers matched by every subscriber of the graph (and the extra ones)."""
         for node, topics in NODE_PUBLISHES.items():
             matched = self.matched.get(node)
-            if matched is None or any(matched.get(t, 0) < ri.SUBSCRIBERS[t] + self.extra for t in topics):
+            if matched is None or any(matched.get(t, 0) < SUBSCRIBERS[t] + self.extra for t in topics):
                 return False
         return True
 

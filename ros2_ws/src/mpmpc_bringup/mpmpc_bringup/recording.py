@@ -24,11 +24,11 @@ from mpmpc_bringup.mcap_log import END, PARAMS, RUN, Recording, RecordingError, 
 from mpmpc_bringup.offline_sim import STAGES, RunLog
 from mpmpc_bringup.run_decoder import (SCORED_TOPICS, TOPIC_TYPES, UnreadableMessage, decode_samples,
                                        imu_roll_pitch, pose_roll_pitch, run_log)
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import DIAGNOSTICS, IMU, LEG_STATE, SHIP_TRUE_POSE
 from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters, validate
 
-SEA_TOPICS = (ri.IMU, ri.SHIP_TRUE_POSE)
+SEA_TOPICS = (IMU, SHIP_TRUE_POSE)
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 
 
@@ -150,7 +150,7 @@ def _decoded(path: str, topic: str, read: Callable[[bytes], Any], data: bytes) -
 
 def _last_diagnostics(rec: Recording) -> dict:
     values: dict[str, dict[str, str]] = {}
-    log = rec.topics.get(ri.DIAGNOSTICS)
+    log = rec.topics.get(DIAGNOSTICS)
     for data in (log.data if log else ()):
         for status in deserialize_message(data, DiagnosticArray).status:
             values[status.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in status.values}
@@ -168,17 +168,17 @@ def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str,
     stamps = {t: _stamps(rec.topics[t].data) for t in SCORED_TOPICS}
     if lockstep:
         index = {t: np.rint(s / dt_ns).astype(np.int64) for t, s in stamps.items()}
-        n = int(index[ri.IMU].max()) + 1
+        n = int(index[IMU].max()) + 1
         return index, n
-    imu = stamps[ri.IMU]
+    imu = stamps[IMU]
     position = {int(s): i for i, s in enumerate(imu.tolist())}
     index = {t: np.array([position.get(int(s), -1) for s in stamps[t].tolist()], dtype=np.int64)
-             for t in SCORED_TOPICS if t != ri.LEG_STATE}
+             for t in SCORED_TOPICS if t != LEG_STATE}
     # The newest leg state received before the next IMU sample stands for a sample.
-    imu_arrival = rec.topics[ri.IMU].log_time
-    legs_arrival = rec.topics[ri.LEG_STATE].log_time
+    imu_arrival = rec.topics[IMU].log_time
+    legs_arrival = rec.topics[LEG_STATE].log_time
     nxt = np.append(imu_arrival[1:], np.iinfo(np.int64).max)
-    index[ri.LEG_STATE] = np.searchsorted(legs_arrival, nxt, side='left') - 1   # per sample: which leg state
+    index[LEG_STATE] = np.searchsorted(legs_arrival, nxt, side='left') - 1   # per sample: which leg state
     return index, imu.size
 
 
@@ -199,7 +199,7 @@ def load_run(path: str) -> RecordedRun:
     RecordingError
         Not MCAP, nothing recoverable, or a needed topic has no message.
     """
-    rec = read_recording(path, SCORED_TOPICS + (ri.DIAGNOSTICS,))
+    rec = read_recording(path, SCORED_TOPICS + (DIAGNOSTICS,))
     check_topic_types(rec)
     missing = [t for t in SCORED_TOPICS if t not in rec.topics or not rec.topics[t].data]
     if missing:
@@ -221,7 +221,7 @@ def load_run(path: str) -> RecordedRun:
     messages = {}
     for topic in SCORED_TOPICS:
         ks, data = index[topic].tolist(), rec.topics[topic].data
-        if topic == ri.LEG_STATE and not lockstep:       # ks: per sample, which message
+        if topic == LEG_STATE and not lockstep:       # ks: per sample, which message
             messages[topic] = [(k, data[j]) for k, j in enumerate(ks) if j >= 0]
         else:
             messages[topic] = list(zip(ks, data))
@@ -275,7 +275,7 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
     --rerun`` feeds through the loop again); samples run from the first with
     both to the first without.
     """
-    rec = read_recording(path, SEA_TOPICS + (ri.DIAGNOSTICS,))
+    rec = read_recording(path, SEA_TOPICS + (DIAGNOSTICS,))
     check_topic_types(rec)
     missing = [t for t in SEA_TOPICS if t not in rec.topics or not rec.topics[t].data]
     if missing:
@@ -283,25 +283,25 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
     params = _params(rec, [])
     run_meta = rec.metadata.get(RUN, {})
     dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
-    imu_stamps = _stamps(rec.topics[ri.IMU].data)
-    pose_by_stamp = {int(s): d for s, d in zip(_stamps(rec.topics[ri.SHIP_TRUE_POSE].data).tolist(),
-                                               rec.topics[ri.SHIP_TRUE_POSE].data)}
+    imu_stamps = _stamps(rec.topics[IMU].data)
+    pose_by_stamp = {int(s): d for s, d in zip(_stamps(rec.topics[SHIP_TRUE_POSE].data).tolist(),
+                                               rec.topics[SHIP_TRUE_POSE].data)}
     if run_meta.get('clock') == 'lockstep':
         order = np.argsort(imu_stamps, kind='stable')
         imu_stamps = imu_stamps[order]
-        imu_data = [rec.topics[ri.IMU].data[i] for i in order]
+        imu_data = [rec.topics[IMU].data[i] for i in order]
         expected_k = np.arange(imu_stamps.size) * dt_ns
         ok = imu_stamps == expected_k
         count = int(np.argmin(ok)) if not ok.all() else ok.size
     else:
-        imu_data, count = rec.topics[ri.IMU].data, imu_stamps.size
+        imu_data, count = rec.topics[IMU].data, imu_stamps.size
     truth, measured = [], []
     for stamp, data in zip(imu_stamps[:count].tolist(), imu_data[:count]):
         pose = pose_by_stamp.get(stamp)
         if pose is None:
             break
-        measured.append(_decoded(path, ri.IMU, imu_roll_pitch, data))
-        truth.append(_decoded(path, ri.SHIP_TRUE_POSE, pose_roll_pitch, pose))
+        measured.append(_decoded(path, IMU, imu_roll_pitch, data))
+        truth.append(_decoded(path, SHIP_TRUE_POSE, pose_roll_pitch, pose))
     if not truth:
         raise RecordingError(f'{path}: no IMU sample with its true ship pose: no sea to rerun')
     return params, _mode(rec, _last_diagnostics(rec), params), np.array(truth), np.array(measured)

@@ -32,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 
 from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import QOS_METADATA_KEY, RecordingError, TopicLog, read_recording
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import CLOCK, CLOCK_QOS, DATA_QOS
 
 _CLOCK_STEP_NS = 1_000_000       # /clock at most once per recorded millisecond
 
@@ -57,11 +57,11 @@ def offered_qos(log: TopicLog) -> QoSProfile:
         first = offered[0]
         return QoSProfile(history=HistoryPolicy.KEEP_LAST,
                           depth=int(first['depth']) if first['history'] == 'keep_last' and first['depth'] > 0
-                          else ri.DATA_QOS.depth,
+                          else DATA_QOS.depth,
                           reliability=ReliabilityPolicy[first['reliability'].upper()],
                           durability=DurabilityPolicy[first['durability'].upper()])
     except (yaml.YAMLError, LookupError, TypeError, ValueError, AttributeError):
-        return ri.DATA_QOS
+        return DATA_QOS
 
 
 def _time(ns: int) -> Time:
@@ -75,7 +75,7 @@ class Player:
         self.rate = rate
         self.publishers = [node.create_publisher(message_class(log.type_name), log.topic, offered_qos(log))
                            for log in logs]
-        self.clock = node.create_publisher(Clock, ri.CLOCK, ri.CLOCK_QOS) if clock else None
+        self.clock = node.create_publisher(Clock, CLOCK, CLOCK_QOS) if clock else None
         # One schedule of all topics in log-time order (file order among equal times).
         times = np.concatenate([log.log_time for log in logs])
         which = np.concatenate([np.full(log.log_time.size, i) for i, log in enumerate(logs)])
@@ -107,7 +107,7 @@ class Player:
 
 def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: bool, wait_s: float) -> int:
     rec = read_recording(path, topics)
-    chosen = [t for t in (topics or rec.topics) if t != ri.CLOCK]
+    chosen = [t for t in (topics or rec.topics) if t != CLOCK]
     unknown = [t for t in chosen if t not in rec.topics or not rec.topics[t].data]
     if unknown or not chosen:
         raise RecordingError(f'{path}: nothing recorded on {", ".join(unknown) or "the chosen topics"}; '

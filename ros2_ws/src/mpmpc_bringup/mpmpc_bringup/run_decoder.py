@@ -18,18 +18,19 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE, PREDICTOR_STATE,
+                                        SHIP_TRUE_POSE, VALVE_COMMAND)
 from mpmpc_common.cdr_codec import read_imu_orientation, read_joint_state, read_path_orientations, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.parameters import forecast_horizon
 from mpmpc_common.quaternion import rpy_from_quaternion
 
-TOPIC_TYPES = {ri.IMU: Imu, ri.SHIP_TRUE_POSE: PoseStamped, ri.FORECAST: Path,
-               ri.PREDICTOR_STATE: DiagnosticArray, ri.VALVE_COMMAND: JointState,
-               ri.LEG_REFERENCE: JointTrajectory, ri.LEG_STATE: JointState, ri.PLATFORM_POSE: PoseStamped}
+TOPIC_TYPES = {IMU: Imu, SHIP_TRUE_POSE: PoseStamped, FORECAST: Path,
+               PREDICTOR_STATE: DiagnosticArray, VALVE_COMMAND: JointState,
+               LEG_REFERENCE: JointTrajectory, LEG_STATE: JointState, PLATFORM_POSE: PoseStamped}
 # What a sample needs to be scored (the leg reference and platform pose are recorded, not scored).
-SCORED_TOPICS = (ri.IMU, ri.SHIP_TRUE_POSE, ri.FORECAST, ri.PREDICTOR_STATE, ri.VALVE_COMMAND, ri.LEG_STATE)
+SCORED_TOPICS = (IMU, SHIP_TRUE_POSE, FORECAST, PREDICTOR_STATE, VALVE_COMMAND, LEG_STATE)
 
 
 class UnreadableMessage(ValueError):
@@ -72,8 +73,8 @@ def predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
             (int(values['order_roll']), int(values['order_pitch'])))
 
 
-_READERS = {ri.IMU: imu_roll_pitch, ri.SHIP_TRUE_POSE: pose_roll_pitch, ri.FORECAST: path_roll_pitch,
-            ri.PREDICTOR_STATE: predictor_state, ri.VALVE_COMMAND: joint_efforts, ri.LEG_STATE: joint_positions}
+_READERS = {IMU: imu_roll_pitch, SHIP_TRUE_POSE: pose_roll_pitch, FORECAST: path_roll_pitch,
+            PREDICTOR_STATE: predictor_state, VALVE_COMMAND: joint_efforts, LEG_STATE: joint_positions}
 
 
 @dataclass
@@ -114,16 +115,16 @@ def decode_samples(messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int, 
             except (ValueError, KeyError, IndexError, RuntimeError) as exc:  # RuntimeError: rclpy's deserializer
                 raise UnreadableMessage(f'a {topic} message cannot be read: {exc}') from None
             out.received[row, k] = True
-            if topic == ri.IMU:
+            if topic == IMU:
                 out.measured[k] = value
-            elif topic == ri.SHIP_TRUE_POSE:
+            elif topic == SHIP_TRUE_POSE:
                 out.truth[k] = value
-            elif topic == ri.FORECAST:
+            elif topic == FORECAST:
                 if len(value) == horizon:      # an empty path: no forecast
                     out.forecast[k] = value
-            elif topic == ri.PREDICTOR_STATE:
+            elif topic == PREDICTOR_STATE:
                 out.filtered[k], out.orders[k] = value
-            elif topic == ri.VALVE_COMMAND:
+            elif topic == VALVE_COMMAND:
                 out.valve[k] = value
             else:
                 out.legs[k] = value

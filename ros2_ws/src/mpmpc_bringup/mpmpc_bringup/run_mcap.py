@@ -14,7 +14,8 @@ from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_bringup.recorder import TF, TF_MSG_TEXT, TF_QOS, TF_STATIC, TF_STATIC_QOS, TF_TYPE, qos_dict, tf_tuples
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, LEG_NAMES, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE,
+                                        PREDICTOR_STATE, SHIP_FRAME, SHIP_TRUE_POSE, VALVE_COMMAND, WORLD_FRAME)
 from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, PathWriter, PoseStampedWriter,
                                     encode_tf_message)
 from mpmpc_common.geometry import PlatformGeometry
@@ -37,19 +38,19 @@ def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[st
     writer = McapLogWriter(path, 'mpmpc-replay --rerun')
     for name in (RUN, PARAMS, SOFTWARE):
         writer.add_metadata(name, metadata[name])
-    qos = qos_profiles_yaml([qos_dict(ri.DATA_QOS)])
+    qos = qos_profiles_yaml([qos_dict(DATA_QOS)])
     channels = {topic: writer.add_channel(topic, type_name(cls), message_definition(type_name(cls)), qos)
-                for topic, cls in TOPIC_TYPES.items() if topic != ri.LEG_REFERENCE}
+                for topic, cls in TOPIC_TYPES.items() if topic != LEG_REFERENCE}
     tf_text = message_definition(TF_TYPE, text=TF_MSG_TEXT)
     tf_channel = writer.add_channel(TF, TF_TYPE, tf_text, qos_profiles_yaml([TF_QOS]))
     static_channel = writer.add_channel(TF_STATIC, TF_TYPE, tf_text, qos_profiles_yaml([TF_STATIC_QOS]))
-    imu = ImuWriter(ri.SHIP_FRAME, _NOT_PROVIDED, _NOT_PROVIDED, _NOT_PROVIDED)
-    pose = PoseStampedWriter(ri.WORLD_FRAME)
+    imu = ImuWriter(SHIP_FRAME, _NOT_PROVIDED, _NOT_PROVIDED, _NOT_PROVIDED)
+    pose = PoseStampedWriter(WORLD_FRAME)
     horizon = log.forecast.shape[1]
-    path_writer, empty_path = PathWriter(horizon, ri.WORLD_FRAME), PathWriter(0, ri.WORLD_FRAME)
+    path_writer, empty_path = PathWriter(horizon, WORLD_FRAME), PathWriter(0, WORLD_FRAME)
     state = DiagnosticArrayWriter('predictor', '', ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch'))
-    legs_writer = JointStateWriter(ri.LEG_NAMES, ('position',))
-    valve_writer = JointStateWriter(ri.LEG_NAMES, ('effort',))
+    legs_writer = JointStateWriter(LEG_NAMES, ('position',))
+    valve_writer = JointStateWriter(LEG_NAMES, ('effort',))
     counts: dict[int, int] = {}
 
     def put(channel: int, stamp: int, data: bytes) -> None:
@@ -61,25 +62,26 @@ def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[st
     for k in range(log.t.size):
         stamp = k * dt_ns
         roll, pitch = log.truth[k]
-        put(channels[ri.IMU], stamp, imu.encode(stamp, quaternion_from_rpy(*log.measured[k])))
-        put(channels[ri.SHIP_TRUE_POSE], stamp, pose.encode(stamp, (*g_e[k], *quaternion_from_rpy(roll, pitch))))
+        put(channels[IMU], stamp, imu.encode(stamp, quaternion_from_rpy(*log.measured[k])))
+        put(channels[SHIP_TRUE_POSE], stamp, pose.encode(stamp, (*g_e[k], *quaternion_from_rpy(roll, pitch))))
         if np.isfinite(log.forecast[k]).all():
             ahead = stamp + dt_ns * np.arange(1, horizon + 1)
-            put(channels[ri.FORECAST], stamp, path_writer.encode(stamp, ahead, quaternions_from_rpy(
+            put(channels[FORECAST], stamp, path_writer.encode(stamp, ahead, quaternions_from_rpy(
                 log.forecast[k, :, 0], log.forecast[k, :, 1])))
         else:
-            put(channels[ri.FORECAST], stamp, empty_path.encode(stamp, np.empty(0, dtype=np.int64), np.empty((0, 4))))
+            put(channels[FORECAST], stamp, empty_path.encode(stamp, np.empty(0, dtype=np.int64), np.empty((0, 4))))
         filtered = [repr(float(v)) for v in log.filtered[k]]
-        put(channels[ri.PREDICTOR_STATE], stamp,
+        put(channels[PREDICTOR_STATE], stamp,
             state.encode(stamp, b'\x00', 'ok', [*filtered, *(str(int(o)) for o in log.orders[k])]))
-        put(channels[ri.VALVE_COMMAND], stamp, valve_writer.encode(stamp, log.valve[k]))
-        put(channels[ri.LEG_STATE], stamp, legs_writer.encode(stamp, log.legs[k]))
+        put(channels[VALVE_COMMAND], stamp, valve_writer.encode(stamp, log.valve[k]))
+        put(channels[LEG_STATE], stamp, legs_writer.encode(stamp, log.legs[k]))
         residual = residual_motion(geometry, log.legs[k], roll, pitch, depth, residual)
         g_p = residual[:3] + (0.0, 0.0, geometry.home_height_m)
         r_p = rotation_matrix(*residual[3:])
-        put(channels[ri.PLATFORM_POSE], stamp, pose.encode(stamp, (*g_p, *quaternion_from_matrix(r_p))))
+        put(channels[PLATFORM_POSE], stamp, pose.encode(stamp, (*g_p, *quaternion_from_matrix(r_p))))
         if on_display_grid(stamp, params['timing.sample_time_s']):
-            put(tf_channel, stamp, encode_tf_message(stamp, tf_tuples(frame_transforms(g_e[k], g_r_e[k], g_p, r_p, depth))))
+            transforms = frame_transforms(g_e[k], g_r_e[k], g_p, r_p, depth)
+            put(tf_channel, stamp, encode_tf_message(stamp, tf_tuples(transforms)))
     topics = {cid: topic for topic, cid in channels.items()} | {tf_channel: TF, static_channel: TF_STATIC}
     writer.close({END: {'messages': json.dumps({topics[c]: n for c, n in counts.items()})}})
     return sum(counts.values())

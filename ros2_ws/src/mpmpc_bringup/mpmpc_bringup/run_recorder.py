@@ -18,18 +18,19 @@ import numpy as np
 
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_bringup.run_decoder import TOPIC_TYPES, decode_run
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE, PREDICTOR_STATE,
+                                        SHIP_TRUE_POSE, VALVE_COMMAND)
 from mpmpc_common.cdr_codec import header_stamp_ns
 
 # Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:
 # every topic of sample k, with the leg state of k+1 standing for the plant's step.
 _PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
-_LEGS_NEXT = _PART[ri.LEG_STATE]
+_LEGS_NEXT = _PART[LEG_STATE]
 _COMPLETE = sum(_PART.values())
 # Real time: IMU samples and true poses kept waiting for their partner of the same stamp, at most.
 _UNPAIRED_MAX = 200
 # Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
-_ANSWERS = _PART[ri.FORECAST] | _PART[ri.PREDICTOR_STATE] | _PART[ri.VALVE_COMMAND] | _PART[ri.LEG_REFERENCE]
+_ANSWERS = _PART[FORECAST] | _PART[PREDICTOR_STATE] | _PART[VALVE_COMMAND] | _PART[LEG_REFERENCE]
 _DRAIN_S = 0.5
 
 
@@ -58,7 +59,7 @@ class RunRecorder:
         self.index: dict[int, int] = {}            # real time: IMU stamp -> sample index
         self.before_imu: dict[int, list] = {}      # real time: stamp -> (topic, data) in before its IMU sample
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
-        self.unpaired: dict[str, dict[int, bytes]] = {ri.IMU: {}, ri.SHIP_TRUE_POSE: {}}   # real time, by stamp
+        self.unpaired: dict[str, dict[int, bytes]] = {IMU: {}, SHIP_TRUE_POSE: {}}   # real time, by stamp
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
         self.started = False
@@ -92,7 +93,7 @@ class RunRecorder:
             return
         # Real time: a run sample is an IMU sample with the ship's true pose of its stamp, as the ship
         # sends them; a foreign /imu message (or pose) has no partner and is not numbered as a sample.
-        other = ri.SHIP_TRUE_POSE if topic == ri.IMU else ri.IMU
+        other = SHIP_TRUE_POSE if topic == IMU else IMU
         partner = self.unpaired[other].pop(ns, None)
         if partner is None:
             waiting = self.unpaired[topic]
@@ -100,9 +101,9 @@ class RunRecorder:
             if len(waiting) > _UNPAIRED_MAX:             # a flood of foreign messages: keep the last to come
                 del waiting[next(iter(waiting))]
             return
-        imu, pose = (data, partner) if topic == ri.IMU else (partner, data)
-        self.file(ri.IMU, imu, ns)
-        self.file(ri.SHIP_TRUE_POSE, pose, ns)
+        imu, pose = (data, partner) if topic == IMU else (partner, data)
+        self.file(IMU, imu, ns)
+        self.file(SHIP_TRUE_POSE, pose, ns)
 
     def file(self, topic: str, data: bytes, ns: int) -> None:
         """File one message of ``topic`` stamped ``ns`` under its sample."""
@@ -110,11 +111,11 @@ class RunRecorder:
         if self.lockstep:
             k = min(ns // self.dt_ns, self.n)
             # The bit a message sets: the leg state of k closes sample k - 1.
-            filed = ((self.received[k - 1] & _LEGS_NEXT if k > 0 else 0) if topic == ri.LEG_STATE
+            filed = ((self.received[k - 1] & _LEGS_NEXT if k > 0 else 0) if topic == LEG_STATE
                      else self.received[k] & part)
             if ns % self.dt_ns or filed:
                 return     # off the chain's grid, or a copy of a sample's message: not the chain's (foreign)
-        if topic == ri.IMU:
+        if topic == IMU:
             if not self.started:
                 return
             if not self.lockstep and len(self.imu_stamps) >= self.n:
@@ -134,11 +135,11 @@ class RunRecorder:
                     self.before_imu = {s: v for s, v in self.before_imu.items() if s > ns}
         if self.lockstep:
             k = ns // self.dt_ns
-            if topic == ri.LEG_STATE:          # leg state k+1 closes sample k
+            if topic == LEG_STATE:          # leg state k+1 closes sample k
                 if k < self.n:
                     self.raw[topic].append((k, data))
                 k, part = k - 1, _LEGS_NEXT
-        elif topic in (ri.LEG_STATE, ri.PLATFORM_POSE):
+        elif topic in (LEG_STATE, PLATFORM_POSE):
             self.newest[topic] = data
             if self.closed:
                 return
@@ -150,7 +151,7 @@ class RunRecorder:
                 return
         if not 0 <= k < self.n:
             return
-        if topic != ri.LEG_STATE or not self.lockstep:
+        if topic != LEG_STATE or not self.lockstep:
             self.raw[topic].append((k, data))
         self.received[k] |= part
         if self.lockstep and k == self.step:

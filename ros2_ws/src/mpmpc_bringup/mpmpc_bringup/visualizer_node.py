@@ -5,8 +5,9 @@ Subscribes to the ship's true pose and the leg states; for every third sample
 on /visualization/markers in the world frame: the deck, the lower and upper
 platform, the six legs coloured by their tracking error, and the level attitude as
 a ghost outline; and the six tracking errors (legs minus the IK of the true ship
-attitude) [m] as the positions of a sensor_msgs/JointState on /visualization/leg_error. Where tf2_msgs is installed (the docker image) it publishes /tf
-too; mpmpc-record writes /tf into its recordings either way. The node takes no
+attitude) [m] as the positions of a sensor_msgs/JointState on
+/visualization/leg_error. Where tf2_msgs is installed (the docker image) it
+publishes /tf too; mpmpc-record writes /tf into its recordings either way. The node takes no
 part in the lockstep handshake: on or off, the control numbers are the same.
 """
 from __future__ import annotations

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.timer import Timer
 
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import DIAGNOSTICS, DIAGNOSTICS_QOS
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import ParameterError, check_params_file
 from mpmpc_common.realtime import add_realtime_arguments, apply_realtime, check_realtime_arguments
@@ -51,7 +51,7 @@ class Diagnostics:
     def __init__(self, node: Node, publishers: Iterable, values: Callable[[], dict], sample_time_s: float,
                  period_s: float = DIAGNOSTICS_PERIOD_S):
         self._node = node
-        self._pub = node.create_publisher(DiagnosticArray, ri.DIAGNOSTICS, ri.DIAGNOSTICS_QOS)
+        self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
         self._watched = list(publishers)
         self._values = values
         self.level = OK
