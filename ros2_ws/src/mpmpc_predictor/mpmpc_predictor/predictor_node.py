@@ -2,18 +2,16 @@
 
 Every IMU sample k is answered by one ``nav_msgs/Path`` stamped like it: the
 predicted attitude at k+1 ... k+N_d+N_p, or no poses when there is no usable
-forecast (warming up, a rejected sample, or a stale IMU). A NaN/inf sample, one
-outside the attitude envelope or whose quaternion is not a unit one
-(``mpmpc_common.input_checks``) is dropped, counted by reason and never reaches
-the AR model; a message of a foreign frame, stamped outside the window around
-the node's clock or not newer than the last sample is not answered at all, and
-neither restarts the predictor nor keeps it alive. A gap in the IMU stream
-longer than ``predictor.stale_timeout_s`` marks the forecast stale and restarts
-the predictor (:mod:`mpmpc_predictor.imu_watch`). In real time the periodic AR
+forecast (warming up, a rejected sample, or a stale IMU). A sample whose values
+fail the input checks is answered but never reaches the AR model; a message that
+is not a new sample of the IMU is not answered at all
+(:mod:`mpmpc_predictor.predictor_inputs`). A gap in the IMU stream longer than
+``predictor.stale_timeout_s`` marks the forecast stale and restarts the
+predictor (:mod:`mpmpc_predictor.imu_watch`). In real time the periodic AR
 order re-selections (~0.6 ms, every 1.25 s) run half a sample after the sample
 that makes them due, once its forecast is out: they delay no forecast unless
-that timer is late, when the next sample runs them first. The first model, at warm-up and after a restart,
-is fitted within its sample.
+that timer is late, when the next sample runs them first. The first model, at
+warm-up and after a restart, is fitted within its sample.
 """
 from __future__ import annotations
 
@@ -31,10 +29,11 @@ from sensor_msgs.msg import Imu
 from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, PREDICTOR_STATE, SHIP_FRAME, WORLD_FRAME,
                                         declare_parameters)
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
-from mpmpc_common.input_checks import DropCounts, InputLimits, check_orientation, check_stamp, stamp_is_valid
+from mpmpc_common.input_checks import InputLimits
 from mpmpc_common.quaternion import quaternions_from_rpy
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_predictor.imu_watch import ImuWatch
+from mpmpc_predictor.predictor_inputs import PredictorInputs
 from mpmpc_predictor.motion_predictor import MotionPredictor
 
 
@@ -48,9 +47,6 @@ class PredictorNode(Node):
         self.dt_ns = int(round(self.dt * 1e9))
         self.watch = ImuWatch(int(params['predictor.stale_timeout_s'] * 1e9))
         self.predictor = MotionPredictor.from_params(params)
-        self.limits = InputLimits.from_params(params)
-        self.frame = SHIP_FRAME.encode()
-        self.dropped = DropCounts(['imu'])
         self.pub = self.create_publisher(Path, FORECAST, DATA_QOS)
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
         self.path_writer = PathWriter(self.predictor.horizon, WORLD_FRAME)
@@ -64,7 +60,7 @@ class PredictorNode(Node):
         self.create_subscription(Imu, IMU, self.on_imu, DATA_QOS, raw=True)
         self.restarts = 0
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
-        self.forecasts = self.bad_stamps = 0
+        self.forecasts = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
         # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
@@ -72,7 +68,8 @@ class PredictorNode(Node):
         self.watchdog = self.create_timer(params['predictor.stale_timeout_s'], self.check_stale)
         # Lockstep leaves the re-selections to the next update: there no sample waits for another.
         lockstep = self.get_parameter('use_sim_time').value
-        self.sequence_ns = self.dt_ns if lockstep else None         # lockstep takes each sample in turn
+        self.inputs = PredictorInputs(InputLimits.from_params(params), SHIP_FRAME.encode(), int(self.horizon_ns[-1]),
+                                      self.dt_ns if lockstep else None)     # lockstep takes each sample in turn
         self.maintenance = None if lockstep else OneShotTimer(self, self.maintain_predictor)
 
     def on_imu(self, data: bytes) -> None:
@@ -80,24 +77,13 @@ class PredictorNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data, 'IMU message')
         if decoded is None:
             return
-        stamp, frame, quaternion = decoded
-        # A broken upstream clock: the forecast's stamps would not fit builtin_interfaces/Time.
-        if not (stamp_is_valid(stamp) and stamp_is_valid(stamp + int(self.horizon_ns[-1]))):
-            self.bad_stamps += 1
-            self.diagnostics.set(WARN, 'IMU sample with an invalid stamp dropped')
+        stamp = decoded[0]
+        attitude, warning = self.inputs.check(*decoded, self.get_clock().now().nanoseconds, self.watch.last_stamp_ns)
+        if warning is not None:
+            self.diagnostics.set(WARN, warning)
+        if attitude is None:
             return
-        # Not a new sample of this IMU (a foreign frame, a broken clock, a duplicate or an old one):
-        # dropped unanswered, and it neither restarts the predictor nor counts as the IMU alive.
-        reason = check_stamp(self.limits, stamp, self.get_clock().now().nanoseconds, frame, self.frame,
-                             self.watch.last_stamp_ns, self.sequence_ns)
-        if reason is None:
-            reason, roll, pitch = check_orientation(self.limits, quaternion)
-            if reason is not None:     # a sample of the IMU, but implausible: answered, never fed to the AR model
-                self.dropped.drop('imu', reason)
-                roll = pitch = math.nan            # counted and dropped inside the predictor too
-        else:
-            self.dropped.drop('imu', reason)
-            return
+        roll, pitch = attitude
         restart, back = self.watch.sample(stamp, self.get_clock().now().nanoseconds)
         self.watchdog.reset()
         if restart:
@@ -145,10 +131,10 @@ class PredictorNode(Node):
             self.pub.publish(self.empty_path_writer.encode(now, [], []))
 
     def diagnostic_values(self) -> dict:
-        return {'forecasts': self.forecasts, 'bad_stamps': self.bad_stamps,
+        return {'forecasts': self.forecasts, **self.inputs.values(),
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
-                'stale': self.watch.stale, **self.dropped.counts, **step_time_values(self.step_ns)}
+                'stale': self.watch.stale, **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:
