@@ -23,7 +23,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from mpmpc_bringup.offline_sim import run as run_offline
-from mpmpc_common import ros_interface as ri
+from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.node_runtime import make_executor
@@ -43,8 +43,8 @@ class Hop(Node):
 
     def __init__(self, index: int, hops: int, context: Context):
         super().__init__(f'hop_{index}', context=context, start_parameter_services=False)
-        self.pub = self.create_publisher(JointState, f'ring_{(index + 1) % hops}', ri.DATA_QOS)
-        self.create_subscription(JointState, f'ring_{index}', self.on_message, ri.DATA_QOS, raw=True)
+        self.pub = self.create_publisher(JointState, f'ring_{(index + 1) % hops}', DATA_QOS)
+        self.create_subscription(JointState, f'ring_{index}', self.on_message, DATA_QOS, raw=True)
         self.received = 0
         self.limit = 0
 
@@ -64,7 +64,7 @@ def hop_cost_us(hops: int, laps: int) -> np.ndarray:
         executor.add_node(node)
     while any(n.pub.get_subscription_count() < 1 for n in nodes):
         executor.spin_once(timeout_sec=0.05)
-    message = JointStateWriter(ri.LEG_NAMES, ('position',)).encode(0, [0.0] * 6)
+    message = JointStateWriter(LEG_NAMES, ('position',)).encode(0, [0.0] * 6)
     times = []
     try:
         for _ in range(laps):

@@ -5,8 +5,9 @@ Subscribes to the ship's true pose and the leg states; for every third sample
 on /visualization/markers in the world frame: the deck, the lower and upper
 platform, the six legs coloured by their tracking error, and the level attitude as
 a ghost outline; and the six tracking errors (legs minus the IK of the true ship
-attitude) [m] as the positions of a sensor_msgs/JointState on /visualization/leg_error. Where tf2_msgs is installed (the docker image) it publishes /tf
-too; mpmpc-record writes /tf into its recordings either way. The node takes no
+attitude) [m] as the positions of a sensor_msgs/JointState on
+/visualization/leg_error. Where tf2_msgs is installed (the docker image) it
+publishes /tf too; mpmpc-record writes /tf into its recordings either way. The node takes no
 part in the lockstep handshake: on or off, the control numbers are the same.
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from mpmpc_bringup.recorder_node import LEG_ERROR, MARKERS
+from mpmpc_bringup.recorder import LEG_ERROR, MARKERS
 from mpmpc_bringup.scene import WORLD, PlatformScene, StampPairs, roll_pitch, static_transforms
 from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES, LEG_STATE, SHIP_TRUE_POSE, declare_parameters
 from mpmpc_common.cdr_codec import read_joint_positions, read_pose_stamped
