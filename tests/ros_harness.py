@@ -21,15 +21,29 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common.ros_interface import (DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS, FORECAST, IMU, LEG_NAMES, LEG_REFERENCE,
-                                        LEG_STATE, SHIP_FRAME, SHIP_TRUE_POSE, VALVE_COMMAND, WORLD_FRAME,
-                                        quaternion_msg_from_rpy, rpy_from_quaternion_msg, stamp_ns)
 from mpmpc_common.command_auth import write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
 from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.parameters import ar_lag_spacing
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
+from mpmpc_common.parameters import ar_lag_spacing
+from mpmpc_common.ros_interface import (
+    DATA_QOS,
+    DIAGNOSTICS,
+    DIAGNOSTICS_QOS,
+    FORECAST,
+    IMU,
+    LEG_NAMES,
+    LEG_REFERENCE,
+    LEG_STATE,
+    SHIP_FRAME,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+    WORLD_FRAME,
+    quaternion_msg_from_rpy,
+    rpy_from_quaternion_msg,
+    stamp_ns,
+)
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plant_node import PlantNode

@@ -12,16 +12,25 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
-from std_msgs.msg import Header
 from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, JointTrajectoryWriter,
-                                    PathWriter, PoseStampedWriter, read_imu_orientation, read_joint_command,
-                                    read_joint_positions,
-                                    read_joint_state, read_path_orientations, read_pose_stamped)
-from mpmpc_common.quaternion import (quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion,
-                                     rpy_from_quaternions)
+from mpmpc_common.cdr_codec import (
+    DiagnosticArrayWriter,
+    ImuWriter,
+    JointStateWriter,
+    JointTrajectoryWriter,
+    PathWriter,
+    PoseStampedWriter,
+    read_imu_orientation,
+    read_joint_command,
+    read_joint_positions,
+    read_joint_state,
+    read_path_orientations,
+    read_pose_stamped,
+)
+from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternion, rpy_from_quaternions
 
 NS = 1_000_000_000
 

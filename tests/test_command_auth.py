@@ -8,11 +8,19 @@ import time
 import numpy as np
 import pytest
 
-from mpmpc_common.ros_interface import LEG_NAMES
 from mpmpc_common.cdr_codec import JointStateWriter, read_joint_command
-from mpmpc_common.command_auth import (ACCEPTED, KEY_PARAMETER, TAG_BYTES, CommandGate, CommandKey, CommandSigner,
-                                       load_command_key, write_key_file)
+from mpmpc_common.command_auth import (
+    ACCEPTED,
+    KEY_PARAMETER,
+    TAG_BYTES,
+    CommandGate,
+    CommandKey,
+    CommandSigner,
+    load_command_key,
+    write_key_file,
+)
 from mpmpc_common.parameters import ParameterError
+from mpmpc_common.ros_interface import LEG_NAMES
 
 NAMES = tuple(name.encode() for name in LEG_NAMES)
 DT, LEAD, HANDOVER = 10_000_000, 2_000_000, 50_000_000          # [ns]

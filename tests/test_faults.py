@@ -19,21 +19,49 @@ from geometry_msgs.msg import PoseStamped, Quaternion
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
-from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, IMU, LEG_NAMES, LEG_STATE, PLATFORM_POSE, SHIP_TRUE_POSE,
-                                        VALVE_COMMAND, rpy_from_quaternion_msg, stamp_ns)
 from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.command_auth import KEY_PARAMETER, TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
+from mpmpc_common.ros_interface import (
+    CLOCK,
+    CLOCK_QOS,
+    IMU,
+    LEG_NAMES,
+    LEG_STATE,
+    PLATFORM_POSE,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+    rpy_from_quaternion_msg,
+    stamp_ns,
+)
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_plant.plants import make_plant
 from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_predictor.predictor_node import PredictorNode
 from mpmpc_ship_sim.ship_sim_node import ShipSimNode
-from ros_harness import (OK, WARN, ControllerProbe, ProbeStamps, by_stamp, imu_msg, key_file, kv, overrides,
-                         path_attitudes, plant_under_test, predictor_under_test, ros, ship_pose, ship_samples,
-                         stamp_of, varying_forecast, warm_up_samples, wire)
+from ros_harness import (
+    OK,
+    WARN,
+    ControllerProbe,
+    ProbeStamps,
+    by_stamp,
+    imu_msg,
+    key_file,
+    kv,
+    overrides,
+    path_attitudes,
+    plant_under_test,
+    predictor_under_test,
+    ros,
+    ship_pose,
+    ship_samples,
+    stamp_of,
+    varying_forecast,
+    warm_up_samples,
+    wire,
+)
 
 __all__ = ['key_file', 'ros']            # the fixtures, imported for pytest
 MALFORMED = b'\x00\x01\x00\x00' + bytes(6)      # bytes that are no message of any type here
@@ -380,7 +408,7 @@ def test_an_invalid_parameter_ends_the_node_with_code_2_and_names_it(ros_domain)
             out, err = proc.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             proc.kill()
-            raise AssertionError(f'{exe} {arg} did not exit')
+            raise AssertionError(f'{exe} {arg} did not exit') from None
         assert proc.returncode == 2, (exe, arg, proc.returncode, err)
         assert f"'{name}'" in err, err
         assert 'Traceback' not in out + err

@@ -9,8 +9,17 @@ from geometry_msgs.msg import PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from sensor_msgs.msg import Imu, JointState
 
-from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_NAMES, LEG_STATE, SHIP_FRAME, SHIP_TRUE_POSE, VALVE_COMMAND,
-                                        WORLD_FRAME, quaternion_msg_from_rpy)
+from mpmpc_common.ros_interface import (
+    FORECAST,
+    IMU,
+    LEG_NAMES,
+    LEG_STATE,
+    SHIP_FRAME,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+    WORLD_FRAME,
+    quaternion_msg_from_rpy,
+)
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode

@@ -26,9 +26,10 @@ from sensor_msgs.msg import JointState
 from mpmpc_bringup import offline_sim
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_bringup.metrics import summarize
-from mpmpc_common.ros_interface import DATA_QOS, DIAGNOSTICS, IMU, SHIP_FRAME, VALVE_COMMAND, stamp_ns
 from mpmpc_common.node_runtime import make_executor
+from mpmpc_common.ros_interface import DATA_QOS, DIAGNOSTICS, IMU, SHIP_FRAME, VALVE_COMMAND, stamp_ns
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+
 
 def assert_same_scores(graph: dict, offline: dict, tol: float, where: str = '') -> None:
     """Every number of two summarize() documents agrees to ``tol`` (relative, or absolute below 1)."""

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from mpmpc_controller.mpc import DelayAwareMpc, incremental_augmented
 from mpmpc_common.linear_hdu import hdu_from_params
+from mpmpc_controller.mpc import DelayAwareMpc, incremental_augmented
 from mpmpc_plant.hdu_plant import HduBank
 
 HOME = 0.905

@@ -6,12 +6,18 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import base_pose_in_inertial, euler_from_matrix, leg_lengths, residual_motion, \
-    rotation_matrix, stabilizing_leg_lengths
+from mpmpc_common.kinematics import (
+    base_pose_in_inertial,
+    euler_from_matrix,
+    leg_lengths,
+    residual_motion,
+    rotation_matrix,
+    stabilizing_leg_lengths,
+)
 from mpmpc_common.parameters import load_parameters
 from mpmpc_plant import hydraulic_plant as hp
-from mpmpc_plant.hydraulic_plant import HydraulicPlant
 from mpmpc_plant.command_guard import CommandGuard
+from mpmpc_plant.hydraulic_plant import HydraulicPlant
 from mpmpc_plant.plants import LinearPlant, make_plant
 
 G = 9.80665

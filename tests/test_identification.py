@@ -8,13 +8,21 @@ import time
 import numpy as np
 import pytest
 
-from mpmpc_bringup.identification import (EQ10, HduModel, arx_fit, d2c_zoh, estimate_delay, identify_plant,
-                                          run_experiment, simulate)
+from mpmpc_bringup.identification import (
+    EQ10,
+    HduModel,
+    arx_fit,
+    d2c_zoh,
+    estimate_delay,
+    identify_plant,
+    run_experiment,
+    simulate,
+)
 from mpmpc_bringup.identify_cli import parameter_yaml
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters
-from mpmpc_plant.platform_dynamics import MassProperties, static_leg_forces
 from mpmpc_plant.plants import make_plant
+from mpmpc_plant.platform_dynamics import MassProperties, static_leg_forces
 
 CHARACTERISTICS = ('velocity_gain_mm_s', 'natural_frequency_rad_s', 'damping_ratio', 'slow_pole_rad_s')
 

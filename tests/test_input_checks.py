@@ -5,9 +5,21 @@ import numpy as np
 import pytest
 
 from mpmpc_common.command_auth import CommandGate
-from mpmpc_common.input_checks import (REASONS, DropCounts, InputLimits, check_forecast, check_leg_state,
-                                       check_orientation, check_pose, check_stamp, held_periods,
-                                       is_stale, limit_step, MAX_HELD_PERIODS, valves_closed)
+from mpmpc_common.input_checks import (
+    MAX_HELD_PERIODS,
+    REASONS,
+    DropCounts,
+    InputLimits,
+    check_forecast,
+    check_leg_state,
+    check_orientation,
+    check_pose,
+    check_stamp,
+    held_periods,
+    is_stale,
+    limit_step,
+    valves_closed,
+)
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
 
 LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
@@ -136,7 +148,8 @@ def test_lockstep_takes_only_the_next_sample(limits):
 
 def test_held_periods_count_the_samples_between_two_steps():
     dt = 10_000_000
-    assert [held_periods(g, dt) for g in (dt, dt - 4_000_000, dt + 4_000_000, 2 * dt, 3 * dt + 3_000_000)] == [0, 0, 0, 1, 2]
+    gaps = (dt, dt - 4_000_000, dt + 4_000_000, 2 * dt, 3 * dt + 3_000_000)
+    assert [held_periods(g, dt) for g in gaps] == [0, 0, 0, 1, 2]
     assert held_periods(60 * 10**9, dt) == MAX_HELD_PERIODS
 
 

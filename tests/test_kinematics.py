@@ -6,8 +6,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import (base_pose_in_inertial, euler_from_matrix, forward_kinematics, leg_lengths,
-                                     residual_motion, rotation_matrix, stabilizing_leg_lengths)
+from mpmpc_common.kinematics import (
+    base_pose_in_inertial,
+    euler_from_matrix,
+    forward_kinematics,
+    leg_lengths,
+    residual_motion,
+    rotation_matrix,
+    stabilizing_leg_lengths,
+)
 from mpmpc_common.parameters import load_parameters
 
 R_A, L_A, R_B, L_B, L0 = 0.600, 0.075, 0.500, 0.055, 0.905   # paper TABLE 5 [m]

@@ -36,8 +36,14 @@ from mpmpc_bringup.metrics import summarize
 from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.recorder import LEG_ERROR, MARKERS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
 from mpmpc_bringup.recorder_node import RECORDED_TOPICS
-from mpmpc_bringup.run_decoder import (TOPIC_TYPES, imu_roll_pitch, joint_efforts, joint_positions, path_roll_pitch,
-                                       pose_roll_pitch)
+from mpmpc_bringup.run_decoder import (
+    TOPIC_TYPES,
+    imu_roll_pitch,
+    joint_efforts,
+    joint_positions,
+    path_roll_pitch,
+    pose_roll_pitch,
+)
 from mpmpc_common.cdr_codec import header_stamp_ns
 from ros_domains import reserved_domain
 
@@ -115,7 +121,7 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         header, summary = reader.get_header(), reader.get_summary()
         assert header.profile == 'ros2'
-        for schema, channel, message, msg in reader.iter_decoded_messages():
+        for _, channel, message, msg in reader.iter_decoded_messages():
             if channel.topic in (TF, TF_STATIC):          # no rclpy type (tf2_msgs is not on PyPI)
                 assert all(t.header.frame_id and t.child_frame_id for t in msg.transforms)
             else:
@@ -373,8 +379,8 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     assert loss['gaps'] == [{'first_sample': 600, 'samples': 100}, {'first_sample': 1000, 'samples': 1}]
     assert '2 gaps (100 from sample 600, 1 from sample 1000)' in (out / 'report.md').read_text()
     # Against the whole recording, its legs blanked at the same samples: the same scores.
-    from mpmpc_bringup.recording import load_run
     from mpmpc_bringup import metrics
+    from mpmpc_bringup.recording import load_run
     whole = load_run(str(recorded['mpmpc']))
     legs = whole.log.legs.copy()
     legs[600:700] = legs[1000] = np.nan

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from mpmpc_bringup import metrics, offline_sim
-from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.metrics import summarize
+from mpmpc_bringup.offline_sim import run
 from mpmpc_predictor.motion_predictor import filter_lag_samples
 
 DURATION = 30.0

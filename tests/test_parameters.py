@@ -6,8 +6,16 @@ import textwrap
 import pytest
 import yaml
 
-from mpmpc_common.parameters import (DEFAULTS_PATH, SCHEMA, ParameterError, ParameterErrors, ar_lag_spacing, flatten,
-                                     forecast_horizon, load_parameters)
+from mpmpc_common.parameters import (
+    DEFAULTS_PATH,
+    SCHEMA,
+    ParameterError,
+    ParameterErrors,
+    ar_lag_spacing,
+    flatten,
+    forecast_horizon,
+    load_parameters,
+)
 
 
 def write(tmp_path, body: str):
@@ -25,7 +33,8 @@ def test_defaults_are_ros2_yaml_and_cover_the_schema():
     assert params['sea.hs_m'] == 2.1 and params['sea.mean_period_s'] == 5.4
     assert params['controller.prediction_horizon'] == 10 and params['controller.du_weight'] == 0.5
     assert params['controller.constraints'] == 'qp' and params['controller.leg_speed_limit_mps'] == 0.5
-    assert params['controller.model.delay_steps'] == 6 and params['controller.model.denominator'] == [1.21e-4, 9.1e-3, 0.98, 0.01]
+    assert params['controller.model.delay_steps'] == 6
+    assert params['controller.model.denominator'] == [1.21e-4, 9.1e-3, 0.98, 0.01]
 
 
 def test_partial_file_overrides_only_its_keys(tmp_path):
@@ -127,8 +136,8 @@ def test_all_invalid_parameters_are_reported_at_once(tmp_path):
 
 @pytest.mark.parametrize('body, names', [
     ('controller: {control_horizon: 11, prediction_horizon: 10}\n    predictor: {data_window: 12, max_order: 8}',
-     ["'controller.control_horizon': 11", 'controller.prediction_horizon = 10', "'predictor.data_window': 12", 'predictor.max_order = 8',
-      'predictor.lag_spacing = 20']),
+     ["'controller.control_horizon': 11", 'controller.prediction_horizon = 10', "'predictor.data_window': 12",
+      'predictor.max_order = 8', 'predictor.lag_spacing = 20']),
     ('sea: {omega_min_rad_s: 4.0}', ['4 rad/s', 'sea.omega_max_rad_s = 3.5']),
     ('platform: {home_leg_length_m: 1.2}', ['1.2 m', 'platform.leg_min_m = 0.805', 'platform.leg_max_m = 1.005']),
     ('controller: {forecast_wait_s: 0.009}', ['0.009 s', 'timing.sample_time_s - plant.tick_lead_s = 0.01 - 0.002']),

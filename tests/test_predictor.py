@@ -1,5 +1,5 @@
-"""Tests of mpmpc_predictor: moving average, BIC order, RLS, spaced-lag AR forecast, lag compensation, warm-up, NaN handling;
-the methods (ar, kalman, wiener) on known signals, missing samples, the per-step scores."""
+"""Tests of mpmpc_predictor: moving average, BIC order, RLS, spaced-lag AR forecast, lag compensation,
+warm-up, NaN handling; the methods (ar, kalman, wiener) on known signals, missing samples, the per-step scores."""
 import math
 import warnings
 
@@ -9,8 +9,7 @@ from statsmodels.tsa.ar_model import AutoReg, ar_select_order
 
 from mpmpc_bringup.metrics import prediction_scores
 from mpmpc_common.parameters import ParameterError, ar_lag_spacing, load_parameters
-from mpmpc_predictor.ar_model import (SlidingWindowRls, ar_forecast, fit_ar, prediction_error_ratio,
-                                      select_order_bic)
+from mpmpc_predictor.ar_model import SlidingWindowRls, ar_forecast, fit_ar, prediction_error_ratio, select_order_bic
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter, kinematic_model
 from mpmpc_predictor.motion_predictor import Forecast, MotionPredictor
 from mpmpc_predictor.moving_average import MovingAverageFilter

@@ -7,8 +7,13 @@ import sys
 
 import pytest
 
-from mpmpc_common.realtime import (MAX_PRIORITY, add_realtime_arguments, check_realtime_arguments, parse_cpus,
-                                   realtime_argv)
+from mpmpc_common.realtime import (
+    MAX_PRIORITY,
+    add_realtime_arguments,
+    check_realtime_arguments,
+    parse_cpus,
+    realtime_argv,
+)
 
 _APPLY = """
 import json, os, sys

@@ -5,9 +5,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from mpmpc_common import ros_interface
-from mpmpc_common.ros_interface import (CLOCK, DIAGNOSTICS, SUBSCRIBERS, quaternion_msg_from_rpy,
-                                        rpy_from_quaternion_msg, stamp_ns, step_from_time, time_from_step)
 from mpmpc_common.kinematics import rotation_matrix
+from mpmpc_common.ros_interface import (
+    CLOCK,
+    DIAGNOSTICS,
+    SUBSCRIBERS,
+    quaternion_msg_from_rpy,
+    rpy_from_quaternion_msg,
+    stamp_ns,
+    step_from_time,
+    time_from_step,
+)
 
 
 def test_quaternion_matches_scipy_and_our_rotation_convention():

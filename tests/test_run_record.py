@@ -6,10 +6,9 @@ changed and a run's messages go through both decoders. The report reads recordin
 without loading any node module.
 """
 import json
+import struct
 import subprocess
 import sys
-
-import struct
 
 import numpy as np
 

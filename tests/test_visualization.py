@@ -13,16 +13,29 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from mpmpc_bringup.metrics import summarize
 from mpmpc_bringup.offline_sim import run
 from mpmpc_bringup.recorder import LEG_ERROR, MARKERS
-from mpmpc_bringup.scene import (LINE_LIST, PLATFORM, SHIP, PlatformScene, PoseFrames,
-                                 matrix_from_quaternion, static_transforms)
-from mpmpc_bringup.metrics import summarize
-from mpmpc_common.ros_interface import IMU, LEG_STATE, SHIP_TRUE_POSE
+from mpmpc_bringup.scene import (
+    LINE_LIST,
+    PLATFORM,
+    SHIP,
+    PlatformScene,
+    PoseFrames,
+    matrix_from_quaternion,
+    static_transforms,
+)
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import (base_pose_in_inertial, euler_from_matrix, leg_lengths, residual_motion,
-                                     rotation_matrix, stabilizing_leg_lengths)
+from mpmpc_common.kinematics import (
+    base_pose_in_inertial,
+    euler_from_matrix,
+    leg_lengths,
+    residual_motion,
+    rotation_matrix,
+    stabilizing_leg_lengths,
+)
 from mpmpc_common.quaternion import quaternion_from_rpy, rpy_from_quaternion
+from mpmpc_common.ros_interface import IMU, LEG_STATE, SHIP_TRUE_POSE
 from ros_domains import reserved_domain
 
 SEED, DURATION = 3, 8.0

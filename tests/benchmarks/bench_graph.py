@@ -91,11 +91,11 @@ def offline_on_the_same_samples(params: dict, log) -> tuple[float, float]:
 
 def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, hogs: int = 0,
             rt_priority: int = 0) -> None:
+    import null_algorithms
     from mpmpc_bringup.graph_runner import run_graph
     from mpmpc_bringup.metrics import summarize
     from mpmpc_common.parameters import load_parameters
     from mpmpc_common.realtime import apply_realtime, realtime_argv
-    import null_algorithms
     node_command = [sys.executable, null_algorithms.__file__] if stand_ins else [sys.executable]
     # The probe and the busy processes at normal priority: started before this process turns real-time
     # (a child inherits SCHED_FIFO; two busy loops at FIFO 50 would take both cores).
@@ -122,7 +122,8 @@ def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, 
             f"{scores['fallback_steps']:8d} {fmt(scores['error_max_mm'], 7)}")
     if not lockstep:
         offline_mm, legs_apart_mm = offline_on_the_same_samples(params, run.log)
-        line += f" {fmt(offline_mm, 7)} {fmt(legs_apart_mm, 9, 4)} {int(run.node_values['ship_sim'].get('skipped_samples', 0)):7d}"
+        skipped = int(run.node_values['ship_sim'].get('skipped_samples', 0))
+        line += f" {fmt(offline_mm, 7)} {fmt(legs_apart_mm, 9, 4)} {skipped:7d}"
     if machine is not None and report:
         line += (f" {fmt(report['steal_percent'], 7, 1)} {fmt(report['late_p99_ms'])} "
                  f"{fmt(report['late_max_ms'])} {report['stalls']:7d}")

@@ -34,8 +34,8 @@ def main() -> int:
         times = []
         for _ in range(args.repeat):
             start = time.perf_counter()
-            done = subprocess.run([sys.executable, '-c', f'from mpmpc_bringup.cli import run; run({prog!r}, ["--help"])'],
-                                  capture_output=True, text=True)
+            code = f'from mpmpc_bringup.cli import run; run({prog!r}, ["--help"])'
+            done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
             times.append(time.perf_counter() - start)
             if done.returncode != 0 or 'usage:' not in done.stdout or '``' in done.stdout:
                 print(f'{prog}: bad help (exit {done.returncode}): {done.stderr[-300:]}')

@@ -62,9 +62,8 @@ def compare(seeds: list[int], seas: list[str], methods: list[str], duration_s: f
                              'sea.seed': seed}
                 mpc = scores(load_parameters(None, overrides), 'mpc', duration_s)['error_max_mm']
                 for method in methods:
-                    doc = scores(load_parameters(None, {**overrides, **METHOD_OVERRIDES[method], 'predictor.method': method}),
-                                 'mpmpc',
-                                 duration_s)
+                    method_overrides = {**overrides, **METHOD_OVERRIDES[method], 'predictor.method': method}
+                    doc = scores(load_parameters(None, method_overrides), 'mpmpc', duration_s)
                     rows.append({'sea': sea, 'seed': seed, 'plant': plant, 'method': method,
                                  'mpc_error_max_mm': mpc, **doc})
                     print(f"{sea:15s} {seed:4d} {plant:9s} {method:7s} {doc['mu_roll']:9.3f} {doc['mu_pitch']:10.3f} "

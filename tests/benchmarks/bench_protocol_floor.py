@@ -23,11 +23,11 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from mpmpc_bringup.offline_sim import run as run_offline
-from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_common.parameters import load_parameters
+from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES
 
 # Per lockstep sample today, in one process (graph_monitor.py, the four nodes): /clock to the five
 # sim-time subscribers; the ship's IMU and pose; forecast and predictor state; valve command and leg

@@ -9,7 +9,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['mpmpc_common/config/defaults.yaml', 'mpmpc_common/config/linear_reference.yaml']),
+        ('share/' + package_name + '/config',
+         ['mpmpc_common/config/defaults.yaml', 'mpmpc_common/config/linear_reference.yaml']),
     ],
     package_data={package_name: ['config/*.yaml']},
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],

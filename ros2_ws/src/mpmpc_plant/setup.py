@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='mpmpc maintainers',
     maintainer_email='maintainers@mpmpc.dev',
-    description='The simulated plant: six hydraulic drive units under the upper platform, as the nonlinear hydraulic and rigid-body model or the identified linear transfer function plus transport delay.',
+    description=('The simulated plant: six hydraulic drive units under the upper platform, as the nonlinear '
+                 'hydraulic and rigid-body model or the identified linear transfer function plus transport delay.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

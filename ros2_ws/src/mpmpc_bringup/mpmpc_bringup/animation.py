@@ -75,7 +75,8 @@ def write_animation(logs: Mapping, params: Mapping, path: str) -> str:
                     points = markers[ns].points
                     ax.add_collection3d(Poly3DCollection(points.reshape(-1, 3, 3), color=colour, alpha=0.9))
                 leg = markers['legs']
-                ax.add_collection3d(Line3DCollection(leg.points.reshape(6, 2, 3), colors=leg.colors[0::2], linewidths=4))
+                ax.add_collection3d(Line3DCollection(leg.points.reshape(6, 2, 3), colors=leg.colors[0::2],
+                                                     linewidths=4))
                 ghost = markers['level_attitude'].points
                 ax.plot(ghost[:, 0], ghost[:, 1], ghost[:, 2], color='#22aa44', lw=1.2, ls='--')
             error_mm = np.nanmax(np.abs(log.legs[k] - log.reference[k])) * 1e3

@@ -130,7 +130,8 @@ leg with the largest error against its reference and its valve command; platform
 ship attitude; residual surge/sway/heave/roll/pitch/yaw, 26-31; saturated samples
 shaded) and report.md with a table like TABLE 6. Recordings of different controllers
 on the same sea are reported side by side; other files each get a subdirectory.""")
-    parser.add_argument('files', nargs='+', metavar='FILE.mcap', help='recordings (mpmpc-launch --record, mpmpc-record)')
+    parser.add_argument('files', nargs='+', metavar='FILE.mcap',
+                        help='recordings (mpmpc-launch --record, mpmpc-record)')
     parser.add_argument('--out', required=True, metavar='DIR', help='where to write the report (required)')
     parser.add_argument('--allow-partial', action='store_true',
                         help='exit 0 even when a recording is not scored whole: gaps, truncation, lost samples '

@@ -25,12 +25,20 @@ from mpmpc_bringup.node_reports import NodeReports
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.run_recorder import RunRecorder
-from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS, VALVE_COMMAND,
-                                        stamp_ns, time_from_step)
 from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.command_auth import load_command_key
 from mpmpc_common.input_checks import command_deadline_ns
 from mpmpc_common.parameters import forecast_horizon
+from mpmpc_common.ros_interface import (
+    CLOCK,
+    CLOCK_QOS,
+    DATA_QOS,
+    DIAGNOSTICS,
+    DIAGNOSTICS_QOS,
+    VALVE_COMMAND,
+    stamp_ns,
+    time_from_step,
+)
 
 
 class GraphMonitor(Node):
@@ -120,6 +128,7 @@ class GraphMonitor(Node):
                 'latency_ms': {'p50': float(np.percentile(lat, 50)) if lat.size else None,
                                'p99': float(np.percentile(lat, 99)) if lat.size else None,
                                'max': float(lat.max()) if lat.size else None},
-                'missing_commands': missing, 'unreadable_messages': self.recorder.unreadable, 'executor': executor, 'processes': processes,
+                'missing_commands': missing, 'unreadable_messages': self.recorder.unreadable,
+                'executor': executor, 'processes': processes,
                 'first_sample_step': int(round(log.t[0] / self.dt)),
                 'clock': 'lockstep' if self.lockstep else 'realtime'}

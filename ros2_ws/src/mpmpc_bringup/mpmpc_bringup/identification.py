@@ -256,7 +256,7 @@ def extension_gain_ratio(plant: Plant, sample_time_s: float, leg: int = 0, valve
     start = np.array(plant.lengths_m, dtype=float)
     lengths = start.copy()
     speeds = []
-    for phase, u_leg in enumerate((None, valve_input, -valve_input)):
+    for _phase, u_leg in enumerate((None, valve_input, -valve_input)):
         trace = []
         for _ in range(n_settle if u_leg is None else n_hold):
             u = -position_gain_per_mm * (lengths - start) * MM_PER_M

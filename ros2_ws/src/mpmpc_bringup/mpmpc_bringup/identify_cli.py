@@ -20,8 +20,7 @@ import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 from mpmpc_bringup import cli_args
-from mpmpc_bringup.identification import (EQ10, HduModel, IdentificationError,  # noqa: E402
-                                          IdentificationResult, identify_plant)
+from mpmpc_bringup.identification import EQ10, HduModel, IdentificationError, IdentificationResult, identify_plant  # noqa: E402
 from mpmpc_common.parameters import ParameterError, load_parameters  # noqa: E402
 
 PROG = 'mpmpc-identify'
@@ -106,7 +105,8 @@ def format_table(doc: dict) -> str:
     f = doc['fit']
     lines.append(f"input bias while the noise runs: {doc['input_bias']:.4g} input units; "
                  f"holding input {e['holding_input']:.4g}")
-    lines.append(f"fit (NRMSE as MATLAB compare, the model in the experiment's loop): validation {f['validation_nrmse_percent']:.2f} %, "
+    lines.append(f"fit (NRMSE as MATLAB compare, the model in the experiment's loop): "
+                 f"validation {f['validation_nrmse_percent']:.2f} %, "
                  f"estimation {f['estimation_nrmse_percent']:.2f} %; "
                  f"eq. 11 error on validation {f['validation_eq11_error_percent']:.3f} %")
     lines.append(f"extension / retraction speed at the same valve opening: {doc['extension_gain_ratio']:.4f} "

@@ -378,7 +378,8 @@ def format_table(doc: dict) -> str:
                  f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
     lines.append(f"predictor {doc['predictor']['method']}: order roll {p['ar_order']['roll']}, "
                  f"pitch {p['ar_order']['pitch']}; eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
-                 f"pitch {p['mu_percent_vs_true']['pitch']:.3f} % (per forecast {p['mu_percent_per_forecast']['roll']:.3f} "
+                 f"pitch {p['mu_percent_vs_true']['pitch']:.3f} % "
+                 f"(per forecast {p['mu_percent_per_forecast']['roll']:.3f} "
                  f"/ {p['mu_percent_per_forecast']['pitch']:.3f} %)")
     for name in ('roll', 'pitch'):
         lines.append(f'eq. 3 per horizon step 1..{len(p["mu_percent_per_step"][name])}, {name} [%]: '

@@ -9,8 +9,17 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE, PREDICTOR_STATE,
-                                        SHIP_TRUE_POSE, SUBSCRIBERS, VALVE_COMMAND)
+from mpmpc_common.ros_interface import (
+    FORECAST,
+    IMU,
+    LEG_REFERENCE,
+    LEG_STATE,
+    PLATFORM_POSE,
+    PREDICTOR_STATE,
+    SHIP_TRUE_POSE,
+    SUBSCRIBERS,
+    VALVE_COMMAND,
+)
 
 NODE_PUBLISHES = {'ship_sim': (IMU, SHIP_TRUE_POSE), 'predictor': (FORECAST, PREDICTOR_STATE),
                   'stabilizer_controller': (VALVE_COMMAND, LEG_REFERENCE),

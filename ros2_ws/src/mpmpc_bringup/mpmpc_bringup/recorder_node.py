@@ -30,9 +30,9 @@ from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import RecordingError, message_definition, type_name
 from mpmpc_bringup.recorder import LEG_ERROR, MARKERS, GraphRecording, qos_dict, run_metadata, writable
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
-from mpmpc_common.ros_interface import CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS
 from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
+from mpmpc_common.ros_interface import CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS
 
 RECORDED_TOPICS = {**TOPIC_TYPES, DIAGNOSTICS: DiagnosticArray, CLOCK: Clock, MARKERS: MarkerArray,
                    LEG_ERROR: JointState}

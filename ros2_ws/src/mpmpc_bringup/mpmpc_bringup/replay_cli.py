@@ -145,9 +145,9 @@ def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: 
 
 def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None, record: str | None = None) -> int:
     # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
+    from mpmpc_bringup.metrics import format_table, summarize
     from mpmpc_bringup.offline_sim import run
     from mpmpc_bringup.recording import recorded_sea
-    from mpmpc_bringup.metrics import format_table, summarize
     from mpmpc_bringup.sim_cli import write_json
     params, recorded_mode, truth, measured = recorded_sea(path)
     dt = params['timing.sample_time_s']

@@ -23,8 +23,8 @@ import numpy as np  # noqa: E402
 
 from mpmpc_bringup import cli_args
 from mpmpc_bringup.mcap_log import RecordingError  # noqa: E402
-from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
 from mpmpc_bringup.metrics import format_table, summarize  # noqa: E402
+from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
 from mpmpc_common.geometry import PlatformGeometry  # noqa: E402
 from mpmpc_common.kinematics import residual_motion  # noqa: E402
 from mpmpc_controller.saturation import saturation_flags  # noqa: E402
@@ -213,7 +213,7 @@ def write_figures(logs: Mapping, params: Mapping, out: str) -> list[str]:
     paths.append(_save(fig, os.path.join(out, 'fig_platform_vs_ship.png')))
 
     # FIGURES 26-31: remaining motion of the upper platform in the inertial frame.
-    for c, (key, number, name, unit) in enumerate(RESIDUAL_FIGURES):
+    for c, (_key, number, name, unit) in enumerate(RESIDUAL_FIGURES):
         fig, (ax,) = _axes(f'FIGURE {number}. Remaining {name} motion of the stabilized platform', f'{name} [{unit}]')
         for mode, log in logs.items():
             scored = log.t >= settle
@@ -328,7 +328,8 @@ def markdown(doc: dict, runs: list[RecordedRun], figures: list[str]) -> str:
 def table6(doc: dict) -> list[str]:
     """The TABLE 6 rows (maximum remaining motion) and the max leg error of one report, as markdown."""
     ctrl = doc['controllers']
-    lines = ['| | ' + ' | '.join(f'{name} [{unit}]' for _, _, name, unit in RESIDUAL_FIGURES) + ' | max leg error [mm] |',
+    columns = ' | '.join(f'{name} [{unit}]' for _, _, name, unit in RESIDUAL_FIGURES)
+    lines = ['| | ' + columns + ' | max leg error [mm] |',
              '|---' * (len(RESIDUAL_FIGURES) + 2) + '|']
     for mode, scores in ctrl.items():
         lines.append(f'| {LABELS.get(mode, mode)} | '

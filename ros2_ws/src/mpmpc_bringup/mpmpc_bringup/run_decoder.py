@@ -18,12 +18,20 @@ from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE, PREDICTOR_STATE,
-                                        SHIP_TRUE_POSE, VALVE_COMMAND)
 from mpmpc_common.cdr_codec import read_imu_orientation, read_joint_state, read_path_orientations, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
+from mpmpc_common.ros_interface import (
+    FORECAST,
+    IMU,
+    LEG_REFERENCE,
+    LEG_STATE,
+    PLATFORM_POSE,
+    PREDICTOR_STATE,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+)
 
 TOPIC_TYPES = {IMU: Imu, SHIP_TRUE_POSE: PoseStamped, FORECAST: Path,
                PREDICTOR_STATE: DiagnosticArray, VALVE_COMMAND: JointState,

@@ -8,19 +8,45 @@ from typing import Mapping
 
 import numpy as np
 
-from mpmpc_bringup.mcap_log import (END, PARAMS, RUN, SOFTWARE, McapLogWriter, message_definition, qos_profiles_yaml,
-                                    type_name)
+from mpmpc_bringup.mcap_log import (
+    END,
+    PARAMS,
+    RUN,
+    SOFTWARE,
+    McapLogWriter,
+    message_definition,
+    qos_profiles_yaml,
+    type_name,
+)
 from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_bringup.recorder import TF, TF_MSG_TEXT, TF_QOS, TF_STATIC, TF_STATIC_QOS, TF_TYPE, qos_dict, tf_tuples
 from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
-from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, LEG_NAMES, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE,
-                                        PREDICTOR_STATE, SHIP_FRAME, SHIP_TRUE_POSE, VALVE_COMMAND, WORLD_FRAME)
-from mpmpc_common.cdr_codec import (DiagnosticArrayWriter, ImuWriter, JointStateWriter, PathWriter, PoseStampedWriter,
-                                    encode_tf_message)
+from mpmpc_common.cdr_codec import (
+    DiagnosticArrayWriter,
+    ImuWriter,
+    JointStateWriter,
+    PathWriter,
+    PoseStampedWriter,
+    encode_tf_message,
+)
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import base_pose_in_inertial, residual_motion, rotation_matrix
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
+from mpmpc_common.ros_interface import (
+    DATA_QOS,
+    FORECAST,
+    IMU,
+    LEG_NAMES,
+    LEG_REFERENCE,
+    LEG_STATE,
+    PLATFORM_POSE,
+    PREDICTOR_STATE,
+    SHIP_FRAME,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+    WORLD_FRAME,
+)
 
 _NOT_PROVIDED = [-1.0] + [0.0] * 8
 

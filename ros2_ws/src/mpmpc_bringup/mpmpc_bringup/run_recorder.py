@@ -19,11 +19,26 @@ from typing import Callable, Mapping
 import numpy as np
 
 from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.run_decoder import (SCORED_TOPICS, TOPIC_TYPES, UnreadableMessage, empty_samples, run_log,
-                                      sea_steps, store_message)
-from mpmpc_common.ros_interface import (FORECAST, IMU, LEG_REFERENCE, LEG_STATE, PLATFORM_POSE, PREDICTOR_STATE,
-                                        SHIP_TRUE_POSE, VALVE_COMMAND)
+from mpmpc_bringup.run_decoder import (
+    SCORED_TOPICS,
+    TOPIC_TYPES,
+    UnreadableMessage,
+    empty_samples,
+    run_log,
+    sea_steps,
+    store_message,
+)
 from mpmpc_common.cdr_codec import header_stamp_ns
+from mpmpc_common.ros_interface import (
+    FORECAST,
+    IMU,
+    LEG_REFERENCE,
+    LEG_STATE,
+    PLATFORM_POSE,
+    PREDICTOR_STATE,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+)
 
 # Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:
 # every topic of sample k, with the leg state of k+1 standing for the plant's step.
@@ -203,5 +218,6 @@ class RunRecorder:
         """
         log = run_log(params, mode, self.samples, slice(0, self.n), self.end_wall - self.start_wall)
         if not self.lockstep:
-            log.t = sea_steps(self.imu_stamps, first_sample_stamp_ns, self.dt_ns, self.n) * params['timing.sample_time_s']
+            steps = sea_steps(self.imu_stamps, first_sample_stamp_ns, self.dt_ns, self.n)
+            log.t = steps * params['timing.sample_time_s']
         return log

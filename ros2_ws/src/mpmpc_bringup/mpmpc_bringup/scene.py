@@ -15,8 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import (base_pose_in_inertial, residual_motion, rotation_matrix,
-                                     stabilizing_leg_lengths)
+from mpmpc_common.kinematics import base_pose_in_inertial, residual_motion, rotation_matrix, stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
 
 WORLD, SHIP, BASE, PLATFORM = 'world', 'ship', 'base_link', 'platform'

@@ -8,8 +8,7 @@ import sys
 import tempfile
 from typing import Mapping
 
-from mpmpc_bringup import cli_args
-from mpmpc_bringup import metrics
+from mpmpc_bringup import cli_args, metrics
 from mpmpc_bringup.metrics import SATURATION_LABELS, document, format_table, logs_timing
 from mpmpc_bringup.offline_sim import STAGES, run
 from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters
@@ -91,7 +90,8 @@ def run_parameters(args: argparse.Namespace, prog: str, whole_record: bool = Tru
     if not params['sim.settle_s'] + 1.0 < args.duration <= longest_s:
         print(f"{prog}: --duration {args.duration:g} must exceed sim.settle_s + 1 = "
               f"{params['sim.settle_s'] + 1:g} s and be at most {longest_s:.0f} s (the run's "
-              f"{'record is' if whole_record else 'step times are'} held in memory: {RUN_MEMORY_BUDGET_BYTES >> 20} MiB)",
+              f"{'record is' if whole_record else 'step times are'} held in memory: "
+              f"{RUN_MEMORY_BUDGET_BYTES >> 20} MiB)",
               file=sys.stderr)
         return None
     return params

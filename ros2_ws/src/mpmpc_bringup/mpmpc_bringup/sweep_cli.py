@@ -18,8 +18,16 @@ from typing import TextIO
 from mpmpc_bringup import workability
 from mpmpc_bringup.cli_args import sweep_parser
 from mpmpc_bringup.sim_cli import run_parameters
-from mpmpc_bringup.sweep import (Case, ResultStore, SweepError, case_key, make_cases, parse_axis, run_case,
-                                 software_version)
+from mpmpc_bringup.sweep import (
+    Case,
+    ResultStore,
+    SweepError,
+    case_key,
+    make_cases,
+    parse_axis,
+    run_case,
+    software_version,
+)
 from mpmpc_common.parameters import ParameterError, validate
 
 PROG = 'mpmpc-sweep'

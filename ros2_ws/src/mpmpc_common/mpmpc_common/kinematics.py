@@ -21,7 +21,6 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
-
 from scipy.linalg.lapack import dgesv as _dgesv
 
 from .geometry import PlatformGeometry

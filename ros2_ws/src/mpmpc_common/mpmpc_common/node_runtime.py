@@ -15,8 +15,8 @@ from typing import Callable, Iterable, Sequence, TypeVar
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -24,10 +24,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.timer import Timer
 
-from mpmpc_common.ros_interface import DIAGNOSTICS, DIAGNOSTICS_QOS
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import ParameterError, check_params_file
 from mpmpc_common.realtime import add_realtime_arguments, apply_realtime, check_realtime_arguments
+from mpmpc_common.ros_interface import DIAGNOSTICS, DIAGNOSTICS_QOS
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 DIAGNOSTICS_PERIOD_S = 1.0      # how often each node reports on /diagnostics

@@ -24,13 +24,28 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, LEG_NAMES, LEG_REFERENCE, LEG_STATE, SHIP_FRAME,
-                                        VALVE_COMMAND, WORLD_FRAME, declare_parameters)
-from mpmpc_common.cdr_codec import (JointStateWriter, JointTrajectoryWriter, read_imu_orientation,
-                                    read_joint_positions, read_path_orientations)
+from mpmpc_common.cdr_codec import (
+    JointStateWriter,
+    JointTrajectoryWriter,
+    read_imu_orientation,
+    read_joint_positions,
+    read_path_orientations,
+)
 from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
 from mpmpc_common.input_checks import InputLimits
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_common.ros_interface import (
+    DATA_QOS,
+    FORECAST,
+    IMU,
+    LEG_NAMES,
+    LEG_REFERENCE,
+    LEG_STATE,
+    SHIP_FRAME,
+    VALVE_COMMAND,
+    WORLD_FRAME,
+    declare_parameters,
+)
 from mpmpc_controller.controller_inputs import ControllerInputs
 from mpmpc_controller.sample_schedule import SampleSchedule, ScheduledSteps
 from mpmpc_controller.saturation import SaturationCounter, SaturationLimits

@@ -32,9 +32,17 @@ from sensor_msgs.msg import JointState
 
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_command, read_pose_stamped
 from mpmpc_common.command_auth import load_command_key
-from mpmpc_common.ros_interface import (DATA_QOS, LEG_NAMES, LEG_STATE, PLATFORM_POSE, SHIP_TRUE_POSE, VALVE_COMMAND,
-                                        WORLD_FRAME, declare_parameters)
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
+from mpmpc_common.ros_interface import (
+    DATA_QOS,
+    LEG_NAMES,
+    LEG_STATE,
+    PLATFORM_POSE,
+    SHIP_TRUE_POSE,
+    VALVE_COMMAND,
+    WORLD_FRAME,
+    declare_parameters,
+)
 from mpmpc_plant.plant_core import PlantCore
 
 

@@ -20,21 +20,28 @@ import sys
 import time
 from collections import deque
 
-from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from mpmpc_common.ros_interface import (DATA_QOS, FORECAST, IMU, PREDICTOR_STATE, SHIP_FRAME, WORLD_FRAME,
-                                        declare_parameters)
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
 from mpmpc_common.input_checks import InputLimits
-from mpmpc_common.quaternion import quaternions_from_rpy
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_common.quaternion import quaternions_from_rpy
+from mpmpc_common.ros_interface import (
+    DATA_QOS,
+    FORECAST,
+    IMU,
+    PREDICTOR_STATE,
+    SHIP_FRAME,
+    WORLD_FRAME,
+    declare_parameters,
+)
 from mpmpc_predictor.imu_watch import ImuWatch
-from mpmpc_predictor.predictor_inputs import PredictorInputs
 from mpmpc_predictor.motion_predictor import MotionPredictor
+from mpmpc_predictor.predictor_inputs import PredictorInputs
 
 
 class PredictorNode(Node):

@@ -17,13 +17,23 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
-from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, IMU, SHIP_FRAME, SHIP_TRUE_POSE, WORLD_FRAME,
-                                        declare_parameters, stamp_ns, step_from_time)
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
 from mpmpc_common.parameters import ParameterError, measurement_variance
 from mpmpc_common.quaternion import quaternion_from_rpy
+from mpmpc_common.ros_interface import (
+    CLOCK,
+    CLOCK_QOS,
+    DATA_QOS,
+    IMU,
+    SHIP_FRAME,
+    SHIP_TRUE_POSE,
+    WORLD_FRAME,
+    declare_parameters,
+    stamp_ns,
+    step_from_time,
+)
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.rao_table import RaoTableError
 from mpmpc_ship_sim.sample_clock import RealTimeSampleClock
