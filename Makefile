@@ -10,7 +10,7 @@ PY := $(VENV)/bin/python
 # The venv's own version once it exists, so that `make venv` keeps installing the lock it was made from.
 PY_VERSION := $(if $(wildcard $(PY)),$(call PY_VERSION_OF,$(PY)),$(call PY_VERSION_OF,$(PYTHON)))
 LOCK := requirements-py$(or $(PY_VERSION),-none).lock
-PKGS := mpmpc_common mpmpc_ship_sim mpmpc_predictor mpmpc_plant mpmpc_controller mpmpc_bringup
+PKGS := mpmpc_common mpmpc_ship_sim mpmpc_predictor mpmpc_plant mpmpc_controller mpmpc_analysis mpmpc_recording mpmpc_bringup
 STAMP := $(VENV)/.installed
 INSTALL_LOG := $(VENV)/install.log
 TESTS ?= tests

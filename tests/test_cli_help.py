@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from mpmpc_bringup.cli import MODULES
-from mpmpc_bringup.cli_args import PARSERS
+from mpmpc_common.cli_args import PARSERS
 
 SETUP = Path(__file__).parents[1] / 'ros2_ws' / 'src' / 'mpmpc_bringup' / 'setup.py'
 

@@ -13,7 +13,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ('mpmpc_common', 'mpmpc_ship_sim', 'mpmpc_predictor', 'mpmpc_controller', 'mpmpc_plant',
-            'mpmpc_bringup')
+            'mpmpc_analysis', 'mpmpc_recording', 'mpmpc_bringup')
 
 
 def _in_install_space(install: Path, command: str, tmp_path: Path) -> subprocess.CompletedProcess:

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from mpmpc_bringup.offline_sim import run
+from mpmpc_analysis.offline_sim import run
 from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_common.parameters import load_parameters
 from mpmpc_controller.constrained_mpc import SLACK_PENALTY

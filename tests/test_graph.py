@@ -23,9 +23,9 @@ from rclpy.context import Context
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from mpmpc_bringup import offline_sim
+from mpmpc_analysis import offline_sim
+from mpmpc_analysis.metrics import summarize
 from mpmpc_bringup.graph_runner import run_graph
-from mpmpc_bringup.metrics import summarize
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_common.ros_interface import DATA_QOS, DIAGNOSTICS, IMU, SHIP_FRAME, VALVE_COMMAND, stamp_ns
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
@@ -351,7 +351,7 @@ def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_pat
 
 def test_ctrl_c_ends_mpmpc_sim_with_130_and_no_partial_json(tmp_path):
     out = tmp_path / 'sim.json'
-    sim = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', '3000', '--json', str(out)],
+    sim = subprocess.Popen([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', '3000', '--json', str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(4.0)                            # imports done, the loop running
     sim.send_signal(signal.SIGINT)

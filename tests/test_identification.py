@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from mpmpc_bringup.identification import (
+from mpmpc_analysis.identification import (
     EQ10,
     HduModel,
     arx_fit,
@@ -18,7 +18,7 @@ from mpmpc_bringup.identification import (
     run_experiment,
     simulate,
 )
-from mpmpc_bringup.identify_cli import parameter_yaml
+from mpmpc_analysis.identify_cli import parameter_yaml
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters
 from mpmpc_plant.plants import make_plant
@@ -139,7 +139,7 @@ def test_the_linear_plant_extends_and_retracts_alike(linear_result):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, '-m', 'mpmpc_bringup.identify_cli', *args],
+    return subprocess.run([sys.executable, '-m', 'mpmpc_analysis.identify_cli', *args],
                           capture_output=True, text=True, timeout=120)
 
 

@@ -30,13 +30,14 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
-from mpmpc_bringup import replay_cli, report_cli
-from mpmpc_bringup.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording, type_name
-from mpmpc_bringup.metrics import summarize
-from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder import LEG_ERROR, MARKERS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
-from mpmpc_bringup.recorder_node import RECORDED_TOPICS
-from mpmpc_bringup.run_decoder import (
+from mpmpc_analysis.metrics import summarize
+from mpmpc_analysis.offline_sim import run
+from mpmpc_common.cdr_codec import header_stamp_ns
+from mpmpc_recording import replay_cli, report_cli
+from mpmpc_recording.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording, type_name
+from mpmpc_recording.recorder import LEG_ERROR, MARKERS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
+from mpmpc_recording.recorder_node import RECORDED_TOPICS
+from mpmpc_recording.run_decoder import (
     TOPIC_TYPES,
     imu_roll_pitch,
     joint_efforts,
@@ -44,7 +45,6 @@ from mpmpc_bringup.run_decoder import (
     path_roll_pitch,
     pose_roll_pitch,
 )
-from mpmpc_common.cdr_codec import header_stamp_ns
 from ros_domains import reserved_domain
 
 BIN = Path(sys.executable).parent
@@ -379,8 +379,8 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     assert loss['gaps'] == [{'first_sample': 600, 'samples': 100}, {'first_sample': 1000, 'samples': 1}]
     assert '2 gaps (100 from sample 600, 1 from sample 1000)' in (out / 'report.md').read_text()
     # Against the whole recording, its legs blanked at the same samples: the same scores.
-    from mpmpc_bringup import metrics
-    from mpmpc_bringup.recording import load_run
+    from mpmpc_analysis import metrics
+    from mpmpc_recording.recording import load_run
     whole = load_run(str(recorded['mpmpc']))
     legs = whole.log.legs.copy()
     legs[600:700] = legs[1000] = np.nan

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from mpmpc_bringup import metrics, offline_sim
-from mpmpc_bringup.metrics import summarize
-from mpmpc_bringup.offline_sim import run
+from mpmpc_analysis import metrics, offline_sim
+from mpmpc_analysis.metrics import summarize
+from mpmpc_analysis.offline_sim import run
 from mpmpc_predictor.motion_predictor import filter_lag_samples
 
 DURATION = 30.0
@@ -52,7 +52,7 @@ def test_platform_starts_stabilized_and_at_rest(runs):
 
 def sim_json(tmp_path, name, *args):
     out = tmp_path / name
-    subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--controller', 'mpmpc', '--duration', '8',
+    subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--controller', 'mpmpc', '--duration', '8',
                     '--json', str(out), *args], check=True, capture_output=True, timeout=120)
     doc = json.loads(out.read_text())
     doc.pop('timing')

@@ -162,7 +162,7 @@ def test_cross_parameter_errors_name_every_parameter_and_value(tmp_path, body, n
 ])
 def test_simulator_exits_2_naming_the_parameter(tmp_path, body, name):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')
-    proc = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--params', str(path),
+    proc = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--params', str(path),
                            '--duration', '10'], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert f"'{name}'" in proc.stderr
@@ -195,6 +195,6 @@ def test_a_node_refuses_a_bad_parameter_file_in_one_line(tmp_path, text, reason)
 
 def test_a_duration_beyond_the_memory_budget_is_refused_up_front():
     # mpmpc-sim keeps only its step times (24 B a sample and controller): 2 GiB hold ~447 000 s.
-    proc = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', '1e6'],
+    proc = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', '1e6'],
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2 and 'at most' in proc.stderr and 'Traceback' not in proc.stderr

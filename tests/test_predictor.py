@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from statsmodels.tsa.ar_model import AutoReg, ar_select_order
 
-from mpmpc_bringup.metrics import prediction_scores
+from mpmpc_analysis.metrics import prediction_scores
 from mpmpc_common.parameters import ParameterError, ar_lag_spacing, load_parameters
 from mpmpc_predictor.ar_model import SlidingWindowRls, ar_forecast, fit_ar, prediction_error_ratio, select_order_bic
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter, kinematic_model

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mpmpc_bringup import sim_cli
+from mpmpc_analysis import sim_cli
 from mpmpc_ship_sim.rao_table import COLUMNS, RaoTable, RaoTableError, parametric_table
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 from mpmpc_ship_sim.ship_response import SecondOrderRao

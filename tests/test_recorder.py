@@ -6,11 +6,11 @@ import json
 import numpy as np
 from mcap.reader import make_reader
 
-from mpmpc_bringup.mcap_log import END, RUN, read_recording
-from mpmpc_bringup.recorder import TF, TF_STATIC, GraphRecording, record_paths, run_metadata
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
 from mpmpc_common.quaternion import quaternion_from_rpy
 from mpmpc_common.ros_interface import CLOCK, IMU, PLATFORM_POSE, SHIP_TRUE_POSE
+from mpmpc_recording.mcap_log import END, RUN, read_recording
+from mpmpc_recording.recorder import TF, TF_STATIC, GraphRecording, record_paths, run_metadata
 
 MS = 1_000_000
 TOPICS = {CLOCK: ('rosgraph_msgs/msg/Clock', 'builtin_interfaces/Time clock\n'),

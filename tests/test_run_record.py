@@ -12,16 +12,16 @@ import sys
 
 import numpy as np
 
-from mpmpc_bringup.mcap_log import read_recording
-from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder import run_metadata
-from mpmpc_bringup.recording import load_run
-from mpmpc_bringup.run_decoder import TOPIC_TYPES
-from mpmpc_bringup.run_mcap import write_run_mcap
+from mpmpc_analysis.offline_sim import run
 from mpmpc_bringup.run_recorder import RunRecorder
 from mpmpc_common.parameters import forecast_horizon, load_parameters
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_predictor.motion_predictor import MotionPredictor
+from mpmpc_recording.mcap_log import read_recording
+from mpmpc_recording.recorder import run_metadata
+from mpmpc_recording.recording import load_run
+from mpmpc_recording.run_decoder import TOPIC_TYPES
+from mpmpc_recording.run_mcap import write_run_mcap
 
 DURATION_S = 8.0
 SEED = 4
@@ -74,7 +74,7 @@ def test_the_report_loads_no_node_module(tmp_path):
     _, _, path = recorded_run(tmp_path, {})
     out = tmp_path / 'report'
     probe = ('import json, sys\n'
-             'from mpmpc_bringup import report_cli\n'
+             'from mpmpc_recording import report_cli\n'
              f'code = report_cli.main([{str(path)!r}, "--out", {str(out)!r}])\n'
              'loaded = sorted(m for m in sys.modules if m.startswith("mpmpc") and (m.endswith("_node")\n'
              '                or m.rsplit(".", 1)[-1] in ("graph_monitor", "graph_runner")))\n'

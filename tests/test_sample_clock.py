@@ -1,7 +1,7 @@
 """The ship's real-time sample clock: which sample each tick publishes."""
 import pytest
 
-from mpmpc_bringup.run_decoder import sea_steps
+from mpmpc_recording.run_decoder import sea_steps
 from mpmpc_ship_sim.sample_clock import RealTimeSampleClock
 
 DT = 10_000_000       # 10 ms [ns]

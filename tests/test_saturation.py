@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from mpmpc_bringup import sim_cli
-from mpmpc_bringup.offline_sim import run
+from mpmpc_analysis import sim_cli
+from mpmpc_analysis.offline_sim import run
 from mpmpc_common.parameters import load_parameters
 from mpmpc_controller.saturation import SATURATION_KINDS, SaturationLimits, run_saturation
 from mpmpc_controller.stabilizer import direction_scales

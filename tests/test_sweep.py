@@ -15,8 +15,8 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
-from mpmpc_bringup import sim_cli, sweep_cli
-from mpmpc_bringup.sweep import ResultStore, SweepError, case_key, comparable, flatten_doc, parse_axis
+from mpmpc_analysis import sim_cli, sweep_cli
+from mpmpc_analysis.sweep import ResultStore, SweepError, case_key, comparable, flatten_doc, parse_axis
 
 # 2 Hs x 1 period x 2 headings x 2 seeds x 2 controllers = 16 runs of 12 s: long enough to be stopped midway.
 # MPMPC_SWEEP_ACCEPTANCE=1: the issue's 2 x 2 x 2 x 2-seed grid of 30 s runs (32 rows), slower.
@@ -37,7 +37,7 @@ def _by_key(rows: list[dict]) -> dict[str, dict]:
 
 
 def _sweep_command(out: Path, *extra: str) -> list[str]:
-    return [sys.executable, '-m', 'mpmpc_bringup.sweep_cli', *GRID, '--out', str(out), *extra]
+    return [sys.executable, '-m', 'mpmpc_analysis.sweep_cli', *GRID, '--out', str(out), *extra]
 
 
 def _wait_for_rows(path: Path, at_least: int, timeout_s: float) -> int:
@@ -223,8 +223,9 @@ def test_unreachable_scheduler_fails_within_10_s(tmp_path):
         s.bind(('127.0.0.1', 0))
         port = s.getsockname()[1]
     start = time.monotonic()
-    result = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sweep_cli', '--duration', '8', '--out', str(tmp_path),
-                             '--scheduler', f'tcp://127.0.0.1:{port}'], capture_output=True, text=True, timeout=60)
+    result = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sweep_cli', '--duration', '8', '--out',
+                             str(tmp_path), '--scheduler', f'tcp://127.0.0.1:{port}'],
+                            capture_output=True, text=True, timeout=60)
     elapsed = time.monotonic() - start
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
@@ -235,7 +236,7 @@ def test_unreachable_scheduler_fails_within_10_s(tmp_path):
 
 def test_operability_is_the_worst_seed_and_weighted_by_occurrence(params, tmp_path):
     """A hand-made grid: one seed of one cell breaks the leg-error limit; a scatter table counted by hand."""
-    from mpmpc_bringup.workability import Grid, read_scatter, weighted_operability
+    from mpmpc_analysis.workability import Grid, read_scatter, weighted_operability
     rows = []
     for heading in (150.0, 180.0):
         for hs in (1.0, 2.0):

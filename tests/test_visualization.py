@@ -13,18 +13,8 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from mpmpc_bringup.metrics import summarize
-from mpmpc_bringup.offline_sim import run
-from mpmpc_bringup.recorder import LEG_ERROR, MARKERS
-from mpmpc_bringup.scene import (
-    LINE_LIST,
-    PLATFORM,
-    SHIP,
-    PlatformScene,
-    PoseFrames,
-    matrix_from_quaternion,
-    static_transforms,
-)
+from mpmpc_analysis.metrics import summarize
+from mpmpc_analysis.offline_sim import run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import (
     base_pose_in_inertial,
@@ -36,6 +26,16 @@ from mpmpc_common.kinematics import (
 )
 from mpmpc_common.quaternion import quaternion_from_rpy, rpy_from_quaternion
 from mpmpc_common.ros_interface import IMU, LEG_STATE, SHIP_TRUE_POSE
+from mpmpc_recording.recorder import LEG_ERROR, MARKERS
+from mpmpc_recording.scene import (
+    LINE_LIST,
+    PLATFORM,
+    SHIP,
+    PlatformScene,
+    PoseFrames,
+    matrix_from_quaternion,
+    static_transforms,
+)
 from ros_domains import reserved_domain
 
 SEED, DURATION = 3, 8.0
@@ -246,7 +246,7 @@ def test_foxglove_layout_uses_topics_of_a_visualized_recording(visualized):
 def test_a_rerun_recording_is_reported_like_the_rerun_and_animates(visualized, tmp_path, capsys):
     from PIL import Image
 
-    from mpmpc_bringup import replay_cli, report_cli
+    from mpmpc_recording import replay_cli, report_cli
     rerun_json, rerun_mcap = tmp_path / 'rerun.json', tmp_path / 'rerun.mcap'
     assert replay_cli.main([str(visualized['mcap']), '--rerun', 'mpc', '--json', str(rerun_json),
                             '--record', str(rerun_mcap)]) == 0

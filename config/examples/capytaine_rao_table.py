@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:
         print('capytaine_rao_table: capytaine is not installed (pip install capytaine)', file=sys.stderr)
         return 2
-    from mpmpc_bringup import sim_cli
+    from mpmpc_analysis import sim_cli
     from mpmpc_ship_sim.rao_table import RaoTable
 
     out = Path(args.out)

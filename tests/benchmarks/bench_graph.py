@@ -79,7 +79,7 @@ def offline_on_the_same_samples(params: dict, log) -> tuple[float, float]:
     Returns its max leg error over the same scored samples and the largest difference of the two
     runs' legs [mm]. A real-time run that met every deadline and skipped no sample is the same run.
     """
-    from mpmpc_bringup.offline_sim import run
+    from mpmpc_analysis.offline_sim import run
     dt = params['timing.sample_time_s']
     steps = np.round(log.t / dt).astype(int)
     first = int(np.ceil(params['sim.settle_s'] / dt))
@@ -92,8 +92,8 @@ def offline_on_the_same_samples(params: dict, log) -> tuple[float, float]:
 def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, hogs: int = 0,
             rt_priority: int = 0) -> None:
     import null_algorithms
+    from mpmpc_analysis.metrics import summarize
     from mpmpc_bringup.graph_runner import run_graph
-    from mpmpc_bringup.metrics import summarize
     from mpmpc_common.parameters import load_parameters
     from mpmpc_common.realtime import apply_realtime, realtime_argv
     node_command = [sys.executable, null_algorithms.__file__] if stand_ins else [sys.executable]

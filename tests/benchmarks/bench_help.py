@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 
-from mpmpc_bringup.cli_args import PARSERS
+from mpmpc_common.cli_args import PARSERS
 
 
 def options_without_default(prog: str) -> list[str]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpmpc_bringup.offline_sim import STAGES, run
+from mpmpc_analysis.offline_sim import STAGES, run
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters
 from mpmpc_plant.hydraulic_plant import HydraulicPlant
@@ -58,7 +58,7 @@ def bench_sim_cli(duration_s: float) -> None:
         env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
         if blas_threads is not None:
             env['OPENBLAS_NUM_THREADS'] = blas_threads
-        out = subprocess.run([sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', f'{duration_s:g}'],
+        out = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', f'{duration_s:g}'],
                              env=env, capture_output=True, text=True, check=True).stdout
         line = next(line for line in out.splitlines() if line.startswith('real-time factor'))
         factor = re.match(r'real-time factor (\d+)x', line).group(1)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mpmpc_bringup import metrics
-from mpmpc_bringup.offline_sim import run
+from mpmpc_analysis import metrics
+from mpmpc_analysis.offline_sim import run
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.parameters import DEFAULTS_PATH, load_parameters, read_ros_yaml

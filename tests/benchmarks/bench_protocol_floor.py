@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from mpmpc_bringup.offline_sim import run as run_offline
+from mpmpc_analysis.offline_sim import run as run_offline
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.cdr_codec import JointStateWriter
 from mpmpc_common.node_runtime import make_executor

@@ -21,11 +21,11 @@ import numpy as np
 from rclpy.publisher import Publisher
 
 from mpmpc_bringup.graph_runner import run_graph
-from mpmpc_bringup.mcap_log import read_recording
-from mpmpc_bringup.recorder_node import RECORDED_TOPICS, launch_recorder
 from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_common.parameters import load_parameters
 from mpmpc_common.ros_interface import stamp_ns
+from mpmpc_recording.mcap_log import read_recording
+from mpmpc_recording.recorder_node import RECORDED_TOPICS, launch_recorder
 from rss import RssSampler
 
 published: dict[str, list[int]] = defaultdict(list)

@@ -1,6 +1,6 @@
 """Soak of ``mpmpc-sim``: peak and late RSS of long runs (the goal: 3600 s in <= 400 MB).
 
-Runs ``python -m mpmpc_bringup.sim_cli --duration D`` (both controllers, the defaults) for each
+Runs ``python -m mpmpc_analysis.sim_cli --duration D`` (both controllers, the defaults) for each
 ``--durations`` in its own process and samples its RSS from /proc every second. A run scored as
 it goes holds no per-sample record, so the RSS after the first minute should stay flat. Run with
 ``make soak`` (which also runs the real-time graph's soak, bench_record.py); figures are
@@ -27,7 +27,7 @@ def main() -> None:
     print(f"{'duration s':>10s} {'wall s':>7s} {'peak MB':>8s} {'RSS @60s':>9s} {'end MB':>7s} {'growth MB':>10s}  "
           f'(goal peak <= {GOAL_PEAK_MB:.0f} MB)')
     for duration in args.durations:
-        command = [sys.executable, '-m', 'mpmpc_bringup.sim_cli', '--duration', f'{duration:g}']
+        command = [sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', f'{duration:g}']
         if args.plant:
             command += ['--plant', args.plant]
         start = time.perf_counter()

@@ -15,9 +15,9 @@ import os
 import tempfile
 import time
 
-from mpmpc_bringup import sweep_cli
-from mpmpc_bringup.cli_args import sweep_parser
-from mpmpc_bringup.sweep import ResultStore, run_case
+from mpmpc_analysis import sweep_cli
+from mpmpc_analysis.sweep import ResultStore, run_case
+from mpmpc_common.cli_args import sweep_parser
 
 WARM_UP_S = 8.0
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>mpmpc_bringup</name>
   <version>0.1.0</version>
-  <description>Default parameters and the offline MPC-vs-MPMPC simulator.</description>
+  <description>The launcher (mpmpc-launch) and its monitor, the visualizer, every console script.</description>
   <maintainer email="maintainers@mpmpc.dev">mpmpc maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,6 +12,8 @@
   <exec_depend>mpmpc_predictor</exec_depend>
   <exec_depend>mpmpc_plant</exec_depend>
   <exec_depend>mpmpc_controller</exec_depend>
+  <exec_depend>mpmpc_analysis</exec_depend>
+  <exec_depend>mpmpc_recording</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -27,6 +29,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- mpmpc-report's figures; the MCAP writer/reader (mcap, zstandard) comes from pip. -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

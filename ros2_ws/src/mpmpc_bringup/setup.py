@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='mpmpc maintainers',
     maintainer_email='maintainers@mpmpc.dev',
-    description='Default parameters and the offline MPC-vs-MPMPC simulator.',
+    description='The launcher (mpmpc-launch) and its monitor, the visualizer, every console script.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,1 +1,1 @@
-"""Default parameters and the offline MPC-vs-MPMPC simulator."""
+"""The launcher (mpmpc-launch) and its monitor, the visualizer, every console script."""

@@ -5,14 +5,14 @@ from __future__ import annotations
 import importlib
 import sys
 
-from mpmpc_bringup.cli_args import PARSERS
+from mpmpc_common.cli_args import PARSERS
 
 # program -> module whose main(argv) runs it
-MODULES = {'mpmpc-sim': 'mpmpc_bringup.sim_cli', 'mpmpc-launch': 'mpmpc_bringup.launch_cli',
-           'mpmpc-record': 'mpmpc_bringup.recorder_node', 'mpmpc-replay': 'mpmpc_bringup.replay_cli',
-           'mpmpc-report': 'mpmpc_bringup.report_cli', 'mpmpc-identify': 'mpmpc_bringup.identify_cli',
+MODULES = {'mpmpc-sim': 'mpmpc_analysis.sim_cli', 'mpmpc-launch': 'mpmpc_bringup.launch_cli',
+           'mpmpc-record': 'mpmpc_recording.recorder_node', 'mpmpc-replay': 'mpmpc_recording.replay_cli',
+           'mpmpc-report': 'mpmpc_recording.report_cli', 'mpmpc-identify': 'mpmpc_analysis.identify_cli',
            'mpmpc-params': 'mpmpc_bringup.params_cli', 'mpmpc-visualizer': 'mpmpc_bringup.visualizer_node',
-           'mpmpc-sweep': 'mpmpc_bringup.sweep_cli'}
+           'mpmpc-sweep': 'mpmpc_analysis.sweep_cli'}
 # Programs that take ROS arguments after their own (rclpy removes them).
 _ROS = {'mpmpc-record', 'mpmpc-visualizer'}
 

@@ -21,9 +21,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
+from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_bringup.node_reports import NodeReports
-from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.run_decoder import TOPIC_TYPES
 from mpmpc_bringup.run_recorder import RunRecorder
 from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.command_auth import load_command_key
@@ -39,6 +38,7 @@ from mpmpc_common.ros_interface import (
     stamp_ns,
     time_from_step,
 )
+from mpmpc_recording.run_decoder import TOPIC_TYPES
 
 
 class GraphMonitor(Node):

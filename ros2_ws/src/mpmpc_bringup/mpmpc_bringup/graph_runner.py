@@ -24,9 +24,9 @@ from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_bringup.graph_monitor import GraphMonitor
 from mpmpc_bringup.node_reports import STEADY_WAIT_S
-from mpmpc_bringup.offline_sim import RunLog
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
 from mpmpc_common.node_runtime import DIAGNOSTICS_PERIOD_S, freeze_startup_heap, make_executor

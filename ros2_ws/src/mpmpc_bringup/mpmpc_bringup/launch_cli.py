@@ -8,14 +8,14 @@ import threading
 
 import numpy as np
 
-from mpmpc_bringup import cli_args
+from mpmpc_analysis.metrics import format_table, summarize
+from mpmpc_analysis.offline_sim import STAGES
+from mpmpc_analysis.sim_cli import progress_bar, run_parameters, saturation_warnings, write_json
 from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
-from mpmpc_bringup.metrics import format_table, summarize
-from mpmpc_bringup.offline_sim import STAGES
-from mpmpc_bringup.recorder import record_paths, writable
-from mpmpc_bringup.recorder_node import launch_recorder
-from mpmpc_bringup.sim_cli import progress_bar, run_parameters, saturation_warnings, write_json
+from mpmpc_common import cli_args
 from mpmpc_common.realtime import apply_realtime, check_realtime_arguments, realtime_argv
+from mpmpc_recording.recorder import record_paths, writable
+from mpmpc_recording.recorder_node import launch_recorder
 
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}
 

@@ -76,7 +76,7 @@ def markdown_listing(table: list[dict[str, str]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mpmpc_bringup.cli_args import params_parser
+    from mpmpc_common.cli_args import params_parser
     parser = params_parser()
     args = parser.parse_args(argv)
     from mpmpc_common.parameters import DEFAULTS_PATH, ParameterError, load_parameters

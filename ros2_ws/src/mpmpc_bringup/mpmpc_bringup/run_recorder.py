@@ -3,7 +3,7 @@
 Messages come serialized and are filed by the header stamp read straight from
 the CDR bytes (every graph message starts with std_msgs/Header); the scored
 ones are decoded as they are filed into arrays of the run's samples, so what
-the record holds is fixed by its length (:mod:`mpmpc_bringup.run_decoder`;
+the record holds is fixed by its length (:mod:`mpmpc_recording.run_decoder`;
 a message that cannot be read is dropped and counted). In lockstep
 sample k is stamped k dt and is complete when every topic of it is in, with
 the leg state of k+1 standing for the plant's step; the clock's owner then
@@ -18,16 +18,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.run_decoder import (
-    SCORED_TOPICS,
-    TOPIC_TYPES,
-    UnreadableMessage,
-    empty_samples,
-    run_log,
-    sea_steps,
-    store_message,
-)
+from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_common.ros_interface import (
     FORECAST,
@@ -38,6 +29,15 @@ from mpmpc_common.ros_interface import (
     PREDICTOR_STATE,
     SHIP_TRUE_POSE,
     VALVE_COMMAND,
+)
+from mpmpc_recording.run_decoder import (
+    SCORED_TOPICS,
+    TOPIC_TYPES,
+    UnreadableMessage,
+    empty_samples,
+    run_log,
+    sea_steps,
+    store_message,
 )
 
 # Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:

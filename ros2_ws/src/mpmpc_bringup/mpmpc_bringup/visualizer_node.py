@@ -23,12 +23,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from mpmpc_bringup.recorder import LEG_ERROR, MARKERS
-from mpmpc_bringup.scene import WORLD, PlatformScene, StampPairs, roll_pitch, static_transforms
 from mpmpc_common.cdr_codec import read_joint_positions, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.node_runtime import run_node
 from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES, LEG_STATE, SHIP_TRUE_POSE, declare_parameters
+from mpmpc_recording.recorder import LEG_ERROR, MARKERS
+from mpmpc_recording.scene import WORLD, PlatformScene, StampPairs, roll_pitch, static_transforms
 
 try:
     from tf2_msgs.msg import TFMessage

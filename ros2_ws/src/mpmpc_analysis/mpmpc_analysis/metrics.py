@@ -11,7 +11,7 @@ from typing import Mapping
 
 import numpy as np
 
-from mpmpc_bringup.offline_sim import BLOCK_SAMPLES, RunLog, log_block
+from mpmpc_analysis.offline_sim import BLOCK_SAMPLES, RunLog, log_block
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion
 from mpmpc_controller.saturation import SATURATION_KINDS, saturation_flags

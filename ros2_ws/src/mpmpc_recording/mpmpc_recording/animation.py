@@ -1,5 +1,5 @@
 """An animation of a recorded run: the ship and the platform, one panel per controller, a few seconds
-around the largest leg error (the geometry of :class:`mpmpc_bringup.scene.PlatformScene`)."""
+around the largest leg error (the geometry of :class:`mpmpc_recording.scene.PlatformScene`)."""
 from __future__ import annotations
 
 import shutil
@@ -13,9 +13,9 @@ import numpy as np  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 
-from mpmpc_bringup.scene import DECK_SIZE_M, PlatformScene  # noqa: E402
 from mpmpc_common.geometry import PlatformGeometry  # noqa: E402
 from mpmpc_common.kinematics import base_pose_in_inertial  # noqa: E402
+from mpmpc_recording.scene import DECK_SIZE_M, PlatformScene  # noqa: E402
 
 LABELS = {'mpc': 'traditional MPC', 'mpmpc': 'MPMPC'}
 FRAME_RATE_HZ = 20.0

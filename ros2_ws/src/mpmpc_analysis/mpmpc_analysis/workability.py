@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from mpmpc_bringup.sweep import SweepError
+from mpmpc_analysis.sweep import SweepError
 
 # metric column, its parameter, label with unit
 LIMITS = (('metrics.error_max_mm', 'operability.leg_error_max_mm', 'max leg error [mm]'),
@@ -161,7 +161,7 @@ class Report:
 def write_report(out: str | Path, rows: Sequence[Mapping[str, Any]], params: Mapping[str, Any],
                  scatter: tuple[Sequence[ScatterEntry], str] | None, scatter_name: str = '') -> Report:
     """``summary.md``, heatmaps per heading and the MPMPC gain figure in ``out``; the end-of-run table."""
-    from mpmpc_bringup import workability_plots
+    from mpmpc_analysis import workability_plots
     out = Path(out)
     grid = Grid.from_rows(rows)
     report = Report(out / 'summary.md')

@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from mpmpc_bringup.workability import LIMITS, Grid  # noqa: E402
+from mpmpc_analysis.workability import LIMITS, Grid  # noqa: E402
 
 
 def _norm(values: np.ndarray, limit: float | None):

@@ -30,9 +30,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-from mpmpc_bringup import cli_args
-from mpmpc_bringup.mcap_log import QOS_METADATA_KEY, RecordingError, TopicLog, read_recording
+from mpmpc_common import cli_args
 from mpmpc_common.ros_interface import CLOCK, CLOCK_QOS, DATA_QOS
+from mpmpc_recording.mcap_log import QOS_METADATA_KEY, RecordingError, TopicLog, read_recording
 
 _CLOCK_STEP_NS = 1_000_000       # /clock at most once per recorded millisecond
 
@@ -145,10 +145,10 @@ def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: 
 
 def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None, record: str | None = None) -> int:
     # Imported here: the offline loop pulls in scipy and python-control, which playback does not need.
-    from mpmpc_bringup.metrics import format_table, summarize
-    from mpmpc_bringup.offline_sim import run
-    from mpmpc_bringup.recording import recorded_sea
-    from mpmpc_bringup.sim_cli import write_json
+    from mpmpc_analysis.metrics import format_table, summarize
+    from mpmpc_analysis.offline_sim import run
+    from mpmpc_analysis.sim_cli import write_json
+    from mpmpc_recording.recording import recorded_sea
     params, recorded_mode, truth, measured = recorded_sea(path)
     dt = params['timing.sample_time_s']
     n = truth.shape[0]
@@ -168,8 +168,8 @@ def rerun(path: str, mode: str, json_path: str | None, plant: str | None = None,
     if json_path:
         write_json(json_path, doc)
     if record:
-        from mpmpc_bringup.recorder import run_metadata
-        from mpmpc_bringup.run_mcap import write_run_mcap
+        from mpmpc_recording.recorder import run_metadata
+        from mpmpc_recording.run_mcap import write_run_mcap
         count = write_run_mcap(record, params, log, run_metadata(params, mode, 'lockstep', 'mpmpc-replay --rerun',
                                                                  n * dt))
         print(f'mpmpc-replay: wrote {record} ({count} messages)', file=sys.stderr)

@@ -1,7 +1,7 @@
 """The graph's serialized messages, filed by sample, decoded into the offline simulator's ``RunLog``.
 
 One decoder for both records of a graph run: what the launcher's monitor filed
-during the run and what a recording holds (:mod:`mpmpc_bringup.recording`). It
+during the run and what a recording holds (:mod:`mpmpc_recording.recording`). It
 reads the CDR bytes with :mod:`mpmpc_common.cdr_codec` and needs no node.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_bringup.offline_sim import RunLog
+from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_common.cdr_codec import read_imu_orientation, read_joint_state, read_path_orientations, read_pose_stamped
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths

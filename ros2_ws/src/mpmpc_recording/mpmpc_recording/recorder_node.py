@@ -1,7 +1,7 @@
 """``mpmpc-record``: record every graph topic, ``/diagnostics`` and ``/clock`` to an MCAP file.
 
 The recorder takes serialized messages (raw subscriptions, no decoding) and hands them to
-:class:`mpmpc_bringup.recorder.GraphRecording`, which writes them (its docstring says with which
+:class:`mpmpc_recording.recorder.GraphRecording`, which writes them (its docstring says with which
 log times, and how ``/tf`` and ``/tf_static`` are made). The visualizer's markers are recorded. The
 file is finished with its summary on Ctrl-C or SIGTERM; after a SIGKILL every chunk already closed
 (at most 0.25 s old) can still be read. ``mpmpc-launch --record`` runs the same node inside the
@@ -26,13 +26,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from mpmpc_bringup import cli_args
-from mpmpc_bringup.mcap_log import RecordingError, message_definition, type_name
-from mpmpc_bringup.recorder import LEG_ERROR, MARKERS, GraphRecording, qos_dict, run_metadata, writable
-from mpmpc_bringup.run_decoder import TOPIC_TYPES
+from mpmpc_common import cli_args
 from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
 from mpmpc_common.ros_interface import CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS
+from mpmpc_recording.mcap_log import RecordingError, message_definition, type_name
+from mpmpc_recording.recorder import LEG_ERROR, MARKERS, GraphRecording, qos_dict, run_metadata, writable
+from mpmpc_recording.run_decoder import TOPIC_TYPES
 
 RECORDED_TOPICS = {**TOPIC_TYPES, DIAGNOSTICS: DiagnosticArray, CLOCK: Clock, MARKERS: MarkerArray,
                    LEG_ERROR: JointState}

@@ -15,10 +15,9 @@ import threading
 import time
 from typing import TextIO
 
-from mpmpc_bringup import workability
-from mpmpc_bringup.cli_args import sweep_parser
-from mpmpc_bringup.sim_cli import run_parameters
-from mpmpc_bringup.sweep import (
+from mpmpc_analysis import workability
+from mpmpc_analysis.sim_cli import run_parameters
+from mpmpc_analysis.sweep import (
     Case,
     ResultStore,
     SweepError,
@@ -28,6 +27,7 @@ from mpmpc_bringup.sweep import (
     run_case,
     software_version,
 )
+from mpmpc_common.cli_args import sweep_parser
 from mpmpc_common.parameters import ParameterError, validate
 
 PROG = 'mpmpc-sweep'

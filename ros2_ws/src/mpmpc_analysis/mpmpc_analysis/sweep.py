@@ -22,8 +22,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from mpmpc_bringup.metrics import summarize
-from mpmpc_bringup.offline_sim import run
+from mpmpc_analysis.metrics import summarize
+from mpmpc_analysis.offline_sim import run
 
 # Parameters that judge results but do not change a run: left out of the case key.
 _NOT_IN_KEY = ('operability.',)

@@ -20,9 +20,12 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 
-from mpmpc_bringup.mcap_log import END, PARAMS, RUN, Recording, RecordingError, read_recording, type_name
-from mpmpc_bringup.offline_sim import STAGES, RunLog
-from mpmpc_bringup.run_decoder import (
+from mpmpc_analysis.offline_sim import STAGES, RunLog
+from mpmpc_common.cdr_codec import header_stamp_ns
+from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters, validate
+from mpmpc_common.ros_interface import DIAGNOSTICS, IMU, LEG_STATE, SHIP_TRUE_POSE
+from mpmpc_recording.mcap_log import END, PARAMS, RUN, Recording, RecordingError, read_recording, type_name
+from mpmpc_recording.run_decoder import (
     SCORED_TOPICS,
     TOPIC_TYPES,
     UnreadableMessage,
@@ -31,9 +34,6 @@ from mpmpc_bringup.run_decoder import (
     pose_roll_pitch,
     run_log,
 )
-from mpmpc_common.cdr_codec import header_stamp_ns
-from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters, validate
-from mpmpc_common.ros_interface import DIAGNOSTICS, IMU, LEG_STATE, SHIP_TRUE_POSE
 
 SEA_TOPICS = (IMU, SHIP_TRUE_POSE)
 NODE_OF_STAGE = {'predictor': 'predictor', 'controller': 'stabilizer_controller', 'plant': 'hdu_plant'}

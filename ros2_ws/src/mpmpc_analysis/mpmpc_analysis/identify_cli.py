@@ -19,8 +19,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from mpmpc_bringup import cli_args
-from mpmpc_bringup.identification import EQ10, HduModel, IdentificationError, IdentificationResult, identify_plant  # noqa: E402
+from mpmpc_analysis.identification import EQ10, HduModel, IdentificationError, IdentificationResult, identify_plant  # noqa: E402
+from mpmpc_common import cli_args
 from mpmpc_common.parameters import ParameterError, load_parameters  # noqa: E402
 
 PROG = 'mpmpc-identify'

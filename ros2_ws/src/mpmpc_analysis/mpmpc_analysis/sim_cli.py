@@ -8,9 +8,10 @@ import sys
 import tempfile
 from typing import Mapping
 
-from mpmpc_bringup import cli_args, metrics
-from mpmpc_bringup.metrics import SATURATION_LABELS, document, format_table, logs_timing
-from mpmpc_bringup.offline_sim import STAGES, run
+from mpmpc_analysis import metrics
+from mpmpc_analysis.metrics import SATURATION_LABELS, document, format_table, logs_timing
+from mpmpc_analysis.offline_sim import STAGES, run
+from mpmpc_common import cli_args
 from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters
 from mpmpc_controller.saturation import saturated
 from mpmpc_predictor.motion_predictor import filter_lag_samples

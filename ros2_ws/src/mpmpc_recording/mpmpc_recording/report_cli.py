@@ -21,14 +21,14 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from mpmpc_bringup import cli_args
-from mpmpc_bringup.mcap_log import RecordingError  # noqa: E402
-from mpmpc_bringup.metrics import format_table, summarize  # noqa: E402
-from mpmpc_bringup.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
+from mpmpc_analysis.metrics import format_table, summarize  # noqa: E402
+from mpmpc_common import cli_args
 from mpmpc_common.geometry import PlatformGeometry  # noqa: E402
 from mpmpc_common.kinematics import residual_motion  # noqa: E402
 from mpmpc_controller.saturation import saturation_flags  # noqa: E402
 from mpmpc_predictor.moving_average import MovingAverageFilter  # noqa: E402
+from mpmpc_recording.mcap_log import RecordingError  # noqa: E402
+from mpmpc_recording.recording import RecordedRun, load_run, recorded_timing  # noqa: E402
 
 COLOURS = {'mpc': '#c0392b', 'mpmpc': '#1f5fa8'}
 LABELS = {'mpc': 'traditional MPC', 'mpmpc': 'MPMPC'}
@@ -355,7 +355,7 @@ def report(runs: list[RecordedRun], out: str, animate: str | None = None) -> dic
     doc, logs = score(runs)
     figures = write_figures(logs, runs[0].params, out)
     if animate:
-        from mpmpc_bringup.animation import write_animation
+        from mpmpc_recording.animation import write_animation
         written = write_animation(logs, runs[0].params, animate)
         print(f'mpmpc-report: wrote {written}', file=sys.stderr)
     with open(os.path.join(out, 'metrics.json'), 'w') as f:

@@ -1,12 +1,12 @@
 """What a recording of the graph holds and how each message is written (no rclpy).
 
-:class:`GraphRecording` writes serialized messages through :mod:`mpmpc_bringup.mcap_log`. Log time
+:class:`GraphRecording` writes serialized messages through :mod:`mpmpc_recording.mcap_log`. Log time
 is the arrival time on the wall clock, or with sim time the latest ``/clock`` value (what a lockstep
 graph runs on) shifted to the run's start on the wall clock, so a viewer shows real dates, not 1970
 (``mpmpc.run`` metadata: ``log_time_offset_ns``); publish time is the message's header stamp. With
 the run's parameters it writes ``/tf`` (one per displayed sample, from the ship's and the
 platform's poses) and, before the first, ``/tf_static``, as tf2_msgs/TFMessage with its full schema
-text (tf2_msgs has no Python wheel to subscribe with; :mod:`mpmpc_bringup.scene` names the frames).
+text (tf2_msgs has no Python wheel to subscribe with; :mod:`mpmpc_recording.scene` names the frames).
 """
 from __future__ import annotations
 
@@ -18,10 +18,10 @@ import time
 from importlib import metadata as importlib_metadata
 from typing import Callable, Mapping
 
-from mpmpc_bringup.mcap_log import END, PARAMS, RUN, SOFTWARE, McapLogWriter, message_definition, qos_profiles_yaml
-from mpmpc_bringup.scene import PLATFORM, SHIP, PoseFrames, Transform, static_transforms
 from mpmpc_common.cdr_codec import encode_tf_message, header_stamp_ns, read_pose_stamped
 from mpmpc_common.ros_interface import CLOCK, IMU, PLATFORM_POSE, SHIP_TRUE_POSE
+from mpmpc_recording.mcap_log import END, PARAMS, RUN, SOFTWARE, McapLogWriter, message_definition, qos_profiles_yaml
+from mpmpc_recording.scene import PLATFORM, SHIP, PoseFrames, Transform, static_transforms
 
 MARKERS = '/visualization/markers'      # visualization_msgs/MarkerArray of mpmpc-visualizer
 LEG_ERROR = '/visualization/leg_error'  # sensor_msgs/JointState of mpmpc-visualizer: tracking errors [m]

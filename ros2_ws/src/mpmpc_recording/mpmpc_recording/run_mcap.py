@@ -8,20 +8,7 @@ from typing import Mapping
 
 import numpy as np
 
-from mpmpc_bringup.mcap_log import (
-    END,
-    PARAMS,
-    RUN,
-    SOFTWARE,
-    McapLogWriter,
-    message_definition,
-    qos_profiles_yaml,
-    type_name,
-)
-from mpmpc_bringup.offline_sim import RunLog
-from mpmpc_bringup.recorder import TF, TF_MSG_TEXT, TF_QOS, TF_STATIC, TF_STATIC_QOS, TF_TYPE, qos_dict, tf_tuples
-from mpmpc_bringup.run_decoder import TOPIC_TYPES
-from mpmpc_bringup.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
+from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_common.cdr_codec import (
     DiagnosticArrayWriter,
     ImuWriter,
@@ -47,6 +34,19 @@ from mpmpc_common.ros_interface import (
     VALVE_COMMAND,
     WORLD_FRAME,
 )
+from mpmpc_recording.mcap_log import (
+    END,
+    PARAMS,
+    RUN,
+    SOFTWARE,
+    McapLogWriter,
+    message_definition,
+    qos_profiles_yaml,
+    type_name,
+)
+from mpmpc_recording.recorder import TF, TF_MSG_TEXT, TF_QOS, TF_STATIC, TF_STATIC_QOS, TF_TYPE, qos_dict, tf_tuples
+from mpmpc_recording.run_decoder import TOPIC_TYPES
+from mpmpc_recording.scene import frame_transforms, on_display_grid, quaternion_from_matrix, static_transforms
 
 _NOT_PROVIDED = [-1.0] + [0.0] * 8
 

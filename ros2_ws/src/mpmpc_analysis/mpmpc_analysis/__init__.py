@@ -1,0 +1,1 @@
+"""Offline simulator (mpmpc-sim), metrics, sweeps, HDU identification: ROS-free."""

@@ -1,0 +1,1 @@
+"""MCAP recordings: the recorder (mpmpc-record), reader, replay and report."""
