@@ -203,6 +203,12 @@ def test_real_time_graph_runs_at_the_sample_rate_and_commands_flow(ros_domain, p
     steps = np.round(log.t / dt).astype(int)
     assert steps[0] == graph['first_sample_step'] > 0 and (np.diff(steps) >= 1).all()
     assert 0 <= steps[-1] - steps[0] + 1 - n <= int(run.node_values['ship_sim']['skipped_samples'])
+    # The real-time chain computes what the offline simulator does (but for its start, where the plant
+    # waits for its first ship pose and timing faults), and each leg state is filed under the sample its
+    # tick brought the plant to: filed a sample early or late it would differ by 10 ms of the legs' motion.
+    offline = offline_sim.run(params, 'mpmpc', (steps[-1] + 2) * dt, params['sea.seed'])
+    apart = {shift: np.median(np.abs(log.legs - offline.legs[steps + shift]).max(axis=1)) for shift in (-1, 0, 1)}
+    assert apart[0] < 0.25 * min(apart[-1], apart[1]), apart
     # The record scores like an offline run (what mpmpc-launch --clock realtime prints); a short settling here.
     scores = summarize(dict(params, **{'sim.settle_s': 1.0}), {'mpmpc': log}, duration_s, params['sea.seed'],
                        timing={})

@@ -176,7 +176,11 @@ class RunRecorder:
             self.newest[topic] = data
             if self.closed:
                 return
-            k = self.imu_count - 1             # real time: the newest stands for the latest IMU sample
+            # Real time: the plant's tick before sample k's grid point brings it to sample k (offline's
+            # legs(k)); before that sample's IMU message is in, it waits as the newest, filed with it.
+            k = self.index.get(-(-ns // self.dt_ns) * self.dt_ns, -1)
+            if k < 0:
+                return
         else:
             k = self.index.get(ns, -1)
             if k < 0 and self.started and self.imu_count < self.n:

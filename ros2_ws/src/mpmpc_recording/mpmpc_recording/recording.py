@@ -181,11 +181,14 @@ def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str,
     position = {int(s): i for i, s in enumerate(imu.tolist())}
     index = {t: np.array([position.get(int(s), -1) for s in stamps[t].tolist()], dtype=np.int64)
              for t in SCORED_TOPICS if t != LEG_STATE}
-    # The newest leg state received before the next IMU sample stands for a sample.
-    imu_arrival = rec.topics[IMU].log_time
-    legs_arrival = rec.topics[LEG_STATE].log_time
-    nxt = np.append(imu_arrival[1:], np.iinfo(np.int64).max)
-    index[LEG_STATE] = np.searchsorted(legs_arrival, nxt, side='left') - 1   # per sample: which leg state
+    # Per sample: which leg state. A plant tick before sample k's grid point brings the legs to sample k
+    # (as the launcher files them); a sample no tick came for has the newest stamped before it.
+    legs = stamps[LEG_STATE]
+    per_sample = np.searchsorted(legs, imu, side='right') - 1
+    brought_to = np.array([position.get(int(s), -1) for s in (-(-legs // dt_ns) * dt_ns).tolist()], dtype=np.int64)
+    ticks = np.nonzero(brought_to >= 0)[0]
+    per_sample[brought_to[ticks]] = ticks
+    index[LEG_STATE] = per_sample
     return index, imu.size
 
 
