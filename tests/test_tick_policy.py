@@ -132,7 +132,28 @@ def test_the_platform_pose_uses_each_ship_pose_once():
     ticks = TickPolicy(SAMPLE, LEAD, TIMEOUT)
     assert ticks.take_new_ship_attitude() is None
     for k in range(3):
-        ticks.add_ship_attitude((0.01 * k, 0.0))
+        ticks.add_ship_attitude((0.01 * k, 0.0), T0 + k * SAMPLE)
     assert ticks.take_new_ship_attitude() == (0.02, 0.0)
     assert ticks.take_new_ship_attitude() is None           # no new ship pose since: no platform pose
     assert ticks.ship_attitude == (0.02, 0.0)               # the next tick still steps on the latest
+
+
+def test_a_late_tick_steps_on_its_own_samples_command_and_ship_pose():
+    """The tick due before sample 1 applies command 0 and ship pose 0 even when its callback runs after
+    sample 1's command and pose came (as physics would have had them); a command that came after the
+    tick's due time is not its command."""
+    ticks = TickPolicy(SAMPLE, LEAD, TIMEOUT)
+    ticks.add_ship_attitude((0.1, 0.0), T0)
+    ticks.take(valve(0), T0, T0 + MS)
+    ticks.add_ship_attitude((0.2, 0.0), T0 + SAMPLE)
+    ticks.take(valve(1), T0 + SAMPLE, T0 + SAMPLE + MS)
+    assert ticks.scheduled_ns(T0 + SAMPLE + 2 * MS) == tick_at(0)        # its callback, 2 ms into sample 1
+    u, held = ticks.tick(T0 + SAMPLE + 2 * MS)
+    np.testing.assert_array_equal(u, valve(0))
+    assert ticks.tick_attitude == (0.1, 0.0) and not held and ticks.late_ticks == 0
+    # Command 2 comes 1 ms after the tick due to apply it: that tick applies command 1, late.
+    ticks.add_ship_attitude((0.3, 0.0), T0 + 2 * SAMPLE)
+    ticks.take(valve(2), T0 + 2 * SAMPLE, tick_at(2) + MS)
+    u, _ = ticks.tick(tick_at(2) + 2 * MS)
+    np.testing.assert_array_equal(u, valve(1))
+    assert ticks.tick_attitude == (0.3, 0.0) and ticks.late_ticks == 1

@@ -108,8 +108,8 @@ class PlantCore:
             self.pairing.add_ship_attitude(stamp, base)
             self.publish_platform(stamp)
             self.step_lockstep()
-        else:             # the next tick steps with the latest ship pose
-            self.ticks.add_ship_attitude(base)
+        else:             # the tick before the next sample steps with it
+            self.ticks.add_ship_attitude(base, stamp)
 
     def command(self, stamp: int, tag: bytes, names: Sequence[bytes], effort: bytes, now_ns: int,
                 monotonic_ns: int) -> str | None:
@@ -160,7 +160,7 @@ class PlantCore:
             status = False, SILENT
         elif not held and not reported_ok:
             status = True, FLOWING
-        self.advance(valve, self.ticks.ship_attitude, now_ns)
+        self.advance(valve, self.ticks.tick_attitude, self.ticks.scheduled_ns(now_ns))
         return status
 
     def advance(self, valve: np.ndarray, ship_attitude: tuple[float, float], stamp_ns: int) -> None:

@@ -78,6 +78,10 @@ class LockstepPairing:
         return due
 
 
+# Real time: the commands and ship attitudes a tick chooses from (they come within a sample or two).
+_KEPT = 8
+
+
 class TickPolicy:
     """Real time: the command each tick applies, and the timing of the commands that come.
 
@@ -93,7 +97,10 @@ class TickPolicy:
         self.command = np.zeros(6)
         self.command_arrival_ns: int | None = None
         self.command_stamp_ns = 0
+        self.commands: deque[tuple[int, int, np.ndarray]] = deque(maxlen=_KEPT)   # (stamp, arrival, valve)
         self.ship_attitude: Attitude = (0.0, 0.0)                # the latest
+        self.ship_attitudes: deque[tuple[int, Attitude]] = deque(maxlen=_KEPT)    # (stamp, attitude)
+        self.tick_attitude: Attitude = (0.0, 0.0)                # the one the last tick stepped on
         self.new_ship_attitude: Attitude | None = None           # came since the last tick
         self.holds = self.late_ticks = self.deadline_misses = 0
         self.latency_ns: deque[int] = deque(maxlen=1000)
@@ -112,11 +119,18 @@ class TickPolicy:
         self.deadline_misses += stale or is_stale(stamp_ns, now_ns, self.sample_ns, self.tick_lead_ns)
 
     def take(self, valve: np.ndarray, stamp_ns: int, now_ns: int) -> None:
-        """The newest accepted command: the next ticks apply it."""
+        """An accepted command of sample ``stamp_ns``, come at ``now_ns``."""
         self.command, self.command_arrival_ns, self.command_stamp_ns = valve, now_ns, stamp_ns
+        self.commands.append((stamp_ns, now_ns, valve))
 
-    def add_ship_attitude(self, attitude: Attitude) -> None:
+    def add_ship_attitude(self, attitude: Attitude, stamp_ns: int) -> None:
+        """The (slew-limited) ship attitude of sample ``stamp_ns``."""
         self.ship_attitude = self.new_ship_attitude = attitude
+        self.ship_attitudes.append((stamp_ns, attitude))
+
+    def scheduled_ns(self, now_ns: int) -> int:
+        """The time a tick running at ``now_ns`` was due: the last ``tick_lead_ns`` before a sample."""
+        return now_ns - (now_ns + self.tick_lead_ns) % self.sample_ns
 
     def take_new_ship_attitude(self) -> Attitude | None:
         """The ship attitude that came since the last call, if one did (the platform pose needs one)."""
@@ -124,13 +138,27 @@ class TickPolicy:
         return attitude
 
     def tick(self, now_ns: int) -> tuple[np.ndarray, bool]:
-        """The valve command the tick at ``now_ns`` applies, and whether it holds (commands silent)."""
+        """The valve command the tick running at ``now_ns`` applies, and whether it holds (commands silent).
+
+        The tick due at t (``scheduled_ns``) steps the plant from sample k to k+1 on command k and
+        ship pose k, as the offline simulator does, however late its callback runs: the newest
+        command of sample k or before that was in by t (an older one makes the tick late), and the
+        newest ship attitude of sample k or before (``tick_attitude``).
+        """
         if self.command_arrival_ns is None or now_ns - self.command_arrival_ns > self.command_timeout_ns:
             self.holds += 1
             return np.zeros(6), True
-        # The tick before sample k+1 is due to apply command k, stamped less than a sample ago.
-        self.late_ticks += int(now_ns - self.command_stamp_ns >= self.sample_ns)
-        return self.command, False
+        due = self.scheduled_ns(now_ns)
+        sample = due + self.tick_lead_ns - self.sample_ns
+        valve, stamp = self.command, self.command_stamp_ns
+        for stamp_ns, arrival_ns, command in reversed(self.commands):
+            if stamp_ns <= sample and arrival_ns <= due:
+                valve, stamp = command, stamp_ns
+                break
+        self.tick_attitude = next((a for s, a in reversed(self.ship_attitudes) if s <= sample), self.ship_attitude)
+        # The tick before sample k+1 is due to apply command k, stamped less than a sample before it.
+        self.late_ticks += int(due - stamp >= self.sample_ns)
+        return valve, False
 
     def latency_values(self) -> dict:
         """Latency percentiles [ms] and the (stamp:latency [ns]) of the commands since the last call."""
