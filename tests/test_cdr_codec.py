@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import Path
 from rclpy.serialization import deserialize_message, serialize_message
@@ -23,6 +23,7 @@ from mpmpc_common.cdr_codec import (
     JointTrajectoryWriter,
     PathWriter,
     PoseStampedWriter,
+    read_diagnostic_values,
     read_imu_orientation,
     read_joint_command,
     read_joint_positions,
@@ -336,3 +337,19 @@ def test_diagnostic_array_writer_bytes_are_what_rclpy_reads(seed):
         writer.encode(stamp, 1, message, values)
     with pytest.raises(ValueError, match='2\\^31'):
         writer.encode(-1, level, message, values)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_diagnostic_values_reader_reads_what_rclpy_writes(seed):
+    rng = np.random.default_rng(seed)
+    def text():      # any length, so every alignment after a string comes up; non-ASCII too
+        return ''.join(rng.choice(list('abcé_0.-'), size=int(rng.integers(0, 9))))
+    status = DiagnosticStatus(level=DiagnosticStatus.WARN, name=text(), message=text(), hardware_id=text())
+    status.values = [KeyValue(key=f'{text()}{i}', value=text()) for i in range(int(rng.integers(0, 6)))]
+    msg = DiagnosticArray(status=[status, DiagnosticStatus(name='second')])
+    msg.header.frame_id = text()
+    assert read_diagnostic_values(serialize_message(msg)) == {kv.key: kv.value for kv in status.values}
+    with pytest.raises(ValueError, match='without a status'):
+        read_diagnostic_values(serialize_message(DiagnosticArray()))
+    with pytest.raises(ValueError, match='truncated'):
+        read_diagnostic_values(serialize_message(DiagnosticArray(status=[status]))[:-3])

@@ -594,6 +594,28 @@ def read_path_orientations(data: bytes) -> tuple[int, bytes, np.ndarray]:
     return _decode(data, 'Path', read)
 
 
+def read_diagnostic_values(data: bytes) -> dict[str, str]:
+    """Key -> value of the first status of a serialized ``diagnostic_msgs/DiagnosticArray``.
+
+    The predictor's per-sample state is one; read here without building message objects (the
+    launcher files one every sample).
+
+    Raises
+    ------
+    ValueError
+        Not a complete little-endian message, or one with no status.
+    """
+    def read(cdr: CdrReader) -> dict[str, str]:
+        cdr.header()
+        if cdr.u32() < 1:
+            raise ValueError('DiagnosticArray without a status')
+        cdr.off += 1                                    # the level byte
+        for _ in range(3):                              # name, message, hardware_id
+            cdr.string()
+        return {cdr.string().decode(): cdr.string().decode() for _ in range(cdr.u32())}
+    return _decode(data, 'DiagnosticArray', read)
+
+
 def read_joint_positions(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tuple[float, ...]]:
     """Header stamp [ns], frame id, joint names and positions of a serialized ``sensor_msgs/JointState``.
 

@@ -13,12 +13,17 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from mpmpc_analysis.offline_sim import RunLog
-from mpmpc_common.cdr_codec import read_imu_orientation, read_joint_state, read_path_orientations, read_pose_stamped
+from mpmpc_common.cdr_codec import (
+    read_diagnostic_values,
+    read_imu_orientation,
+    read_joint_state,
+    read_path_orientations,
+    read_pose_stamped,
+)
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.quaternion import rpy_from_quaternion
@@ -75,7 +80,7 @@ def joint_efforts(data: bytes) -> tuple:
 
 def predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
     """The predictor's per-sample diagnostic_msgs/DiagnosticArray -> filtered (roll, pitch) [rad], AR orders."""
-    values = {kv.key: kv.value for kv in deserialize_message(data, DiagnosticArray).status[0].values}
+    values = read_diagnostic_values(data)
     return ((float(values['filtered_roll']), float(values['filtered_pitch'])),
             (int(values['order_roll']), int(values['order_pitch'])))
 
@@ -117,7 +122,7 @@ def store_message(out: SampleArrays, topic: str, k: int, data: bytes) -> None:
     """
     try:
         value = _READERS[topic](data)
-    except (ValueError, KeyError, IndexError, RuntimeError) as exc:  # RuntimeError: rclpy's deserializer
+    except (ValueError, KeyError, IndexError) as exc:
         raise UnreadableMessage(f'a {topic} message cannot be read: {exc}') from None
     out.received[SCORED_TOPICS.index(topic), k] = True
     if topic == IMU:
