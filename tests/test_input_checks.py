@@ -10,7 +10,6 @@ from mpmpc_common.input_checks import (
     REASONS,
     DropCounts,
     InputLimits,
-    check_forecast,
     check_leg_state,
     check_orientation,
     check_pose,
@@ -20,7 +19,8 @@ from mpmpc_common.input_checks import (
     limit_step,
     valves_closed,
 )
-from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
+from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternions
+from mpmpc_controller.forecast_check import check_forecast
 
 LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
 
@@ -95,6 +95,24 @@ def test_forecast_values_and_its_start(limits):
     start = attitudes[0]
     assert check_forecast(limits, q, start + [jump - 1e-9, 0.0])[0] is None
     assert check_forecast(limits, q, start + [0.0, -(jump + 1e-9)])[0] == 'jump'
+
+
+def test_forecast_attitudes_are_the_numpy_conversions_bit_for_bit(limits):
+    """The compiled check's roll and pitch against rpy_from_quaternions, on random unit quaternions
+    (yaw anywhere, roll and pitch inside the envelope) and on non-contiguous input."""
+    rng = np.random.default_rng(7)
+    lim = limits.attitude_limit_rad
+    for _ in range(50):
+        rpy = np.column_stack([rng.uniform(-lim, lim, 16) * 0.99, rng.uniform(-lim, lim, 16) * 0.99,
+                               rng.uniform(-math.pi, math.pi, 16)])
+        q = np.array([quaternion_from_rpy(*angles) for angles in rpy])
+        q *= rng.choice([-1.0, 1.0], (16, 1))                   # q and -q are one attitude
+        reason, attitudes = check_forecast(limits, np.asfortranarray(q), None)
+        assert reason is None
+        assert np.array_equal(attitudes, rpy_from_quaternions(q)[:, :2])
+    bad = q.copy()
+    bad[3] = [math.inf, 0.0, 0.0, 1.0]          # finiteness comes before the norm
+    assert check_forecast(limits, bad, None)[0] == 'not_finite'
 
 
 def test_leg_state_names_values_and_stroke(limits):

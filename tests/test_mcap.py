@@ -196,7 +196,8 @@ def test_fast_cdr_reader_equals_rclpy(recorded):
         assert pose_roll_pitch(data) == rpy_from_quaternion_msg(orientation)[:2]
     for data in rec.topics['/forecast'].data[::97]:
         msg = deserialize_message(data, PathMsg)
-        assert path_roll_pitch(data) == [rpy_from_quaternion_msg(p.pose.orientation)[:2] for p in msg.poses]
+        expected = np.array([rpy_from_quaternion_msg(p.pose.orientation)[:2] for p in msg.poses]).reshape(-1, 2)
+        np.testing.assert_allclose(path_roll_pitch(data), expected, rtol=0, atol=1e-15)
     for topic in ('/hdu/leg_state', '/stabilizer/valve_command'):
         for data in rec.topics[topic].data[::97]:
             msg = deserialize_message(data, JointState)

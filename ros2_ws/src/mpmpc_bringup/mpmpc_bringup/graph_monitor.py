@@ -38,7 +38,7 @@ from mpmpc_common.ros_interface import (
     stamp_ns,
     time_from_step,
 )
-from mpmpc_recording.run_decoder import TOPIC_TYPES
+from mpmpc_recording.run_decoder import SCORED_TOPICS, TOPIC_TYPES
 
 
 class GraphMonitor(Node):
@@ -74,8 +74,8 @@ class GraphMonitor(Node):
         self.recorder = RunRecorder(n_steps, self.dt_ns, forecast_horizon(params), lockstep,
                                     self.publish_clock if lockstep else None)
         self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers, self.recorder.command_latency)
-        for topic, msg_type in TOPIC_TYPES.items():
-            self.create_subscription(msg_type, topic, partial(self.on_message, topic), DATA_QOS, raw=True)
+        for topic in SCORED_TOPICS:
+            self.create_subscription(TOPIC_TYPES[topic], topic, partial(self.on_message, topic), DATA_QOS, raw=True)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
 
     def ready(self) -> bool:

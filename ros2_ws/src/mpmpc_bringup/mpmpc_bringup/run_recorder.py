@@ -4,12 +4,14 @@ Messages come serialized and are filed by the header stamp read straight from
 the CDR bytes (every graph message starts with std_msgs/Header); the scored
 ones are decoded as they are filed into arrays of the run's samples, so what
 the record holds is fixed by its length (:mod:`mpmpc_recording.run_decoder`;
-a message that cannot be read is dropped and counted). In lockstep
-sample k is stamped k dt and is complete when every topic of it is in, with
-the leg state of k+1 standing for the plant's step; the clock's owner then
+a message that cannot be read is dropped and counted). Only the scored topics
+are filed (the leg reference and platform pose are the recorder's: each message
+observed costs the chain's process a callback per sample). In lockstep
+sample k is stamped k dt and is complete when every scored topic of it is in,
+with the leg state of k+1 standing for the plant's step; the clock's owner then
 starts sample k+1. In real time the IMU samples are numbered as they come
 (each with the ship's true pose of its stamp), the chain's answers carry their
-stamps, and the newest leg state and platform pose stand for the latest sample.
+stamps, and the newest leg state stands for the latest sample.
 """
 from __future__ import annotations
 
@@ -23,16 +25,13 @@ from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_common.ros_interface import (
     FORECAST,
     IMU,
-    LEG_REFERENCE,
     LEG_STATE,
-    PLATFORM_POSE,
     PREDICTOR_STATE,
     SHIP_TRUE_POSE,
     VALVE_COMMAND,
 )
 from mpmpc_recording.run_decoder import (
     SCORED_TOPICS,
-    TOPIC_TYPES,
     UnreadableMessage,
     empty_samples,
     run_log,
@@ -41,14 +40,14 @@ from mpmpc_recording.run_decoder import (
 )
 
 # Sample k is complete (and the lockstep clock moves on) when a bit for each of these is in:
-# every topic of sample k, with the leg state of k+1 standing for the plant's step.
-_PART = {topic: 1 << i for i, topic in enumerate(TOPIC_TYPES)}
+# every scored topic of sample k, with the leg state of k+1 standing for the plant's step.
+_PART = {topic: 1 << i for i, topic in enumerate(SCORED_TOPICS)}
 _LEGS_NEXT = _PART[LEG_STATE]
 _COMPLETE = sum(_PART.values())
 # Real time: IMU samples and true poses kept waiting for their partner of the same stamp, at most.
 _UNPAIRED_MAX = 200
 # Real time: the run ends once the chain has answered the last IMU sample, or this long after it.
-_ANSWERS = _PART[FORECAST] | _PART[PREDICTOR_STATE] | _PART[VALVE_COMMAND] | _PART[LEG_REFERENCE]
+_ANSWERS = _PART[FORECAST] | _PART[PREDICTOR_STATE] | _PART[VALVE_COMMAND]
 _DRAIN_S = 0.5
 # Real time: IMU stamps kept to file the chain's answers under their sample (they come within a few).
 _INDEX_KEPT = 1000
@@ -83,7 +82,7 @@ class RunRecorder:
         self.latency_ns = np.full(n_steps, -1, dtype=np.int64)   # real time: IMU stamp -> command at the plant
         self.index: dict[int, int] = {}            # real time: recent IMU stamps -> sample index
         self.before_imu: dict[int, list] = {}      # real time: stamp -> (topic, data) in before its IMU sample
-        self.newest: dict[str, bytes] = {}         # real time: the latest leg state and platform pose
+        self.newest: dict[str, bytes] = {}         # real time: the latest leg state
         self.unpaired: dict[str, dict[int, bytes]] = {IMU: {}, SHIP_TRUE_POSE: {}}   # real time, by stamp
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
@@ -116,7 +115,9 @@ class RunRecorder:
         return self.received[self.n - 1] & _ANSWERS == _ANSWERS or time.perf_counter() - self.end_wall > _DRAIN_S
 
     def add(self, topic: str, data: bytes) -> None:
-        """One serialized message of ``topic``."""
+        """One serialized message of ``topic`` (one that is not scored is not filed)."""
+        if topic not in _PART:
+            return
         ns = header_stamp_ns(data)
         if self.lockstep or topic not in self.unpaired or not self.started:
             self.file(topic, data, ns)
@@ -159,7 +160,7 @@ class RunRecorder:
             self._imu_stamps[self.imu_count] = ns
             self.imu_count += 1
             if not self.lockstep:
-                # The newest leg state and platform pose stand for this sample until newer ones come.
+                # The newest leg state stands for this sample until a newer one comes.
                 for held_topic, held in self.newest.items():
                     self._store(held_topic, self.imu_count - 1, held)
                 if self.before_imu:      # anything of this stamp may be in already (the chain runs in other processes)
@@ -172,7 +173,7 @@ class RunRecorder:
                 if k < self.n and not self._store(topic, k, data):
                     return
                 k, part = k - 1, _LEGS_NEXT
-        elif topic in (LEG_STATE, PLATFORM_POSE):
+        elif topic == LEG_STATE:
             self.newest[topic] = data
             if self.closed:
                 return

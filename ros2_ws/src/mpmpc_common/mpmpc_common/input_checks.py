@@ -34,9 +34,7 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
-import numpy as np
-
-from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
+from mpmpc_common.quaternion import rpy_from_quaternion
 
 STAMP_REASONS = ('future', 'past', 'frame', 'not_newer', 'out_of_sequence')
 ATTITUDE_REASONS = ('not_finite', 'not_unit', 'envelope')
@@ -153,28 +151,6 @@ def limit_step(previous: tuple[float, float], target: tuple[float, float],
     """
     out = tuple(p + min(max(t - p, -max_step), max_step) for p, t in zip(previous, target))
     return out, out != tuple(target)
-
-
-def check_forecast(limits: InputLimits, orientations: np.ndarray,
-                   last_attitude: np.ndarray | None) -> tuple[str | None, np.ndarray | None]:
-    """(reason or None, (n, 2) roll/pitch [rad]) of a forecast's (n, 4) orientations (x, y, z, w).
-
-    An empty forecast (the predictor's "none") passes with None attitudes. ``last_attitude``
-    is the last IMU sample used, (roll, pitch) [rad]; None skips the jump check.
-    """
-    if not len(orientations):
-        return None, None
-    if not np.isfinite(orientations).all():
-        return 'not_finite', None
-    norms = np.sqrt(np.einsum('ij,ij->i', orientations, orientations))     # an overflow is inf: not unit
-    if not (np.abs(norms - 1.0) <= limits.quaternion_tolerance).all():
-        return 'not_unit', None
-    attitudes = rpy_from_quaternions(orientations)[:, :2]
-    if np.abs(attitudes).max() > limits.attitude_limit_rad:
-        return 'envelope', None
-    if last_attitude is not None and np.abs(attitudes[0] - last_attitude).max() > limits.attitude_jump_rad:
-        return 'jump', None
-    return None, attitudes
 
 
 def check_leg_state(limits: InputLimits, names: Sequence[bytes], expected_names: Sequence[bytes],

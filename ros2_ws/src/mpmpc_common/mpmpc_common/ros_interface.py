@@ -34,9 +34,10 @@ SHIP_FRAME = 'base_link'              # lower platform frame {e}, fixed on the s
 PLATFORM_FRAME = 'platform'           # upper platform frame {p}
 LEG_NAMES = tuple(f'leg_{i}' for i in range(1, 7))
 
-# Subscribers each topic has in the graph (the monitor included), for the start-up handshake.
-SUBSCRIBERS = {IMU: 3, SHIP_TRUE_POSE: 2, FORECAST: 2, PREDICTOR_STATE: 1, LEG_REFERENCE: 1,
-               VALVE_COMMAND: 2, LEG_STATE: 2, PLATFORM_POSE: 1}
+# Subscribers each topic has in the graph (the monitor included), for the start-up handshake; the leg
+# reference and the platform pose are for recorders and tools (the monitor scores without them).
+SUBSCRIBERS = {IMU: 3, SHIP_TRUE_POSE: 2, FORECAST: 2, PREDICTOR_STATE: 1, LEG_REFERENCE: 0,
+               VALVE_COMMAND: 2, LEG_STATE: 2, PLATFORM_POSE: 0}
 
 # Every sample matters to the chain (and to lockstep determinism): reliable, a
 # queue that rides out a scheduling hiccup, no replay of old samples on rejoin.

@@ -19,12 +19,12 @@ import numpy as np
 from mpmpc_common.input_checks import (
     DropCounts,
     InputLimits,
-    check_forecast,
     check_leg_state,
     check_orientation,
     check_stamp,
     stamp_is_valid,
 )
+from mpmpc_controller.forecast_check import check_forecast
 from mpmpc_controller.sample_schedule import SampleSchedule
 
 

@@ -26,7 +26,7 @@ from mpmpc_common.cdr_codec import (
 )
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.quaternion import rpy_from_quaternion
+from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
 from mpmpc_common.ros_interface import (
     FORECAST,
     IMU,
@@ -63,9 +63,9 @@ def pose_roll_pitch(data: bytes) -> tuple[float, float]:
     return _roll_pitch(read_pose_stamped(data)[2][3:])
 
 
-def path_roll_pitch(data: bytes) -> list[tuple[float, float]]:
-    """nav_msgs/Path -> (roll, pitch) [rad] of each pose."""
-    return [_roll_pitch(q) for q in read_path_orientations(data)[2].tolist()]
+def path_roll_pitch(data: bytes) -> np.ndarray:
+    """nav_msgs/Path -> (n, 2) roll, pitch [rad] of its n poses."""
+    return rpy_from_quaternions(read_path_orientations(data)[2])[:, :2]
 
 
 def joint_positions(data: bytes) -> tuple:
