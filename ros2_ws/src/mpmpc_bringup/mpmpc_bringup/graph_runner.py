@@ -182,20 +182,28 @@ def _start_node_processes(params_file: str, node_command: Sequence[str],
             for _, module in NODES]
 
 
+_NODE_POLL_S = 0.05      # how often the spinner looks for a node process that ended
+
+
 class _Spinner:
     """Spins the launcher's executor, ending with KeyboardInterrupt when ``stop`` is set and with NodeFailed
     when a node process ends."""
 
     def __init__(self, executor, processes: Sequence[subprocess.Popen], stop: threading.Event | None):
         self.executor, self.processes, self.stop = executor, processes, stop
+        self.next_poll = 0.0
 
     def spin_once(self) -> None:
         self.executor.spin_once(timeout_sec=0.05)
         if self.stop is not None and self.stop.is_set():
             raise KeyboardInterrupt
-        ended = ended_node(self.processes)
-        if ended:
-            raise NodeFailed(f'{ended} during the run')
+        # A wait system call per node and callback would cost the launcher ~0.1 ms a sample on two cores.
+        now = time.monotonic()
+        if self.processes and now >= self.next_poll:
+            self.next_poll = now + _NODE_POLL_S
+            ended = ended_node(self.processes)
+            if ended:
+                raise NodeFailed(f'{ended} during the run')
 
     def until(self, condition: Callable[[], bool], timeout_s: float, what: str | None) -> bool:
         """Spin until ``condition``; past ``timeout_s``, GraphError(what), or False if ``what`` is None."""
