@@ -294,13 +294,21 @@ class ConstrainedMove:
         (n_legs, N_c) ndarray
         """
         mapped = np.concatenate([reference_mm, state, u_prev[:, None]], axis=1) @ self._z_map_t
+        return self.step_mapped(mapped, reference_mm, state, u_prev)
+
+    @property
+    def free_move_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Z, h): z = (R, x, u(k-1)) gives the unconstrained moves and constraint rows z Z, (n_legs, N_c + m);
+        the free move meets every limit where rows - h <= 0, h (m,)."""
+        return self._z_map_t, self._h_fixed[:-2]
+
+    def step_mapped(self, mapped: np.ndarray, reference_mm: np.ndarray, state: np.ndarray,
+                    u_prev: np.ndarray) -> np.ndarray:
+        """:meth:`step` from ``mapped`` = z Z of :attr:`free_move_map` (n_legs, N_c + m)."""
         du_free = mapped[:, :self.n_c]
         excess = mapped[:, self.n_c:] - self._h_fixed[:-2]
         if excess.max() <= 0.0:          # the common case, kept to a single reduction
-            if self._solved_last:
-                self._working[:] = -1
-                self.last_iterations[:] = 0
-                self._solved_last = False
+            self.took_free_move()
             return du_free
         violated = excess.max(axis=1) > 0.0
         self.last_iterations[:] = 0
@@ -312,6 +320,13 @@ class ConstrainedMove:
         du = du_free.copy()
         du[legs] = self._solve(legs, du_free[legs], reference_mm[legs] - y_free, u_prev[legs], y_free, dy_free)
         return du
+
+    def took_free_move(self) -> None:
+        """Every leg's unconstrained move met the limits: the next solve starts cold."""
+        if self._solved_last:
+            self._working[:] = -1
+            self.last_iterations[:] = 0
+            self._solved_last = False
 
     def solve(self, du_free: np.ndarray, error: np.ndarray, u_prev: np.ndarray, y_free: np.ndarray,
               dy_free: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import control
+import numba
 import numpy as np
 
 from mpmpc_common.linear_hdu import DiscreteHdu
@@ -119,6 +120,67 @@ def observer_gain(A: np.ndarray, C: np.ndarray, poles: Sequence[float]) -> np.nd
     return np.asarray(control.place(A.T, C.T, list(poles))).T[:, 0]
 
 
+@numba.njit(cache=True)
+def _map_free_move(reference: np.ndarray, xhat: np.ndarray, du_line: np.ndarray, u_prev: np.ndarray,
+                   z_map_t: np.ndarray, limits: np.ndarray, n_moves: int, state: np.ndarray,
+                   mapped: np.ndarray) -> bool:
+    """The incremental state x(k) = (dx_p, du(k-d) ... du(k-1), y) of each leg into ``state``, and
+    z Z with z = (R, x, u(k-1)) into ``mapped`` (n_legs, n_moves + m); whether every row beyond the
+    moves is within ``limits`` (m,). One pass: as numpy it is a dozen calls on arrays of ~20 numbers."""
+    n_legs, n_p = reference.shape
+    d = du_line.shape[1]
+    free = True
+    for leg in range(n_legs):
+        for j in range(3):
+            state[leg, j] = xhat[leg, j]
+        for j in range(d):
+            state[leg, 3 + j] = du_line[leg, j]
+        state[leg, 3 + d] = xhat[leg, 3]
+        for col in range(mapped.shape[1]):
+            acc = 0.0
+            for j in range(n_p):
+                acc += reference[leg, j] * z_map_t[j, col]
+            for j in range(state.shape[1]):
+                acc += state[leg, j] * z_map_t[n_p + j, col]
+            acc += u_prev[leg] * z_map_t[n_p + state.shape[1], col]
+            mapped[leg, col] = acc
+            if col >= n_moves and acc > limits[col - n_moves]:
+                free = False
+    return free
+
+
+@numba.njit(cache=True)
+def _close_step(displacement: np.ndarray, du_proposed: np.ndarray, u: np.ndarray, valve_limit: float,
+                clip: bool, snap: float, xhat: np.ndarray, du_line: np.ndarray, a_transposed: np.ndarray,
+                b: np.ndarray, k_ob: np.ndarray) -> None:
+    """u(k) = u(k-1) + du (if ``clip``: clipped to the valve limit, and set on it from within ``snap``),
+    then eq. 17's observer and the delay line from k to k+1, all in place (``u`` holds u(k-1) on entry
+    and u(k) on return)."""
+    n_legs, d = du_line.shape
+    row = np.empty(4)
+    for leg in range(n_legs):
+        new_u = u[leg] + du_proposed[leg]
+        if clip:
+            new_u = min(max(new_u, -valve_limit), valve_limit)
+            if abs(new_u) >= valve_limit - snap:
+                new_u = valve_limit if new_u > 0.0 else -valve_limit
+        du = new_u - u[leg]
+        u[leg] = new_u
+        du_in = du_line[leg, 0] if d else du
+        innovation = displacement[leg] - xhat[leg, 3]
+        for j in range(4):
+            acc = 0.0
+            for i in range(4):
+                acc += xhat[leg, i] * a_transposed[i, j]
+            row[j] = acc + du_in * b[j] + innovation * k_ob[j]
+        for j in range(4):
+            xhat[leg, j] = row[j]
+        for j in range(d - 1):
+            du_line[leg, j] = du_line[leg, j + 1]
+        if d:
+            du_line[leg, d - 1] = du
+
+
 class DelayAwareMpc:
     """Six (``n_legs``) MPC loops with a Luenberger observer, vectorised over the legs.
 
@@ -171,7 +233,7 @@ class DelayAwareMpc:
         self.K_y, self.K_mpc = first_move_gain(F, Phi, weight)
         self.move = None
         if constraints == 'qp':
-            # Imported here: numba's import and the kernel's compilation are paid by ``qp`` alone.
+            # Imported here: the QP kernel's compilation is paid by ``qp`` alone.
             from mpmpc_controller.constrained_mpc import ConstrainedMove
             # The incremental state's first element is the displacement increment of the last sample.
             increment = np.zeros((1, A.shape[0]))
@@ -179,6 +241,13 @@ class DelayAwareMpc:
             F_inc, Phi_inc = prediction_matrices(A, B, increment, d, prediction_horizon, control_horizon)
             self.move = ConstrainedMove(F, Phi, F_inc, Phi_inc, weight, valve_limit, stroke_mm,
                                         speed_limit_mm_s * model.sample_time_s, n_legs)
+        if self.move is None:      # du = K_y R - K_mpc x: one column of the map, no limits
+            self._z_map_t = np.ascontiguousarray(np.concatenate([self.K_y, -self.K_mpc, [0.0]])[:, None])
+            self._limits = np.zeros(0)
+        else:
+            self._z_map_t, self._limits = self.move.free_move_map
+        self._mapped = np.empty((n_legs, self._z_map_t.shape[1]))
+        self._state = np.empty((n_legs, A.shape[0]))
         # Observer on the cylinder's incremental model (dx_p, y); its input is du(k - d).
         A4, B4, C4 = incremental_augmented(model.A, model.B[:, None], model.C[None, :])
         self.K_ob = observer_gain(A4, C4, observer_poles)
@@ -194,7 +263,7 @@ class DelayAwareMpc:
         self._xhat = np.zeros((self.n_legs, 4))
         self._xhat[:, 3] = y0
         self._du_line = np.zeros((self.n_legs, self.delay_steps))
-        self._u = self.model.holding_input(y0)
+        self._u = np.array(self.model.holding_input(y0), dtype=float)       # updated in place
 
     @property
     def last_input(self) -> np.ndarray:
@@ -217,19 +286,16 @@ class DelayAwareMpc:
         (n_legs,) ndarray
             Valve commands u(k).
         """
-        state = np.concatenate([self._xhat[:, :3], self._du_line, self._xhat[:, 3:]], axis=1)
-        if self.move is None:
-            du = reference_mm @ self.K_y - state @ self.K_mpc
+        reference_mm = np.ascontiguousarray(reference_mm, dtype=float)
+        if _map_free_move(reference_mm, self._xhat, self._du_line, self._u, self._z_map_t, self._limits,
+                          self._z_map_t.shape[1] - self._limits.size, self._state, self._mapped):
+            if self.move is not None:
+                self.move.took_free_move()
+            du = self._mapped[:, 0]
         else:
-            du = self.move.step(reference_mm, state, self._u)[:, 0]
-        if self.constraints == 'none':
-            u = self._u + du
-        else:
-            # qp: a no-op but for the solver's roundoff, which must not reach the valve.
-            u = np.clip(self._u + du, -self.valve_limit, self.valve_limit)
-            du = u - self._u
-        self._advance(displacement_mm, du, u)
-        return u
+            du = self.move.step_mapped(self._mapped, reference_mm, self._state, self._u)[:, 0]
+        self._advance(displacement_mm, du, clip=self.constraints != 'none')
+        return self._u.copy()
 
     def hold(self, displacement_mm: np.ndarray) -> None:
         """A sample without a step: the plant held the last command, so the model advances with du = 0.
@@ -239,15 +305,16 @@ class DelayAwareMpc:
         displacement_mm : (n_legs,) ndarray
             The latest measured displacement [mm], for the observer.
         """
-        self._advance(displacement_mm, np.zeros(self.n_legs), self._u)
+        self._advance(displacement_mm, np.zeros(self.n_legs), clip=False)
 
-    def _advance(self, displacement_mm: np.ndarray, du: np.ndarray, u: np.ndarray) -> None:
-        """Observer and delay line from k to k+1 with the increment ``du`` (u(k) = ``u``)."""
-        # Eq. 17: the estimate for k+1 from y(k) and the increment reaching the cylinder now.
-        du_in = self._du_line[:, 0] if self.delay_steps else du
-        innovation = displacement_mm - self._xhat[:, 3]
-        self._xhat = (self._xhat @ self._observer_a_transposed + np.outer(du_in, self._observer_b)
-                      + np.outer(innovation, self.K_ob))
-        if self.delay_steps:
-            self._du_line = np.concatenate([self._du_line[:, 1:], du[:, None]], axis=1)
-        self._u = u
+    def _advance(self, displacement_mm: np.ndarray, du: np.ndarray, clip: bool) -> None:
+        """u(k) = u(k-1) + ``du`` (clipped if ``clip``), observer and delay line from k to k+1.
+
+        Eq. 17: the estimate for k+1 from y(k) and the increment reaching the cylinder now. ``qp``:
+        the clip is a no-op but for the solver's roundoff, which must not reach the valve; a command
+        within the solver's tolerance of the limit is on it (the constraint is active).
+        """
+        snap = self.move.TOLERANCE if self.move is not None else 0.0
+        _close_step(np.ascontiguousarray(displacement_mm, dtype=float), np.ascontiguousarray(du, dtype=float),
+                    self._u, self.valve_limit, clip, snap, self._xhat, self._du_line,
+                    self._observer_a_transposed, self._observer_b, self.K_ob)
