@@ -357,9 +357,11 @@ def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_pat
 
 def test_ctrl_c_ends_mpmpc_sim_with_130_and_no_partial_json(tmp_path):
     out = tmp_path / 'sim.json'
-    sim = subprocess.Popen([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', '3000', '--json', str(out)],
+    # As the console script runs it; a Ctrl-C while it still imports (a loaded machine) ends it as cleanly.
+    sim = subprocess.Popen([sys.executable, '-c', 'import sys; from mpmpc_bringup.cli import sim; sys.exit(sim())',
+                            '--duration', '3000', '--json', str(out)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)                            # imports done, the loop running
+    time.sleep(4.0)                            # imports done, the loop running (on an idle machine)
     sim.send_signal(signal.SIGINT)
     _, err = sim.communicate(timeout=30.0)
     assert sim.returncode == 130 and 'Traceback' not in err, err

@@ -23,7 +23,11 @@ def run(prog: str, argv: list[str] | None = None) -> int:
     own = args[:args.index('--ros-args')] if '--ros-args' in args else args
     parser = PARSERS[prog]()
     parser.parse_known_args(own) if prog in _ROS else parser.parse_args(own)      # exits on --help / errors
-    main = importlib.import_module(MODULES[prog]).main
+    try:
+        main = importlib.import_module(MODULES[prog]).main      # seconds: numpy, scipy, rclpy, numba
+    except KeyboardInterrupt:                                    # Ctrl-C before the program started
+        print(f'\n{prog}: interrupted', file=sys.stderr)
+        return 130
     return main([prog, *args] if prog in _ROS else args)
 
 
