@@ -353,3 +353,93 @@ def test_diagnostic_values_reader_reads_what_rclpy_writes(seed):
         read_diagnostic_values(serialize_message(DiagnosticArray()))
     with pytest.raises(ValueError, match='truncated'):
         read_diagnostic_values(serialize_message(DiagnosticArray(status=[status]))[:-3])
+
+
+def hot_path_messages(rng: np.random.Generator) -> list:
+    """(reader, serialized message) of every hot-path reader, written by rclpy with random frame ids and names."""
+    def header():
+        return Header(stamp=Time(sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, NS))),
+                      frame_id='f' * int(rng.integers(0, 12)))
+    imu = Imu(header=header(), orientation=Quaternion(x=rng.normal(), y=rng.normal(), z=rng.normal(), w=rng.normal()))
+    pose = PoseStamped(header=header(), pose=Pose(orientation=Quaternion(x=rng.normal(), w=rng.normal())))
+    legs = JointState(header=header(), name=['j' * int(rng.integers(0, 9)) for _ in range(int(rng.integers(0, 8)))])
+    for field in JointStateWriter.FIELDS:
+        setattr(legs, field, rng.normal(size=int(rng.integers(0, 8))).tolist())
+    status = DiagnosticStatus(name='predictor', values=[KeyValue(key=f'k{i}', value='v' * i) for i in range(4)])
+    state = DiagnosticArray(header=header(), status=[status])
+    n_poses = int(rng.integers(1, 18))
+    path = random_path(rng, n_poses, None if rng.random() < 0.5 else int(rng.integers(0, 12)))
+    return [(read_imu_orientation, serialize_message(imu)), (read_pose_stamped, serialize_message(pose)),
+            (read_joint_state, serialize_message(legs)), (read_joint_positions, serialize_message(legs)),
+            (read_joint_command, serialize_message(legs)), (read_diagnostic_values, serialize_message(state)),
+            (read_path_orientations, serialize_message(path))]
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_readers_refuse_every_truncation_with_a_value_error(seed):
+    """Cut anywhere before its last field, a message is refused, and with ValueError only (the nodes count those)."""
+    for read, data in hot_path_messages(np.random.default_rng(seed)):
+        read(data)
+        last = len(data) - (8 if read is not read_diagnostic_values else 1)    # inside the last field
+        for end in range(last):
+            with pytest.raises(ValueError):
+                read(data[:end])
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_readers_take_garbage_with_a_value_error_or_a_reading(seed):
+    """Random bytes overwritten anywhere: a reading or ValueError, never another exception; memoryviews and
+    bytearrays read as the same bytes do."""
+    rng = np.random.default_rng(100 + seed)
+    for read, data in hot_path_messages(rng):
+        for _ in range(200):
+            bad = bytearray(data)
+            for i in rng.integers(0, len(bad), size=int(rng.integers(1, 4))):
+                bad[i] = int(rng.choice([0, 1, 8, 255, int(rng.integers(0, 256))]))
+            try:
+                reading = read(bytes(bad))
+            except ValueError:
+                continue
+            again = read(memoryview(bad))
+            assert repr(again) == repr(reading) and repr(read(bad)) == repr(reading)
+
+
+def test_path_reader_goes_pose_by_pose_where_poses_differ():
+    """Poses laid out unlike the first (another frame id length, a bad stamp) are read or refused one by one."""
+    rng = np.random.default_rng(11)
+    msg = random_path(rng, 12, 4)
+    msg.poses[7].header.frame_id = 'longer_frame'
+    stamp, _, orientations = read_path_orientations(serialize_message(msg))
+    assert orientations.tolist() == [[p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                                      p.pose.orientation.w] for p in msg.poses]
+    data = bytearray(PathWriter(5, 'world').encode(0, np.arange(5), np.zeros((5, 4))))
+    pose_2_nanosec = 4 + 24 + 2 * 80 + 4             # the poses start at 24 and take 80 bytes each
+    assert data[pose_2_nanosec:pose_2_nanosec + 4] == (2).to_bytes(4, 'little')
+    data[pose_2_nanosec:pose_2_nanosec + 4] = NS.to_bytes(4, 'little')
+    with pytest.raises(ValueError, match='beyond a second'):
+        read_path_orientations(bytes(data))
+
+
+def test_writers_take_values_as_sequences_arrays_or_numbers_alike():
+    """The struct fast path (a list or tuple of floats) writes what the numpy path writes, and refuses alike."""
+    writer = PoseStampedWriter('world')
+    values = np.linspace(-1.0, 1.0, 7)
+    expected = writer.encode(5, values)
+    for same in (values.tolist(), tuple(values), values.reshape(7, 1), [np.float64(v) for v in values],
+                 [str(v) for v in values.tolist()]):
+        assert writer.encode(5, same) == expected
+    assert writer.encode(5, [1, 2, 3, 4, 5, 6, True]) == writer.encode(5, np.array([1, 2, 3, 4, 5, 6, 1.0]))
+    for wrong in ([0.0] * 6, (0.0,) * 8, [[0.0] * 6]):
+        with pytest.raises(ValueError, match='takes 7 values'):
+            writer.encode(5, wrong)
+    with pytest.raises(ValueError):
+        writer.encode(5, ['x'] * 7)
+    assert writer.encode(5, values) == expected            # a refused encode leaves the next one whole
+    path = PathWriter(3, 'w')
+    for stamps in ([1, 2], np.zeros((3, 2), dtype=np.int64)):
+        with pytest.raises(ValueError):
+            path.encode(0, stamps, np.zeros((3, 4)))
+    with pytest.raises(ValueError, match='takes 12 values'):
+        path.encode(0, [1, 2, 3], np.zeros((3, 3)))
+    assert PathWriter(0, 'w').encode(7, [], []) == PathWriter(0, 'w').encode(7, np.empty(0, dtype=np.int64),
+                                                                             np.empty((0, 4)))

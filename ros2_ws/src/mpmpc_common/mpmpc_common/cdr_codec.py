@@ -4,25 +4,31 @@ rclpy turns every message into a tree of Python objects and back: publishing a
 16-pose ``nav_msgs/Path`` costs ~60 us and taking it ~290 us, most of the
 chain's compute in a 10 ms step; even an ``Imu`` or a ``JointState`` costs
 30-60 us per hop against 13-15 us as bytes. The writers here fill the fields
-that change into a serialized template with numpy; the readers take only what
-the nodes need. The bytes are the ones rmw_fastrtps_cpp exchanges (plain
-CDR, XCDR1: a 4-byte encapsulation header, then the body with every primitive
-aligned to its size relative to the body's start), so the topics keep their
-standard types and every ROS tool reads them. Tests check both directions
+that change into a serialized template (precompiled ``struct`` formats, numpy
+for arrays); the readers take only what the nodes need. The bytes are the ones
+rmw_fastrtps_cpp exchanges (plain CDR, XCDR1: a 4-byte encapsulation header,
+then the body with every primitive aligned to its size relative to the body's
+start), so the topics keep their standard types and every ROS tool reads them. Tests check both directions
 against rclpy's own serializer.
 
 Pure Python + numpy: no rclpy import.
 """
 from __future__ import annotations
 
+import functools
 import struct
 from typing import Callable, Sequence
 
 import numpy as np
 
 _LITTLE_ENDIAN_HEADER = b'\x00\x01\x00\x00'   # CDR_LE, no options
+_LITTLE_ENDIAN = _LITTLE_ENDIAN_HEADER[:2]
 _NS = 1_000_000_000
 _MAX_STAMP_NS = 2**31 * _NS                   # builtin_interfaces/Time: int32 seconds
+# Precompiled: a format string is parsed (and looked up in struct's cache) on every call otherwise.
+_U32 = struct.Struct('<I')
+_TIME = struct.Struct('<iI')                  # builtin_interfaces/Time: sec, nanosec
+_DOUBLES = {n: struct.Struct(f'<{n}d') for n in (4, 7, 4 + 9 + 3 + 9 + 3 + 9)}
 
 
 def _check_stamp(stamp_ns: int) -> None:
@@ -33,14 +39,24 @@ def _check_stamp(stamp_ns: int) -> None:
 
 def _check_stamps(stamps_ns: np.ndarray, what: str) -> None:
     """ROS stamps written here are non-negative and fit Time's int32 seconds."""
-    if stamps_ns.size and not (stamps_ns.min() >= 0 and stamps_ns.max() < _MAX_STAMP_NS):
-        raise ValueError(f'{what} must lie in [0, 2^31) s, got {stamps_ns.min()} .. {stamps_ns.max()} ns')
+    values = stamps_ns.ravel().tolist()                # a few stamps: Python's min and max beat numpy's
+    if values and not (0 <= min(values) and max(values) < _MAX_STAMP_NS):
+        raise ValueError(f'{what} must lie in [0, 2^31) s, got {min(values)} .. {max(values)} ns')
 
 
 def _cdr_string(text: str) -> bytes:
     """A CDR string: uint32 length with the NUL, the UTF-8 bytes, the NUL."""
     data = text.encode() + b'\x00'
     return struct.pack('<I', len(data)) + data
+
+
+def _padded_string(text: str) -> bytes:
+    """A CDR string and the padding after it, up to the next 4-aligned field (the string starting 4-aligned)."""
+    data = text.encode()
+    return _U32.pack(len(data) + 1) + data + _NUL_PADDED[len(data) % 4]
+
+
+_NUL_PADDED = [b'\x00' + bytes(-(n + 1) % 4) for n in range(4)]   # the NUL after n mod 4 bytes, then padding
 
 
 class _Template:
@@ -93,12 +109,9 @@ class _Template:
         self.string(frame_id)
         return offset
 
-    def message(self) -> tuple[bytearray, np.ndarray, np.ndarray]:
-        """The whole serialized message and its body viewed as uint32 and as float64 words."""
-        buffer = bytearray(_LITTLE_ENDIAN_HEADER) + self.body
-        words = np.frombuffer(buffer, dtype='<u4', offset=4, count=len(self.body) // 4)
-        doubles = np.frombuffer(buffer, dtype='<f8', offset=4, count=len(self.body) // 8)
-        return buffer, words, doubles
+    def message(self) -> bytearray:
+        """The whole serialized message."""
+        return bytearray(_LITTLE_ENDIAN_HEADER) + self.body
 
 
 class StampedWriter:
@@ -109,10 +122,16 @@ class StampedWriter:
     """
 
     def __init__(self, template: _Template, header: int, slots: Sequence[int]):
-        self._buffer, self._words, self._doubles = template.message()
-        self._header = header // 4
+        self._buffer = template.message()
+        self._stamp_at = 4 + header
+        self._doubles = np.frombuffer(self._buffer, dtype='<f8', offset=4, count=len(template.body) // 8)
         self._slots = np.asarray(slots, dtype=np.intp) // 8
         self.size = len(self._slots)
+        # Values in one run of doubles (Imu, PoseStamped, a JointState of one field): a list or tuple of
+        # them is packed by one precompiled struct, ~5x cheaper than through numpy.
+        contiguous = self.size > 0 and bool((np.diff(self._slots) == 1).all())
+        self._pack_values = struct.Struct(f'<{self.size}d').pack_into if contiguous else None
+        self._values_at = 4 + 8 * int(self._slots[0]) if contiguous else 0
 
     def encode(self, stamp_ns: int, values) -> bytes:
         """One serialized message: header stamp [ns] and the ``size`` values, in the layout's order.
@@ -127,10 +146,19 @@ class StampedWriter:
 
     def _fill(self, stamp_ns: int, values) -> None:
         _check_stamp(stamp_ns)
+        if self._pack_values is not None and type(values) in (list, tuple) and len(values) == self.size:
+            try:
+                self._pack_values(self._buffer, self._values_at, *values)
+            except struct.error:                    # not all numbers: numpy converts or refuses them
+                self._fill_array(values)
+        else:
+            self._fill_array(values)
+        _TIME.pack_into(self._buffer, self._stamp_at, *divmod(int(stamp_ns), _NS))
+
+    def _fill_array(self, values) -> None:
         values = np.asarray(values, dtype=float).ravel()
         if values.size != self.size:
             raise ValueError(f'{type(self).__name__} takes {self.size} values, got {values.size}')
-        self._words[self._header:self._header + 2] = divmod(int(stamp_ns), _NS)
         self._doubles[self._slots] = values
 
 
@@ -282,7 +310,10 @@ class PathWriter(StampedWriter):
             quaternions += [t.f64() for _ in range(3)] + [t.f64(1.0)]
         self.n_poses = n_poses
         super().__init__(t, header, quaternions)
-        self._pose_secs = np.array(stamps, dtype=np.intp) // 4
+        self._words = np.frombuffer(self._buffer, dtype='<u4', offset=4, count=len(t.body) // 4)
+        secs = np.array(stamps, dtype=np.intp) // 4
+        self._stamp_words = np.stack((secs, secs + 1), axis=1)     # (n_poses, 2): sec, nanosec
+        self._stamp_values = np.empty((n_poses, 2), dtype=np.int64)
 
     def encode(self, stamp_ns: int, pose_stamps_ns: np.ndarray, orientations: np.ndarray) -> bytes:
         """One serialized message.
@@ -303,8 +334,9 @@ class PathWriter(StampedWriter):
         """
         stamps = np.asarray(pose_stamps_ns, dtype=np.int64)
         _check_stamps(stamps, 'pose stamps')
-        self._words[self._pose_secs] = stamps // _NS
-        self._words[self._pose_secs + 1] = stamps % _NS
+        secs_nanosecs = self._stamp_values
+        np.divmod(stamps, _NS, out=(secs_nanosecs[:, 0], secs_nanosecs[:, 1]))
+        self._words[self._stamp_words] = secs_nanosecs
         return super().encode(stamp_ns, orientations)
 
 
@@ -312,7 +344,7 @@ class DiagnosticArrayWriter:
     """Serializes ``diagnostic_msgs/DiagnosticArray`` messages of one status with fixed keys.
 
     The stamp, level, message and values change; strings have no fixed length,
-    so each message is packed anew.
+    so each message is joined anew from its strings, the fixed ones encoded once.
 
     Parameters
     ----------
@@ -323,17 +355,19 @@ class DiagnosticArrayWriter:
     """
 
     def __init__(self, name: str, hardware_id: str, keys: Sequence[str]):
-        # Everything up to the message is fixed but for the stamp and the level byte; the strings
-        # after it are encoded once.
+        # Everything up to the message is fixed but for the stamp and the level byte. Every string
+        # starts 4-aligned, so one followed by another carries its own padding (_padded_string).
         t = _Template()
-        self._stamp = t.header('')
+        t.header('')
         t.u32(1)                                        # one status
-        self._level = len(t.body)
+        self._after_stamp = bytes(t.body[8:])           # the frame id, the count
+        level = len(t.body)
         t.byte(b'\x00')
         t.string(name)
-        self._prefix = bytes(t.body)
-        self._hardware_id = _cdr_string(hardware_id)
-        self._keys = [_cdr_string(key) for key in keys]
+        t._align(4)                                     # for the message
+        self._after_level = bytes(t.body[level + 1:])
+        self._hardware_id = _padded_string(hardware_id) + _U32.pack(len(keys))
+        self._keys = [_padded_string(key) for key in keys]
 
     def encode(self, stamp_ns: int, level: bytes, message: str, values: Sequence[str]) -> bytes:
         """One serialized message.
@@ -356,45 +390,42 @@ class DiagnosticArrayWriter:
         _check_stamp(stamp_ns)
         if not isinstance(level, bytes) or len(level) != 1:
             raise ValueError(f'level is one byte (DiagnosticStatus.OK ...), got {level!r}')
-        if len(values) != len(self._keys):
-            raise ValueError(f'{len(self._keys)} keys, got {len(values)} values')
-        t = _Template()
-        t.body = bytearray(self._prefix)
-        struct.pack_into('<iI', t.body, self._stamp, stamp_ns // _NS, stamp_ns % _NS)
-        t.body[self._level] = level[0]
-        t.string(message)
-        t.encoded_string(self._hardware_id)
-        t.u32(len(self._keys))
-        for key, value in zip(self._keys, values):
-            t.encoded_string(key)
-            t.string(value)
-        return bytes(_LITTLE_ENDIAN_HEADER + t.body)
+        keys = self._keys
+        if len(values) != len(keys):
+            raise ValueError(f'{len(keys)} keys, got {len(values)} values')
+        parts = [_LITTLE_ENDIAN_HEADER, _TIME.pack(*divmod(stamp_ns, _NS)), self._after_stamp, level,
+                 self._after_level, _padded_string(message), self._hardware_id]
+        for key, value in zip(keys, values):
+            parts.append(key)
+            parts.append(_padded_string(value))
+        if keys:                                        # the last string: no padding after it
+            parts[-1] = _cdr_string(values[-1])
+        return b''.join(parts)
 
 
 class CdrReader:
-    """Reads fields of a serialized message in order, without building message objects.
+    """Reads fields of a little-endian serialized message in order, without building message objects.
 
-    Either byte order (byte 1 of the encapsulation odd: little endian); every
-    field aligned to its size counted from the end of the encapsulation.
-    Truncated data raises ``struct.error``.
+    Every field aligned to its size counted from the end of the encapsulation (:func:`_decode`
+    checks its byte order). Truncated data raises ``struct.error``.
     """
 
-    __slots__ = ('buf', 'off', 'order')
+    __slots__ = ('buf', 'off')
 
     def __init__(self, data: bytes):
-        self.buf, self.off, self.order = data, 4, '<' if data[1] & 1 else '>'
+        self.buf, self.off = data if type(data) is bytes else bytes(data), 4   # slices of it are bytes
 
     def u32(self) -> int:
-        self.off += -(self.off - 4) % 4
-        (value,) = struct.unpack_from(self.order + 'I', self.buf, self.off)
-        self.off += 4
+        off = self.off + (-self.off & 3)               # 4-aligned from the body's start: 4-aligned
+        (value,) = _U32.unpack_from(self.buf, off)
+        self.off = off + 4
         return value
 
     def header(self) -> int:
         """std_msgs/Header: its stamp [ns]; the frame id is skipped (not copied: the hot path reads many)."""
         stamp = self._stamp()
-        length = self.u32()
-        self.off += length
+        (length,) = _U32.unpack_from(self.buf, self.off)   # right after the stamp: aligned
+        self.off += 4 + length
         if self.off > len(self.buf):
             raise struct.error(f'frame id of {length} bytes beyond the message')
         return stamp
@@ -404,41 +435,53 @@ class CdrReader:
         return self._stamp(), self.string()
 
     def _stamp(self) -> int:
-        self.off += -(self.off - 4) % 4
-        sec, nanosec = struct.unpack_from(self.order + 'iI', self.buf, self.off)
+        off = self.off + (-self.off & 3)
+        sec, nanosec = _TIME.unpack_from(self.buf, off)
         if nanosec >= _NS:
             raise ValueError(f'header stamp with {nanosec} ns beyond a second')
-        self.off += 8
+        self.off = off + 8
         return sec * _NS + nanosec
 
     def string(self) -> bytes:
         """A CDR string's bytes (length with its NUL, then the bytes), without the NUL."""
-        length = self.u32()
-        start = self.off
-        self.off += length
-        if self.off > len(self.buf):
+        off = self.off + (-self.off & 3)
+        length = _U32.unpack_from(self.buf, off)[0]
+        start = off + 4
+        self.off = end = start + length
+        if end > len(self.buf):
             raise struct.error(f'string of {length} bytes beyond the message')
-        return bytes(self.buf[start:start + max(length - 1, 0)])
+        return self.buf[start:end - 1] if length else b''
 
-    def strings(self) -> tuple[bytes, ...]:
-        """A sequence of CDR strings (``string[]``), each without its NUL."""
-        return tuple(self.string() for _ in range(self.u32()))
+    def strings(self, count: int | None = None) -> tuple[bytes, ...]:
+        """A sequence of CDR strings (``string[]``: count first), or ``count`` of them; each without its NUL."""
+        if count is None:
+            count = self.u32()
+        buf, off, size = self.buf, self.off, len(self.buf)
+        texts = []
+        append = texts.append
+        for _ in range(count):                         # string() inlined: names, keys and values are many
+            off += -off & 3
+            length = _U32.unpack_from(buf, off)[0]
+            start = off + 4
+            off = start + length
+            if off > size:
+                raise struct.error(f'string of {length} bytes beyond the message')
+            append(buf[start:off - 1] if length else b'')
+        self.off = off
+        return tuple(texts)
 
     def doubles(self, count: int) -> tuple:
         if not count:                                  # no elements, no padding
             return ()
-        self.off += -(self.off - 4) % 8
-        values = struct.unpack_from(f'{self.order}{count}d', self.buf, self.off)
-        self.off += 8 * count
+        off = self.off + ((4 - self.off) & 7)          # 8-aligned from the body's start
+        unpack = _DOUBLES.get(count)
+        values = (unpack.unpack_from(self.buf, off) if unpack is not None
+                  else struct.unpack_from(f'<{count}d', self.buf, off))
+        self.off = off + 8 * count
         return values
 
     def double_sequence(self) -> tuple:
         return self.doubles(self.u32())
-
-    def skip_strings(self) -> None:
-        for _ in range(self.u32()):
-            length = self.u32()
-            self.off += length
 
 
 def _decode(data: bytes, what: str, read):
@@ -447,7 +490,7 @@ def _decode(data: bytes, what: str, read):
     rmw_fastrtps_cpp writes the host's byte order, little endian on every
     platform ROS 2 Jazzy supports.
     """
-    if data[:2] != _LITTLE_ENDIAN_HEADER[:2]:
+    if data[:2] != _LITTLE_ENDIAN:
         raise ValueError(f'{what}: not a little-endian plain CDR message (encapsulation header '
                          f'{bytes(data[:2]).hex() or "missing"})')
     try:
@@ -477,9 +520,8 @@ def read_imu_orientation(data: bytes) -> tuple[int, bytes, tuple[float, float, f
     """
     def read(cdr: CdrReader):
         stamp, frame = cdr.header_frame()
-        orientation = cdr.doubles(4)
-        cdr.doubles(9 + 3 + 9 + 3 + 9)                # the rest must be there too
-        return stamp, frame, orientation
+        values = cdr.doubles(4 + 9 + 3 + 9 + 3 + 9)   # the orientation; the rest must be there too
+        return stamp, frame, values[:4]
     return _decode(data, 'Imu', read)
 
 
@@ -507,7 +549,7 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, 
     """
     def read(cdr: CdrReader):
         stamp = cdr.header()
-        cdr.skip_strings()
+        cdr.strings()
         return stamp, cdr.double_sequence(), cdr.double_sequence(), cdr.double_sequence()
     return _decode(data, 'JointState', read)
 
@@ -542,28 +584,30 @@ def read_joint_command(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], byte
     return _decode(data, 'JointState', read)
 
 
-def _read_like_the_first(data: bytes, first: int, stride: int, out: np.ndarray) -> bool:
-    """Poses 1.. of a Path into ``out[1:]`` at once, if all are laid out like pose 0, at ``first``.
+@functools.lru_cache(maxsize=8)
+def _pose_stamp_words(n_poses: int, stride: int) -> struct.Struct:
+    """Each pose's nanosec and frame id length, of ``n_poses`` poses ``stride`` bytes apart."""
+    return struct.Struct('<' + f'4xII{stride - 12}x' * n_poses)
+
+
+def _like_the_first(data: bytes, first: int, stride: int, n: int) -> bool:
+    """Whether the ``n`` poses of a Path from ``first`` on are all laid out like pose 0, ``stride`` bytes long.
 
     They are when every frame id has pose 0's length and a pose takes a whole number of
     8-byte words (the doubles' alignment then repeats); each stamp is checked as ``header`` does.
-    Otherwise nothing is read and the caller goes on pose by pose.
     """
-    n = len(out)
     if stride % 8 or first + n * stride > len(data):
         return False
-    # Each pose starts with sec, nanosec, frame id length; its orientation is its last 4 doubles.
-    words = np.ndarray((n, 3), dtype='<u4', buffer=data, offset=first, strides=(stride, 4))
-    if not ((words[:, 2] == words[0, 2]).all() and (words[:, 1] < _NS).all()):
-        return False
-    out[1:] = np.ndarray((n - 1, 4), dtype='<f8', buffer=data, offset=first + 2 * stride - 32, strides=(stride, 8))
-    return True
+    words = _pose_stamp_words(n - 1, stride).unpack_from(data, first + stride)     # poses 1..
+    (length,) = _U32.unpack_from(data, first + 8)
+    return max(words[0::2]) < _NS and words[1::2].count(length) == n - 1
 
 
 def read_path_orientations(data: bytes) -> tuple[int, bytes, np.ndarray]:
     """Header stamp, frame id and pose orientations of a serialized ``nav_msgs/Path``.
 
-    Reads any little-endian Path (frame ids of any length).
+    Reads any little-endian Path (frame ids of any length); poses laid out alike (one frame id
+    length: every Path the graph sends) at once.
 
     Returns
     -------
@@ -583,12 +627,15 @@ def read_path_orientations(data: bytes) -> tuple[int, bytes, np.ndarray]:
         n = cdr.u32()
         if n * 72 > len(data) - cdr.off:            # each pose takes at least 72 bytes
             raise ValueError(f'Path claims {n} poses in {len(data)} bytes')
-        out = np.empty((n, 4))
         first = cdr.off
+        out = np.empty((n, 4))
         for i in range(n):
             cdr.header()
             out[i] = cdr.doubles(7)[3:]              # position, then the orientation
-            if i == 0 and n > 1 and _read_like_the_first(data, first, cdr.off - first, out):
+            if i == 0 and n > 1 and _like_the_first(data, first, cdr.off - first, n):
+                stride = cdr.off - first             # each orientation: the last 4 doubles of its pose
+                out[1:] = np.ndarray((n - 1, 4), dtype='<f8', buffer=data, offset=first + 2 * stride - 32,
+                                     strides=(stride, 8))
                 break
         return stamp, frame, out
     return _decode(data, 'Path', read)
@@ -610,9 +657,9 @@ def read_diagnostic_values(data: bytes) -> dict[str, str]:
         if cdr.u32() < 1:
             raise ValueError('DiagnosticArray without a status')
         cdr.off += 1                                    # the level byte
-        for _ in range(3):                              # name, message, hardware_id
-            cdr.string()
-        return {cdr.string().decode(): cdr.string().decode() for _ in range(cdr.u32())}
+        cdr.strings(3)                                  # name, message, hardware_id
+        texts = [text.decode() for text in cdr.strings(2 * cdr.u32())]     # key, value, key, ...
+        return dict(zip(texts[0::2], texts[1::2]))
     return _decode(data, 'DiagnosticArray', read)
 
 
@@ -649,4 +696,4 @@ def encode_tf_message(stamp_ns: int, transforms: Sequence[tuple[str, str, Sequen
         t.string(child)
         for value in (*translation, *rotation):
             t.f64(float(value))
-    return bytes(t.message()[0])
+    return bytes(t.message())
