@@ -8,8 +8,8 @@ that change into a serialized template (precompiled ``struct`` formats, numpy
 for arrays); the readers take only what the nodes need. The bytes are the ones
 rmw_fastrtps_cpp exchanges (plain CDR, XCDR1: a 4-byte encapsulation header,
 then the body with every primitive aligned to its size relative to the body's
-start), so the topics keep their standard types and every ROS tool reads them. Tests check both directions
-against rclpy's own serializer.
+start), so the topics keep their standard types and every ROS tool reads them.
+Tests check both directions against rclpy's own serializer.
 
 Pure Python + numpy: no rclpy import.
 """
