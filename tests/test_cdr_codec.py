@@ -129,6 +129,10 @@ def test_array_quaternions_agree_with_the_float_functions():
     q = quaternions_from_rpy(roll, pitch)
     expected = np.array([quaternion_from_rpy(r, p) for r, p in zip(roll, pitch)])
     np.testing.assert_allclose(q, expected, rtol=0, atol=1e-15)
+    cr, sr, cp, sp = np.cos(roll / 2), np.sin(roll / 2), np.cos(pitch / 2), np.sin(pitch / 2)
+    assert q.tobytes() == np.stack((sr * cp, cr * sp, -sr * sp, cr * cp), axis=-1).tobytes()   # bit for bit
+    assert quaternions_from_rpy(roll[:0], pitch[:0]).shape == (0, 4)
+    assert quaternions_from_rpy(roll[0], pitch[0]).tolist() == q[0].tolist()
     rpy = rpy_from_quaternions(q)
     np.testing.assert_allclose(rpy, [rpy_from_quaternion(*row) for row in q], rtol=0, atol=1e-15)
     np.testing.assert_allclose(rpy[:, :2], np.stack((roll, pitch), axis=1), rtol=0, atol=1e-14)

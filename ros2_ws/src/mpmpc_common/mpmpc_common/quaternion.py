@@ -30,9 +30,16 @@ def rpy_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, 
 
 def quaternions_from_rpy(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     """Vectorised :func:`quaternion_from_rpy` at zero yaw: (n,) roll, pitch [rad] -> (n, 4) (x, y, z, w)."""
-    cr, sr = np.cos(roll / 2), np.sin(roll / 2)
-    cp, sp = np.cos(pitch / 2), np.sin(pitch / 2)
-    return np.stack((sr * cp, cr * sp, -sr * sp, cr * cp), axis=-1)
+    half_roll, half_pitch = np.divide(roll, 2), np.divide(pitch, 2)
+    cr, sr = np.cos(half_roll), np.sin(half_roll)
+    cp, sp = np.cos(half_pitch), np.sin(half_pitch)
+    # Written into one array: stack cost as much as the trigonometry for the predictor's 16 poses.
+    q = np.empty(np.broadcast(cr, cp).shape + (4,))
+    np.multiply(sr, cp, out=q[..., 0])
+    np.multiply(cr, sp, out=q[..., 1])
+    np.negative(np.multiply(sr, sp, out=q[..., 2]), out=q[..., 2])    # = -sr * sp: negation is exact
+    np.multiply(cr, cp, out=q[..., 3])
+    return q
 
 
 def rpy_from_quaternions(q: np.ndarray) -> np.ndarray:
