@@ -53,6 +53,7 @@ class PredictorNode(Node):
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
         self.watch = ImuWatch(int(params['predictor.stale_timeout_s'] * 1e9))
+        self.clock = self.get_clock()
         self.predictor = MotionPredictor.from_params(params)
         self.pub = self.create_publisher(Path, FORECAST, DATA_QOS)
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
@@ -85,13 +86,14 @@ class PredictorNode(Node):
         if decoded is None:
             return
         stamp = decoded[0]
-        attitude, warning = self.inputs.check(*decoded, self.get_clock().now().nanoseconds, self.watch.last_stamp_ns)
+        now = self.clock.now().nanoseconds              # the sample's arrival, read once for both
+        attitude, warning = self.inputs.check(*decoded, now, self.watch.last_stamp_ns)
         if warning is not None:
             self.diagnostics.set(WARN, warning)
         if attitude is None:
             return
         roll, pitch = attitude
-        restart, back = self.watch.sample(stamp, self.get_clock().now().nanoseconds)
+        restart, back = self.watch.sample(stamp, now)
         self.watchdog.reset()
         if restart:
             self.retired_rejected += self.predictor.rejected_samples
@@ -131,7 +133,7 @@ class PredictorNode(Node):
         self.state_pub.publish(self.state_writer.encode(stamp, OK, '', values))
 
     def check_stale(self) -> None:
-        now = self.get_clock().now().nanoseconds
+        now = self.clock.now().nanoseconds
         if self.watch.went_silent(now):
             self.diagnostics.set(WARN, 'IMU silent: forecast stale')
             # An empty forecast says "none" to the controller.
