@@ -591,7 +591,8 @@ def _pose_stamp_words(n_poses: int, stride: int) -> struct.Struct:
 
 
 def _like_the_first(data: bytes, first: int, stride: int, n: int) -> bool:
-    """Whether the ``n`` poses of a Path from ``first`` on are all laid out like pose 0, ``stride`` bytes long.
+    """Whether the ``n`` poses of a Path from ``first`` on are all there, laid out like pose 0, ``stride`` bytes
+    long (pose 0's header checked already).
 
     They are when every frame id has pose 0's length and a pose takes a whole number of
     8-byte words (the doubles' alignment then repeats); each stamp is checked as ``header`` does.
@@ -628,15 +629,18 @@ def read_path_orientations(data: bytes) -> tuple[int, bytes, np.ndarray]:
         if n * 72 > len(data) - cdr.off:            # each pose takes at least 72 bytes
             raise ValueError(f'Path claims {n} poses in {len(data)} bytes')
         first = cdr.off
+        if n > 1:
+            cdr.header()
+            end = cdr.off + ((4 - cdr.off) & 7) + 56     # after pose 0's position and orientation
+            if _like_the_first(data, first, end - first, n):
+                # Each orientation: the last 4 doubles of its pose.
+                return stamp, frame, np.ndarray((n, 4), dtype='<f8', buffer=data, offset=end - 32,
+                                                strides=(end - first, 8)).copy()
+            cdr.off = first
         out = np.empty((n, 4))
         for i in range(n):
             cdr.header()
             out[i] = cdr.doubles(7)[3:]              # position, then the orientation
-            if i == 0 and n > 1 and _like_the_first(data, first, cdr.off - first, n):
-                stride = cdr.off - first             # each orientation: the last 4 doubles of its pose
-                out[1:] = np.ndarray((n - 1, 4), dtype='<f8', buffer=data, offset=first + 2 * stride - 32,
-                                     strides=(stride, 8))
-                break
         return stamp, frame, out
     return _decode(data, 'Path', read)
 
