@@ -28,7 +28,8 @@ _MAX_STAMP_NS = 2**31 * _NS                   # builtin_interfaces/Time: int32 s
 # Precompiled: a format string is parsed (and looked up in struct's cache) on every call otherwise.
 _U32 = struct.Struct('<I')
 _TIME = struct.Struct('<iI')                  # builtin_interfaces/Time: sec, nanosec
-_DOUBLES = {n: struct.Struct(f'<{n}d') for n in (4, 7, 4 + 9 + 3 + 9 + 3 + 9)}
+# The hot readers' runs of doubles: a pose, the six legs, an Imu after its header.
+_DOUBLES = {n: struct.Struct(f'<{n}d') for n in (7, 6, 4 + 9 + 3 + 9 + 3 + 9)}
 
 
 def _check_stamp(stamp_ns: int) -> None:
@@ -90,12 +91,8 @@ class _Template:
         self.body += value
 
     def string(self, text: str) -> None:
-        self.encoded_string(_cdr_string(text))
-
-    def encoded_string(self, data: bytes) -> None:
-        """A string already in CDR (:func:`_cdr_string`), at its uint32 alignment."""
         self._align(4)
-        self.body += data
+        self.body += _cdr_string(text)
 
     def strings(self, texts: Sequence[str]) -> None:
         """A sequence of strings: their count, then each."""
