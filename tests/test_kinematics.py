@@ -200,12 +200,18 @@ def test_forward_kinematics_rejects_non_finite_or_non_positive_lengths(geom, bad
         forward_kinematics(geom, lengths)
     with pytest.raises(ValueError):
         residual_motion(geom, lengths, 0.0, 0.0, DEPTH)
+    with pytest.raises(ValueError, match='finite and positive'):      # one pose: the compiled kernel
+        residual_motion(geom, lengths[1], 0.0, 0.0, DEPTH)
+    with pytest.raises(ValueError, match='finite and positive'):
+        forward_kinematics(geom, lengths[1])
 
 
 def test_forward_kinematics_rejects_unreachable_lengths(geom):
     # |l1 - l2| may not exceed |a1 - a2| + |b1 - b2| (about 1.04 m): these lengths have no pose.
     with pytest.raises(ValueError):
         forward_kinematics(geom, [0.9, 2.5, 0.9, 2.5, 0.9, 2.5])
+    with pytest.raises(ValueError):
+        residual_motion(geom, np.array([0.9, 2.5, 0.9, 2.5, 0.9, 2.5]), 0.01, 0.0, DEPTH)
 
 
 def test_forward_kinematics_reports_no_convergence_and_mirror_assembly(geom):
@@ -215,6 +221,11 @@ def test_forward_kinematics_reports_no_convergence_and_mirror_assembly(geom):
     # Started below the base, Newton finds the mirror image: a real root, but not this machine.
     with pytest.raises(ValueError, match='below the base'):
         forward_kinematics(geom, legs, initial_pose=[0.0, 0.0, -geom.home_height_m, 0.0, 0.0, 0.0])
+    below = np.array([0.0, 0.0, -2.0 * geom.home_height_m, 0.0, 0.0, 0.0])     # a residual: {p} at -h0
+    with pytest.raises(ValueError, match='below the base'):
+        residual_motion(geom, legs, 0.01, -0.02, DEPTH, initial_pose=below)
+    with pytest.raises(ValueError, match='below the base'):
+        residual_motion(geom, legs[None], np.array([0.01]), np.array([-0.02]), DEPTH, initial_pose=below)
 
 
 # --- ship motion and stabilisation ------------------------------------------------------------------------
@@ -306,3 +317,41 @@ def test_residual_motion_matches_forward_kinematics_in_e(geom):
     warm = [residual_motion(geom, legs[i], float(att[i, 0]), float(att[i, 1]), DEPTH,
                             initial_pose=res[i - 1] if i else None) for i in range(10)]
     assert np.abs(np.array(warm) - res[:10]).max() < 1e-9
+
+
+# --- one pose: the compiled kernel ------------------------------------------------------------------------
+
+def test_one_pose_kernel_is_the_batched_numpy_solution(geom):
+    # A single pose goes to kinematics_kernel, a batch to numpy: the same equations from the same start.
+    rng = np.random.default_rng(11)
+    att = rng.uniform(-0.12, 0.12, (200, 2))
+    legs = stabilizing_leg_lengths(geom, att[:, 0], att[:, 1], DEPTH) + rng.uniform(-0.01, 0.01, (200, 6))
+    batch = residual_motion(geom, legs, att[:, 0], att[:, 1], DEPTH)
+    one = np.array([residual_motion(geom, lengths, float(r), float(p), DEPTH) for lengths, (r, p) in zip(legs, att)])
+    assert np.abs(one - batch).max() < 1e-12
+    poses = random_poses(geom, rng, 200, da=math.radians(10.0))
+    lengths = leg_lengths(geom, poses[:, :3], poses[:, 3:])
+    one = np.array([forward_kinematics(geom, legs) for legs in lengths])
+    assert np.abs(one - forward_kinematics(geom, lengths)).max() < 1e-12
+    assert np.abs(one - poses).max() < 1e-9
+
+
+def test_one_pose_residual_motion_inverts_the_inverse_kinematics(geom):
+    # Known residual poses in {g} on a moving base, their legs by eq. 6 in {e}, solved back one sample at a
+    # time warm-started from the previous one, as the plant does.
+    rng = np.random.default_rng(12)
+    n = 300
+    t = np.arange(n) * 0.01
+    att = np.column_stack([0.07 * np.sin(0.9 * t), 0.05 * np.sin(0.6 * t + 1.0)])
+    residuals = np.column_stack([rng.uniform(-0.01, 0.01, (n, 3)), rng.uniform(-0.02, 0.02, (n, 3))])
+    g_e, g_R_e = base_pose_in_inertial(att[:, 0], att[:, 1], DEPTH)
+    g_p = residuals[:, :3] + [0.0, 0.0, geom.home_height_m]
+    e_p = np.einsum('nji,nj->ni', g_R_e, g_p - g_e)
+    e_rpy = euler_from_matrix(np.swapaxes(g_R_e, 1, 2) @ rotation_matrix(*residuals[:, 3:].T))
+    legs = leg_lengths(geom, e_p, e_rpy)
+    solved, previous = [], None
+    for lengths, (roll, pitch) in zip(legs, att):
+        previous = residual_motion(geom, lengths, float(roll), float(pitch), DEPTH, initial_pose=previous)
+        solved.append(previous)
+    assert np.abs(np.array(solved) - residuals).max() < 1e-10
+    assert np.abs(residual_motion(geom, legs, att[:, 0], att[:, 1], DEPTH) - residuals).max() < 1e-10

@@ -13,7 +13,7 @@ setup(
          ['mpmpc_common/config/defaults.yaml', 'mpmpc_common/config/linear_reference.yaml']),
     ],
     package_data={package_name: ['config/*.yaml']},
-    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'numba'],
     zip_safe=True,
     maintainer='mpmpc maintainers',
     maintainer_email='maintainers@mpmpc.dev',

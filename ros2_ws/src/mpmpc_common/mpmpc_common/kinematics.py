@@ -16,12 +16,12 @@ geometry, which keeps a call to a handful of numpy operations.
 """
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
 
 from .geometry import PlatformGeometry
 
@@ -51,6 +51,9 @@ _EZ = np.array([0.0, 0.0, 1.0])
 _RESIDUAL_TOL_M = 1e-12
 _RESIDUAL_MAX_ITER = 30
 _SINGULAR = 'forward kinematics hit a singular Jacobian; the leg lengths are not reachable from the initial pose'
+_BELOW_BASE = ('forward kinematics converged to an assembly with the upper platform below the base; '
+               'give an initial pose above the base')
+_BAD_LENGTHS = 'lengths must be finite and positive'
 
 
 def _tilt_features(roll, pitch) -> np.ndarray:
@@ -97,6 +100,8 @@ class _Constants:
     rot_top: np.ndarray        # (27, 4*3*6): features -> R b_i and dR/d(roll, pitch, yaw) b_i
     stab: np.ndarray           # (3, 9, 6): l_i^2 = tilt features @ (stab[0] + d stab[1] + d^2 stab[2])
     home: np.ndarray           # (6,) home pose of {p} in {e}
+    zero: np.ndarray           # (6,) zeros, the default residual
+    home_height: float         # h0 [m]
     top_radius: float          # max |b_i| [m]
 
 
@@ -121,7 +126,8 @@ def _build_constants(geometry: PlatformGeometry) -> _Constants:
         one * 2.0 - 2.0 * _bilinear_tilt(ez, ez),
     ])
     home = np.array([0.0, 0.0, geometry.home_height_m, 0.0, 0.0, 0.0])
-    return _Constants(a.T.copy(), b.T.copy(), rot_top, stab, home, float(np.linalg.norm(b, axis=1).max()))
+    return _Constants(a.T.copy(), b.T.copy(), rot_top, stab, home, np.zeros(6), float(geometry.home_height_m),
+                      float(np.linalg.norm(b, axis=1).max()))
 
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -257,51 +263,63 @@ def _solve_pose(const: _Constants, base_t: np.ndarray, lengths: np.ndarray, pose
     expressed in. Solves f_i = |v_i|^2 - L_i^2 = 0 (no square roots; same roots, quadratic
     convergence), with v_i = R b_i + p - a_i and df_i/dq = 2 (v_i, v_i . dR/dangle b_i).
     Converged when |l_i - L_i| <= tol for every leg, guaranteed by |f_i| <= tol min(L)
-    because |l - L| = |f| / (l + L).
+    because |l - L| = |f| / (l + L). One pose goes to the compiled kernel, which adds a
+    Taylor bound that saves the confirming evaluation (``kinematics_kernel``).
     """
     n = len(lengths)
     q = pose.copy()
+    if n == 1:
+        status, f_max = _kernel().solve_pose(base_t.reshape(3, 6), const.top_t, const.top_radius, lengths[0], q[0],
+                                             tol, max_iter)
+        if status:
+            _raise_on(status, f_max, lengths, max_iter)
+        return q
     target = lengths * lengths
     bound = tol * lengths.min()
-    target_max = target.max()
     u = np.empty((n, 3, 3))
     u[:, :, 0] = 1.0
     for step in range(max_iter + 1):
         blocks = (_rpy_features(u, q[:, 3:]) @ const.rot_top).reshape(n, 4, 3, 6)
         v = blocks[:, 0] + (q[:, :3, None] - base_t)
         f = np.vecdot(v, v, axis=1) - target
-        f_max = np.abs(f).max()
-        if f_max <= bound:
+        if np.abs(f).max() <= bound:
             return q
         if step == max_iter:
             break
         half_jac_t = np.concatenate((v, np.vecdot(blocks[:, 1:], v[:, None], axis=2)), axis=1)
-        if n > 1:
-            try:
-                q -= np.linalg.solve(half_jac_t.transpose(0, 2, 1), 0.5 * f[:, :, None])[:, :, 0]
-            except np.linalg.LinAlgError:
-                raise ValueError(_SINGULAR) from None
-            continue
-        # One pose per control step: LAPACK directly (np.linalg.solve's overhead is several
-        # times the solve) and no confirming evaluation when a Taylor bound already certifies
-        # the next residual. With s = sum |d angle| and |d(R b)/d angle|, |d2(R b)/d angle2|
-        # <= |b|: f_i(q + dq) = 2 v_i . (dv_i - Dv_i dq) + |dv_i|^2 is at most
-        # |v_i| |b| s^2 + (|dp| + |b| s)^2.
-        *_, dq, info = _dgesv(half_jac_t[0].T, 0.5 * f[0])
-        if info:
-            raise ValueError(_SINGULAR)
-        q[0] -= dq
-        dx, dy, dz, dr, dp, dw = dq.tolist()
-        s = abs(dr) + abs(dp) + abs(dw)
-        b_s = const.top_radius * s
-        dp_norm = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if math.sqrt(f_max + target_max) * b_s * s + (dp_norm + b_s) ** 2 <= bound:
-            return q
+        try:
+            q -= np.linalg.solve(half_jac_t.transpose(0, 2, 1), 0.5 * f[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            raise ValueError(_SINGULAR) from None
     bad = ~(np.abs(f) <= bound).all(axis=1)
-    worst = np.abs(f[bad]).max() / (2.0 * lengths.min())
-    raise ValueError(f'forward kinematics did not converge in {max_iter} iterations for {int(bad.sum())} of '
-                     f'{n} poses (first: {int(np.argmax(bad))}, leg-length residual ~{worst:.2e} m); '
-                     'the leg lengths are not reachable or the initial pose is too far')
+    raise ValueError(_not_converged(max_iter, np.abs(f[bad]).max(), lengths, int(bad.sum()), int(np.argmax(bad))))
+
+
+@functools.cache
+def _kernel():
+    """The compiled single-pose kernel, imported on the first single pose (numba is a heavy import)."""
+    from . import kinematics_kernel
+    return kinematics_kernel
+
+
+def _not_converged(max_iter: int, f_max: float, lengths: np.ndarray, bad: int, first: int) -> str:
+    return (f'forward kinematics did not converge in {max_iter} iterations for {bad} of {len(lengths)} poses '
+            f'(first: {first}, leg-length residual ~{f_max / (2.0 * lengths.min()):.2e} m); '
+            'the leg lengths are not reachable or the initial pose is too far')
+
+
+def _raise_on(status: int, f_max: float, lengths: np.ndarray, max_iter: int) -> None:
+    """The ValueError of a kernel's failure status, for one pose (``lengths`` (1, 6))."""
+    from .kinematics_kernel import BAD_LENGTHS, BELOW_BASE, NOT_CONVERGED, SINGULAR
+    if status == SINGULAR:
+        raise ValueError(_SINGULAR)
+    if status == NOT_CONVERGED:
+        raise ValueError(_not_converged(max_iter, f_max, lengths, 1, 0))
+    if status == BELOW_BASE:
+        raise ValueError(_BELOW_BASE)
+    if status == BAD_LENGTHS:
+        raise ValueError(_BAD_LENGTHS)
+    raise AssertionError(f'unknown kernel status {status}')
 
 
 def _check_lengths(lengths) -> np.ndarray:
@@ -310,7 +328,7 @@ def _check_lengths(lengths) -> np.ndarray:
         raise ValueError(f'lengths must have shape (..., 6), got {lengths.shape}')
     # min > 0 also fails on NaN; max finite catches +inf.
     if lengths.size and not (lengths.min() > 0.0 and math.isfinite(lengths.max())):
-        raise ValueError('lengths must be finite and positive')
+        raise ValueError(_BAD_LENGTHS)
     return lengths
 
 
@@ -364,8 +382,7 @@ def forward_kinematics(geometry: PlatformGeometry, lengths: np.ndarray, initial_
     pose = _flat(const.home if initial_pose is None else initial_pose, shape, (6,))
     q = _solve_pose(const, const.base_t, lengths.reshape(-1, 6), pose, tol, max_iter)
     if not q[:, 2].min() > 0.0:
-        raise ValueError('forward kinematics converged to an assembly with the upper platform below the base; '
-                         'give an initial pose above the base')
+        raise ValueError(_BELOW_BASE)
     return q.reshape(shape + (6,))
 
 
@@ -401,8 +418,19 @@ def residual_motion(geometry: PlatformGeometry, lengths: np.ndarray, roll, pitch
     ValueError
         As ``forward_kinematics`` (the mirror check is on the height above the tilted base).
     """
-    lengths = _check_lengths(lengths)
     const = _constants(geometry)
+    if isinstance(roll, float) and isinstance(pitch, float):
+        # One pose per control step: all of it in the compiled kernel (its module doc).
+        one = np.asarray(lengths, dtype=float)
+        guess = const.zero if initial_pose is None else np.asarray(initial_pose, dtype=float)
+        if one.shape == (6,) and guess.shape == (6,):
+            status, f_max, q = _kernel().residual_pose(const.base_t, const.top_t, const.top_radius, const.home_height,
+                                                       one, roll, pitch, float(rotation_centre_depth_m), guess,
+                                                       _RESIDUAL_TOL_M, _RESIDUAL_MAX_ITER)
+            if status:
+                _raise_on(status, f_max, one[None], _RESIDUAL_MAX_ITER)
+            return q
+    lengths = _check_lengths(lengths)
     g_e, g_r_e = base_pose_in_inertial(roll, pitch, rotation_centre_depth_m)
     shape = lengths.shape[:-1]
     if g_e.shape[:-1] != shape:
@@ -417,7 +445,6 @@ def residual_motion(geometry: PlatformGeometry, lengths: np.ndarray, roll, pitch
                     _RESIDUAL_TOL_M, _RESIDUAL_MAX_ITER)
     # Height of {p} above the tilted base plane, as forward_kinematics' z > 0.
     if not np.vecdot(g_r_e[:, :, 2], q[:, :3] - g_e).min() > 0.0:
-        raise ValueError('forward kinematics converged to an assembly with the upper platform below the base; '
-                         'give an initial pose above the base')
+        raise ValueError(_BELOW_BASE)
     q -= const.home
     return q.reshape(shape + (6,))
