@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
+from numba import njit
 
 
 @dataclass
@@ -68,26 +69,39 @@ class CommandGuard:
 
         Positive u extends a leg (eq. 10's gain is positive).
         """
-        # Six numbers each sample: plain floats are several times faster than numpy's small-array calls.
-        limit, slew, taper = self.valve_limit, self.slew_limit, self.taper_m
-        last = self._last.tolist() if self._last is not None else None
-        out = []
-        clipped = slewed = tapered = False
-        for i, (u, length) in enumerate(zip(np.asarray(valve_input, dtype=float).tolist(),
-                                            np.asarray(lengths_m, dtype=float).tolist())):
-            v = min(max(u, -limit), limit) if math.isfinite(u) else 0.0      # no number: the valve closes
-            clipped |= v != u
-            if last is not None:
-                w = min(max(v, last[i] - slew), last[i] + slew)
-                slewed |= w != v
-                v = w
-            room_out = min(max((self.leg_max_m - length) / taper, 0.0), 1.0) * limit
-            room_in = min(max((length - self.leg_min_m) / taper, 0.0), 1.0) * limit
-            w = min(max(v, -room_in), room_out)
-            tapered |= w != v
-            out.append(w)
+        out = np.empty(6)
+        last = self._last
+        clipped, slewed, tapered = _guard(np.asarray(valve_input, dtype=float), np.asarray(lengths_m, dtype=float),
+                                          _NO_LAST if last is None else last, last is not None, self.valve_limit,
+                                          self.slew_limit, self.leg_min_m, self.leg_max_m, self.taper_m, out)
         self.counts.clipped += clipped
         self.counts.rate_limited += slewed
         self.counts.stroke_limited += tapered
-        self._last = np.array(out)
-        return self._last.copy()
+        self._last = out
+        return out.copy()
+
+
+_NO_LAST = np.zeros(6)
+
+
+@njit(cache=True)
+def _guard(u: np.ndarray, lengths: np.ndarray, last: np.ndarray, slew_from_last: bool, limit: float, slew: float,
+           leg_min: float, leg_max: float, taper: float, out: np.ndarray) -> tuple[bool, bool, bool]:
+    """:meth:`CommandGuard.apply` into ``out`` (6,): whether any leg was clipped, slewed, tapered.
+
+    Compiled: six legs of a dozen min/max each cost ~25 us a sample in Python, ~1 us here.
+    """
+    clipped = slewed = tapered = False
+    for i in range(6):
+        v = min(max(u[i], -limit), limit) if math.isfinite(u[i]) else 0.0      # no number: the valve closes
+        clipped |= v != u[i]
+        if slew_from_last:
+            w = min(max(v, last[i] - slew), last[i] + slew)
+            slewed |= w != v
+            v = w
+        room_out = min(max((leg_max - lengths[i]) / taper, 0.0), 1.0) * limit
+        room_in = min(max((lengths[i] - leg_min) / taper, 0.0), 1.0) * limit
+        w = min(max(v, -room_in), room_out)
+        tapered |= w != v
+        out[i] = w
+    return clipped, slewed, tapered
