@@ -65,7 +65,7 @@ def test_lockstep_command_and_ship_pose_of_k_step_to_k_plus_1(params):
     c, out = core(params, lockstep=True)
     c.ship_pose(stamp(0), WORLD, pose(0.0, 0.0), stamp(0))
     for k in range(3):
-        c.command(stamp(k), b'', NAMES, effort([0.1] * 6), stamp(k), k * SAMPLE)
+        c.command(stamp(k), b'', NAMES, effort([0.1] * 6), None, k * SAMPLE)     # lockstep reads no clock
         if k:                                      # the ship pose of k came after its command
             assert [s for s, _ in out.legs][-1] == stamp(k)
             c.ship_pose(stamp(k), WORLD, pose(0.0, 0.0), stamp(k))

@@ -111,11 +111,12 @@ class PlantCore:
         else:             # the tick before the next sample steps with it
             self.ticks.add_ship_attitude(base, stamp)
 
-    def command(self, stamp: int, tag: bytes, names: Sequence[bytes], effort: bytes, now_ns: int,
+    def command(self, stamp: int, tag: bytes, names: Sequence[bytes], effort: bytes, now_ns: int | None,
                 monotonic_ns: int) -> str | None:
         """Valve commands u(k) as little-endian float64 efforts, signed in ``tag``; a WARN if dropped.
 
-        ``now_ns`` is the graph's clock, ``monotonic_ns`` the host's (the gate's hand-over time).
+        ``now_ns`` is the graph's clock (real time only: lockstep steps on the stamps, so it may be
+        None there), ``monotonic_ns`` the host's (the gate's hand-over time).
         """
         if self.plant is None:
             return None

@@ -92,7 +92,8 @@ class PlantNode(Node):
         decoded = self.diagnostics.read(read_joint_command, data)
         if decoded is None:
             return
-        warning = self.core.command(*decoded, self.now_ns(), time.monotonic_ns())
+        # Lockstep pairs a command by its stamp alone: only real time reads the clock (~10 us a read).
+        warning = self.core.command(*decoded, None if self.lockstep else self.now_ns(), time.monotonic_ns())
         if warning is not None:
             self.diagnostics.set(WARN, warning)
 
