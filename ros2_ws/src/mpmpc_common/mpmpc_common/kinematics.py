@@ -12,7 +12,9 @@ Every rotation entry is a product of one factor from (1, cos, sin) of each
 angle, so R, its angle derivatives and R applied to fixed joints are linear in
 the 27 products of those factors (9 for roll and pitch alone). The per-step
 kinematics is therefore one small matmul with constants precomputed per
-geometry, which keeps a call to a handful of numpy operations.
+geometry, which keeps a call to a handful of numpy operations. The forward
+kinematics of a single pose (the plant's platform pose, every sample) is
+compiled instead (:mod:`mpmpc_common.kinematics_kernel`).
 """
 from __future__ import annotations
 

@@ -2,11 +2,12 @@
 
 The equations, tolerance and stopping rule are those of ``kinematics._solve_pose`` (see there);
 this is its single-pose case written out in scalar loops and compiled with numba. A pose a sample
-is a 6x6 Newton solve of a few iterations: numpy spends ~150 us of call overhead on its dozens of
-tiny array operations, the compiled loops ~2 us. numba because the plant already depends on it
-(``mpmpc_plant.hydraulic_plant``); ``cache=True`` keeps the compilation (~1 s) to the first
-process after a change. ``kinematics`` imports this module on its first single pose, so a
-process that never solves one does not import numba.
+is a 6x6 Newton solve of a few iterations: numpy spent ~170 us of call overhead on its dozens of
+tiny array operations, ``residual_motion`` through these loops takes ~5 us. numba because the
+plant already depends on it (``mpmpc_plant.hydraulic_plant``); ``cache=True`` keeps the
+compilation (~2.5 s) to the first process after a change (loading the cache then takes ~15 ms).
+``kinematics`` imports this module on its first single pose, so a process that never solves one
+does not import numba.
 
 Status codes (the caller raises): ``OK``, ``SINGULAR`` (a zero pivot), ``NOT_CONVERGED`` (within
 ``max_iter`` steps), ``BELOW_BASE`` (the mirror assembly), ``BAD_LENGTHS`` (not finite and
