@@ -15,6 +15,7 @@ from mpmpc_common.kinematics import (
     rotation_matrix,
     stabilizing_leg_lengths,
 )
+from mpmpc_common.kinematics_kernel import _lu_solve
 from mpmpc_common.parameters import load_parameters
 
 R_A, L_A, R_B, L_B, L0 = 0.600, 0.075, 0.500, 0.055, 0.905   # paper TABLE 5 [m]
@@ -355,3 +356,14 @@ def test_one_pose_residual_motion_inverts_the_inverse_kinematics(geom):
         solved.append(previous)
     assert np.abs(np.array(solved) - residuals).max() < 1e-10
     assert np.abs(residual_motion(geom, legs, att[:, 0], att[:, 1], DEPTH) - residuals).max() < 1e-10
+
+
+def test_one_pose_kernel_solves_linear_systems_as_lapack():
+    rng = np.random.default_rng(13)
+    for _ in range(50):
+        a, b = rng.normal(size=(6, 6)), rng.normal(size=6)
+        x = b.copy()
+        assert _lu_solve(a.copy(), x)
+        assert np.allclose(x, np.linalg.solve(a, b), rtol=1e-10, atol=1e-12)
+    a[:, 2] = 0.0                                   # a zero column: singular, as dgesv's info > 0
+    assert not _lu_solve(a, b.copy())
