@@ -13,9 +13,10 @@ from mpmpc_common.kinematics import (
     leg_lengths,
     residual_motion,
     rotation_matrix,
+    stabilizing_form,
     stabilizing_leg_lengths,
 )
-from mpmpc_common.kinematics_kernel import _lu_solve
+from mpmpc_common.kinematics_kernel import _lu_solve, stabilizing_legs
 from mpmpc_common.parameters import load_parameters
 
 R_A, L_A, R_B, L_B, L0 = 0.600, 0.075, 0.500, 0.055, 0.905   # paper TABLE 5 [m]
@@ -260,6 +261,21 @@ def test_stabilizing_legs_match_equations_4_to_6(geom, depth):
     single = stabilizing_leg_lengths(geom, float(att[0, 0]), float(att[0, 1]), depth)
     assert single.shape == (6,) and np.abs(single - ref[0]).max() < 1e-13
     assert np.allclose(stabilizing_leg_lengths(geom, 0.0, 0.0, depth), L0, atol=1e-12)
+
+
+@pytest.mark.parametrize('depth', [0.0, DEPTH, 2.5])
+def test_compiled_stabilizing_legs_are_the_reference_ones_clipped_to_the_stroke(geom, depth):
+    """The controller's kernel against eq. 4-6 leg by leg, with attitudes up to 25 deg, so that some
+    legs leave the stroke and are cut to it (and flagged), the others not."""
+    rng = np.random.default_rng(11)
+    att = rng.uniform(-math.radians(25.0), math.radians(25.0), (200, 2))
+    legs, cut = np.empty((6, 200)), np.empty((6, 200), dtype=bool)
+    stabilizing_legs(att, stabilizing_form(geom, depth), geom.leg_min_m, geom.leg_max_m, legs, cut)
+    ref = np.array([reference_stabilizing_legs(geom, r, p, depth) for r, p in att]).T
+    outside = (ref < geom.leg_min_m) | (ref > geom.leg_max_m)
+    assert 0 < outside.sum() < outside.size
+    np.testing.assert_array_equal(cut, outside)
+    assert np.abs(legs - np.clip(ref, geom.leg_min_m, geom.leg_max_m)).max() < 1e-13
 
 
 def test_stabilizing_legs_broadcast(geom):

@@ -252,9 +252,17 @@ def stabilizing_leg_lengths(geometry: PlatformGeometry, roll, pitch, rotation_ce
     ndarray, shape (..., 6)
         Leg lengths [m].
     """
+    return np.sqrt(_tilt_features(roll, pitch) @ stabilizing_form(geometry, rotation_centre_depth_m))
+
+
+def stabilizing_form(geometry: PlatformGeometry, rotation_centre_depth_m: float) -> np.ndarray:
+    """The (9, 6) form F with stabilising l_i^2 = tilt features @ F[:, i] (:func:`stabilizing_leg_lengths`).
+
+    The features are u_pitch[b] u_roll[c] of (1, cos, sin): 1, cr, sr, cp, cp cr, cp sr, sp, sp cr, sp sr.
+    """
     stab = _constants(geometry).stab
     d = float(rotation_centre_depth_m)
-    return np.sqrt(_tilt_features(roll, pitch) @ (stab[0] + d * (stab[1] + d * stab[2])))
+    return stab[0] + d * (stab[1] + d * stab[2])
 
 
 def _solve_pose(const: _Constants, base_t: np.ndarray, lengths: np.ndarray, pose: np.ndarray,

@@ -1,4 +1,8 @@
-"""Forward kinematics of one pose, compiled: the per-sample platform pose of the plant.
+"""The kinematics of a sample, compiled: the plant's platform pose and the controller's stabilising legs.
+
+:func:`stabilizing_legs` evaluates ``kinematics.stabilizing_leg_lengths`` for the controller's
+N_d + N_p forecast attitudes with the stroke clip, one loop instead of a dozen numpy calls
+(~35 -> ~2 us a sample). The rest of this docstring is about the forward kinematics.
 
 The equations, tolerance and stopping rule are those of ``kinematics._solve_pose`` (see there);
 this is its single-pose case written out in scalar loops and compiled with numba. A pose a sample
@@ -169,3 +173,29 @@ def residual_pose(base_e: np.ndarray, top: np.ndarray, top_radius: float, home_h
             status = BELOW_BASE
     q[2] -= home_height
     return status, f_max, q
+
+
+@njit(cache=True)
+def stabilizing_legs(attitudes: np.ndarray, form: np.ndarray, leg_min_m: float, leg_max_m: float,
+                     legs: np.ndarray, cut: np.ndarray) -> None:
+    """Stroke-limited stabilising leg lengths of m attitudes, as ``kinematics.stabilizing_leg_lengths``.
+
+    ``attitudes`` (m, 2) roll, pitch [rad]; ``form`` (9, 6) the quadratic form of the squared lengths
+    in the tilt features at the rotation centre's depth (``kinematics.stabilizing_form``). Writes
+    ``legs`` (6, m) [m], clipped to [leg_min_m, leg_max_m], and ``cut`` (6, m), where the clip acted.
+    """
+    features = np.empty(9)
+    for k in range(attitudes.shape[0]):
+        cr, sr = math.cos(attitudes[k, 0]), math.sin(attitudes[k, 0])
+        cp, sp = math.cos(attitudes[k, 1]), math.sin(attitudes[k, 1])
+        features[0], features[1], features[2] = 1.0, cr, sr
+        features[3], features[4], features[5] = cp, cp * cr, cp * sr
+        features[6], features[7], features[8] = sp, sp * cr, sp * sr
+        for i in range(6):
+            acc = 0.0
+            for j in range(9):
+                acc += features[j] * form[j, i]
+            length = math.sqrt(acc)
+            limited = min(max(length, leg_min_m), leg_max_m)
+            legs[i, k] = limited
+            cut[i, k] = limited != length

@@ -15,7 +15,8 @@ from typing import Mapping
 import numpy as np
 
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import stabilizing_leg_lengths
+from mpmpc_common.kinematics import stabilizing_form
+from mpmpc_common.kinematics_kernel import stabilizing_legs
 from mpmpc_common.linear_hdu import DiscreteHdu, hdu_from_params
 from mpmpc_common.parameters import forecast_horizon
 from mpmpc_controller.mpc import DelayAwareMpc
@@ -89,6 +90,7 @@ class StabilizerController:
         self.depth_m = rotation_centre_depth_m
         self._mm = model.MM_PER_M
         self._home = geometry.home_leg_length_m
+        self._form = stabilizing_form(geometry, rotation_centre_depth_m)
         stroke_mm = ((geometry.leg_min_m - self._home) * self._mm, (geometry.leg_max_m - self._home) * self._mm)
         self.direction_scale = direction_scales(extension_gain_ratio)
         # The MPC's input is the model's; its limit is the one whose scaled command stays in the valve's.
@@ -120,9 +122,11 @@ class StabilizerController:
     def _legs(self, attitudes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(m, 2) roll/pitch [rad] -> (6, m) stroke-limited leg lengths [m] and (6, m) bool: where the
         stroke cut them."""
-        legs = stabilizing_leg_lengths(self.geometry, attitudes[:, 0], attitudes[:, 1], self.depth_m).T
-        limited = np.clip(legs, self.geometry.leg_min_m, self.geometry.leg_max_m)
-        return limited, limited != legs
+        legs = np.empty((6, len(attitudes)))
+        cut = np.empty((6, len(attitudes)), dtype=np.bool_)
+        stabilizing_legs(np.ascontiguousarray(attitudes, dtype=float), self._form, self.geometry.leg_min_m,
+                         self.geometry.leg_max_m, legs, cut)
+        return legs, cut
 
     def uses(self, forecast: np.ndarray | None) -> bool:
         """Whether :meth:`step` would run on ``forecast``: MPMPC, and (N_d + N_p, 2) finite attitudes."""
