@@ -4,9 +4,8 @@ The controller checks each sample's N_d + N_p forecast orientations before it us
 to ``safety.quaternion_tolerance``, roll and pitch inside ``safety.attitude_limit_deg`` and the first
 pose within ``safety.attitude_jump_deg`` of the last IMU sample. Written as numpy over a (16, 4)
 array that is a dozen calls of ~5 us each on this hardware, the largest cost of a controller step
-after the algorithm; numba (already the controller's, for its QP) does it in one loop of ~1.5 us with
-the same libm functions, so the attitudes equal :func:`mpmpc_common.quaternion.rpy_from_quaternions`
-bit for bit (``tests/test_input_checks.py``).
+after the algorithm; numba (already the controller's, for its QP) does it in one pass of ~1.5 us, the
+attitudes by :func:`mpmpc_common.quaternion_kernel.roll_pitch_from_quaternions`.
 """
 from __future__ import annotations
 
@@ -16,6 +15,7 @@ import numba
 import numpy as np
 
 from mpmpc_common.input_checks import InputLimits
+from mpmpc_common.quaternion_kernel import roll_pitch_from_quaternions
 
 _REASONS = (None, 'not_finite', 'not_unit', 'envelope', 'jump')
 
@@ -33,14 +33,10 @@ def _check(orientations: np.ndarray, tolerance: float, limit_rad: float, jump_ra
         x, y, z, w = orientations[i, 0], orientations[i, 1], orientations[i, 2], orientations[i, 3]
         if not abs(math.sqrt(x * x + y * y + z * z + w * w) - 1.0) <= tolerance:    # an overflow is inf
             return 2
+    roll_pitch_from_quaternions(orientations, attitudes)
     for i in range(n):
-        x, y, z, w = orientations[i, 0], orientations[i, 1], orientations[i, 2], orientations[i, 3]
-        roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-        pitch = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
-        if abs(roll) > limit_rad or abs(pitch) > limit_rad:
+        if abs(attitudes[i, 0]) > limit_rad or abs(attitudes[i, 1]) > limit_rad:
             return 3
-        attitudes[i, 0] = roll
-        attitudes[i, 1] = pitch
     if check_jump and max(abs(attitudes[0, 0] - last_roll), abs(attitudes[0, 1] - last_pitch)) > jump_rad:
         return 4
     return 0

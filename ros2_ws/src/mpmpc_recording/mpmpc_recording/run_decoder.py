@@ -26,7 +26,8 @@ from mpmpc_common.cdr_codec import (
 )
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.quaternion import rpy_from_quaternion, rpy_from_quaternions
+from mpmpc_common.quaternion import rpy_from_quaternion
+from mpmpc_common.quaternion_kernel import roll_pitch_from_quaternions
 from mpmpc_common.ros_interface import (
     FORECAST,
     IMU,
@@ -65,7 +66,10 @@ def pose_roll_pitch(data: bytes) -> tuple[float, float]:
 
 def path_roll_pitch(data: bytes) -> np.ndarray:
     """nav_msgs/Path -> (n, 2) roll, pitch [rad] of its n poses."""
-    return rpy_from_quaternions(read_path_orientations(data)[2])[:, :2]
+    orientations = np.ascontiguousarray(read_path_orientations(data)[2], dtype=float)
+    attitudes = np.empty((len(orientations), 2))
+    roll_pitch_from_quaternions(orientations, attitudes)
+    return attitudes
 
 
 def joint_positions(data: bytes) -> tuple:
