@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+import tracemalloc
 from pathlib import Path
 
 
@@ -51,12 +52,16 @@ class RssSampler:
     """Samples the RSS of ``pid`` (default: this process) and its descendants every ``period_s`` in a thread.
 
     ``samples[name]`` is a list of (seconds since start, RSS bytes); processes of the same name
-    (several runs one after the other) share one series.
+    (several runs one after the other) share one series. With ``traced``, the series
+    ``TRACED`` holds the size of this process's Python heap as tracemalloc counts it (when tracing).
     """
 
-    def __init__(self, pid: int | None = None, period_s: float = 1.0) -> None:
+    TRACED = 'python heap (traced)'
+
+    def __init__(self, pid: int | None = None, period_s: float = 1.0, traced: bool = False) -> None:
         self.pid = os.getpid() if pid is None else pid
         self.period_s = period_s
+        self.traced = traced
         self.samples: dict[str, list[tuple[float, int]]] = {}
         self._names: dict[int, str] = {}
         self._stop = threading.Event()
@@ -72,6 +77,10 @@ class RssSampler:
         self._stop.set()
         self._thread.join()
 
+    def elapsed(self) -> float:
+        """Seconds since sampling started."""
+        return time.monotonic() - self._start
+
     def _loop(self) -> None:
         while True:
             now = time.monotonic() - self._start
@@ -81,6 +90,8 @@ class RssSampler:
                     if pid not in self._names:
                         self._names[pid] = 'this process' if pid == os.getpid() else process_name(pid)
                     self.samples.setdefault(self._names[pid], []).append((now, rss))
+            if self.traced and tracemalloc.is_tracing():
+                self.samples.setdefault(self.TRACED, []).append((now, tracemalloc.get_traced_memory()[0]))
             if self._stop.wait(self.period_s):
                 return
 
