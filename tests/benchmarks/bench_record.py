@@ -5,9 +5,10 @@ recorder in the launcher's process, as ``mpmpc-launch --record`` does: in one pr
 (``--processes 1``, the default) or with each node in its own (``--processes 5``). Every process
 notes the header stamp of each message its publishers send on a recorded topic (``rclpy``
 ``Publisher.publish`` wrapped, :mod:`stamp_log`; the node processes run under ``stamp_log.py`` and
-save theirs when they end). Per topic it compares the messages published between the first and the
-last recorded stamp with the messages in the file: equal counts mean nothing was lost while the
-recorder ran. It also samples the RSS of the launcher and of each node process every second and
+save theirs when they end). Per topic and publishing process it compares the messages published
+between its first and its last message in the file with the messages in the file: equal counts
+mean nothing was lost while the recorder ran; messages in the file that no process of the run sent
+are counted as foreign (the run takes a ROS domain of its own unless ROS_DOMAIN_ID is set). It also samples the RSS of the launcher and of each node process every second and
 prints how much each grew after the first minute. The stamps are kept in arrays sized from the
 duration and written before the first minute, so the benchmark's own bookkeeping does not grow
 with the run.
@@ -86,14 +87,39 @@ def trim_every(period_s: float, stop: threading.Event) -> None:
         libc.malloc_trim(0)
 
 
-def published_stamps(launcher: stamp_log.StampLog, stamp_dir: str, processes: int) -> stamp_log.StampLog:
-    """The launcher's stamps joined with those the node processes saved."""
+def published_stamps(launcher: stamp_log.StampLog, stamp_dir: str, processes: int) -> list[stamp_log.StampLog]:
+    """The launcher's stamps and those each node process saved."""
     paths = sorted(glob.glob(os.path.join(stamp_dir, '*.npz')))
     if len(paths) != processes - 1:
         print(f'WARNING: {len(paths)} of {processes - 1} node processes saved their stamps', file=sys.stderr)
-    for path in paths:
-        launcher.merge(stamp_log.StampLog.load(path))
-    return launcher
+    return [launcher] + [stamp_log.StampLog.load(path) for path in paths]
+
+
+def compare(logs: list[stamp_log.StampLog], got: np.ndarray, topic: str) -> tuple[int, int, int, int, int]:
+    """(published, lost, before, after, foreign) of ``topic``, whose file holds the stamps ``got``.
+
+    Each process's publisher on its own: the window is from its first to its last message in the
+    file (a node whose publisher matched the recorder later, or whose last message came after it
+    closed, is not short of the others' window); 'lost' are its messages inside that window that
+    are not in the file; 'foreign' are messages in the file that none of the processes sent.
+    """
+    inside = lost = before = after = 0
+    mine = np.zeros(got.size, dtype=bool)
+    for log in logs:
+        sent = log.sent(topic)
+        recorded = np.isin(got, sent)
+        mine |= recorded
+        in_file = np.isin(sent, got)
+        if not in_file.any():
+            before += sent.size
+            continue
+        lo, hi = sent[in_file].min(), sent[in_file].max()
+        window = int(((sent >= lo) & (sent <= hi)).sum())
+        inside += window
+        lost += window - int(recorded.sum())
+        before += int((sent < lo).sum())
+        after += int((sent > hi).sum())
+    return inside, lost, before, after, int((~mine).sum())
 
 
 def main() -> None:
@@ -156,30 +182,26 @@ def run_and_report(args: argparse.Namespace) -> None:
         where = 'in-process' if in_process else 'five processes (four nodes and the launcher)'
         print(f"real time, {where}, {args.duration:g} s ({wall:.0f} s wall): rate {g['rate_hz']:.3f} Hz, "
               f"deadline misses {g['deadline_misses']}, latency ms {g['latency_ms']}")
-        print(f"{'topic':28s} {'published':>10s} {'recorded':>10s} {'lost':>6s} {'before':>7s} {'after':>6s}")
+        print(f"{'topic':28s} {'published':>10s} {'recorded':>10s} {'lost':>6s} {'before':>7s} {'after':>6s} "
+              f"{'foreign':>8s}")
         lost_total = 0
         for topic in RECORDED_TOPICS:
-            sent = published.sent(topic)
             log = rec.topics.get(topic)
-            if log is None or not log.data:
-                print(f'{topic:28s} {sent.size:10d} {0:10d}')
-                continue
-            got = np.array([header_stamp_ns(d) for d in log.data], dtype=np.int64)
-            lo, hi = got.min(), got.max()
-            inside = int(((sent >= lo) & (sent <= hi)).sum())
-            lost = inside - got.size
+            got = np.array([header_stamp_ns(d) for d in log.data] if log is not None else [], dtype=np.int64)
+            inside, lost, before, after, foreign = compare(published, got, topic)
             lost_total += max(lost, 0)
-            print(f'{topic:28s} {inside:10d} {got.size:10d} {lost:6d} {int((sent < lo).sum()):7d} '
-                  f'{int((sent > hi).sum()):6d}')
-        if published.overflowed:
-            print(f'WARNING: more messages than stamps kept on {", ".join(published.overflowed)}: '
-                  'their counts above are short')
+            print(f'{topic:28s} {inside:10d} {got.size:10d} {lost:6d} {before:7d} {after:6d} {foreign:8d}')
+        overflowed = sorted({t for log in published for t in log.overflowed})
+        if overflowed:
+            print(f'WARNING: more messages than stamps kept on {", ".join(overflowed)}: their counts above are short')
         size = rec.file_bytes
         raw = sum(len(d) for log in rec.topics.values() for d in log.data)
         print(f'file {size / 1e6:.1f} MB ({raw / size:.1f}x smaller than the CDR payloads, '
               f'{size / 1e6 / (args.duration / 60):.1f} MB per minute), {rec.chunks} chunks, '
               f'read back in {read_s:.1f} s; messages lost while recording: {lost_total}')
-        print("'before': sent before the recorder's subscription matched; 'after': sent after it closed")
+        print("per publishing process: 'before': sent before its first message in the file (before the recorder's "
+              "subscription matched it), 'after': after its last (the recorder had closed); 'foreign': in the file, "
+              "sent by no process of this run")
         print(f'resident memory (load average at the end {" ".join(f"{x:.2f}" for x in load)}; '
               f'"this process" is the launcher with the recorder{", and the nodes" if in_process else ""}):')
         print(sampler.table(after_s=FIRST_MINUTE_S))
