@@ -34,7 +34,14 @@ from mpmpc_analysis.metrics import summarize
 from mpmpc_analysis.offline_sim import run
 from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_recording import replay_cli, report_cli
-from mpmpc_recording.mcap_log import McapLogWriter, message_definition, qos_profiles_yaml, read_recording, type_name
+from mpmpc_recording.mcap_log import (
+    McapLogWriter,
+    PackedChunkIndexes,
+    message_definition,
+    qos_profiles_yaml,
+    read_recording,
+    type_name,
+)
 from mpmpc_recording.recorder import LEG_ERROR, MARKERS, TF, TF_MSG_TEXT, TF_STATIC, TF_TYPE
 from mpmpc_recording.recorder_node import RECORDED_TOPICS
 from mpmpc_recording.run_decoder import (
@@ -277,6 +284,35 @@ def _complete_chunks(path: Path, upto: int | None = None) -> tuple[int, int]:
     except (EndOfFile, struct.error, zstandard.ZstdError):      # the library stops at the truncated record
         pass
     return chunks, messages
+
+
+def _write_many(path: Path, packed: bool) -> int:
+    """600 messages on three channels (some chunks without one of them) in chunks of ~2 kB; the chunks kept."""
+    log = McapLogWriter(str(path), 'test', chunk_bytes=2000, chunk_age_s=1e9)
+    if not packed:
+        log._mcap._Writer__chunk_indices = []                              # mcap's own list of ChunkIndex
+    definition = message_definition('std_msgs/msg/Header')
+    channels = [log.add_channel(f'/t{i}', 'std_msgs/msg/Header', definition, qos_profiles_yaml([])) for i in range(3)]
+    for k in range(600):
+        channel = channels[0] if k % 7 else channels[1 + (k // 7) % 2]
+        log.write(channel, 1_000_000 + k, k, struct.pack('<4xiI', k, 0) + bytes(k % 50))
+    store = log._mcap._Writer__chunk_indices
+    assert isinstance(store, PackedChunkIndexes if packed else list), 'mcap.writer.Writer changed its internals'
+    log.close()
+    return len(store)
+
+
+def test_the_writers_chunk_indexes_are_packed_and_the_file_is_the_same(tmp_path):
+    """Packed (~250 B a chunk instead of ~1.4 kB of objects) the summary's chunk indexes are byte for byte
+    those of mcap's own list, and a seeking reader, which reads through them, finds every message."""
+    packed, plain = tmp_path / 'packed.mcap', tmp_path / 'plain.mcap'
+    chunks = _write_many(packed, True)
+    assert _write_many(plain, False) == chunks == _complete_chunks(packed)[0] > 10
+    assert packed.read_bytes() == plain.read_bytes()
+    with open(packed, 'rb') as f:
+        reader = make_reader(f)
+        assert len(reader.get_summary().chunk_indexes) == chunks
+        assert sum(1 for _ in reader.iter_messages(log_time_order=False)) == 600
 
 
 def test_truncated_files_yield_every_complete_chunk(recorded, tmp_path):

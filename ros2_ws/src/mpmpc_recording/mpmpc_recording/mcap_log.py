@@ -16,6 +16,7 @@ import re
 import struct
 import sys
 import time
+from array import array
 from dataclasses import dataclass, field
 from typing import Iterable, Mapping, Sequence
 
@@ -24,7 +25,7 @@ import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, ChunkIndex, Header, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
@@ -141,6 +142,48 @@ def qos_profiles_yaml(profiles: Iterable[Mapping]) -> str:
 
 
 # -- writing ----------------------------------------------------------------------
+class PackedChunkIndexes:
+    """The chunk indexes an MCAP writer keeps for the file's summary, packed in int64 arrays.
+
+    ``mcap.writer.Writer`` keeps one ``ChunkIndex`` object per chunk until it writes the summary:
+    ~1.4 kB of Python objects a chunk (its dict of message index offsets per channel), and with
+    chunks closed every 0.25 s that is ~0.33 MB a minute of recording. Packed, a chunk costs 8 bytes
+    for each of its seven numbers and 16 for each channel it holds (~250 bytes); the writer reads
+    them back as ``ChunkIndex`` records, equal to those it appended, when it writes the summary.
+    """
+
+    _FIELDS = ('message_start_time', 'message_end_time', 'chunk_start_offset', 'chunk_length',
+               'message_index_length', 'compressed_size', 'uncompressed_size')
+
+    def __init__(self) -> None:
+        self._fixed = array('q')          # _FIELDS of each chunk
+        self._offsets = array('q')        # (channel id, message index offset) pairs of each chunk
+        self._channels = array('q')       # pairs per chunk
+        self._compression: list[str] = []
+
+    def append(self, index: ChunkIndex) -> None:
+        self._fixed.extend(getattr(index, name) for name in self._FIELDS)
+        for channel, offset in index.message_index_offsets.items():
+            self._offsets.extend((channel, offset))
+        self._channels.append(len(index.message_index_offsets))
+        self._compression.append(sys.intern(index.compression))
+
+    def __len__(self) -> int:
+        return len(self._channels)
+
+    def __iter__(self):
+        n_fields, at = len(self._FIELDS), 0
+        for i, channels in enumerate(self._channels):
+            fields = dict(zip(self._FIELDS, self._fixed[i * n_fields:(i + 1) * n_fields]))
+            pairs = self._offsets[at:at + 2 * channels]
+            at += 2 * channels
+            yield ChunkIndex(message_index_offsets=dict(zip(pairs[0::2], pairs[1::2])),
+                             compression=self._compression[i], **fields)
+
+
+_WRITER_CHUNK_INDEXES = '_Writer__chunk_indices'      # mcap 1.x: Writer.__chunk_indices, a list
+
+
 class McapLogWriter:
     """A ``ros2``-profile MCAP file written message by message.
 
@@ -161,6 +204,9 @@ class McapLogWriter:
         self._file = open(path, 'wb')
         # The writer's own size limit is a backstop: chunks are closed here, by size or age.
         self._mcap = Writer(self._file, chunk_size=4 * chunk_bytes, compression=CompressionType.ZSTD)
+        # The writer's chunk indexes, packed (PackedChunkIndexes); a writer of other internals keeps its own.
+        if getattr(self._mcap, _WRITER_CHUNK_INDEXES, None) == []:
+            setattr(self._mcap, _WRITER_CHUNK_INDEXES, PackedChunkIndexes())
         self._mcap.start(profile=PROFILE, library=library)
         self._file.flush()
         self._chunk_bytes = chunk_bytes
