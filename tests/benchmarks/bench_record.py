@@ -8,10 +8,13 @@ notes the header stamp of each message its publishers send on a recorded topic (
 save theirs when they end). Per topic and publishing process it compares the messages published
 between its first and its last message in the file with the messages in the file: equal counts
 mean nothing was lost while the recorder ran; messages in the file that no process of the run sent
-are counted as foreign (the run takes a ROS domain of its own unless ROS_DOMAIN_ID is set). It also samples the RSS of the launcher and of each node process every second and
-prints how much each grew after the first minute. The stamps are kept in arrays sized from the
-duration and written before the first minute, so the benchmark's own bookkeeping does not grow
-with the run.
+are counted as foreign (the run takes a ROS domain of its own unless ROS_DOMAIN_ID is set).
+
+It samples the RSS of the launcher and of each node process every second and prints how much each
+grew from the first minute to the run's last sample (and to the end, after the run's scoring and
+shutdown): between the two samples and as a least-squares slope. The stamps are kept in arrays
+sized from the duration and written before the first minute, so the benchmark's own bookkeeping
+does not grow with the run.
 
 Experiments on the growth: ``--tracemalloc`` traces the launcher's Python heap from before the
 graph starts (its size every second beside the RSS, and the allocation sites that grew most
@@ -48,17 +51,24 @@ from ros_domains import reserved_domain  # noqa: E402  (tests/, not a package)
 FIRST_MINUTE_S = 60.0
 
 
-class HeapSnapshots:
-    """tracemalloc snapshots of the launcher: the first after ``after_s`` of sampling, the last at 99 % of the run."""
+class RunProgress:
+    """``run_graph``'s ``report_progress``: when the last sample came (the RSS is read up to then, not through the
+    end of the run's scoring and shutdown) and, with tracemalloc, its snapshots: the first after ``after_s`` of
+    sampling, the last at 99 % of the run's samples."""
 
-    def __init__(self, sampler: RssSampler, after_s: float):
-        self.sampler, self.after_s = sampler, after_s
+    def __init__(self, sampler: RssSampler, after_s: float, snapshots: bool):
+        self.sampler, self.after_s, self.snapshots = sampler, after_s, snapshots
         self.first = self.last = None
         self.first_at = self.last_at = 0.0
+        self.done_at: float | None = None
 
-    def progress(self, fraction: float) -> None:
-        """``run_graph``'s ``report_progress``: called as each percent of the run's samples completes."""
+    def __call__(self, fraction: float) -> None:
+        """Called as each percent of the run's samples completes."""
         now = self.sampler.elapsed()
+        if fraction >= 1.0 and self.done_at is None:
+            self.done_at = now
+        if not self.snapshots:
+            return
         if self.first is None and now >= self.after_s:
             self.first, self.first_at = tracemalloc.take_snapshot(), now
         elif self.first is not None and self.last is None and fraction >= 0.99:
@@ -164,11 +174,11 @@ def run_and_report(args: argparse.Namespace) -> None:
             tracemalloc.start(1)
         start = time.perf_counter()
         with RssSampler(traced=args.tracemalloc) as sampler:
-            snapshots = HeapSnapshots(sampler, FIRST_MINUTE_S) if args.tracemalloc else None
+            progress = RunProgress(sampler, FIRST_MINUTE_S, args.tracemalloc)
             run = run_graph(params, args.mode, args.duration, lockstep=False, in_process=in_process,
                             extra_nodes=launch_recorder(path, params, args.mode, args.duration, False, in_process),
                             extra_subscribers=1, node_command=(sys.executable, stamp_log.__file__),
-                            report_progress=snapshots.progress if snapshots else None)
+                            report_progress=progress)
         wall = time.perf_counter() - start
         stop_trim.set()
         load = os.getloadavg()
@@ -204,9 +214,12 @@ def run_and_report(args: argparse.Namespace) -> None:
               "sent by no process of this run")
         print(f'resident memory (load average at the end {" ".join(f"{x:.2f}" for x in load)}; '
               f'"this process" is the launcher with the recorder{", and the nodes" if in_process else ""}):')
+        print(sampler.table(after_s=FIRST_MINUTE_S, until_s=progress.done_at))
+        print(f'(the run\'s last sample came at {progress.done_at:.0f} s; at the end, after its scoring and shutdown:)'
+              if progress.done_at is not None else '')
         print(sampler.table(after_s=FIRST_MINUTE_S))
-        if snapshots is not None:
-            print(snapshots.table())
+        if args.tracemalloc:
+            print(progress.table())
 
 
 if __name__ == '__main__':

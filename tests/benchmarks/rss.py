@@ -95,20 +95,32 @@ class RssSampler:
             if self._stop.wait(self.period_s):
                 return
 
-    def table(self, after_s: float = 60.0) -> str:
-        """Per process: RSS after ``after_s``, at the end, the peak, and the growth between [MB]."""
-        lines = [f"{'process':22s} {'RSS @%.0fs MB' % after_s:>12s} {'end MB':>8s} {'peak MB':>8s} "
-                 f"{'growth MB':>10s} {'MB/min':>7s}"]
+    def table(self, after_s: float = 60.0, until_s: float | None = None) -> str:
+        """Per process: RSS after ``after_s``, at ``until_s`` (default: the last sample), the peak, and the growth
+        between [MB], per minute from those two samples and as the least-squares slope of every sample between."""
+        end = 'end' if until_s is None else '@%.0fs' % until_s
+        lines = [f"{'process':22s} {'RSS @%.0fs MB' % after_s:>12s} {end + ' MB':>9s} {'peak MB':>8s} "
+                 f"{'growth MB':>10s} {'MB/min':>7s} {'fit MB/min':>10s}"]
         short = 0
         for name, series in self.samples.items():
-            late = [(t, r) for t, r in series if t >= after_s]
+            late = [(t, r) for t, r in series if t >= after_s and (until_s is None or t <= until_s)]
             if len(late) < 2:
                 short += 1
                 continue
             (t0, r0), (t1, r1) = late[0], late[-1]
             growth = (r1 - r0) / 1e6
-            lines.append(f'{name:22s} {r0 / 1e6:12.1f} {r1 / 1e6:8.1f} {max(r for _, r in series) / 1e6:8.1f} '
-                         f'{growth:10.1f} {growth / max((t1 - t0) / 60.0, 1e-9):7.2f}')
+            t, r = zip(*late)
+            slope = _slope(t, r) * 60.0 / 1e6
+            lines.append(f'{name:22s} {r0 / 1e6:12.1f} {r1 / 1e6:9.1f} {max(r for _, r in series) / 1e6:8.1f} '
+                         f'{growth:10.1f} {growth / max((t1 - t0) / 60.0, 1e-9):7.2f} {slope:10.2f}')
         if short:
             lines.append(f'({short} short-lived processes left out: sampled less than {after_s:.0f} s in)')
         return '\n'.join(lines)
+
+
+def _slope(t, y) -> float:
+    """Least-squares slope of y over t."""
+    n = len(t)
+    mt, my = sum(t) / n, sum(y) / n
+    stt = sum((a - mt) ** 2 for a in t)
+    return sum((a - mt) * (b - my) for a, b in zip(t, y)) / stt if stt else 0.0
