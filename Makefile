@@ -102,10 +102,12 @@ bench: venv
 bench-record: venv
 	$(PY) tests/benchmarks/bench_record.py --duration 600
 
-# Long runs: mpmpc-sim --duration 3600 (peak RSS, growth after the first minute), then bench-record.
+# Long runs: mpmpc-sim --duration 3600 (peak RSS, growth after the first minute), then bench-record in one
+# process and in five (the launcher's and each node's RSS).
 soak: venv
 	$(PY) tests/benchmarks/bench_soak.py --durations 3600
 	$(PY) tests/benchmarks/bench_record.py --duration 600
+	$(PY) tests/benchmarks/bench_record.py --duration 600 --processes 5
 
 clean:
 	rm -rf $(VENV) .venv-py3.12 $(LOCK_TOOLS) build install log
