@@ -1,8 +1,8 @@
 import pytest
 
+from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.parameters import load_parameters
-from ros_domains import reserved_domain
 
 
 @pytest.fixture(scope='session', autouse=True)

@@ -355,6 +355,24 @@ def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_pat
     assert doc['status'] == 'node_failed' and 'SIGKILL' in doc['error'] and doc['runs_completed'] == []
 
 
+def test_two_launches_at_once_run_on_domains_of_their_own(tmp_path):
+    """Without a ROS_DOMAIN_ID of the user's, each launch takes a domain no other run holds: two lockstep
+    runs of the same seed at the same time neither stall nor hear each other, so both give the one
+    deterministic result (on one domain the chain stalls on the other run's samples)."""
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    command = [sys.executable, '-c', 'import sys; from mpmpc_bringup.cli import launch; sys.exit(launch())',
+               '--in-process', '--clock', 'lockstep', '--controller', 'mpmpc', '--duration', '8']
+    runs = [subprocess.Popen([*command, '--json', str(tmp_path / f'{i}.json')], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for run in runs:
+        _, err = run.communicate(timeout=300)
+        assert run.returncode == 0, err[-2000:]
+    docs = [json.loads((tmp_path / f'{i}.json').read_text()) for i in range(2)]
+    domains = [doc['graph']['ros_domain_id'] for doc in docs]
+    assert domains[0] != domains[1] and 0 not in domains
+    assert docs[0]['controllers'] == docs[1]['controllers']
+
+
 def test_ctrl_c_ends_mpmpc_sim_with_130_and_no_partial_json(tmp_path):
     out = tmp_path / 'sim.json'
     # As the console script runs it; a Ctrl-C while it still imports (a loaded machine) ends it as cleanly.

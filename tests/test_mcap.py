@@ -32,6 +32,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from mpmpc_analysis.metrics import summarize
 from mpmpc_analysis.offline_sim import run
+from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_recording import replay_cli, report_cli
 from mpmpc_recording.mcap_log import (
@@ -52,7 +53,6 @@ from mpmpc_recording.run_decoder import (
     path_roll_pitch,
     pose_roll_pitch,
 )
-from ros_domains import reserved_domain
 
 BIN = Path(sys.executable).parent
 SEED, DURATION = 3, 15.0

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_domains import DOMAINS, reserved_domain
+from mpmpc_bringup.ros_domains import DOMAINS, reserved_domain
 
 HERE = Path(__file__).resolve().parent
 
@@ -25,7 +25,7 @@ def test_holders_get_every_id_once_and_then_none(tmp_path):
 
 def test_an_id_held_by_another_process_is_skipped_until_it_ends(tmp_path):
     holder = subprocess.Popen(
-        [sys.executable, '-c', 'import sys; from ros_domains import reserved_domain\n'
+        [sys.executable, '-c', 'import sys; from mpmpc_bringup.ros_domains import reserved_domain\n'
          f'with reserved_domain({str(tmp_path)!r}) as d:\n    print(d, flush=True); sys.stdin.read()'],
         cwd=HERE, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:

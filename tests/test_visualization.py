@@ -15,6 +15,7 @@ from mcap_ros2.decoder import DecoderFactory
 
 from mpmpc_analysis.metrics import summarize
 from mpmpc_analysis.offline_sim import run
+from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import (
     base_pose_in_inertial,
@@ -36,7 +37,6 @@ from mpmpc_recording.scene import (
     matrix_from_quaternion,
     static_transforms,
 )
-from ros_domains import reserved_domain
 
 SEED, DURATION = 3, 8.0
 YEAR_2000_NS = 946_684_800 * 10**9

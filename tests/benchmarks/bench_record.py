@@ -33,20 +33,17 @@ import tempfile
 import threading
 import time
 import tracemalloc
-from pathlib import Path
 
 import numpy as np
 
 import stamp_log
 from mpmpc_bringup.graph_runner import run_graph
+from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.cdr_codec import header_stamp_ns
 from mpmpc_common.parameters import load_parameters
 from mpmpc_recording.mcap_log import read_recording
 from mpmpc_recording.recorder_node import RECORDED_TOPICS, launch_recorder
 from rss import RssSampler
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_domains import reserved_domain  # noqa: E402  (tests/, not a package)
 
 FIRST_MINUTE_S = 60.0
 

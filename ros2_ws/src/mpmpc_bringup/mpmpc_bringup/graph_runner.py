@@ -27,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_bringup.graph_monitor import GraphMonitor
 from mpmpc_bringup.node_reports import STEADY_WAIT_S
+from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
 from mpmpc_common.node_runtime import DIAGNOSTICS_PERIOD_S, freeze_startup_heap, make_executor
@@ -131,6 +132,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     params = dict(params, **{'controller.mode': mode})
     n_steps = int(round(duration_s / params['timing.sample_time_s']))
     with ExitStack() as stack:
+        domain = _run_domain(stack)
         stack.enter_context(single_threaded_blas())    # for the nodes composed here (see node_runtime)
         params_file = _write_run_files(stack, params, lockstep)
         context = Context()
@@ -157,8 +159,20 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         _run_samples(spinner, monitor, n_steps, stall_timeout_s, report_progress)
         _collect_accounts(spinner, monitor)
         log = monitor.run_log()
-        return GraphRun(log, monitor.graph_scores(log, 'EventsExecutor', 1 if in_process else 1 + len(NODES)),
-                        monitor.reports.node_values)
+        graph = monitor.graph_scores(log, 'EventsExecutor', 1 if in_process else 1 + len(NODES))
+        return GraphRun(log, dict(graph, ros_domain_id=domain), monitor.reports.node_values)
+
+
+def _run_domain(stack: ExitStack) -> int | str:
+    """The user's ``ROS_DOMAIN_ID``, or else one that no other run on this host holds (``ros_domains``),
+    set for this process and the node processes it starts until ``stack`` closes."""
+    given = os.environ.get('ROS_DOMAIN_ID', '').strip()
+    if given:
+        return int(given) if given.isdigit() else given
+    domain = stack.enter_context(reserved_domain())
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    stack.callback(os.environ.pop, 'ROS_DOMAIN_ID', None)
+    return domain
 
 
 def _write_run_files(stack: ExitStack, params: dict[str, Any], lockstep: bool) -> str:

@@ -45,6 +45,7 @@ def pooled_graph(runs) -> dict:
             'deadline_misses': sum(r.graph['deadline_misses'] for r in runs),
             'latency_ms': {k: worst(k) for k in ('p50', 'p99', 'max')},
             'executor': first['executor'], 'processes': first['processes'], 'clock': first['clock'],
+            'ros_domain_id': first['ros_domain_id'],
             'missing_commands': sum(r.graph['missing_commands'] for r in runs)}
 
 
@@ -146,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             for mode, counters in doc['graph']['nodes'].items():
                 print(format_account(mode, counters))
             g = doc['graph']
-            line = f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}"
+            line = (f"graph: {g['clock']}, {g['processes']} process(es), {g['executor']}, "
+                    f"ROS domain {g['ros_domain_id']}")
             if g['clock'] == 'realtime':        # lockstep has no deadlines: the chain waits for each sample
                 lat = ' '.join(f'{k} {v:.2f}' for k, v in g['latency_ms'].items() if v is not None) or 'none'
                 line += (f", rate {g['rate_hz']:.2f} Hz, deadline misses {g['deadline_misses']} of the scored "

@@ -1,4 +1,10 @@
-"""ROS 2 domain ids for tests: each held by one test at a time, across every test run on this host."""
+"""ROS 2 domain ids of graph runs: each held by one run (a launch, a test) at a time on this host.
+
+Two graphs on one domain hear each other: a lockstep run stalls on the other's samples and a
+real-time run files them (both ships stamp the same 10 ms grid). So a launch without a
+``ROS_DOMAIN_ID`` of the user's takes one that no other run on the host holds, and the tests
+take theirs the same way.
+"""
 from __future__ import annotations
 
 import fcntl
@@ -43,4 +49,4 @@ def reserved_domain(lock_dir: str = LOCK_DIR) -> Iterator[int]:
         finally:
             os.close(fd)
         return
-    raise RuntimeError(f'all {len(DOMAINS)} ROS 2 domain ids are held by other test runs on this host')
+    raise RuntimeError(f'all {len(DOMAINS)} ROS 2 domain ids are held by other runs on this host')
