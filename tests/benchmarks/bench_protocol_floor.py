@@ -31,8 +31,8 @@ from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES
 
 # Per lockstep sample today, in one process (graph_monitor.py, the four nodes): /clock to the five
 # sim-time subscribers; the ship's IMU and pose; forecast and predictor state; valve command and leg
-# reference; leg state and platform pose; the monitor's eight subscriptions.
-TODAY = {'publishes': 9, 'callbacks': 5 + 1 + 3 + 2 + 8}
+# reference; leg state and platform pose; the monitor's six subscriptions (the scored topics).
+TODAY = {'publishes': 9, 'callbacks': 5 + 1 + 3 + 2 + 6}
 # A self-clocked chain (the ship starts sample k+1 on the plant's leg state of k+1, no /clock on the
 # sample path) whose monitor takes the five topics its scores need.
 SELF_CLOCKED = {'publishes': 8, 'callbacks': 1 + 3 + 2 + 1 + 5}
