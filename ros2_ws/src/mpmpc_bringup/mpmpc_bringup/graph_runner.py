@@ -23,6 +23,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_bringup.graph_monitor import GraphMonitor
@@ -197,6 +198,7 @@ def _start_node_processes(params_file: str, node_command: Sequence[str],
 
 
 _NODE_POLL_S = 0.05      # how often the spinner looks for a node process that ended
+_SLICE_S = 0.05          # a run's spin between looks at its progress, a stop and the node processes
 
 
 class _Spinner:
@@ -206,9 +208,19 @@ class _Spinner:
     def __init__(self, executor, processes: Sequence[subprocess.Popen], stop: threading.Event | None):
         self.executor, self.processes, self.stop = executor, processes, stop
         self.next_poll = 0.0
+        self._never = Future()                 # spin_for's: a slice ends by its timeout
 
     def spin_once(self) -> None:
         self.executor.spin_once(timeout_sec=0.05)
+        self._check()
+
+    def spin_for(self, seconds: float) -> None:
+        """Every event for ``seconds`` in the executor's own loop (spin_once returns to Python after each
+        callback, 17 a lockstep sample: the loop around it took ~12 % of the lockstep speed here)."""
+        self.executor.spin_until_future_complete(self._never, timeout_sec=seconds)
+        self._check()
+
+    def _check(self) -> None:
         if self.stop is not None and self.stop.is_set():
             raise KeyboardInterrupt
         # A wait system call per node and callback would cost the launcher ~0.1 ms a sample on two cores.
@@ -250,7 +262,7 @@ def _run_samples(spinner: _Spinner, monitor: GraphMonitor, n_steps: int, stall_t
     recorder.start()
     last_step, last_change = -1, time.monotonic()
     while not recorder.done:
-        spinner.spin_once()
+        spinner.spin_for(_SLICE_S)
         progress = recorder.samples_done
         if progress != last_step:
             if report_progress is not None and progress * 100 // n_steps != last_step * 100 // n_steps:

@@ -22,6 +22,7 @@ import numpy as np
 
 from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_common.cdr_codec import header_stamp_ns
+from mpmpc_common.quaternion_kernel import roll_pitch_from_quaternions
 from mpmpc_common.ros_interface import (
     FORECAST,
     IMU,
@@ -76,6 +77,7 @@ class RunRecorder:
         self.start_sample = start_sample
         self.received = np.zeros(n_steps + 1, dtype=np.int64)    # per sample: the _PART bits filed
         self.samples = empty_samples(n_steps, horizon)
+        roll_pitch_from_quaternions(np.array([[0.0, 0.0, 0.0, 1.0]]), np.empty((1, 2)))   # the kernel loads now
         self.unreadable = 0                         # chain messages dropped: they could not be read
         self._imu_stamps = np.zeros(n_steps, dtype=np.int64)
         self.imu_count = 0

@@ -51,6 +51,7 @@ class ControllerInputs:
     def __init__(self, limits: InputLimits, schedule: SampleSchedule, sample_ns: int, imu_frame: bytes,
                  forecast_frame: bytes, leg_names: Sequence[bytes]):
         self.limits, self.schedule = limits, schedule
+        check_forecast(limits, np.array([[0.0, 0.0, 0.0, 1.0]]), None)     # the kernel loads now, not mid-run
         self.sequence_ns = sample_ns if schedule.lockstep else None     # lockstep takes each sample in turn
         self.imu_frame, self.forecast_frame, self.leg_names = imu_frame, forecast_frame, tuple(leg_names)
         self.dropped = DropCounts(['imu', 'forecast', 'leg_state'])

@@ -52,10 +52,12 @@ def check_forecast(limits: InputLimits, orientations: np.ndarray,
     """
     if not len(orientations):
         return None, None
+    # A fresh, writable copy: a decoder's read-only view would make numba compile another kernel at the
+    # first forecast, mid-run.
     attitudes = np.empty((len(orientations), 2))
     last_roll, last_pitch = (0.0, 0.0) if last_attitude is None else (float(last_attitude[0]),
                                                                       float(last_attitude[1]))
-    reason = _check(np.ascontiguousarray(orientations, dtype=np.float64), limits.quaternion_tolerance,
+    reason = _check(np.array(orientations, dtype=np.float64), limits.quaternion_tolerance,
                     limits.attitude_limit_rad, limits.attitude_jump_rad, last_roll, last_pitch,
                     last_attitude is not None, attitudes)
     return (None, attitudes) if reason == 0 else (_REASONS[reason], None)

@@ -255,6 +255,9 @@ class DelayAwareMpc:
         self._observer_a_transposed = A4.T.copy()
         self._observer_b = B4[:, 0].copy()
         self.n_legs = n_legs
+        # Load (or compile) the kernels now, not inside the first step (in real time, a late command).
+        self.reset(np.zeros(n_legs))
+        self.step(np.zeros(n_legs), np.zeros((n_legs, prediction_horizon)))
         self.reset(np.zeros(n_legs))
 
     def reset(self, displacement_mm: np.ndarray) -> None:
@@ -286,7 +289,7 @@ class DelayAwareMpc:
         (n_legs,) ndarray
             Valve commands u(k).
         """
-        reference_mm = np.ascontiguousarray(reference_mm, dtype=float)
+        reference_mm = np.array(reference_mm, dtype=float)      # writable C: the kernel loaded at construction
         if _map_free_move(reference_mm, self._xhat, self._du_line, self._u, self._z_map_t, self._limits,
                           self._z_map_t.shape[1] - self._limits.size, self._state, self._mapped):
             if self.move is not None:
@@ -315,6 +318,6 @@ class DelayAwareMpc:
         within the solver's tolerance of the limit is on it (the constraint is active).
         """
         snap = self.move.TOLERANCE if self.move is not None else 0.0
-        _close_step(np.ascontiguousarray(displacement_mm, dtype=float), np.ascontiguousarray(du, dtype=float),
+        _close_step(np.array(displacement_mm, dtype=float), np.array(du, dtype=float),
                     self._u, self.valve_limit, clip, snap, self._xhat, self._du_line,
                     self._observer_a_transposed, self._observer_b, self.K_ob)

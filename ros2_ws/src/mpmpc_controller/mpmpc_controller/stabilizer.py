@@ -91,6 +91,7 @@ class StabilizerController:
         self._mm = model.MM_PER_M
         self._home = geometry.home_leg_length_m
         self._form = stabilizing_form(geometry, rotation_centre_depth_m)
+        self._legs(np.zeros((1, 2)))     # loads (or compiles) the kernel now, not inside the first step
         stroke_mm = ((geometry.leg_min_m - self._home) * self._mm, (geometry.leg_max_m - self._home) * self._mm)
         self.direction_scale = direction_scales(extension_gain_ratio)
         # The MPC's input is the model's; its limit is the one whose scaled command stays in the valve's.
@@ -124,7 +125,7 @@ class StabilizerController:
         stroke cut them."""
         legs = np.empty((6, len(attitudes)))
         cut = np.empty((6, len(attitudes)), dtype=np.bool_)
-        stabilizing_legs(np.ascontiguousarray(attitudes, dtype=float), self._form, self.geometry.leg_min_m,
+        stabilizing_legs(np.array(attitudes, dtype=float), self._form, self.geometry.leg_min_m,
                          self.geometry.leg_max_m, legs, cut)
         return legs, cut
 

@@ -54,6 +54,10 @@ class CommandGuard:
     counts: GuardCounts = field(default_factory=GuardCounts)
     _last: np.ndarray | None = None
 
+    def __post_init__(self):
+        # Load (or compile) the kernel now, not inside the first command (in real time, a late tick).
+        _guard(_NO_LAST, _NO_LAST, _NO_LAST, False, 1.0, 1.0, 0.0, 1.0, 1.0, np.empty(6))
+
     @classmethod
     def from_params(cls, params: Mapping) -> 'CommandGuard':
         """From ``plant.guard.*`` and the stroke ``platform.leg_min_m`` .. ``platform.leg_max_m``."""
@@ -71,7 +75,9 @@ class CommandGuard:
         """
         out = np.empty(6)
         last = self._last
-        clipped, slewed, tapered = _guard(np.asarray(valve_input, dtype=float), np.asarray(lengths_m, dtype=float),
+        # Writable copies (a command's efforts are a read-only view of its bytes): one kernel type, the
+        # one loaded at construction.
+        clipped, slewed, tapered = _guard(np.array(valve_input, dtype=float), np.array(lengths_m, dtype=float),
                                           _NO_LAST if last is None else last, last is not None, self.valve_limit,
                                           self.slew_limit, self.leg_min_m, self.leg_max_m, self.taper_m, out)
         self.counts.clipped += clipped

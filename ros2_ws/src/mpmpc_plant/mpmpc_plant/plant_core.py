@@ -24,7 +24,7 @@ import numpy as np
 from mpmpc_common.command_auth import ACCEPTED, DROP_REASONS, CommandGate, CommandKey
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import DropCounts, InputLimits, check_pose, check_stamp, limit_step
-from mpmpc_common.kinematics import residual_motion
+from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_common.quaternion import quaternion_from_rpy
 from mpmpc_plant.command_guard import GuardCounts
 from mpmpc_plant.plants import GuardedPlant, make_plant
@@ -78,6 +78,10 @@ class PlantCore:
         self.pairing: LockstepPairing | None = None                 # lockstep, from the first ship pose
         self.ticks = TickPolicy(self.sample_ns, self.tick_lead_ns, timeout_ns)     # real time
         self.residual = np.zeros(6)
+        # The platform pose's kernel loads (or compiles) now, not at the first tick: in real time that
+        # tick came late and the legs took other commands than the offline run's from then on.
+        residual_motion(self.geometry, stabilizing_leg_lengths(self.geometry, 0.0, 0.0, self.depth), 0.0, 0.0,
+                        self.depth, initial_pose=self.residual)
         self.steps = 0
         self.step_ns: deque[int] = deque(maxlen=1000)
 

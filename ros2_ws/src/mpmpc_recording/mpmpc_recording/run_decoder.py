@@ -66,7 +66,7 @@ def pose_roll_pitch(data: bytes) -> tuple[float, float]:
 
 def path_roll_pitch(data: bytes) -> np.ndarray:
     """nav_msgs/Path -> (n, 2) roll, pitch [rad] of its n poses."""
-    orientations = np.ascontiguousarray(read_path_orientations(data)[2], dtype=float)
+    orientations = np.array(read_path_orientations(data)[2], dtype=float)      # writable: one kernel type
     attitudes = np.empty((len(orientations), 2))
     roll_pitch_from_quaternions(orientations, attitudes)
     return attitudes
