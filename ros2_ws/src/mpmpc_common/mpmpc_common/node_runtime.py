@@ -22,6 +22,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from rclpy.timer import Timer
 
 from mpmpc_common.blas import single_threaded_blas
@@ -240,9 +241,11 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
             node.get_logger().info(start_line(node))
         freeze_startup_heap()
         try:
-            # spin_once in a loop: EventsExecutor.spin() fires no timers (rclpy 7.1, checked here).
+            # Slices of the executor's own loop: EventsExecutor.spin() fires no timers (rclpy 7.1, checked
+            # here), and spin_once returns to Python after every callback.
+            never = Future()
             while context.ok() and not stop.is_set():
-                executor.spin_once(timeout_sec=0.1)
+                executor.spin_until_future_complete(never, timeout_sec=0.1)
         except ExternalShutdownException:
             pass
         finally:
