@@ -193,9 +193,14 @@ def start_line(node: Node) -> str:
     return f"started ({clock}): publishes {', '.join(topics) or 'nothing'}{rate}"
 
 
-def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int:
+_STOP_GRACE_S = 8        # a node process still running this long after SIGINT / SIGTERM is ended
+
+
+def run_node(factory: Callable[..., Node], argv: list[str] | None = None,
+             stop_grace_s: int | None = _STOP_GRACE_S) -> int:
     """Console-script body: init, build the node, spin until Ctrl-C / shutdown.
 
+    A process still running ``stop_grace_s`` after SIGINT / SIGTERM is ended by SIGALRM (None: never).
     Options before ``--ros-args``: ``--rt-priority N`` and ``--cpus LIST``
     (:mod:`mpmpc_common.realtime`). An invalid parameter ends the program with
     a message naming it and exit code 2, without a traceback.
@@ -227,8 +232,15 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None) -> int
         print(f"{factory.__name__}: {str(exc).split(', at /')[0]}", file=sys.stderr)
         return 2
     stop = threading.Event()
+
+    def on_stop(*_) -> None:
+        stop.set()
+        # A node that has not stopped by then ends by SIGALRM's default action, which needs no Python:
+        # after its launcher's death (parent-death SIGTERM) nothing else would end it.
+        if stop_grace_s:
+            signal.alarm(stop_grace_s)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_stop)
     try:
         try:
             node = factory(context=context)

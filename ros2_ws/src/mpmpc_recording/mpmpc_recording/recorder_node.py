@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return state['node']
     try:
-        code = run_node(mpmpc_record, argv)
+        code = run_node(mpmpc_record, argv, stop_grace_s=None)     # it finishes its file, however long
     except RecordingError as exc:
         print(f'mpmpc-record: {exc}', file=sys.stderr)
         return 2
