@@ -13,7 +13,7 @@ from mpmpc_predictor.ar_model import SlidingWindowRls, ar_forecast, fit_ar, pred
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter, kinematic_model
 from mpmpc_predictor.motion_predictor import Forecast, MotionPredictor
 from mpmpc_predictor.moving_average import MovingAverageFilter
-from mpmpc_predictor.wiener import SlidingWindowLeastSquares
+from mpmpc_predictor.wiener import SlidingWindowLeastSquares, WienerPredictor
 
 T = 0.01                       # sample time [s]
 NOISE = np.deg2rad(0.01)       # IMU noise bound [rad]
@@ -539,6 +539,85 @@ def test_sliding_window_least_squares_equals_batch_ridge_while_growing_then_slid
             ls.refit()
             np.testing.assert_allclose(ls.coeffs, expected, rtol=0, atol=1e-12)
     assert ls.rows == capacity and ls.resets == 0
+
+
+def _ridge_lstsq(z: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
+    """argmin |y - z theta|^2 + ridge |theta|^2 by an orthogonal solve of the stacked rows."""
+    stacked_z = np.vstack((z, math.sqrt(ridge) * np.eye(z.shape[1])))
+    return np.linalg.lstsq(stacked_z, np.vstack((y, np.zeros((z.shape[1], y.shape[1])))), rcond=None)[0]
+
+
+def test_sliding_window_least_squares_at_the_predictors_size_after_many_rows_in_and_out():
+    # The cross-channel model's shape (32 regressors, 2 x 17 targets): 2000 rows through a window of 100,
+    # so 1900 rank-2 Woodbury steps without a refit; the coefficients stay the orthogonal solve of the
+    # stored rows (the rounding of the first rows, ~eps / ridge in P, is carried along, never amplified).
+    rng = np.random.default_rng(31)
+    features, targets, capacity, ridge = 32, 34, 100, 1e-3
+    ls = SlidingWindowLeastSquares(features, targets, capacity, 1e12, ridge)
+    z = rng.normal(size=(2000, features))
+    y = z @ rng.normal(size=(features, targets)) + 0.1 * rng.normal(size=(2000, targets))
+    for k in range(2000):
+        ls.add(z[k], y[k])
+        if k % 97 == 0 or k == 1999:
+            rows = slice(max(0, k + 1 - capacity), k + 1)
+            expected = _ridge_lstsq(z[rows], y[rows], ridge)
+            np.testing.assert_allclose(ls.coeffs, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+    assert ls.rows == capacity and ls.resets == 0
+
+
+def _wiener_reference(meas: np.ndarray, horizon: int, blocks: int, block: int, window: int, cross_rows: int,
+                      ridge: float) -> list[np.ndarray | None]:
+    """WienerPredictor's forecasts from its documented rules, in plain numpy: block means of the samples
+    there are, row t fitted once y(t) .. y(t + H) and its block means are finite, the last ``window``
+    fitted rows solved by lstsq at every sample (per channel until ``cross_rows`` rows, then both)."""
+    n, reach = meas.shape[0], blocks * block
+    means = np.full((n, 2, blocks), np.nan)                    # newest block first
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)         # the mean of a block with no sample: NaN
+        for k in range(reach - 1, n):
+            means[k] = np.nanmean(meas[k + 1 - reach:k + 1].reshape(blocks, block, 2)[::-1], axis=1).T
+    fitted: list[int] = []
+    cross = False
+    out: list[np.ndarray | None] = []
+    for k in range(n):
+        t = k - horizon
+        if t >= reach - 1 and np.isfinite(meas[t:k + 1]).all() and np.isfinite(means[t]).all():
+            fitted.append(t)
+        rows = np.array(fitted[-window:], dtype=int)
+        cross = cross or rows.size >= cross_rows
+        if k < reach - 1 or not np.isfinite(means[k]).all() or (not cross and rows.size < blocks):
+            out.append(None)
+            continue
+        targets = meas[rows[:, None] + np.arange(horizon + 1)]    # (rows, H + 1, 2)
+        if cross:
+            theta = _ridge_lstsq(means[rows].reshape(rows.size, -1),
+                                 targets.transpose(0, 2, 1).reshape(rows.size, -1), ridge)
+            out.append((means[k].ravel() @ theta).reshape(2, horizon + 1).T)
+        else:
+            out.append(np.column_stack([means[k, c] @ _ridge_lstsq(means[rows, c], targets[:, :, c], ridge)
+                                        for c in (0, 1)]))
+    return out
+
+
+def test_wiener_predictor_equals_least_squares_of_its_rows_with_missing_samples():
+    # The compiled update (block means, rows in and out of the window, the switch to the cross-channel
+    # model, the forecast) against _wiener_reference on a window of 40 rows over 900 samples: one missing
+    # sample (its blocks average the other samples) and a gap longer than a block (no forecast while a
+    # block has no sample).
+    horizon, blocks, block, window, cross_rows, ridge = 3, 3, 4, 40, 25, 1e-6
+    rng = np.random.default_rng(32)
+    meas = 0.01 * rng.normal(size=(900, 2)) + 0.02 * np.sin(0.05 * np.arange(900))[:, None]
+    meas[300] = np.nan
+    meas[500:507] = np.nan
+    wiener = WienerPredictor(horizon, blocks, block, window, True, 1e12, ridge, cross_rows)
+    ours = [wiener.update(sample) for sample in meas]
+    expected = _wiener_reference(meas, horizon, blocks, block, window, cross_rows, ridge)
+    assert [f is None for f in ours] == [f is None for f in expected]
+    assert sum(f is None for f in ours[blocks * block:]) > 0
+    for k, (f, e) in enumerate(zip(ours, expected)):
+        if e is not None:
+            np.testing.assert_allclose(f, e, rtol=0, atol=1e-10 * np.abs(e).max(), err_msg=f'sample {k}')
+    assert wiener.regressors == 2 * blocks and wiener.models[0].rows == window and wiener.resets == 0
 
 
 def test_kinematic_model_is_the_closed_form_and_the_steady_state_gain_is_the_converged_filter():

@@ -21,8 +21,194 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from scipy.linalg import solve_triangular
-from scipy.linalg.blas import dger
+
+
+# contract: each multiply-add of the normal equations rounds once, as in OpenBLAS's dger (fused on an FMA
+# CPU), so they are the BLAS ones bit for bit; a second rounding would reach the forecasts through the
+# refit's Cholesky, amplified by the Gram matrix's condition (1e-9 relative on the defaults).
+@njit(cache=True, fastmath={'contract'})
+def _add_row(rows: np.ndarray, slot: int, full: bool, z: np.ndarray, y: np.ndarray, normal: np.ndarray,
+             state: np.ndarray, out: np.ndarray, proj: np.ndarray, gain: np.ndarray, trace: float,
+             limit: float) -> float:
+    """One row into the sliding least squares, in place: its ring, normal equations and Woodbury update.
+
+    Parameters
+    ----------
+    rows : np.ndarray, shape (capacity, p + q)
+        Ring of [z | y]; ``rows[slot]`` takes the new row (and held the leaving one if ``full``).
+    slot : int
+        Ring index of the new row.
+    full : bool
+        The window is full: the row at ``slot`` leaves it (rank-2 update, C = diag(1, -1)).
+    z : np.ndarray, shape (p,)
+        Regressors of the new row [unit of z].
+    y : np.ndarray, shape (q,)
+        Targets of the new row [unit of y].
+    normal : np.ndarray, shape (p, p + q)
+        ``[Z^T Z + ridge I | Z^T Y]``.
+    state : np.ndarray, shape (p, p + q)
+        ``[P | Theta]``.
+    out : np.ndarray, shape (p + q,)
+        Scratch: the leaving row.
+    proj : np.ndarray, shape (2, p + q)
+        Scratch: ``[U^T P | U^T Theta - Y_U]``.
+    gain : np.ndarray, shape (2, p)
+        Scratch: ``K^T = S^-1 U^T P``.
+    trace : float
+        trace(P) before the row [1/unit^2 of z].
+    limit : float
+        Bound on trace(P) [1/unit^2 of z].
+
+    Returns
+    -------
+    float
+        trace(P) after the row; NaN if the update would break a bound (P not positive, trace above
+        ``limit`` or not finite, a non-finite coefficient): ``state`` is then not the least squares
+        and the caller refits it from ``normal``.
+    """
+    p = z.shape[0]
+    width = rows.shape[1]
+    if full:
+        for j in range(width):
+            out[j] = rows[slot, j]
+    row = rows[slot]
+    for j in range(p):
+        row[j] = z[j]
+    for j in range(width - p):
+        row[p + j] = y[j]
+    proj[:] = 0.0
+    if full:
+        for i in range(p):
+            for j in range(width):
+                added = normal[i, j] + row[i] * row[j]
+                normal[i, j] = added - out[i] * out[j]
+                proj[0, j] += row[i] * state[i, j]
+                proj[1, j] += out[i] * state[i, j]
+    else:
+        for i in range(p):
+            for j in range(width):
+                normal[i, j] += row[i] * row[j]
+                proj[0, j] += row[i] * state[i, j]
+    s00 = 0.0
+    for i in range(p):
+        s00 += proj[0, i] * row[i]
+    if not full:                                    # Sherman-Morrison: one row in
+        a = 1.0 + s00
+        if not (a > 0.0 and math.isfinite(a)):
+            return math.nan
+        step = 0.0
+        for i in range(p):
+            gain[0, i] = proj[0, i] / a
+            step += gain[0, i] * proj[0, i]
+        for j in range(p, width):
+            proj[0, j] -= row[j]
+        new_trace = trace - step
+        if not (0.0 < new_trace <= limit):
+            return math.nan
+        for i in range(p):
+            for j in range(width):
+                state[i, j] -= gain[0, i] * proj[0, j]
+    else:                                           # one row in, one out
+        s01 = 0.0
+        s10 = 0.0
+        s11 = 0.0
+        for i in range(p):
+            s01 += proj[0, i] * out[i]
+            s10 += proj[1, i] * row[i]
+            s11 += proj[1, i] * out[i]
+        a, d, b = 1.0 + s00, s11 - 1.0, 0.5 * (s01 + s10)
+        det = a * d - b * b                         # -det / a: the downdate denominator
+        if not (a > 0.0 and det < 0.0 and math.isfinite(det)):
+            return math.nan
+        step = 0.0
+        for i in range(p):
+            gain[0, i] = (d * proj[0, i] - b * proj[1, i]) / det
+            gain[1, i] = (a * proj[1, i] - b * proj[0, i]) / det
+            step += gain[0, i] * proj[0, i] + gain[1, i] * proj[1, i]
+        for j in range(p, width):
+            proj[0, j] -= row[j]
+            proj[1, j] -= out[j]
+        new_trace = trace - step
+        if not (0.0 < new_trace <= limit):
+            return math.nan
+        for i in range(p):
+            for j in range(width):
+                state[i, j] -= gain[0, i] * proj[0, j] + gain[1, i] * proj[1, j]
+    total = 0.0
+    for i in range(p):
+        for j in range(p, width):
+            total += state[i, j]
+    return new_trace if math.isfinite(total) else math.nan
+
+
+@njit(cache=True)
+def _predict(z: np.ndarray, state: np.ndarray, out: np.ndarray, first_column: int) -> None:
+    """``z^T Theta`` of ``state = [P | Theta]`` (p, p + g s) into ``out[:, first_column:first_column + g]``
+    (s, >= first_column + g), target group by group (Theta's columns c s .. c s + s - 1 to column
+    first_column + c)."""
+    p = z.shape[0]
+    steps = out.shape[0]
+    for c in range((state.shape[1] - p) // steps):
+        for j in range(steps):
+            col = p + c * steps + j
+            acc = 0.0
+            for i in range(p):
+                acc += z[i] * state[i, col]
+            out[j, first_column + c] = acc
+
+
+@njit(cache=True)
+def _take_sample(samples: np.ndarray, slot: int, roll: float, pitch: float, block: int, whole: bool,
+                 means: np.ndarray, targets: np.ndarray) -> bool:
+    """Store a sample and compute the block means and the targets of the row it completes.
+
+    Parameters
+    ----------
+    samples : np.ndarray, shape (2 span, 2)
+        The last span [roll, pitch] measurements [rad], each at ``i`` and ``i + span``; ``slot`` takes the new one.
+    slot : int
+        Its index i, 0 .. span - 1.
+    roll, pitch : float
+        The measurement [rad] (NaN: missing).
+    block : int
+        Samples per block mean.
+    whole : bool
+        No sample of the blocks is missing (the means are plain: sum / block).
+    means : np.ndarray, shape (2, blocks)
+        Output: each channel's block means [rad], newest block first; a block's mean is that of its
+        samples there are (NaN if none).
+    targets : np.ndarray, shape (2, H + 1)
+        Output: each channel's last H + 1 samples, oldest first [rad].
+
+    Returns
+    -------
+    bool
+        Every mean is finite.
+    """
+    span = samples.shape[0] // 2
+    samples[slot, 0] = samples[slot + span, 0] = roll
+    samples[slot, 1] = samples[slot + span, 1] = pitch
+    blocks = means.shape[1]
+    first = slot + 1 + span - blocks * block          # the oldest sample of the blocks
+    finite = True
+    for c in range(2):
+        for b in range(blocks):
+            start = first + (blocks - 1 - b) * block
+            total = 0.0
+            seen = 0
+            for j in range(start, start + block):
+                value = samples[j, c]
+                if whole or math.isfinite(value):
+                    total += value
+                    seen += 1
+            mean = total / seen if seen else math.nan
+            means[c, b] = mean
+            finite = finite and math.isfinite(mean)
+        for j in range(targets.shape[1]):
+            targets[c, j] = samples[slot + 1 + span - targets.shape[1] + j, c]
+    return finite
 
 
 class SlidingWindowLeastSquares:
@@ -36,8 +222,10 @@ class SlidingWindowLeastSquares:
     :meth:`refit` recomputes ``[P | Theta]`` from them by Cholesky (a QR of the 3000 stored rows took
     ~14 ms on the loaded machine, longer than a sample). A rank update that would break a bound (``P`` not positive,
     trace above ``covariance_limit``, a non-finite value) is replaced by a refit and counted in
-    :attr:`resets`. The ridge term is the usual RLS start ``P = I / ridge, Theta = 0``: it carries the
-    first rows, when there are barely more of them than regressors, and fades as the window fills.
+    :attr:`resets`. A row costs one call of the compiled :func:`_add_row` (loaded at construction); the
+    refit stays in LAPACK (it is rare). The ridge term is the usual RLS start ``P = I / ridge, Theta = 0``:
+    it carries the first rows, when there are barely more of them than regressors, and fades as the window
+    fills.
 
     Parameters
     ----------
@@ -58,18 +246,32 @@ class SlidingWindowLeastSquares:
         if not (covariance_limit > 0.0 and ridge > 0.0 and features / ridge <= covariance_limit):
             raise ValueError(f'need covariance_limit > 0, ridge > 0 and features / ridge <= covariance_limit, got '
                              f'{covariance_limit}, {ridge}')
-        self._p = int(features)
+        p, width = int(features), int(features) + int(targets)
+        self._p = p
         self._ridge = float(ridge)
-        self._rows = np.empty((int(capacity), self._p + int(targets)))   # ring of [z | y]
-        self._out = np.empty(self._p + int(targets))                     # the row leaving a full window
-        self._u_t = np.empty((2, self._p))                               # the z of the rows in and out
+        self._rows = np.empty((int(capacity), width))                   # ring of [z | y]
+        self._out = np.empty(width)                                      # scratch of _add_row
+        self._proj = np.empty((2, width))
+        self._gain = np.empty((2, p))
+        self._limit = float(covariance_limit)
+        self._state = np.empty((p, width))                               # [P | Theta], updated in place
+        self._normal = np.empty((p, width))                              # [Z^T Z + ridge I | Z^T Y]
+        # Load (or compile) the kernels now, with the types of a run, not inside its first sample.
+        self._reset()
+        self.add(np.zeros(p), np.zeros(int(targets)))
+        self.predict(np.zeros(p), np.empty((int(targets), 1)), 0)
+        self._reset()
+
+    def _reset(self) -> None:
+        """The empty window: ``P = I / ridge, Theta = 0``."""
+        p = self._p
+        self._state[:] = 0.0
+        self._state[:, :p] = np.eye(p) / self._ridge
+        self._normal[:] = 0.0
+        self._normal[:, :p] = self._ridge * np.eye(p)
+        self._trace = p / self._ridge
         self._next = 0
         self._count = 0
-        self._limit = float(covariance_limit)
-        self._state = np.hstack((np.eye(self._p) / ridge, np.zeros((self._p, int(targets)))))  # [P | Theta]
-        # [Z^T Z + ridge I | Z^T Y], Fortran-ordered: BLAS dger updates it in place.
-        self._normal = np.asfortranarray(np.hstack((ridge * np.eye(self._p), np.zeros((self._p, int(targets))))))
-        self._trace = self._p / ridge
         self.resets = 0
 
     @property
@@ -88,61 +290,41 @@ class SlidingWindowLeastSquares:
         return self._state[:, self._p:]
 
     def add(self, z: np.ndarray, y: np.ndarray) -> None:
-        """Append the row (z, y); the oldest row leaves a full window."""
-        ring = self._rows
-        full = self._count == ring.shape[0]
-        out = None
-        if full:
-            out = self._out
-            out[:] = ring[self._next]
-        row = ring[self._next]
-        row[:self._p] = z
-        row[self._p:] = y
-        self._next = (self._next + 1) % ring.shape[0]
+        """Append the row (z, y); the oldest row leaves a full window.
+
+        Parameters
+        ----------
+        z : np.ndarray, shape (features,)
+            Regressors, float64, C-contiguous (the kernel's types).
+        y : np.ndarray, shape (targets,)
+            Targets, float64, C-contiguous.
+        """
+        capacity = self._rows.shape[0]
+        full = self._count == capacity
+        trace = _add_row(self._rows, self._next, full, z, y, self._normal, self._state, self._out, self._proj,
+                         self._gain, self._trace, self._limit)
+        self._next = (self._next + 1) % capacity
         if not full:
             self._count += 1
-        self._normal = dger(1.0, row[:self._p], row, a=self._normal, overwrite_a=1)
-        if out is not None:
-            self._normal = dger(-1.0, out[:self._p], out, a=self._normal, overwrite_a=1)
-        if not self._update(row, out):
+        if math.isnan(trace):
             self.resets += 1
             self.refit()
+        else:
+            self._trace = trace
 
-    def _update(self, row: np.ndarray, out: np.ndarray | None) -> bool:
-        """Woodbury add (and remove) on [P | Theta]; False, state untouched, if a bound is violated."""
-        p = self._p
-        state = self._state
-        if out is None:                                     # Sherman-Morrison: one row in
-            z = row[:p]
-            proj = z @ state                                # [z^T P | z^T Theta]
-            g = proj[:p]
-            a = 1.0 + float(g @ z)
-            if not (a > 0.0 and math.isfinite(a)):
-                return False
-            k = g / a
-            proj[p:] -= row[p:]
-            new_state = state - np.outer(k, proj)
-            trace = self._trace - float(k @ g)
-        else:                                               # one row in, one out: C = diag(1, -1)
-            u_t = self._u_t
-            u_t[0] = row[:p]
-            u_t[1] = out[:p]
-            proj = u_t @ state
-            g = proj[:, :p]
-            (s00, s01), (s10, s11) = (g @ u_t.T).tolist()
-            a, d, b = 1.0 + s00, s11 - 1.0, 0.5 * (s01 + s10)
-            det = a * d - b * b                             # -det / a: the downdate denominator
-            if not (a > 0.0 and det < 0.0 and math.isfinite(det)):
-                return False
-            k_t = np.array(((d, -b), (-b, a))) @ g / det   # K^T = S^-1 U^T P
-            proj[0, p:] -= row[p:]
-            proj[1, p:] -= out[p:]
-            new_state = state - k_t.T @ proj
-            trace = self._trace - float(np.vdot(k_t, g))
-        if not (0.0 < trace <= self._limit and math.isfinite(float(new_state[:, p:].sum()))):
-            return False
-        self._state, self._trace = new_state, trace
-        return True
+    def predict(self, z: np.ndarray, out: np.ndarray, first_column: int) -> None:
+        """The forecast ``z^T Theta`` into columns of ``out``, one per group of ``out.shape[0]`` targets.
+
+        Parameters
+        ----------
+        z : np.ndarray, shape (features,)
+            Regressors, float64, C-contiguous.
+        out : np.ndarray, shape (s, >= first_column + targets / s)
+            Output, float64, C-contiguous: ``out[j, first_column + c] = (z^T Theta)[c s + j]``.
+        first_column : int
+            Column of ``out`` that takes the first group.
+        """
+        _predict(z, self._state, out, first_column)
 
     def refit(self) -> None:
         """``[P | Theta]`` from the normal equations (Cholesky); from the stored rows by QR if they are not
@@ -160,7 +342,8 @@ class SlidingWindowLeastSquares:
             r_inv = solve_triangular(r_factor[:p, :p], np.eye(p))
             inv_gram = r_inv @ r_inv.T
             coeffs = r_inv @ r_factor[:p, p:]
-        self._state = np.hstack((inv_gram, coeffs))
+        self._state[:, :p] = inv_gram
+        self._state[:, p:] = coeffs
         self._trace = float(inv_gram.trace())
 
 
@@ -214,8 +397,13 @@ class WienerPredictor:
         # [i + 1, i + 1 + span) is the window in order, oldest first, as one slice.
         self._samples = np.full((2 * self._span, 2), np.nan)
         self._features = np.full((self._horizon + 1, 2, self._blocks), np.nan)  # ring of past regressors
+        self._finite = [False] * (self._horizon + 1)    # the ring's slot holds no NaN mean
+        self._targets = np.empty((2, steps))            # the complete row's y(t) .. y(t + H), per channel
         self._count = 0
         self._last_missing = -1                 # the samples before the first count as missing (no rows)
+        # Load (or compile) the sample's kernel now, with the types of a run (the models load theirs).
+        _take_sample(self._samples.copy(), 0, 0.0, 0.0, self._block, True, self._features[0].copy(),
+                     self._targets.copy())
 
     @property
     def first_forecast_sample(self) -> int:
@@ -256,46 +444,41 @@ class WienerPredictor:
         """
         k = self._count
         self._count += 1
-        span = self._span
-        i = k % span
-        self._samples[i] = self._samples[i + span] = sample
-        if not (math.isfinite(sample[0]) and math.isfinite(sample[1])):
+        roll, pitch = float(sample[0]), float(sample[1])
+        if not (math.isfinite(roll) and math.isfinite(pitch)):
             self._last_missing = k
-        ordered = self._samples[i + 1:i + 1 + span]                     # oldest first
         reach = self._blocks * self._block
-        blocks = ordered[span - reach:].reshape(self._blocks, self._block, 2)
         whole = k - self._last_missing >= reach                         # no missing sample in the blocks
-        if whole:
-            means = np.add.reduce(blocks, axis=1) / self._block      # = blocks.mean(axis=1), bit for bit
-        else:                                          # the mean of the samples there are; NaN if none
-            seen = np.isfinite(blocks)
-            with np.errstate(invalid='ignore', divide='ignore'):
-                means = np.where(seen, blocks, 0.0).sum(axis=1) / seen.sum(axis=1)
-        means = means[::-1].T                                           # (2, blocks), newest block first
-        ring = self._features
-        ring[k % (self._horizon + 1)] = means
+        steps = self._horizon + 1
+        means = self._features[k % steps]                               # (2, blocks), newest block first
+        finite = _take_sample(self._samples, k % self._span, roll, pitch, self._block, whole, means, self._targets)
+        self._finite[k % steps] = finite
         # Row t = k - H is complete: its regressors and y(t) .. y(t + H). It is fitted unless a target is
         # missing or a whole block of its regressors is (a block mean is that of the samples there are).
-        z_row = ring[(k - self._horizon) % (self._horizon + 1)]
+        z_row = self._features[(k - self._horizon) % steps]
         since = k - self._last_missing
         if k >= reach + self._horizon - 1 and since > self._horizon and (since >= reach + self._horizon
-                                                                         or np.isfinite(z_row).all()):
-            targets = ordered[span - self._horizon - 1:]
+                                                                         or self._finite[(k - self._horizon) % steps]):
             if self._cross_model is not None:
-                self._cross_model.add(z_row.ravel(), targets.T.ravel())
+                self._cross_model.add(z_row.ravel(), self._targets.ravel())
                 if self._channel_models is not None and self._cross_model.rows >= self._cross_rows:
                     self._retired_resets += sum(model.resets for model in self._channel_models)
                     self._channel_models = None
             if self._channel_models is not None:
                 for c in (0, 1):
-                    self._channel_models[c].add(z_row[c], targets[:, c])
-        if k < reach - 1 or not (whole or np.isfinite(means).all()):
+                    self._channel_models[c].add(z_row[c], self._targets[c])
+        if k < reach - 1 or not (whole or finite):
             return None
-        return self._forecast(means, ring[k % (self._horizon + 1)])
+        return self._forecast(means)
 
-    def _forecast(self, means: np.ndarray, stored: np.ndarray) -> np.ndarray | None:
-        if self._channel_models is None:        # ``stored``: the means, contiguous (no copy to ravel)
-            return (stored.ravel() @ self._cross_model.coeffs).reshape(2, self._horizon + 1).T
-        if self._channel_models[0].rows < self._blocks:
+    def _forecast(self, means: np.ndarray) -> np.ndarray | None:
+        """The (H + 1, 2) forecast from the block means (2, blocks); None before a channel model has its rows."""
+        out = np.empty((self._horizon + 1, 2))
+        if self._channel_models is None:
+            self._cross_model.predict(means.ravel(), out, 0)    # ravel: a view (the ring's slot is contiguous)
+        elif self._channel_models[0].rows < self._blocks:
             return None
-        return np.column_stack([means[c] @ self._channel_models[c].coeffs for c in (0, 1)])
+        else:
+            for c in (0, 1):
+                self._channel_models[c].predict(means[c], out, c)
+        return out
