@@ -60,7 +60,9 @@ def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool) -
     assert log.legs.shape == offline.legs.shape == (n, 6)
     for name in ('truth', 'measured', 'legs', 'valve'):        # every sample of the chain arrived
         assert np.isfinite(getattr(log, name)).all(), name
-    np.testing.assert_allclose(log.legs, offline.legs, rtol=0, atol=1e-9)
+    # Bit for bit: the offline simulator reads the ship's attitude and the forecasts through the same
+    # quaternions the nodes send (the plant's adaptive steps would turn rounding into ~1e-9 m otherwise).
+    np.testing.assert_array_equal(log.legs, offline.legs)
     np.testing.assert_array_equal(log.used_forecast, offline.used_forecast)
     if mode == 'mpmpc':
         assert log.used_forecast[n // 2:].all()              # past the predictor's warm-up: MPMPC on forecasts
@@ -69,7 +71,7 @@ def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool) -
         np.testing.assert_allclose(getattr(log, name), getattr(offline, name), rtol=0, atol=1e-12, err_msg=name)
     np.testing.assert_array_equal(log.measured, offline.measured)
     np.testing.assert_array_equal(log.orders, offline.orders)
-    np.testing.assert_allclose(log.valve, offline.valve, rtol=0, atol=1e-9)     # valve units ~1, gain ~1e3/mm
+    np.testing.assert_array_equal(log.valve, offline.valve)
 
     scores = summarize(p, {mode: log}, duration_s, seed, timing={})
     assert_same_scores(scores, summarize(p, {mode: offline}, duration_s, seed, timing={}), 1e-9)

@@ -131,6 +131,12 @@ def test_the_base_slews_to_a_pose_that_jumps():
     assert limit_step((0.0, 0.1), (0.01, 0.095), 0.02) == ((0.01, 0.095), False)
     (roll, pitch), limited = limit_step((0.0, 0.1), (0.3, -0.2), 0.02)
     assert limited and roll == pytest.approx(0.02) and pitch == pytest.approx(0.08)
+    # A pose within reach is taken as it is, bit for bit (the offline simulator, which has no slew limit,
+    # must see the same attitude), also as the ship rolls through zero, where p + (t - p) loses t's digits.
+    rng = np.random.default_rng(0)
+    for target in rng.uniform(-1e-4, 1e-4, (500, 2)):
+        previous = tuple((target + rng.uniform(-0.02, 0.02, 2)).tolist())
+        assert limit_step(previous, tuple(target.tolist()), 0.02) == (tuple(target.tolist()), False)
 
 
 def test_a_sample_is_stale_once_its_deadline_has_passed():

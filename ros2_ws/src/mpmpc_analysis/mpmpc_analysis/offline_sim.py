@@ -15,7 +15,8 @@ import numpy as np
 
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.kinematics import stabilizing_leg_lengths
-from mpmpc_common.quaternion import rpy_from_quaternion
+from mpmpc_common.quaternion import attitude_through_quaternion, rpy_from_quaternion
+from mpmpc_common.quaternion_kernel import attitudes_through_quaternions
 from mpmpc_controller.saturation import SaturationCounter, SaturationLimits
 from mpmpc_controller.stabilizer import StabilizerController
 from mpmpc_plant.plants import make_plant
@@ -108,19 +109,21 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         ship_rng, imu_rng = ship_rngs(seed)
         ship = ShipMotion.from_params(params, ship_rng)
         imu = ImuSensor.from_params(params, imu_rng)
-        attitude0 = ship.attitude(0.0)
+        attitude0 = attitude_through_quaternion(*ship.attitude(0.0))
 
+        # The truth, the IMU's measurement and the base attitude the plant reads from the ship's pose.
         def sample(k: int):
             roll, pitch = ship.attitude(k * dt)
-            return roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch))[:2]
+            return (roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch))[:2],
+                    attitude_through_quaternion(roll, pitch))
     else:
         truth_in, measured_in = (np.asarray(a, dtype=float).tolist() for a in sea)
         n = min(n, len(truth_in))
         attitude0 = truth_in[0]
 
-        def sample(k: int):
+        def sample(k: int):          # a recorded truth is what the plant read from the poses already
             roll, pitch = truth_in[k]
-            return roll, pitch, tuple(measured_in[k])
+            return roll, pitch, tuple(measured_in[k]), (roll, pitch)
     predictor = MotionPredictor.from_params(params)
     controller = StabilizerController.from_params(params, mode)
     geometry = controller.geometry
@@ -153,17 +156,18 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     start = clock()
     for k in range(n):
         i = k % size
-        roll, pitch, measured = sample(k)
+        roll, pitch, measured, base = sample(k)
         if math.isfinite(measured[0] + measured[1]) or held is None:
             held = measured
         t0 = clock()
         forecast = predictor.update(*measured)
         t1 = clock()
-        out = controller.step(legs, held, None if forecast is None else forecast.horizon)
+        # The forecast as the controller reads it from the predictor's poses (equal to rounding).
+        out = controller.step(legs, held, None if forecast is None else attitudes_through_quaternions(forecast.horizon))
         t2 = clock()
         saturation.count(out.valve, out.reference_limited, legs)
         log.legs[i] = legs
-        legs = plant.step(out.valve, (roll, pitch))
+        legs = plant.step(out.valve, base)
         t3 = clock()
         # As the node does in real time: the re-selections due run after the sample's chain, untimed.
         if predictor.maintenance_due:

@@ -149,7 +149,8 @@ def limit_step(previous: tuple[float, float], target: tuple[float, float],
     its integration (a 5 degree jump did), so the plant slews to a pose that jumps, whether it came
     after a pause or from a foreign publisher. Returns the attitude and whether it was limited.
     """
-    out = tuple(p + min(max(t - p, -max_step), max_step) for p, t in zip(previous, target))
+    # The target itself when it is within reach (p + (t - p) is not always t in floating point).
+    out = tuple(t if abs(t - p) <= max_step else p + math.copysign(max_step, t - p) for p, t in zip(previous, target))
     return out, out != tuple(target)
 
 

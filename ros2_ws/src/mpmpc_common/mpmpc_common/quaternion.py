@@ -28,6 +28,16 @@ def rpy_from_quaternion(x: float, y: float, z: float, w: float) -> tuple[float, 
     return roll, pitch, yaw
 
 
+def attitude_through_quaternion(roll: float, pitch: float) -> tuple[float, float]:
+    """(roll, pitch) [rad] as a node reads them from the quaternion another node sent (yaw 0).
+
+    Equal to rounding; the offline simulator passes the ship's attitude through it where the graph
+    sends a pose, so that both compute with the same numbers.
+    """
+    roll_out, pitch_out, _ = rpy_from_quaternion(*quaternion_from_rpy(roll, pitch))
+    return roll_out, pitch_out
+
+
 def quaternions_from_rpy(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
     """Vectorised :func:`quaternion_from_rpy` at zero yaw: (n,) roll, pitch [rad] -> (n, 4) (x, y, z, w)."""
     half_roll, half_pitch = np.divide(roll, 2), np.divide(pitch, 2)

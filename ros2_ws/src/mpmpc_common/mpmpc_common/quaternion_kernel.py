@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numba import njit
 
+from mpmpc_common.quaternion import quaternions_from_rpy
+
 
 @njit(cache=True)
 def roll_pitch_from_quaternions(orientations: np.ndarray, attitudes: np.ndarray) -> None:
@@ -21,3 +23,15 @@ def roll_pitch_from_quaternions(orientations: np.ndarray, attitudes: np.ndarray)
         x, y, z, w = orientations[i, 0], orientations[i, 1], orientations[i, 2], orientations[i, 3]
         attitudes[i, 0] = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
         attitudes[i, 1] = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
+
+
+def attitudes_through_quaternions(attitudes: np.ndarray) -> np.ndarray:
+    """(n, 2) roll, pitch [rad] as the controller reads them from the forecast the predictor sent.
+
+    Equal to rounding: the predictor sends :func:`mpmpc_common.quaternion.quaternions_from_rpy`, the
+    controller converts back with :func:`roll_pitch_from_quaternions`; the offline simulator does the
+    same, so that both compute with the same numbers. Returns a new (n, 2) array.
+    """
+    out = np.empty((len(attitudes), 2))
+    roll_pitch_from_quaternions(quaternions_from_rpy(attitudes[:, 0], attitudes[:, 1]), out)
+    return out
