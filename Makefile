@@ -92,6 +92,7 @@ test-py312:
 
 bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
+	$(PY) tests/benchmarks/bench_plant_integrator.py
 	$(PY) tests/benchmarks/bench_predictor.py
 	$(PY) tests/benchmarks/bench_graph.py
 	$(PY) tests/benchmarks/bench_protocol_floor.py

@@ -103,9 +103,10 @@ def energy(plant, params):
             + 0.5 * w @ plant.mass.inertia_kgm2 @ w + moving_mass(params) * G * y[hp.POS + 2])
 
 
-def test_work_of_the_leg_forces_equals_the_change_of_energy():
+def energy_balance(tolerance):
+    """Largest |work of the leg forces - change of energy| over 0.6 s of valve sines, relative to the work."""
     params = hydraulic_params(viscous_friction_n_s_m=0.0, coulomb_friction_n=0.0, internal_leakage_m3_s_pa=0.0,
-                              external_leakage_m3_s_pa=0.0, dead_time_s=0.0)
+                              external_leakage_m3_s_pa=0.0, dead_time_s=0.0, tolerance=tolerance)
     plant = HydraulicPlant.from_params(params, (0.0, 0.0))
     e0 = energy(plant, params)
     work, gained = [], []
@@ -114,10 +115,16 @@ def test_work_of_the_leg_forces_equals_the_change_of_energy():
         work.append(plant.state[hp.WORK])
         gained.append(energy(plant, params) - e0)
     work = np.array(work)
-    # The balance is exact in the continuum; RK4's share converges at 4th order (2.5e-9 of the
-    # energy exchanged at 40 steps a sample, 1.5e-10 at 80).
-    assert np.abs(work - np.array(gained)).max() <= 1e-8 * np.abs(work).max()
     assert np.abs(work).max() > 1.0 and plant.end_stop_samples.sum() == 0
+    return np.abs(work - np.array(gained)).max() / np.abs(work).max()
+
+
+def test_work_of_the_leg_forces_equals_the_change_of_energy():
+    # The balance is exact in the continuum; the integrator's share shrinks with its tolerance (2.5e-8
+    # of the energy exchanged at the default 1e-6, 1.5e-10 at 1e-8).
+    default = energy_balance(load_parameters()['plant.hydraulic.tolerance'])
+    assert default <= 1e-7
+    assert energy_balance(1e-8) <= default / 30
 
 
 def test_pressures_stay_between_vapour_and_relief_under_valve_bangs_and_stop_impacts():
@@ -163,6 +170,10 @@ def test_end_stops_hold_a_leg_driven_into_them():
     assert geometry.leg_min_m - deflection <= lo and hi <= geometry.leg_max_m + deflection
     assert geometry.leg_min_m - 5e-4 <= lo and hi <= geometry.leg_max_m + 5e-4      # sub-mm in fact
     assert plant.end_stop_samples.min() > 300
+    # A stalled leg's chamber is the stiffest mode (~9100 1/s, 10x the oil columns): met by shorter steps.
+    # Only the impacts, where the stop's damper force jumps from 0 to c v, are a discontinuity no step
+    # resolves: each is taken at the shortest step, once (the six legs hit each end together).
+    assert plant.step_counts[hp.STEPS_FORCED] <= 2
 
 
 def steady_heave_speed(params, command):
@@ -218,7 +229,7 @@ def test_loaded_legs_at_zero_input_creep_only_by_leakage(leaky):
         assert np.abs(plant.leg_velocities_mps).max() < 1e-11
 
 
-def test_rk4_agrees_with_radau_over_a_dynamic_manoeuvre():
+def test_integrator_agrees_with_radau_over_a_dynamic_manoeuvre():
     params = hydraulic_params(dead_time_s=0.0)
     plant = HydraulicPlant.from_params(params, TILT)
     reference = plant.state
@@ -234,22 +245,24 @@ def test_rk4_agrees_with_radau_over_a_dynamic_manoeuvre():
         assert sol.success
         reference = sol.y[:, -1]
     y = plant.state
-    # RK4 is 4th order on smooth stretches, but each spool reversal through the critical centre is a
-    # kink of the flow law (dq/dx_v jumps from the P-A/B-T to the P-B/A-T edges) that costs O(h^2):
-    # at 40 steps a sample the manoeuvre's 18 reversals leave ~5 um in position and ~20 kPa in the
-    # chambers (both 4x smaller at 80 steps), far below what the controller or the scores resolve.
-    np.testing.assert_allclose(y[hp.POS:hp.POS + 3], reference[hp.POS:hp.POS + 3], atol=1.5e-5)
-    np.testing.assert_allclose(y[hp.VEL:hp.VEL + 3], reference[hp.VEL:hp.VEL + 3], atol=1e-3)
-    np.testing.assert_allclose(y[hp.OMEGA:hp.OMEGA + 3], reference[hp.OMEGA:hp.OMEGA + 3], atol=3e-3)
-    np.testing.assert_allclose(y[hp.SPOOL:hp.PSI_A], reference[hp.SPOOL:hp.PSI_A], atol=1e-7)
-    np.testing.assert_allclose(y[hp.PSI_A:hp.WORK], reference[hp.PSI_A:hp.WORK], atol=1e5)
+    # Each spool reversal through the critical centre is a kink of the flow law (dq/dx_v jumps from the
+    # P-A/B-T to the P-B/A-T edges); the error control shortens the steps there (~30 a sample on this
+    # manoeuvre), so its 18 reversals leave 21 nm, 0.1 um/s and 14 Pa at the default tolerance (fixed RK4
+    # steps of 0.25 ms left 5 um and 20 kPa).
+    np.testing.assert_allclose(y[hp.POS:hp.POS + 3], reference[hp.POS:hp.POS + 3], atol=1e-7)
+    np.testing.assert_allclose(y[hp.VEL:hp.VEL + 3], reference[hp.VEL:hp.VEL + 3], atol=5e-7)
+    np.testing.assert_allclose(y[hp.OMEGA:hp.OMEGA + 3], reference[hp.OMEGA:hp.OMEGA + 3], atol=1.5e-6)
+    np.testing.assert_allclose(y[hp.SPOOL:hp.PSI_A], reference[hp.SPOOL:hp.PSI_A], atol=5e-8)
+    np.testing.assert_allclose(y[hp.PSI_A:hp.WORK], reference[hp.PSI_A:hp.WORK], atol=50.0)
     assert np.ptp(reference[hp.PSI_A:hp.PSI_B]) > 1e5
+    assert plant.step_counts[hp.STEPS_FORCED] == 0
 
 
 def test_stiff_plant_tracking_its_legs_sits_where_the_kinematics_puts_it():
-    # Oil 10x stiffer (steps 10x shorter): the frames and conventions of the dynamic model, its base
-    # motion and the project's kinematics must agree, and the legs must hold the platform still.
-    params = hydraulic_params(bulk_modulus_pa=1.2e10, substeps=400, dead_time_s=0.0)
+    # Oil 10x stiffer (the integrator shortens its steps ~3x by itself): the frames and conventions of the
+    # dynamic model, its base motion and the project's kinematics must agree, and the legs must hold the
+    # platform still.
+    params = hydraulic_params(bulk_modulus_pa=1.2e10, dead_time_s=0.0)
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
     attitude = lambda k: (0.05 * math.sin(0.9 * k * 0.01), 0.03 * math.sin(0.6 * k * 0.01 + 0.5))  # noqa: E731

@@ -45,7 +45,9 @@ def bench_hydraulic_plant(params, steps: int = 5000) -> None:
         plant.step(commands[k], attitude)
         ns[k] = clock() - t0
     us = ns / 1e3
-    print(f"hydraulic plant step ({params['plant.hydraulic.substeps']} RK4 steps): p50 {np.percentile(us, 50):.1f} us, "
+    accepted, rejected, _ = plant.step_counts / (steps + 1)
+    print(f"hydraulic plant step (tolerance {params['plant.hydraulic.tolerance']:g}: {accepted:.1f} steps and "
+          f'{rejected:.2f} rejected a sample): p50 {np.percentile(us, 50):.1f} us, '
           f'p99 {np.percentile(us, 99):.1f} us (goal p99 <= {HYDRAULIC_GOAL_P99_US:.0f}); first build and step '
           f'{first_s:.2f} s (JIT compile, or the numba cache)')
 

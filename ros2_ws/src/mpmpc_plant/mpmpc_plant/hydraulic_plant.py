@@ -28,12 +28,16 @@ at tau = (t - t_k) / T, at most theta''' T^3 (~3e-8 rad for 1.5 deg of roll at
 0.84 rad/s, T = 10 ms); the next sample restarts from the true attitude, so the
 base jumps by that much at the samples.
 
-Integration: classical RK4, ``substeps`` fixed steps per sample, in a numba
-kernel on preallocated arrays. The fastest modes are real: an orifice fully
-open near zero drop into a stroke-end chamber (a leg stalled on its stop),
-lambda = beta / V_dead K / sqrt(p_tr) ~ -9100 1/s at the defaults; the oil
-columns sit near -875 +- 160j 1/s at mid-stroke. The default 40 steps of
-0.25 ms give |lambda h| <= 2.3, inside RK4's real-axis limit 2.79.
+Integration: adaptive Dormand-Prince 5(4) with PI step control, in a numba kernel on preallocated
+arrays, each sample from its start to its end (the command and the base extrapolation change there).
+The tolerance bounds each step's local error in units of 1 mm, 1 MPa, ... (``error_scales``); the
+longest step is 2.5 / rho(J) of the Jacobian at the initial state, inside the method's stability
+boundary ~3.3, so that a state at rest stays at rest. The fastest modes: the oil columns near -880 +-
+160j 1/s at mid-stroke (the longest step 2.8 ms at the defaults), an orifice fully open near zero
+drop into a stroke-end chamber (a leg stalled on its stop) ~ -9100 1/s, met by shorter steps; the
+error control also shortens the steps at the flow law's kink, each spool reversal through the
+critical centre. An end-stop impact, where the stop's damper force jumps, is taken at the shortest
+step (1e-4 of a sample) and counted in ``step_counts``.
 """
 from __future__ import annotations
 
@@ -215,49 +219,159 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
     dy[WORK] = power
 
 
-@njit(cache=True)
-def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time_s: float, substeps: int,
-            prm: np.ndarray, base_joints: np.ndarray, top_joints: np.ndarray, inertia: np.ndarray,
-            inertia_inv: np.ndarray, work: np.ndarray, legs: np.ndarray, events: np.ndarray) -> None:
-    """Integrate one sample in place with ``substeps`` RK4 steps.
+# Dormand-Prince 5(4) (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODEs I, 2nd ed., table
+# II.5.2): nodes, stages, the 5th-order weights and the weights of the error estimate (5th - 4th order).
+_C2, _C3, _C4, _C5 = 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0
+_A21 = 1.0 / 5.0
+_A31, _A32 = 3.0 / 40.0, 9.0 / 40.0
+_A41, _A42, _A43 = 44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0
+_A51, _A52, _A53, _A54 = 19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0
+_A61, _A62, _A63, _A64, _A65 = 9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0
+_B1, _B3, _B4, _B5, _B6 = 35.0 / 384.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0
+_E1, _E3, _E4, _E5, _E6, _E7 = (71.0 / 57600.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0, 22.0 / 525.0,
+                                -1.0 / 40.0)
+# Step-size control (Hairer, Norsett & Wanner I, II.4 and DOPRI5): PI control with beta = 0.04 (smooth steps
+# where stability, not accuracy, limits them, as the oil columns do), safety 0.9, growth within [0.2, 5],
+# no growth right after a rejection.
+_SAFETY, _PI_BETA, _GROW_MIN, _GROW_MAX = 0.9, 0.04, 0.2, 5.0
+_EXPONENT = 0.2 - 0.75 * _PI_BETA
+# Shortest step, as a share of the sample: a step still failing the tolerance there is taken anyway and
+# counted (bounds the work of a sample at ~6e4 evaluations).
+_MIN_STEP_SHARE = 1.0e-4
+# Longest step, times the spectral radius of the Jacobian at the initial state: inside DP5's stability
+# region (its boundary is at |lambda h| ~ 3.3 along the rays of the oil columns' eigenvalues), so that a
+# state at rest stays at rest instead of being held at the tolerance by rejected steps.
+_STABLE_STEP = 2.5
+# The first step tried, as a share of the sample; the control finds its own within a sample or two.
+_FIRST_STEP_SHARE = 0.1
+# Counters of ``step_counts``: accepted, rejected and forced (taken at the shortest step) steps.
+STEPS_ACCEPTED, STEPS_REJECTED, STEPS_FORCED = range(3)
 
-    ``work`` is scratch (5, 38); on return ``legs`` (5, 6) holds the per-leg outputs at the end of
-    the sample and ``events`` (3, 6) flags, per leg, an end-stop contact, a cavitating chamber or a
-    chamber above relief cracking at any step of the sample (see ``rhs`` for the other arguments).
+
+def error_scales(spool_natural_freq_rad_s: float) -> np.ndarray:
+    """The unit each state's local error is measured in, for the tolerance of :func:`advance`, shape (38,).
+
+    1 mm and 0.1 m/s of the centre of mass, 1e-3 of the quaternion and 0.1 rad/s (about the platform's
+    motion at sea), the full spool travel and its rate at the valve's bandwidth, 1 MPa of pressure (a
+    tenth of the supply); the work is a diagnostic, integrated along but not controlled.
     """
-    h = sample_time_s / substeps
-    k1, k2, k3, k4, tmp = work[0], work[1], work[2], work[3], work[4]
-    events[:] = 0
+    scales = np.zeros(STATE_SIZE)
+    scales[POS:POS + 3] = 1.0e-3
+    scales[VEL:VEL + 3] = 0.1
+    scales[QUAT:QUAT + 4] = 1.0e-3
+    scales[OMEGA:OMEGA + 3] = 0.1
+    scales[SPOOL:SPOOL + 6] = 1.0
+    scales[SPOOL_RATE:SPOOL_RATE + 6] = spool_natural_freq_rad_s
+    scales[PSI_A:WORK] = 1.0e6
+    return scales
+
+
+@njit(cache=True)
+def _flag_events(y: np.ndarray, legs: np.ndarray, prm: np.ndarray, events: np.ndarray) -> None:
+    for i in range(6):
+        if legs[LEG_LENGTH, i] < prm[_LMIN] or legs[LEG_LENGTH, i] > prm[_LMAX]:
+            events[EVENT_END_STOP, i] = 1
+        if y[PSI_A + i] < prm[_PV] or y[PSI_B + i] < prm[_PV]:
+            events[EVENT_CAVITATION, i] = 1
+        if legs[PRESSURE_A, i] > prm[_PREL] or legs[PRESSURE_B, i] > prm[_PREL]:
+            events[EVENT_RELIEF, i] = 1
+
+
+@njit(cache=True)
+def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time_s: float, step_s: np.ndarray,
+            max_step_s: float, tolerance: float, scales: np.ndarray, prm: np.ndarray, base_joints: np.ndarray,
+            top_joints: np.ndarray, inertia: np.ndarray, inertia_inv: np.ndarray, work: np.ndarray, legs: np.ndarray,
+            events: np.ndarray, step_counts: np.ndarray) -> None:
+    """Integrate one sample in place with adaptive Dormand-Prince 5(4) steps.
+
+    A step is accepted when the RMS over the state of its local error estimate, each component in
+    units of ``scales`` (38,), is at most ``tolerance``; no step is longer than ``max_step_s`` [s], and
+    the last one is cut to end on the sample. ``step_s`` (1,) carries the proposed step [s] from
+    sample to sample. ``work`` is scratch (9, 38). On return ``legs`` (5, 6) holds the per-leg outputs
+    at the end of the sample, ``events`` (3, 6) flags per leg an end-stop contact, a cavitating
+    chamber or a chamber above relief cracking at the start or the end of any step of the sample, and
+    ``step_counts`` (3,) has grown by the steps taken (see ``rhs`` for the other arguments).
+    """
+    k1, k2, k3, k4, k5, k6, k7 = work[0], work[1], work[2], work[3], work[4], work[5], work[6]
+    stage, trial = work[7], work[8]
     n = y.size
-    for step in range(substeps):
-        t = step * h
-        rhs(t, y, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv, k1, legs)
-        for i in range(6):
-            if legs[LEG_LENGTH, i] < prm[_LMIN] or legs[LEG_LENGTH, i] > prm[_LMAX]:
-                events[EVENT_END_STOP, i] = 1
-            if y[PSI_A + i] < prm[_PV] or y[PSI_B + i] < prm[_PV]:
-                events[EVENT_CAVITATION, i] = 1
-            if legs[PRESSURE_A, i] > prm[_PREL] or legs[PRESSURE_B, i] > prm[_PREL]:
-                events[EVENT_RELIEF, i] = 1
+    min_step = _MIN_STEP_SHARE * sample_time_s
+    events[:] = 0
+    rhs(0.0, y, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv, k1, legs)
+    _flag_events(y, legs, prm, events)
+    t = 0.0
+    h = min(max(step_s[0], min_step), max_step_s)
+    previous_error = 1.0e-4
+    rejected = False
+    done = False
+    # ``while True`` with a ``break`` lost the step size between iterations under numba 0.68.1: a flag ends it.
+    while not done:
+        # The last step ends on the sample; one within 10 % of the rest takes the rest.
+        hs = h
+        last = False
+        if t + 1.1 * h >= sample_time_s:
+            hs = sample_time_s - t
+            last = True
         for j in range(n):
-            tmp[j] = y[j] + 0.5 * h * k1[j]
-        rhs(t + 0.5 * h, tmp, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+            stage[j] = y[j] + hs * _A21 * k1[j]
+        rhs(t + _C2 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
             inertia_inv, k2, legs)
         for j in range(n):
-            tmp[j] = y[j] + 0.5 * h * k2[j]
-        rhs(t + 0.5 * h, tmp, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+            stage[j] = y[j] + hs * (_A31 * k1[j] + _A32 * k2[j])
+        rhs(t + _C3 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
             inertia_inv, k3, legs)
         for j in range(n):
-            tmp[j] = y[j] + h * k3[j]
-        rhs(t + h, tmp, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv,
-            k4, legs)
+            stage[j] = y[j] + hs * (_A41 * k1[j] + _A42 * k2[j] + _A43 * k3[j])
+        rhs(t + _C4 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+            inertia_inv, k4, legs)
         for j in range(n):
-            y[j] += h / 6.0 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
-        qn = 1.0 / math.sqrt(y[QUAT] ** 2 + y[QUAT + 1] ** 2 + y[QUAT + 2] ** 2 + y[QUAT + 3] ** 2)
-        for j in range(QUAT, QUAT + 4):
-            y[j] *= qn
-    rhs(sample_time_s, y, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv,
-        k1, legs)
+            stage[j] = y[j] + hs * (_A51 * k1[j] + _A52 * k2[j] + _A53 * k3[j] + _A54 * k4[j])
+        rhs(t + _C5 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+            inertia_inv, k5, legs)
+        for j in range(n):
+            stage[j] = y[j] + hs * (_A61 * k1[j] + _A62 * k2[j] + _A63 * k3[j] + _A64 * k4[j] + _A65 * k5[j])
+        rhs(t + hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv,
+            k6, legs)
+        for j in range(n):
+            trial[j] = y[j] + hs * (_B1 * k1[j] + _B3 * k3[j] + _B4 * k4[j] + _B5 * k5[j] + _B6 * k6[j])
+        rhs(t + hs, trial, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv,
+            k7, legs)
+        total, controlled = 0.0, 0
+        for j in range(n):
+            if scales[j] > 0.0:
+                e = hs * (_E1 * k1[j] + _E3 * k3[j] + _E4 * k4[j] + _E5 * k5[j] + _E6 * k6[j] + _E7 * k7[j])
+                e /= scales[j]
+                total += e * e
+                controlled += 1
+        error = math.sqrt(total / controlled) / tolerance
+        if not math.isfinite(error):                # shortened down to the shortest step, then taken
+            error = math.inf
+        if error <= 1.0 or hs <= min_step:
+            if error > 1.0:
+                step_counts[STEPS_FORCED] += 1
+            step_counts[STEPS_ACCEPTED] += 1
+            for j in range(n):
+                y[j] = trial[j]
+                k1[j] = k7[j]                       # first same as last: legs holds the outputs at y
+            _flag_events(y, legs, prm, events)
+            grow = _SAFETY * max(error, 1.0e-10) ** -_EXPONENT * previous_error ** _PI_BETA
+            grow = min(_GROW_MAX if not rejected else 1.0, max(_GROW_MIN, grow))
+            previous_error = min(max(error, 1.0e-4), 1.0)
+            rejected = False
+            proposed = hs * grow
+            if last and hs < h:             # a step cut short to end the sample says nothing against h
+                proposed = max(h, proposed)
+            t += hs
+            h = min(proposed, max_step_s)
+            done = last
+        else:
+            step_counts[STEPS_REJECTED] += 1
+            h = max(min_step, hs * max(_GROW_MIN, _SAFETY * error ** -0.2))
+            rejected = True
+    qn = 1.0 / math.sqrt(y[QUAT] ** 2 + y[QUAT + 1] ** 2 + y[QUAT + 2] ** 2 + y[QUAT + 3] ** 2)
+    for j in range(QUAT, QUAT + 4):
+        y[j] *= qn
+    step_s[0] = h
 
 
 @njit(cache=True)
@@ -280,10 +394,10 @@ def quadratic_extrapolation(history: np.ndarray, coef: np.ndarray) -> None:
 
 @njit(cache=True)
 def sample_step(y: np.ndarray, command: np.ndarray, roll: float, pitch: float, history: np.ndarray,
-                base_coef: np.ndarray, line: np.ndarray, head: int, sample_time_s: float, substeps: int,
-                prm: np.ndarray, base_joints: np.ndarray, top_joints: np.ndarray, inertia: np.ndarray,
-                inertia_inv: np.ndarray, work: np.ndarray, legs: np.ndarray, events: np.ndarray,
-                event_samples: np.ndarray) -> int:
+                base_coef: np.ndarray, line: np.ndarray, head: int, sample_time_s: float, step_s: np.ndarray,
+                max_step_s: float, tolerance: float, scales: np.ndarray, prm: np.ndarray, base_joints: np.ndarray,
+                top_joints: np.ndarray, inertia: np.ndarray, inertia_inv: np.ndarray, work: np.ndarray,
+                legs: np.ndarray, events: np.ndarray, event_samples: np.ndarray, step_counts: np.ndarray) -> int:
     """One plant sample: the attitude (roll, pitch) [rad] of sample k enters the history (2, 3), the
     command u(k) (6,) the dead-time line; then :func:`advance`.
 
@@ -303,8 +417,8 @@ def sample_step(y: np.ndarray, command: np.ndarray, roll: float, pitch: float, h
         head = (head + 1) % line.shape[0]
     else:
         valve = command
-    advance(y, valve, base_coef, sample_time_s, substeps, prm, base_joints, top_joints, inertia, inertia_inv,
-            work, legs, events)
+    advance(y, valve, base_coef, sample_time_s, step_s, max_step_s, tolerance, scales, prm, base_joints,
+            top_joints, inertia, inertia_inv, work, legs, events, step_counts)
     event_samples += events
     return head
 
@@ -345,7 +459,10 @@ class HydraulicPlant:
         self._top_joints = np.ascontiguousarray(geometry.top_joints - mass.com_in_p)
         self._inertia = np.ascontiguousarray(mass.inertia_kgm2)
         self._inertia_inv = np.ascontiguousarray(np.linalg.inv(mass.inertia_kgm2))
-        self._work = np.zeros((5, STATE_SIZE))
+        self._work = np.zeros((9, STATE_SIZE))
+        self._scales = error_scales(hydraulics.spool_natural_freq_rad_s)
+        self._step_s = np.array([_FIRST_STEP_SHARE * self.sample_time_s])
+        self.step_counts = np.zeros(3, dtype=np.int64)     # STEPS_ACCEPTED, STEPS_REJECTED, STEPS_FORCED so far
         self._legs = np.zeros((5, 6))
         self._events = np.zeros((3, 6), dtype=np.int64)
         self._line = np.zeros((self.delay_steps, 6))
@@ -368,6 +485,29 @@ class HydraulicPlant:
         expected = stabilizing_leg_lengths(geometry, attitude[0], attitude[1], self.depth_m)
         if not np.allclose(self._legs[LEG_LENGTH], expected, atol=1e-12):
             raise AssertionError('initial leg lengths differ from the stabilising ones')
+        self.max_step_s = min(self.sample_time_s, _STABLE_STEP / self.spectral_radius())
+        # Load (or compile) the sample's kernel now, not inside the first sample (in real time, a late tick).
+        sample_step(self._y.copy(), np.zeros(6), 0.0, 0.0, self._history.copy(), self._coef.copy(), self._line.copy(),
+                    0, self.sample_time_s, self._step_s.copy(), self.max_step_s, hydraulics.tolerance, self._scales,
+                    self._prm, self._base_joints, self._top_joints, self._inertia, self._inertia_inv,
+                    self._work.copy(), self._legs.copy(), self._events.copy(), self.event_samples.copy(),
+                    self.step_counts.copy())
+
+    def spectral_radius(self) -> float:
+        """Largest |eigenvalue| of the right-hand side's Jacobian at the present state, closed valves [1/s].
+
+        By central differences of a millionth of each state's error scale; the work is left out (nothing
+        depends on it).
+        """
+        controlled = np.flatnonzero(self._scales)
+        jacobian = np.empty((controlled.size, controlled.size))
+        for column, j in enumerate(controlled):
+            delta = np.zeros(STATE_SIZE)
+            delta[j] = 1.0e-6 * self._scales[j]
+            ahead, behind = (self.derivative(0.0, self._y + sign * delta, np.zeros(6), self._coef)
+                             for sign in (1.0, -1.0))
+            jacobian[:, column] = (ahead - behind)[controlled] / (2.0 * delta[j])
+        return float(np.abs(np.linalg.eigvals(jacobian)).max())
 
     @classmethod
     def from_params(cls, params: Mapping, initial_attitude: tuple[float, float]) -> 'HydraulicPlant':
@@ -479,14 +619,14 @@ class HydraulicPlant:
         The command enters the dead-time line; the one given ``delay_steps`` samples ago drives
         the spools over [t_k, t_k+1]. Returns the leg lengths y(k+1) [m].
         """
-        u = np.asarray(valve_input, dtype=float)
+        u = np.array(valve_input, dtype=float)           # writable: the kernel's type loaded at construction
         if u.shape != (6,) or not math.isfinite(u.sum()):
             raise ValueError(f'valve input must be 6 finite numbers, got {u!r}')
         self._line_head = sample_step(self._y, u, float(ship_attitude[0]), float(ship_attitude[1]), self._history,
-                                      self._coef, self._line, self._line_head, self.sample_time_s,
-                                      self.hydraulics.substeps, self._prm, self._base_joints, self._top_joints,
-                                      self._inertia, self._inertia_inv, self._work, self._legs, self._events,
-                                      self.event_samples)
+                                      self._coef, self._line, self._line_head, self.sample_time_s, self._step_s,
+                                      self.max_step_s, self.hydraulics.tolerance, self._scales, self._prm,
+                                      self._base_joints, self._top_joints, self._inertia, self._inertia_inv,
+                                      self._work, self._legs, self._events, self.event_samples, self.step_counts)
         return self._legs[LEG_LENGTH].copy()
 
 

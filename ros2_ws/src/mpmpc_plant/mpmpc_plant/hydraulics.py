@@ -50,8 +50,8 @@ class HydraulicParameters:
     ----------
     dead_time_s : float
         Transport delay of the valve command [s].
-    substeps : int
-        RK4 steps per sample.
+    tolerance : float
+        Local error allowed a step of the plant's integrator, in units of its state's scales [-].
     supply_pressure_pa, tank_pressure_pa, vapour_pressure_pa : float
         Absolute pressures of supply, return line and cavitation [Pa].
     relief_pressure_pa : float
@@ -79,7 +79,7 @@ class HydraulicParameters:
     """
 
     dead_time_s: float
-    substeps: int
+    tolerance: float
     supply_pressure_pa: float
     tank_pressure_pa: float
     vapour_pressure_pa: float

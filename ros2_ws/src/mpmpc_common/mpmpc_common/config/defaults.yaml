@@ -74,7 +74,7 @@
         delay_steps: 6                           # paper FIGURE 11: 60 ms
       hydraulic:                   # the hydraulic plant (mpmpc_plant.hydraulics): one 40/20 mm cylinder, 200 mm stroke, and its valve per leg; absolute pressures
         dead_time_s: 0.06                        # paper FIGURE 11: 60 ms from command to motion (signal path, amplifier); a whole number of samples
-        substeps: 40                             # RK4 steps per 10 ms sample (0.25 ms): stable with margin for the fastest modes (orifices near zero drop and the oil columns at the stroke ends, a few thousand 1/s)
+        tolerance: 1.0e-6                        # adaptive Dormand-Prince 5(4) steps: RMS local error a step <= 1e-6 of 1 mm, 1 MPa, ... (hydraulic_plant.error_scales); by measurement (tests/benchmarks/bench_plant_integrator.py, docs/plant.md): on the default run legs within 0.01 um and pressures 70 Pa of tolerance 1e-11, 5.9 steps a sample
         supply_pressure_pa: 10.0e+6              # 100 bar constant-pressure supply, usual for a small servo-proportional unit
         tank_pressure_pa: 0.2e+6                 # 1 bar gauge back-pressure of the return line (2 bar absolute)
         vapour_pressure_pa: 5.0e+3               # cavitation (air release) pressure of mineral oil, 0.05 bar absolute
