@@ -162,8 +162,11 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         t0 = clock()
         forecast = predictor.update(*measured)
         t1 = clock()
-        # The forecast as the controller reads it from the predictor's poses (equal to rounding).
-        out = controller.step(legs, held, None if forecast is None else attitudes_through_quaternions(forecast.horizon))
+        # The forecast as the controller reads it from the predictor's poses (equal to rounding): the
+        # graph's transport, not the controller's step.
+        received = None if forecast is None else attitudes_through_quaternions(forecast.horizon)
+        t1_received = clock()
+        out = controller.step(legs, held, received)
         t2 = clock()
         saturation.count(out.valve, out.reference_limited, legs)
         log.legs[i] = legs
@@ -172,7 +175,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         # As the node does in real time: the re-selections due run after the sample's chain, untimed.
         if predictor.maintenance_due:
             predictor.maintain()
-        ns_pred[k], ns_ctrl[k], ns_plant[k] = t1 - t0, t2 - t1, t3 - t2
+        ns_pred[k], ns_ctrl[k], ns_plant[k] = t1 - t0, t2 - t1_received, t3 - t2
         log.truth[i] = roll, pitch
         log.measured[i] = measured
         log.valve[i] = out.valve
