@@ -2,9 +2,11 @@
 
 A lockstep run of the graph is the offline simulation, computed by the same
 step-wise objects in the same order; the only difference is the wire. The IMU
-reports a quaternion in both (``ImuSensor.measure_orientation``), so the predictor sees
-bit-identical samples; forecasts cross the wire as quaternions too, which costs
-roundoff (~1e-16) only.
+reports a quaternion in both (``ImuSensor.measure_orientation``), and the offline
+simulator passes the ship's pose and the forecasts through the quaternions the nodes
+send, so every node computes with the numbers it does offline: legs and commands
+are equal bit for bit (the truth and forecasts the monitor logs differ from the
+offline ones by the round trip, ~1e-16).
 """
 from __future__ import annotations
 
@@ -67,7 +69,7 @@ def check_lockstep_run(params, mode: str, duration_s: float, in_process: bool) -
     if mode == 'mpmpc':
         assert log.used_forecast[n // 2:].all()              # past the predictor's warm-up: MPMPC on forecasts
 
-    for name in ('truth', 'measured', 'filtered', 'forecast', 'legs', 'reference'):
+    for name in ('truth', 'filtered', 'forecast', 'reference'):
         np.testing.assert_allclose(getattr(log, name), getattr(offline, name), rtol=0, atol=1e-12, err_msg=name)
     np.testing.assert_array_equal(log.measured, offline.measured)
     np.testing.assert_array_equal(log.orders, offline.orders)

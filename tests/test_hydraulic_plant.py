@@ -1,5 +1,7 @@
 """The hydraulic plant against independent facts: statics, energy, flow laws, limits, integrator, frames."""
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -256,6 +258,29 @@ def test_integrator_agrees_with_radau_over_a_dynamic_manoeuvre():
     np.testing.assert_allclose(y[hp.PSI_A:hp.WORK], reference[hp.PSI_A:hp.WORK], atol=50.0)
     assert np.ptp(reference[hp.PSI_A:hp.PSI_B]) > 1e5
     assert plant.step_counts[hp.STEPS_FORCED] == 0
+
+
+_NOT_FINITE_STATE = """
+import numpy as np
+from mpmpc_common.parameters import load_parameters
+from mpmpc_plant import hydraulic_plant as hp
+plant = hp.HydraulicPlant.from_params(load_parameters(), (0.0, 0.0))
+plant._y[hp.PSI_A] = np.nan                       # fault injection: no public input makes it
+for _ in range(3):
+    legs = plant.step(np.zeros(6), (0.0, 0.0))
+assert not np.isfinite(legs).any(), legs
+assert plant.step_counts[hp.STEPS_FORCED] == 3, plant.step_counts   # one step a sample, then it ends
+print('returned')
+"""
+
+
+def test_a_state_that_is_not_finite_ends_each_sample_at_once():
+    # In a process of its own: a hang in the compiled loop could not be interrupted here.
+    done = subprocess.run([sys.executable, '-c', _NOT_FINITE_STATE], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == 'returned', done.stderr
+    plant = HydraulicPlant.from_params(hydraulic_params(), (0.0, 0.0))
+    with pytest.raises(ValueError, match='ship attitude must be finite'):
+        plant.step(np.zeros(6), (math.nan, 0.0))
 
 
 def test_stiff_plant_tracking_its_legs_sits_where_the_kinematics_puts_it():

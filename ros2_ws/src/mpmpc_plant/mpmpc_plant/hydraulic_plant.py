@@ -285,8 +285,10 @@ def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time
     """Integrate one sample in place with adaptive Dormand-Prince 5(4) steps.
 
     A step is accepted when the RMS over the state of its local error estimate, each component in
-    units of ``scales`` (38,), is at most ``tolerance``; no step is longer than ``max_step_s`` [s], and
-    the last one is cut to end on the sample. ``step_s`` (1,) carries the proposed step [s] from
+    units of ``scales`` (38,), is at most ``tolerance``; the steps are within [1e-4 of the sample,
+    ``max_step_s``] [s], except the last, which ends on the sample (up to 1.1 ``max_step_s``). A step
+    failing at the shortest length is taken and counted as forced; a non-finite one ends the sample
+    (the state then is not finite either). ``step_s`` (1,) carries the proposed step [s] from
     sample to sample. ``work`` is scratch (9, 38). On return ``legs`` (5, 6) holds the per-leg outputs
     at the end of the sample, ``events`` (3, 6) flags per leg an end-stop contact, a cavitating
     chamber or a chamber above relief cracking at the start or the end of any step of the sample, and
@@ -344,9 +346,11 @@ def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time
                 total += e * e
                 controlled += 1
         error = math.sqrt(total / controlled) / tolerance
-        if not math.isfinite(error):                # shortened down to the shortest step, then taken
+        diverged = not math.isfinite(error)         # shortened down to the shortest step, then taken
+        if diverged:
             error = math.inf
-        if error <= 1.0 or hs <= min_step:
+        # h, not hs: the rest of a sample cut to end on it may lie just above the shortest step.
+        if error <= 1.0 or h <= min_step:
             if error > 1.0:
                 step_counts[STEPS_FORCED] += 1
             step_counts[STEPS_ACCEPTED] += 1
@@ -362,8 +366,8 @@ def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time
             if last and hs < h:             # a step cut short to end the sample says nothing against h
                 proposed = max(h, proposed)
             t += hs
-            h = min(proposed, max_step_s)
-            done = last
+            h = min(max(proposed, min_step), max_step_s)
+            done = last or diverged                 # a non-finite state: no shorter step mends it
         else:
             step_counts[STEPS_REJECTED] += 1
             h = max(min_step, hs * max(_GROW_MIN, _SAFETY * error ** -0.2))
@@ -622,6 +626,8 @@ class HydraulicPlant:
         u = np.array(valve_input, dtype=float)           # writable: the kernel's type loaded at construction
         if u.shape != (6,) or not math.isfinite(u.sum()):
             raise ValueError(f'valve input must be 6 finite numbers, got {u!r}')
+        if not (math.isfinite(ship_attitude[0]) and math.isfinite(ship_attitude[1])):
+            raise ValueError(f'ship attitude must be finite, got {ship_attitude!r}')
         self._line_head = sample_step(self._y, u, float(ship_attitude[0]), float(ship_attitude[1]), self._history,
                                       self._coef, self._line, self._line_head, self.sample_time_s, self._step_s,
                                       self.max_step_s, self.hydraulics.tolerance, self._scales, self._prm,
