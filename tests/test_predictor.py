@@ -522,6 +522,12 @@ def test_ar_error_is_its_own_noise_gain(sines_run):
         assert np.all(rms < 1.5 * gain) and np.all(rms > 0.5 * gain)
 
 
+def _ridge_lstsq(z: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
+    """argmin |y - z theta|^2 + ridge |theta|^2 by an orthogonal solve of the stacked rows."""
+    stacked_z = np.vstack((z, math.sqrt(ridge) * np.eye(z.shape[1])))
+    return np.linalg.lstsq(stacked_z, np.vstack((y, np.zeros((z.shape[1], y.shape[1])))), rcond=None)[0]
+
+
 def test_sliding_window_least_squares_equals_batch_ridge_while_growing_then_sliding():
     rng = np.random.default_rng(30)
     features, targets, capacity, ridge = 5, 3, 40, 1e-3
@@ -531,20 +537,12 @@ def test_sliding_window_least_squares_equals_batch_ridge_while_growing_then_slid
     for k in range(150):
         ls.add(z[k], y[k])
         rows = slice(max(0, k + 1 - capacity), k + 1)
-        stacked_z = np.vstack((z[rows], math.sqrt(ridge) * np.eye(features)))
-        stacked_y = np.vstack((y[rows], np.zeros((features, targets))))
-        expected = np.linalg.lstsq(stacked_z, stacked_y, rcond=None)[0]
+        expected = _ridge_lstsq(z[rows], y[rows], ridge)
         np.testing.assert_allclose(ls.coeffs, expected, rtol=0, atol=1e-10)
         if k % 37 == 0:
             ls.refit()
             np.testing.assert_allclose(ls.coeffs, expected, rtol=0, atol=1e-12)
     assert ls.rows == capacity and ls.resets == 0
-
-
-def _ridge_lstsq(z: np.ndarray, y: np.ndarray, ridge: float) -> np.ndarray:
-    """argmin |y - z theta|^2 + ridge |theta|^2 by an orthogonal solve of the stacked rows."""
-    stacked_z = np.vstack((z, math.sqrt(ridge) * np.eye(z.shape[1])))
-    return np.linalg.lstsq(stacked_z, np.vstack((y, np.zeros((z.shape[1], y.shape[1])))), rcond=None)[0]
 
 
 def test_sliding_window_least_squares_at_the_predictors_size_after_many_rows_in_and_out():
