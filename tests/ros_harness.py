@@ -226,14 +226,22 @@ def ship_pose(stamp_ns: int, roll: float = 0.0, pitch: float = 0.0) -> PoseStamp
 
 def predictor_under_test(ros: Harness, params, values: dict):
     """A PredictorNode (the paper's AR chain, whose answer to a rejected sample is no forecast): the node,
-    its parameters, an IMU publisher, the record of its forecasts and ``feed`` (a sample, then its answer)."""
+    its parameters, an IMU publisher, the record of its forecasts and ``feed`` (a sample, sent when the
+    clock reaches its stamp as the ship sends it, then its answer; ``answered=False``: none awaited).
+
+    The node takes the stamps for sample times: ones less than half a sample apart are one sample, and
+    spaced further, a gap (see ``ProbeStamps``' ``spacing_ns``)."""
     values = {'predictor.method': 'ar', **values}
     node = ros.add(PredictorNode(context=ros.context, parameter_overrides=overrides(values)))
     imu_pub, forecasts = ros.publisher(Imu, IMU), ros.record(Path, FORECAST)
     ros.matched([imu_pub], ros.probe.subscriptions)
+    clock = ros.probe.get_clock()
 
-    def feed(stamp_ns: int, msg: Imu) -> Path:
+    def feed(stamp_ns: int, msg: Imu, answered: bool = True) -> Path | None:
+        ros.spin_until(lambda: clock.now().nanoseconds >= stamp_ns, 10.0, f'the time of {stamp_ns}')
         imu_pub.publish(msg)
+        if not answered:
+            return None
         ros.spin_until(lambda: by_stamp(forecasts, stamp_ns) is not None, 10.0, f'the forecast of {stamp_ns}')
         return by_stamp(forecasts, stamp_ns)
     return node, dict(params, **values), imu_pub, forecasts, feed

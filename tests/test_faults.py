@@ -69,18 +69,21 @@ MALFORMED = b'\x00\x01\x00\x00' + bytes(6)      # bytes that are no message of a
 
 # --- predictor ---------------------------------------------------------------------------------
 
-def test_predictor_marks_a_silent_imu_stale_restarts_and_answers_bad_samples_with_no_forecast(ros, params):
+def test_predictor_marks_a_silent_imu_stale_restarts_and_takes_bad_samples_as_gaps(ros, params):
     stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
     _, p, imu_pub, forecasts, feed = predictor_under_test(ros, params, {'predictor.stale_timeout_s': stale_s})
     warm, horizon = warm_up_samples(p), p['controller.model.delay_steps'] + p['controller.prediction_horizon']
-    samples, stamp = ship_samples(p, 2 * warm + 40), ProbeStamps(ros)
+    samples, stamp = ship_samples(p, 2 * warm + 40), ProbeStamps(ros, spacing_ns=int(p['timing.sample_time_s'] * 1e9))
     bad = {warm + 3: Quaternion(w=math.nan), warm + 4: Quaternion(x=math.inf, w=1.0)}
     for k in range(warm + 10):
         if k == warm + 9:
             imu_pub.publish(MALFORMED)
             silent_from = time.monotonic()          # before the last sample is sent, so before it arrives
-        path = feed(stamp(k), imu_msg(stamp(k), orientation=bad.get(k)) if k in bad else imu_msg(stamp(k), *samples[k]))
-        assert len(path.poses) == (horizon if k >= warm - 1 and k not in bad else 0), k
+        if k in bad:                        # real time: unanswered, a gap that the next sample's stamp shows
+            feed(stamp(k), imu_msg(stamp(k), orientation=bad[k]), answered=False)
+            continue
+        path = feed(stamp(k), imu_msg(stamp(k), *samples[k]))
+        assert len(path.poses) == (horizon if k >= warm - 1 else 0), k
         if k == warm + 5:                             # an old sample and one from 2 s ago: no answer
             for old in (stamp(k - 3), stamp(k) - 2 * 10**9):
                 imu_pub.publish(imu_msg(old, *samples[k]))
@@ -89,7 +92,8 @@ def test_predictor_marks_a_silent_imu_stale_restarts_and_answers_bad_samples_wit
     assert next(t for t, m in forecasts[n_before:] if not m.poses) - silent_from >= 0.99 * stale_s
     status = kv(ros.wait_status('predictor', since=silent_from, level=WARN, contains='stale', values={'stale': 'True'}))
     assert (status['dropped_imu_not_newer'], status['dropped_imu_past'], status['bad_messages']) == ('1', '1', '1')
-    assert (status['rejected_samples'], status['restarts']) == ('2', '0')
+    assert (status['rejected_samples'], status['missing_samples'], status['restarts']) == ('2', '2', '0')
+    assert all(by_stamp(forecasts, stamp(k)) is None for k in bad)
     mirror = MotionPredictor.from_params(p)        # back, its stamps jumped: a restart from scratch
     start = warm + 200
     for i, k in enumerate(range(start, start + warm + 5)):
@@ -115,9 +119,9 @@ def test_predictor_runs_due_re_selections_between_samples_and_forecasts_as_offli
     node, p, _, _, feed = predictor_under_test(ros, params, {'predictor.reselect_period_steps': 20,
                                                               'predictor.max_order': 4})
     dt_ns = int(round(p['timing.sample_time_s'] * 1e9))
-    mirror, maintained = MotionPredictor.from_params(p), 0
+    mirror, maintained, first = MotionPredictor.from_params(p), 0, time.time_ns()
     for k, (roll, pitch) in enumerate(ship_samples(p, warm_up_samples(p) + 60)):
-        stamp = time.time_ns()                 # stamped now, as the ship does (the node runs on the system clock)
+        stamp = first + k * dt_ns             # sent at its time, as the ship does (the node runs on the system clock)
         path = feed(stamp, imu_msg(stamp, roll, pitch))
         expected = mirror.update(*wire(roll, pitch))
         assert (expected is None) == (not path.poses), k

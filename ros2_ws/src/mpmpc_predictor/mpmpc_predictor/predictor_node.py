@@ -3,8 +3,9 @@
 Every IMU sample k is answered by one ``nav_msgs/Path`` stamped like it: the
 predicted attitude at k+1 ... k+N_d+N_p, or no poses when there is no usable
 forecast (warming up, a rejected sample, or a stale IMU). A sample whose values
-fail the input checks is answered but never reaches the AR model; a message that
-is not a new sample of the IMU is not answered at all
+fail the input checks never reaches the AR model (lockstep answers it, real time
+drops it); a message that is not a new sample of the IMU is not answered at all;
+in real time, samples that never came are gaps in the time series
 (:mod:`mpmpc_predictor.predictor_inputs`). A gap in the IMU stream longer than
 ``predictor.stale_timeout_s`` marks the forecast stale and restarts the
 predictor (:mod:`mpmpc_predictor.imu_watch`). In real time the periodic AR
@@ -77,7 +78,7 @@ class PredictorNode(Node):
         # Lockstep leaves the re-selections to the next update: there no sample waits for another.
         lockstep = self.get_parameter('use_sim_time').value
         self.inputs = PredictorInputs(InputLimits.from_params(params), SHIP_FRAME.encode(), int(self.horizon_ns[-1]),
-                                      self.dt_ns if lockstep else None)     # lockstep takes each sample in turn
+                                      self.dt_ns, lockstep)
         self.maintenance = None if lockstep else OneShotTimer(self, self.maintain_predictor)
 
     def on_imu(self, data: bytes) -> None:
@@ -87,7 +88,7 @@ class PredictorNode(Node):
             return
         stamp = decoded[0]
         now = self.clock.now().nanoseconds              # the sample's arrival, read once for both
-        attitude, warning = self.inputs.check(*decoded, now, self.watch.last_stamp_ns)
+        attitude, missing, warning = self.inputs.check(*decoded, now, self.watch.last_stamp_ns)
         if warning is not None:
             self.diagnostics.set(WARN, warning)
         if attitude is None:
@@ -100,6 +101,9 @@ class PredictorNode(Node):
             self.retired_resets += self.predictor.rls_resets
             self.predictor = MotionPredictor.from_params(self.params)
             self.restarts += 1
+        else:
+            for _ in range(missing):              # samples that never came: gaps, not a shorter sea
+                self.predictor.update(math.nan, math.nan)
         if back:
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
         start = time.perf_counter_ns()
