@@ -100,8 +100,10 @@ def test_commands_before_the_first_ship_pose_or_malformed_are_not_used(params):
     assert c.command(stamp(0), b'', NAMES, effort([0.1] * 6), stamp(0), 0) is None      # no plant yet
     c.ship_pose(stamp(0), WORLD, pose(0.0, 0.0), stamp(0))
     assert 'malformed' in c.command(stamp(0), b'', NAMES, effort([0.1] * 5), stamp(0), 0)
-    assert 'malformed' in c.command(stamp(0), b'', NAMES, effort([0.1] * 5 + [math.nan]), stamp(0), 0)
+    assert c.command(stamp(0), b'', NAMES, effort([0.1] * 5 + [math.nan]), stamp(0), 1) is None   # said a second ago
+    assert 'malformed' in c.command(stamp(0), b'', NAMES, effort([math.inf] * 6), stamp(0), 10**9)
     assert sum(c.gate.counts.values()) == 0 and not c.ticks.commanded
+    assert c.values()['dropped_commands_malformed'] == 3
 
 
 def test_a_dropped_command_warns_at_most_once_a_second(params):

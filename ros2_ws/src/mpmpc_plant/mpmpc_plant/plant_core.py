@@ -83,6 +83,7 @@ class PlantCore:
         residual_motion(self.geometry, stabilizing_leg_lengths(self.geometry, 0.0, 0.0, self.depth), 0.0, 0.0,
                         self.depth, initial_pose=self.residual)
         self.steps = 0
+        self.malformed_commands = 0           # not six finite efforts
         self.step_ns: deque[int] = deque(maxlen=1000)
 
     def ship_pose(self, stamp: int, frame: bytes, pose: Sequence[float], now_ns: int) -> None:
@@ -126,7 +127,8 @@ class PlantCore:
             return None
         valve = np.frombuffer(effort, dtype='<f8')
         if valve.shape != (6,) or not np.isfinite(valve).all():
-            return 'malformed valve command ignored'
+            self.malformed_commands += 1
+            return self.drop_warning('malformed valve command ignored', monotonic_ns)
         verdict = self.gate.admit(names, tag, stamp, effort, monotonic_ns)
         if not self.lockstep and verdict in (ACCEPTED, 'stale'):       # the chain's own commands
             self.ticks.command_came(stamp, now_ns, stale=verdict == 'stale')
@@ -209,6 +211,7 @@ class PlantCore:
                 'command_auth': 'off' if self.gate.key is None else 'on',
                 'accepted_commands': self.gate.counts[ACCEPTED],
                 **{f'dropped_commands_{reason}': self.gate.counts[reason] for reason in DROP_REASONS},
+                'dropped_commands_malformed': self.malformed_commands,
                 'command_handovers': self.gate.handovers,
                 **{f'{reason}_commands': n for reason, n in guard_counts.items()},
                 **self.ticks.latency_values(), 'slewed_ship_poses': self.slewed_poses, **self.dropped.counts}
