@@ -20,6 +20,7 @@ from mpmpc_common.input_checks import (
     valves_closed,
 )
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternions
+from mpmpc_common.quaternion_kernel import attitudes_through_quaternions, quaternions_of
 from mpmpc_controller.forecast_check import check_forecast
 
 LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
@@ -113,6 +114,16 @@ def test_forecast_attitudes_are_the_numpy_conversions_bit_for_bit(limits):
     bad = q.copy()
     bad[3] = [math.inf, 0.0, 0.0, 1.0]          # finiteness comes before the norm
     assert check_forecast(limits, bad, None)[0] == 'not_finite'
+
+
+def test_forecast_quaternions_are_the_numpy_conversions_bit_for_bit():
+    """The compiled encoding the predictor sends against quaternions_from_rpy, and its round trip."""
+    rng = np.random.default_rng(8)
+    attitudes = np.asfortranarray(rng.normal(0.0, 0.3, (2000, 2)))
+    q = quaternions_of(attitudes)
+    assert np.array_equal(q, quaternions_from_rpy(attitudes[:, 0], attitudes[:, 1]))
+    assert np.array_equal(attitudes_through_quaternions(attitudes), rpy_from_quaternions(q)[:, :2])
+    assert np.abs(attitudes_through_quaternions(attitudes) - attitudes).max() < 1e-15
 
 
 def test_leg_state_names_values_and_stroke(limits):

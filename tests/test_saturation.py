@@ -7,7 +7,7 @@ import pytest
 from mpmpc_analysis import sim_cli
 from mpmpc_analysis.offline_sim import run
 from mpmpc_common.parameters import load_parameters
-from mpmpc_controller.saturation import SATURATION_KINDS, SaturationLimits, run_saturation
+from mpmpc_controller.saturation import SATURATION_KINDS, SaturationCounter, SaturationLimits, run_saturation
 from mpmpc_controller.stabilizer import direction_scales
 
 ROUGH_SEA = """/**:
@@ -36,6 +36,27 @@ def test_stroke_and_end_stops():
     references = np.full((3, 6), 0.9)
     references[2, 1], references[0, 4] = 1.01, 0.79
     assert limits.outside_stroke(references).tolist() == [False, True, False, False, True, False]
+
+
+def test_the_step_counter_counts_what_the_limits_test():
+    """The compiled per-step count equals the numpy tests summed, at and around every bound, NaN too."""
+    rng = np.random.default_rng(5)
+    for ratio in (1.15, 1.0):            # 1.0: a command exactly on the clipped bound
+        ext, ret = direction_scales(ratio)
+        limits = SaturationLimits(10.0, (ext, ret), 0.8, 1.0)
+        bound = 10.0 / max(ext, ret) * (1 - 1e-6)
+        edges_valve = [10.0 / ret * ext, -10.0, bound, -bound, bound * ext, 0.0, np.nan, np.inf, -np.inf]
+        edges_legs = [0.8, 1.0, 0.8 + 1e-9, 1.0 - 1e-9, 0.8 + 2e-9, np.nan, 0.9]
+        valve = np.where(rng.random((400, 6)) < 0.5, rng.choice(edges_valve, (400, 6)), rng.normal(0, 8, (400, 6)))
+        legs = np.where(rng.random((400, 6)) < 0.5, rng.choice(edges_legs, (400, 6)),
+                        rng.uniform(0.79, 1.01, (400, 6)))
+        cut = rng.random((400, 6)) < 0.3
+        counter = SaturationCounter(limits)
+        for v, c, m in zip(valve, cut, legs):
+            counter.count(v, c, m)
+        assert counter.as_dict() == {'valve_clipped': limits.valve_clipped(valve).sum(axis=0).tolist(),
+                                     'reference_limited': cut.sum(axis=0).tolist(),
+                                     'end_stop': limits.at_end_stop(legs).sum(axis=0).tolist()}, ratio
 
 
 @pytest.mark.parametrize('overrides', [{}, {'controller.valve_limit': 1.0, 'controller.constraints': 'clip'}])

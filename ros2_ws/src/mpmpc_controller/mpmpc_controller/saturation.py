@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
+from numba import njit
 
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_leg_lengths
@@ -87,14 +88,20 @@ class SaturationCounter:
 
     def __init__(self, limits: SaturationLimits):
         self.limits = limits
-        self.counts = {kind: np.zeros(6, dtype=np.int64) for kind in SATURATION_KINDS}
+        self._counts = np.zeros((len(SATURATION_KINDS), 6), dtype=np.int64)     # a row per kind
+        self.counts = dict(zip(SATURATION_KINDS, self._counts))                 # views of the rows
+        ext, ret = limits.direction_scale
+        self._bounds = np.array([ext, ret, limits.valve_limit / max(ext, ret) * (1.0 - VALVE_TOLERANCE),
+                                 limits.leg_min_m + END_STOP_TOLERANCE_M, limits.leg_max_m - END_STOP_TOLERANCE_M])
+        self.count(np.zeros(6), np.zeros(6, dtype=bool), np.full(6, np.nan))   # the kernel loads now
+        self._counts[:] = 0
 
     def count(self, valve: np.ndarray, reference_limited: np.ndarray, legs_m: np.ndarray) -> None:
         """One step: its valve commands (6,), which references were cut to the stroke (6,) bool, and
         the legs it measured (6,) [m]."""
-        self.counts['valve_clipped'] += self.limits.valve_clipped(valve)
-        self.counts['reference_limited'] += np.asarray(reference_limited, dtype=bool)
-        self.counts['end_stop'] += self.limits.at_end_stop(legs_m)
+        # Writable copies: one kernel type, the one loaded at construction.
+        _count(np.array(valve, dtype=float), np.array(reference_limited, dtype=bool), np.array(legs_m, dtype=float),
+               self._bounds, self._counts)
 
     def as_dict(self) -> dict[str, list[int]]:
         """Kind -> six per-leg sample counts (the shape of ``controllers.<mode>.saturation``)."""
@@ -103,6 +110,20 @@ class SaturationCounter:
     def diagnostic_values(self) -> dict[str, str]:
         """``/diagnostics`` key values: per kind, the six counts separated by commas."""
         return {f'saturation_{kind}': ','.join(str(int(c)) for c in counts) for kind, counts in self.counts.items()}
+
+
+@njit(cache=True)
+def _count(valve: np.ndarray, reference_limited: np.ndarray, legs: np.ndarray, bounds: np.ndarray,
+           counts: np.ndarray) -> None:
+    """:meth:`SaturationCounter.count` into ``counts`` (3, 6): the tests of :class:`SaturationLimits`, leg by
+    leg (their numpy form costs ~15 us a step in small-array calls, this ~1 us). ``bounds``: extension and
+    retraction scales, the clipped model input, the end-stop lengths [m]."""
+    ext, ret, clipped, low, high = bounds[0], bounds[1], bounds[2], bounds[3], bounds[4]
+    for i in range(6):
+        v = valve[i]
+        counts[0, i] += abs(v) / (ext if v > 0.0 else ret) >= clipped      # NaN: False
+        counts[1, i] += reference_limited[i]
+        counts[2, i] += legs[i] <= low or legs[i] >= high
 
 
 def saturation_flags(params: Mapping, measured: np.ndarray, forecast: np.ndarray, used_forecast: np.ndarray,

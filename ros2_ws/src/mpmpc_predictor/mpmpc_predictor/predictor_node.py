@@ -30,7 +30,7 @@ from sensor_msgs.msg import Imu
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
 from mpmpc_common.input_checks import InputLimits
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
-from mpmpc_common.quaternion import quaternions_from_rpy
+from mpmpc_common.quaternion_kernel import quaternions_of
 from mpmpc_common.ros_interface import (
     DATA_QOS,
     FORECAST,
@@ -60,6 +60,7 @@ class PredictorNode(Node):
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
         self.path_writer = PathWriter(self.predictor.horizon, WORLD_FRAME)
         self.empty_path_writer = PathWriter(0, WORLD_FRAME)
+        quaternions_of(np.zeros((1, 2)))          # the kernel loads now, not in the first forecast
         self.horizon_ns = np.arange(1, self.predictor.horizon + 1) * self.dt_ns
         self.state_writer = DiagnosticArrayWriter(
             'predictor', '', ('filtered_roll', 'filtered_pitch', 'order_roll', 'order_pitch'))
@@ -113,8 +114,7 @@ class PredictorNode(Node):
             path = self.empty_path_writer.encode(stamp, [], [])
         else:
             self.forecasts += 1
-            path = self.path_writer.encode(stamp, stamp + self.horizon_ns,
-                                           quaternions_from_rpy(forecast.horizon[:, 0], forecast.horizon[:, 1]))
+            path = self.path_writer.encode(stamp, stamp + self.horizon_ns, quaternions_of(forecast.horizon))
         self.pub.publish(path)
         self.publish_state(stamp, forecast)
         if self.maintenance is not None and self.predictor.maintenance_due:

@@ -19,7 +19,8 @@ from mpmpc_common.cdr_codec import (
 )
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import base_pose_in_inertial, residual_motion, rotation_matrix
-from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy
+from mpmpc_common.quaternion import quaternion_from_rpy
+from mpmpc_common.quaternion_kernel import quaternions_of
 from mpmpc_common.ros_interface import (
     DATA_QOS,
     FORECAST,
@@ -92,8 +93,7 @@ def write_run_mcap(path: str, params: Mapping, log: RunLog, metadata: Mapping[st
         put(channels[SHIP_TRUE_POSE], stamp, pose.encode(stamp, (*g_e[k], *quaternion_from_rpy(roll, pitch))))
         if np.isfinite(log.forecast[k]).all():
             ahead = stamp + dt_ns * np.arange(1, horizon + 1)
-            put(channels[FORECAST], stamp, path_writer.encode(stamp, ahead, quaternions_from_rpy(
-                log.forecast[k, :, 0], log.forecast[k, :, 1])))
+            put(channels[FORECAST], stamp, path_writer.encode(stamp, ahead, quaternions_of(log.forecast[k])))
         else:
             put(channels[FORECAST], stamp, empty_path.encode(stamp, np.empty(0, dtype=np.int64), np.empty((0, 4))))
         filtered = [repr(float(v)) for v in log.filtered[k]]
