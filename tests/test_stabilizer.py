@@ -65,3 +65,25 @@ def test_an_extreme_forecast_or_attitude_keeps_reference_and_command_in_their_li
             out.reference_m, hi, rtol=0, atol=1e-12).any()
         assert out.reference_limited.any()
         assert np.all(np.abs(out.valve) <= limit + 1e-12)
+
+
+def test_reference_limited_names_the_legs_whose_tracked_samples_the_stroke_cut(setup, params):
+    """Only samples N_d+1 .. N_d+N_p are tracked: a forecast beyond the stroke in its first N_d samples alone
+    limits nothing; beyond it in one tracked sample limits the legs the stroke cut there."""
+    controller, legs, ik = setup
+    geometry = PlatformGeometry.from_params(params)
+    extreme = np.array([math.radians(20.0), 0.0])
+    nd = controller.delay_steps
+    early = np.tile(extreme * 0.0, (controller.horizon, 1))
+    early[:nd] = extreme
+    out = controller.step(legs, np.zeros(2), early)
+    assert out.used_forecast
+    assert not out.reference_limited.any()
+    late = early.copy()
+    late[:nd] = 0.0
+    late[-1] = extreme
+    out = controller.step(legs, np.zeros(2), late)
+    raw = stabilizing_leg_lengths(geometry, *extreme, params['ship.rotation_centre_depth_m'])
+    expected = (raw < geometry.leg_min_m) | (raw > geometry.leg_max_m)
+    assert expected.any() and not expected.all()
+    assert out.reference_limited.tolist() == expected.tolist()

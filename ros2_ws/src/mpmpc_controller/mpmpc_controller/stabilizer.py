@@ -9,10 +9,12 @@ Without a usable forecast, MPMPC falls back to the traditional reference.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
+from numba import njit
 
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import stabilizing_form
@@ -91,13 +93,17 @@ class StabilizerController:
         self._mm = model.MM_PER_M
         self._home = geometry.home_leg_length_m
         self._form = stabilizing_form(geometry, rotation_centre_depth_m)
-        self._legs(np.zeros((1, 2)))     # loads (or compiles) the kernel now, not inside the first step
+        self._stroke = (geometry.leg_min_m, geometry.leg_max_m)
         stroke_mm = ((geometry.leg_min_m - self._home) * self._mm, (geometry.leg_max_m - self._home) * self._mm)
         self.direction_scale = direction_scales(extension_gain_ratio)
         # The MPC's input is the model's; its limit is the one whose scaled command stays in the valve's.
         self.mpc = DelayAwareMpc(model, prediction_horizon, control_horizon, weight, observer_poles,
                                  valve_limit / max(self.direction_scale), n_legs=6, constraints=constraints,
                                  stroke_mm=stroke_mm, speed_limit_mm_s=leg_speed_limit_mps * self._mm)
+        self._no_forecast = np.empty((0, 2))
+        # Loads (or compiles) the kernels now, not inside the first step.
+        self._inputs(np.zeros((horizon, 2)), np.zeros(2), np.full(6, self._home))
+        valve_command(np.zeros(6), self.direction_scale)
 
     @classmethod
     def from_params(cls, params: Mapping, mode: str | None = None) -> 'StabilizerController':
@@ -120,14 +126,18 @@ class StabilizerController:
         """
         self.mpc.hold((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
 
-    def _legs(self, attitudes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(m, 2) roll/pitch [rad] -> (6, m) stroke-limited leg lengths [m] and (6, m) bool: where the
-        stroke cut them."""
-        legs = np.empty((6, len(attitudes)))
-        cut = np.empty((6, len(attitudes)), dtype=np.bool_)
-        stabilizing_legs(np.array(attitudes, dtype=float), self._form, self.geometry.leg_min_m,
-                         self.geometry.leg_max_m, legs, cut)
-        return legs, cut
+    def _inputs(self, forecast: np.ndarray, measured_attitude: np.ndarray,
+                leg_lengths_m: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The MPC's inputs of a step: (on the forecast, the leg trajectory (6, N_d + N_p) [m], its N_p
+        reference samples (6, N_p) and the measured legs (6,) in the model's mm, which references the
+        stroke cut (6,) bool)."""
+        trajectory, reference_mm = np.empty((6, self.horizon)), np.empty((6, self.prediction_horizon))
+        y_mm, limited = np.empty(6), np.empty(6, dtype=np.bool_)
+        # Writable C copies: one kernel type, the one loaded at construction.
+        on_forecast = _step_inputs(np.array(forecast, dtype=float), np.array(measured_attitude, dtype=float),
+                                   np.array(leg_lengths_m, dtype=float), self._form, *self._stroke, self._home,
+                                   self._mm, self.delay_steps, trajectory, reference_mm, y_mm, limited)
+        return on_forecast, trajectory, reference_mm, y_mm, limited
 
     def uses(self, forecast: np.ndarray | None) -> bool:
         """Whether :meth:`step` would run on ``forecast``: MPMPC, and (N_d + N_p, 2) finite attitudes."""
@@ -152,17 +162,11 @@ class StabilizerController:
         -------
         ControlOutput
         """
-        use_forecast = self.uses(forecast)
-        if use_forecast:
-            trajectory, cut = self._legs(forecast)
-            reference, cut = trajectory[:, self.delay_steps:], cut[:, self.delay_steps:]
-        else:
-            current, cut = self._legs(np.asarray(measured_attitude, dtype=float).reshape(1, 2))
-            trajectory = np.repeat(current, self.horizon, axis=1)
-            reference = trajectory[:, :self.prediction_horizon]
-        y_mm = (np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm
-        u = self.mpc.step(y_mm, (reference - self._home) * self._mm)
-        return ControlOutput(valve_command(u, self.direction_scale), trajectory, use_forecast, cut.any(axis=1))
+        usable = self.mode == 'mpmpc' and forecast is not None and np.shape(forecast) == (self.horizon, 2)
+        on_forecast, trajectory, reference_mm, y_mm, limited = self._inputs(
+            forecast if usable else self._no_forecast, measured_attitude, leg_lengths_m)
+        u = self.mpc.step(y_mm, reference_mm)
+        return ControlOutput(valve_command(u, self.direction_scale), trajectory, on_forecast, limited)
 
 
 def direction_scales(extension_gain_ratio: float) -> tuple[float, float]:
@@ -179,4 +183,45 @@ def direction_scales(extension_gain_ratio: float) -> tuple[float, float]:
 
 def valve_command(model_input: np.ndarray, scales: tuple[float, float]) -> np.ndarray:
     """The valve command of the linear model's input (positive extends), scaled by direction."""
-    return model_input * np.where(model_input > 0.0, scales[0], scales[1])
+    out = np.empty(len(model_input))
+    _scale_by_direction(np.array(model_input, dtype=float), scales[0], scales[1], out)
+    return out
+
+
+@njit(cache=True)
+def _scale_by_direction(u: np.ndarray, extension: float, retraction: float, out: np.ndarray) -> None:
+    for i in range(u.size):
+        out[i] = u[i] * (extension if u[i] > 0.0 else retraction)
+
+
+@njit(cache=True)
+def _step_inputs(forecast: np.ndarray, measured: np.ndarray, legs_m: np.ndarray, form: np.ndarray, leg_min_m: float,
+                 leg_max_m: float, home_m: float, mm_per_m: float, delay: int, trajectory: np.ndarray,
+                 reference_mm: np.ndarray, y_mm: np.ndarray, limited: np.ndarray) -> bool:
+    """:meth:`StabilizerController._inputs` into the arrays given; True if on the forecast.
+
+    A ``forecast`` (N_d + N_p, 2) all finite gives the trajectory, whose samples N_d+1 .. N_d+N_p are the
+    reference; otherwise (none: (0, 2)) the legs of the ``measured`` attitude (2,) are the whole
+    trajectory. One kernel for what cost a dozen small numpy calls (~25 us a step).
+    """
+    on_forecast = forecast.shape[0] == trajectory.shape[1]
+    for k in range(forecast.shape[0]):
+        on_forecast &= math.isfinite(forecast[k, 0]) and math.isfinite(forecast[k, 1])
+    horizon = trajectory.shape[1]
+    cut = np.empty((6, horizon), dtype=np.bool_)
+    if on_forecast:
+        stabilizing_legs(forecast, form, leg_min_m, leg_max_m, trajectory, cut)
+        first = delay
+    else:
+        stabilizing_legs(measured.reshape(1, 2), form, leg_min_m, leg_max_m, trajectory[:, :1], cut[:, :1])
+        for j in range(1, horizon):
+            trajectory[:, j] = trajectory[:, 0]
+            cut[:, j] = cut[:, 0]
+        first = 0
+    for i in range(6):
+        limited[i] = False
+        for j in range(reference_mm.shape[1]):
+            reference_mm[i, j] = (trajectory[i, first + j] - home_m) * mm_per_m
+            limited[i] |= cut[i, first + j]
+        y_mm[i] = (legs_m[i] - home_m) * mm_per_m
+    return on_forecast
