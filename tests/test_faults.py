@@ -72,27 +72,36 @@ MALFORMED = b'\x00\x01\x00\x00' + bytes(6)      # bytes that are no message of a
 def test_predictor_marks_a_silent_imu_stale_restarts_and_takes_bad_samples_as_gaps(ros, params):
     stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
     _, p, imu_pub, forecasts, feed = predictor_under_test(ros, params, {'predictor.stale_timeout_s': stale_s})
-    warm, horizon = warm_up_samples(p), p['controller.model.delay_steps'] + p['controller.prediction_horizon']
+    warm = warm_up_samples(p)
     samples, stamp = ship_samples(p, 2 * warm + 40), ProbeStamps(ros, spacing_ns=int(p['timing.sample_time_s'] * 1e9))
-    bad = {warm + 3: Quaternion(w=math.nan), warm + 4: Quaternion(x=math.inf, w=1.0)}
-    for k in range(warm + 10):
-        if k == warm + 9:
+    # Bad values for longer than the stale timeout: the IMU is alive all the same, and the predictor takes
+    # them as NaN samples, as lockstep and the offline simulator do (the mirror).
+    nan_run = round(1.2 * stale_s / p['timing.sample_time_s'])        # 36 samples, 0.36 s
+    bad = {k: Quaternion(w=math.nan) if k % 2 else Quaternion(x=math.inf, w=1.0)
+           for k in range(warm + 3, warm + 3 + nan_run)}
+    end, mirror = warm + nan_run + 8, MotionPredictor.from_params(p)
+    for k in range(end):
+        if k == end - 1:
             imu_pub.publish(MALFORMED)
             silent_from = time.monotonic()          # before the last sample is sent, so before it arrives
+        expected = mirror.update(*((math.nan, math.nan) if k in bad else wire(*samples[k])))
         if k in bad:                        # real time: unanswered, a gap that the next sample's stamp shows
             feed(stamp(k), imu_msg(stamp(k), orientation=bad[k]), answered=False)
             continue
         path = feed(stamp(k), imu_msg(stamp(k), *samples[k]))
-        assert len(path.poses) == (horizon if k >= warm - 1 else 0), k
-        if k == warm + 5:                             # an old sample and one from 2 s ago: no answer
+        assert (expected is None) == (not path.poses), k
+        if expected is not None:
+            np.testing.assert_allclose(path_attitudes(path), expected.horizon, rtol=0, atol=1e-12)
+        if k == end - 3:                              # an old sample and one from 2 s ago: no answer
             for old in (stamp(k - 3), stamp(k) - 2 * 10**9):
                 imu_pub.publish(imu_msg(old, *samples[k]))
+    assert sum(not m.poses for _, m in forecasts) == warm - 1          # the warm-up's: never stale
     n_before = len(forecasts)                       # silence: an empty Path and a WARN, not before the timeout
     ros.spin_until(lambda: any(not m.poses for _, m in forecasts[n_before:]), 10.0, 'an empty (stale) forecast')
     assert next(t for t, m in forecasts[n_before:] if not m.poses) - silent_from >= 0.99 * stale_s
     status = kv(ros.wait_status('predictor', since=silent_from, level=WARN, contains='stale', values={'stale': 'True'}))
     assert (status['dropped_imu_not_newer'], status['dropped_imu_past'], status['bad_messages']) == ('1', '1', '1')
-    assert (status['rejected_samples'], status['missing_samples'], status['restarts']) == ('2', '2', '0')
+    assert (status['rejected_samples'], status['missing_samples'], status['restarts']) == (str(nan_run),) * 2 + ('0',)
     assert all(by_stamp(forecasts, stamp(k)) is None for k in bad)
     mirror = MotionPredictor.from_params(p)        # back, its stamps jumped: a restart from scratch
     start = warm + 200

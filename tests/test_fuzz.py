@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import struct
 import time
+from typing import NamedTuple
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Quaternion
@@ -20,7 +21,7 @@ from nav_msgs.msg import Path
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from mpmpc_common.command_auth import KEY_PARAMETER
+from mpmpc_common.command_auth import ACCEPTED, KEY_PARAMETER
 from mpmpc_common.ros_interface import (
     FORECAST,
     IMU,
@@ -150,9 +151,38 @@ def send(publisher, message: tuple[bytearray, float], now_ns: int) -> None:
     publisher.publish(bytes(data))
 
 
-def start_graph(ros, key_file: str | None = None):
-    """The four nodes in the harness's executor, commanding (with ``key_file``: signed commands only):
-    (ship, predictor, controller, the commands and the leg states recorded)."""
+class Graph(NamedTuple):
+    """The four nodes running in the harness, and what it records of their outputs."""
+
+    ship: ShipSimNode
+    predictor: PredictorNode
+    controller: ControllerNode
+    plant: PlantNode
+    commands: list
+    legs: list
+
+    def answered(self) -> tuple[int, int, int, int, int]:
+        """(samples the ship has published, forecasts the predictor made, samples the controller answered
+        (stepped or let go stale, when the executor was late), of them stepped, of those without a forecast)."""
+        values = self.controller.steps.values()
+        return (self.ship.published, self.predictor.forecasts, values['steps'] + values['stale_samples'],
+                values['steps'], values['fallback_steps'])
+
+    def drops(self) -> dict[str, tuple[int, ...]]:
+        """Per input topic, the messages of it each of its receivers has dropped."""
+        def total(counts: dict, topic: str) -> int:
+            return sum(n for key, n in counts.items() if key.startswith(f'dropped_{topic}_'))
+        controller, predictor = self.controller.inputs.dropped.counts, self.predictor.inputs.dropped.counts
+        plant = self.plant.core.dropped.counts
+        gate = self.plant.core.gate.counts
+        return {IMU: (total(controller, 'imu'), total(predictor, 'imu')),
+                FORECAST: (total(controller, 'forecast'),), LEG_STATE: (total(controller, 'leg_state'),),
+                SHIP_TRUE_POSE: (total(plant, 'ship_pose'),),
+                VALVE_COMMAND: (gate['wrong_names'] + self.plant.core.malformed_commands,)}
+
+
+def start_graph(ros, key_file: str | None = None) -> Graph:
+    """The four nodes in the harness's executor, commanding (with ``key_file``: signed commands only)."""
     keyed = {'parameter_overrides': overrides({KEY_PARAMETER: key_file})} if key_file else {}
     nodes = [cls(context=ros.context, **(keyed if cls in (ControllerNode, PlantNode) else {}))
              for cls in (ShipSimNode, PredictorNode, ControllerNode, PlantNode)]
@@ -160,17 +190,17 @@ def start_graph(ros, key_file: str | None = None):
         ros.add(node)
     commands, legs = ros.record(JointState, VALVE_COMMAND), ros.record(JointState, LEG_STATE)
     ros.spin_until(lambda: len(commands) >= 50, 30.0, 'commands of the running graph')
-    return nodes[0], nodes[1], nodes[2], commands, legs
+    return Graph(*nodes, commands, legs)
 
 
 def make_flood(ros, fuzzer: Fuzzer, defective: bool, count: int) -> list:
-    """``count`` (publisher, serialized message) spread at random over the input topics.
+    """``count`` (topic, publisher, serialized message) spread at random over the input topics.
 
     Made before they are sent: made during the flood, they would cost the executor more than the graph
     does, and the test would measure itself.
     """
     pubs = [(topic, ros.publisher(kind, topic)) for topic, kind in TOPICS]
-    return [(pubs[i][1], fuzzer.message(pubs[i][0], defective)) for i in fuzzer.rng.integers(len(pubs), size=count)]
+    return [(*pubs[i], fuzzer.message(pubs[i][0], defective)) for i in fuzzer.rng.integers(len(pubs), size=count)]
 
 
 def flood(ros, messages: list) -> None:
@@ -180,18 +210,11 @@ def flood(ros, messages: list) -> None:
 
     def burst():
         if time.monotonic() >= due[0]:
-            for publisher, message in messages[sent[0]:sent[0] + 5]:
+            for _, publisher, message in messages[sent[0]:sent[0] + 5]:
                 send(publisher, message, clock.now().nanoseconds)
             sent[0] += 5
             due[0] += 0.005
     ros.spin_until(lambda: sent[0] >= len(messages), 120.0, 'the fuzzed messages', each=burst)
-
-
-def answered(ship, predictor, controller) -> tuple[int, int, int, int]:
-    """(samples the ship has published, forecasts the predictor made, samples the controller answered, of
-    them without a forecast)."""
-    values = controller.steps.values()
-    return ship.published, predictor.forecasts, values['steps'] + values['stale_samples'], values['fallback_steps']
 
 
 def on_forecasts(ros, controller, steps: int = 50) -> None:
@@ -203,23 +226,32 @@ def on_forecasts(ros, controller, steps: int = 50) -> None:
     ros.spin_until(lambda: count() >= start + steps, 30.0, 'steps on the forecast')
 
 
+def check_answered(before: tuple, after: tuple) -> None:
+    """Between two :meth:`Graph.answered`: a forecast and an answer for every sample the ship published, no
+    more (no foreign sample taken), most of them stepped, most steps on the forecast."""
+    samples, forecasts, answers, steps, fallbacks = (b - a for a, b in zip(before, after))
+    assert 0.95 * samples - 5 <= forecasts <= samples + 2, (samples, forecasts)
+    assert 0.95 * samples - 5 <= answers <= samples + 2, (samples, answers)
+    assert steps >= 0.5 * samples and fallbacks <= 0.5 * steps, (samples, steps, fallbacks)
+
+
 def test_defective_inputs_are_all_dropped_and_the_graph_runs_on(ros, params):
     """Real time, the four nodes in one executor: 3000 messages each with a defect its receivers check.
     Every one is dropped and counted by its reason; the predictor forecasts each sample of the ship and
     the controller answers each (steps it, or lets it go stale when the executor is late), mostly on the
     forecast: a loaded machine delays some forecasts past their wait, a poisoned predictor made none. The
     legs never reach an end stop (the default sea keeps them well inside the stroke)."""
-    ship, predictor, controller, _, legs = start_graph(ros)
+    graph = start_graph(ros)
     messages = make_flood(ros, Fuzzer(7, params), defective=True, count=3000)
-    on_forecasts(ros, controller)
-    before = answered(ship, predictor, controller)
+    on_forecasts(ros, graph.controller)
+    before, dropped_before = graph.answered(), graph.drops()
     flood(ros, messages)
     ros.spin_for(0.2)
-    after = answered(ship, predictor, controller)
-    samples, forecasts, steps, fallbacks = (b - a for a, b in zip(before, after))
-    assert forecasts >= 0.95 * samples - 5 and steps >= 0.95 * samples - 5, (samples, forecasts, steps)
-    assert fallbacks <= 0.5 * steps, (fallbacks, steps)
-    own = np.array([m.position for _, m in legs if list(m.velocity)])    # the plant's carry velocities
+    check_answered(before, graph.answered())
+    sent = {topic: sum(t == topic for t, _, _ in messages) for topic in dropped_before}
+    for topic, counts in graph.drops().items():     # each receiver dropped each (but a few a loaded DDS lost)
+        assert all(n - n0 >= 0.9 * sent[topic] for n, n0 in zip(counts, dropped_before[topic])), (topic, sent[topic])
+    own = np.array([m.position for _, m in graph.legs if list(m.velocity)])    # the plant's carry velocities
     assert params['platform.leg_min_m'] < own.min() and own.max() < params['platform.leg_max_m']
     expected = {'stabilizer_controller': [f'dropped_{topic}_{reason}' for topic, reasons in
                                           (('imu', STAMP_DEFECTS + VALUE_DEFECTS[IMU]),
@@ -249,22 +281,21 @@ def test_plausible_foreign_inputs_keep_the_legs_in_the_stroke(ros, params, key_f
     the plant's own legs never do. Only authenticated sensor topics would keep such messages out (DDS
     security, which the Fast DDS of the PyPI wheels is built without).
     """
-    ship, predictor, controller, commands, legs = start_graph(ros, key_file)
+    graph = start_graph(ros, key_file)
     messages = make_flood(ros, Fuzzer(11, params), defective=False, count=3000)
-    on_forecasts(ros, controller)
+    on_forecasts(ros, graph.controller)
     flood(ros, messages)
-    on_forecasts(ros, controller)                         # the foreign samples in the predictor's window age
-    before = answered(ship, predictor, controller)
+    on_forecasts(ros, graph.controller)                   # the foreign samples in the predictor's window age
+    before = graph.answered()
     ros.spin_for(1.0)
-    after = answered(ship, predictor, controller)
-    samples, forecasts, steps, fallbacks = (b - a for a, b in zip(before, after))
-    assert forecasts >= 0.95 * samples - 5 and steps >= 0.95 * samples - 5, (samples, forecasts, steps)
-    assert fallbacks <= 0.5 * steps, (fallbacks, steps)
+    check_answered(before, graph.answered())
     lo, hi = params['platform.leg_min_m'], params['platform.leg_max_m']
-    own = np.array([m.position for _, m in legs if list(m.velocity)])    # the plant's carry velocities
+    own = np.array([m.position for _, m in graph.legs if list(m.velocity)])    # the plant's carry velocities
     assert len(own) > 300
     margin = params['safety.leg_margin_m']
     assert own.min() >= lo - margin and own.max() <= hi + margin, (own.min(), own.max())
-    foreign = sum(m.header.frame_id == FUZZ_FRAME for _, m in commands)
-    plant = kv(ros.wait_status('hdu_plant', since=time.monotonic()))
-    assert foreign > 100 and int(plant['dropped_commands_bad_mac']) == foreign, (foreign, plant)
+    foreign = sum(m.header.frame_id == FUZZ_FRAME for _, m in graph.commands)
+    # Every command the plant took is one the controller sent (each signed); the foreign ones reached it.
+    gate = graph.plant.core.gate.counts
+    assert gate[ACCEPTED] <= graph.controller.steps.values()['steps'], gate
+    assert foreign > 100 and gate['bad_mac'] >= 0.9 * foreign, (foreign, gate)

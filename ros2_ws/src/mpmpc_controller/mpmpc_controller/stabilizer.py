@@ -134,9 +134,10 @@ class StabilizerController:
         trajectory, reference_mm = np.empty((6, self.horizon)), np.empty((6, self.prediction_horizon))
         y_mm, limited = np.empty(6), np.empty(6, dtype=np.bool_)
         # Writable C copies: one kernel type, the one loaded at construction.
-        on_forecast = _step_inputs(np.array(forecast, dtype=float), np.array(measured_attitude, dtype=float),
-                                   np.array(leg_lengths_m, dtype=float), self._form, *self._stroke, self._home,
-                                   self._mm, self.delay_steps, trajectory, reference_mm, y_mm, limited)
+        on_forecast = _step_inputs(np.array(forecast, dtype=float, order='C'),
+                                   np.array(measured_attitude, dtype=float, order='C'),
+                                   np.array(leg_lengths_m, dtype=float, order='C'), self._form, *self._stroke,
+                                   self._home, self._mm, self.delay_steps, trajectory, reference_mm, y_mm, limited)
         return on_forecast, trajectory, reference_mm, y_mm, limited
 
     def uses(self, forecast: np.ndarray | None) -> bool:

@@ -5,7 +5,7 @@ predicted attitude at k+1 ... k+N_d+N_p, or no poses when there is no usable
 forecast (warming up, a rejected sample, or a stale IMU). A sample whose values
 fail the input checks never reaches the AR model (lockstep answers it, real time
 drops it); a message that is not a new sample of the IMU is not answered at all;
-in real time, samples that never came are gaps in the time series
+in real time, samples that never came are NaN samples for the predictor
 (:mod:`mpmpc_predictor.predictor_inputs`). A gap in the IMU stream longer than
 ``predictor.stale_timeout_s`` marks the forecast stale and restarts the
 predictor (:mod:`mpmpc_predictor.imu_watch`). In real time the periodic AR
@@ -71,6 +71,7 @@ class PredictorNode(Node):
         self.restarts = 0
         self.retired_rejected = self.retired_resets = 0     # counts of the predictors replaced by restarts
         self.forecasts = 0
+        self.missing_samples = 0           # real time: samples that never came, fed as NaN
         self.step_ns: deque[int] = deque(maxlen=1000)
         # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
         # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
@@ -89,12 +90,11 @@ class PredictorNode(Node):
             return
         stamp = decoded[0]
         now = self.clock.now().nanoseconds              # the sample's arrival, read once for both
-        attitude, missing, warning = self.inputs.check(*decoded, now, self.watch.last_stamp_ns)
-        if warning is not None:
-            self.diagnostics.set(WARN, warning)
-        if attitude is None:
+        verdict = self.inputs.check(*decoded, now)
+        if verdict.warning is not None:
+            self.diagnostics.set(WARN, verdict.warning)
+        if not verdict.alive:
             return
-        roll, pitch = attitude
         restart, back = self.watch.sample(stamp, now)
         self.watchdog.reset()
         if restart:
@@ -102,11 +102,15 @@ class PredictorNode(Node):
             self.retired_resets += self.predictor.rls_resets
             self.predictor = MotionPredictor.from_params(self.params)
             self.restarts += 1
-        else:
-            for _ in range(missing):              # samples that never came: gaps, not a shorter sea
-                self.predictor.update(math.nan, math.nan)
         if back:
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
+        if verdict.attitude is None:              # real time: implausible values take no sample's place
+            return
+        if not restart:
+            for _ in range(verdict.missing):      # samples that never came: NaN, as a dropped one
+                self.predictor.update(math.nan, math.nan)
+            self.missing_samples += verdict.missing
+        roll, pitch = verdict.attitude
         start = time.perf_counter_ns()
         forecast = self.predictor.update(roll, pitch)
         self.step_ns.append(time.perf_counter_ns() - start)
@@ -144,7 +148,7 @@ class PredictorNode(Node):
             self.pub.publish(self.empty_path_writer.encode(now, [], []))
 
     def diagnostic_values(self) -> dict:
-        return {'forecasts': self.forecasts, **self.inputs.values(),
+        return {'forecasts': self.forecasts, 'missing_samples': self.missing_samples, **self.inputs.values(),
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
                 'stale': self.watch.stale, **step_time_values(self.step_ns)}
