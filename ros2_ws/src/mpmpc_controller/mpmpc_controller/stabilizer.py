@@ -140,10 +140,13 @@ class StabilizerController:
                                    self._home, self._mm, self.delay_steps, trajectory, reference_mm, y_mm, limited)
         return on_forecast, trajectory, reference_mm, y_mm, limited
 
+    def _takes(self, forecast: np.ndarray | None) -> bool:
+        """MPMPC, and a forecast of (N_d + N_p, 2) attitudes (finite or not)."""
+        return self.mode == 'mpmpc' and forecast is not None and np.shape(forecast) == (self.horizon, 2)
+
     def uses(self, forecast: np.ndarray | None) -> bool:
         """Whether :meth:`step` would run on ``forecast``: MPMPC, and (N_d + N_p, 2) finite attitudes."""
-        return (self.mode == 'mpmpc' and forecast is not None
-                and forecast.shape == (self.horizon, 2) and bool(np.isfinite(forecast).all()))
+        return self._takes(forecast) and bool(np.isfinite(forecast).all())
 
     def step(self, leg_lengths_m: np.ndarray, measured_attitude: np.ndarray,
              forecast: np.ndarray | None) -> ControlOutput:
@@ -163,9 +166,9 @@ class StabilizerController:
         -------
         ControlOutput
         """
-        usable = self.mode == 'mpmpc' and forecast is not None and np.shape(forecast) == (self.horizon, 2)
+        # The kernel tests finiteness itself: uses()'s numpy test would cost as much as the kernel.
         on_forecast, trajectory, reference_mm, y_mm, limited = self._inputs(
-            forecast if usable else self._no_forecast, measured_attitude, leg_lengths_m)
+            forecast if self._takes(forecast) else self._no_forecast, measured_attitude, leg_lengths_m)
         u = self.mpc.step(y_mm, reference_mm)
         return ControlOutput(valve_command(u, self.direction_scale), trajectory, on_forecast, limited)
 
