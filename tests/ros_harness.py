@@ -50,6 +50,7 @@ from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+from mpmpc_ship_sim.ship_samples import ShipSamples
 
 WARN, OK = DiagnosticStatus.WARN, DiagnosticStatus.OK
 
@@ -179,9 +180,9 @@ def path_attitudes(path: Path) -> np.ndarray:
 def ship_samples(params, n: int) -> np.ndarray:
     """(n, 2) measured roll/pitch of the simulated sea [rad], as the ship node would send them."""
     ship_rng, imu_rng = ship_rngs(params['sea.seed'])
-    ship, imu = ShipMotion.from_params(params, ship_rng), ImuSensor.from_params(params, imu_rng)
-    dt = params['timing.sample_time_s']
-    return np.array([imu.measure(*ship.attitude(k * dt)) for k in range(n)])
+    ship = ShipSamples(ShipMotion.from_params(params, ship_rng), params['timing.sample_time_s'])
+    imu = ImuSensor.from_params(params, imu_rng)
+    return np.array([imu.measure(*ship.attitude(k)) for k in range(n)])
 
 
 def warm_up_samples(params) -> int:

@@ -10,6 +10,7 @@ from mpmpc_common.parameters import measurement_variance
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 from mpmpc_ship_sim.ship_response import SecondOrderRao
+from mpmpc_ship_sim.ship_samples import ShipSamples
 from mpmpc_ship_sim.wave_spectrum import GRAVITY_MPS2, encounter_frequency, ittc_spectrum
 
 HS, T1 = 2.1, 5.4
@@ -241,6 +242,34 @@ def test_attitude_matches_attitude_series(params):
     single = np.array([motion.attitude(float(tk)) for tk in t])
     assert series.shape == (t.size, 2)
     assert np.max(np.abs(series - single)) <= 1e-15
+
+
+def test_ship_samples_are_the_attitude_at_their_time(params):
+    """The turned phasors against the cosines of ``attitude`` (an independent evaluation): sample after
+    sample and by jumps, to the rounding of omega t an hour in."""
+    motion = ShipMotion.from_params(params, ship_rngs(4)[0])
+    dt = params['timing.sample_time_s']
+    samples = ShipSamples(motion, dt)
+    steps = np.concatenate((np.arange(0, 700), np.random.default_rng(2).integers(0, 360_000, 300)))
+    found = np.array([samples.attitude(int(k)) for k in steps])
+    expected = motion.attitude_series(steps * dt)
+    assert np.abs(expected).max() > 0.01                       # a sea that moves the ship
+    assert np.max(np.abs(found[:700] - expected[:700])) <= 2e-15
+    assert np.max(np.abs(found - expected)) <= 1e-13
+
+
+def test_a_ship_sample_is_the_same_however_it_is_reached(params):
+    """Sample k bit for bit, reached from k - 1 or by a jump (a real-time tick skips samples)."""
+    motion = ShipMotion.from_params(params, ship_rngs(6)[0])
+    in_order = ShipSamples(motion, 0.01)
+    expected = [in_order.attitude(k) for k in range(600)]
+    jumping = ShipSamples(motion, 0.01)
+    for k in [*np.random.default_rng(3).permutation(600)[:200], 599, 0, 0, 257, 256, 255]:
+        assert jumping.attitude(int(k)) == expected[k]
+    with pytest.raises(ValueError):
+        jumping.attitude(-1)
+    with pytest.raises(ValueError):
+        ShipSamples(motion, 0.0)
 
 
 def test_realisation_rejects_an_empty_band(params):

@@ -23,6 +23,7 @@ from mpmpc_plant.plants import make_plant
 from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+from mpmpc_ship_sim.ship_samples import ShipSamples
 
 STAGES = ('predictor', 'controller', 'plant')
 # Samples per block handed to ``run``'s ``blocks`` (and scored at once: the vectorised scores need ~2.5 kB a sample).
@@ -107,13 +108,13 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     n = int(round(duration_s / dt))
     if sea is None:
         ship_rng, imu_rng = ship_rngs(seed)
-        ship = ShipMotion.from_params(params, ship_rng)
+        ship = ShipSamples(ShipMotion.from_params(params, ship_rng), dt)
         imu = ImuSensor.from_params(params, imu_rng)
-        attitude0 = attitude_through_quaternion(*ship.attitude(0.0))
+        attitude0 = attitude_through_quaternion(*ship.attitude(0))
 
         # The truth, the IMU's measurement and the base attitude the plant reads from the ship's pose.
         def sample(k: int):
-            roll, pitch = ship.attitude(k * dt)
+            roll, pitch = ship.attitude(k)
             return (roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch))[:2],
                     attitude_through_quaternion(roll, pitch))
     else:

@@ -155,6 +155,23 @@ class ShipMotion:
         roll, pitch = np.dot(np.cos(self._freq * t + self._phase), self._coef).tolist()
         return roll, pitch
 
+    def harmonics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The harmonics of roll and pitch: ``angle_c(t) = sum_i amplitudes[i, c] cos(omega_e[i] t + phases[i, c])``.
+
+        Returns
+        -------
+        omega_e : numpy.ndarray, shape (n,)
+            Encounter frequencies [rad/s].
+        phases : numpy.ndarray, shape (n, 2)
+            Phases of roll and pitch [rad].
+        amplitudes : numpy.ndarray, shape (n, 2)
+            Amplitudes of roll and pitch [rad].
+        """
+        n = self.omega_e.size
+        phases = np.stack((self._phase[:n], self._phase[n:]), axis=1)
+        amplitudes = np.stack((self._coef[:n, 0], self._coef[n:, 1]), axis=1)
+        return self.omega_e.copy(), phases, amplitudes
+
     def attitude_series(self, t: np.ndarray) -> np.ndarray:
         """Roll and pitch at many instants; the same numbers as :meth:`attitude`.
 

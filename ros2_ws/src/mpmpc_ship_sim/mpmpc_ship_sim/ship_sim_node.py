@@ -38,6 +38,7 @@ from mpmpc_ship_sim.imu import ImuSensor
 from mpmpc_ship_sim.rao_table import RaoTableError
 from mpmpc_ship_sim.sample_clock import RealTimeSampleClock
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
+from mpmpc_ship_sim.ship_samples import ShipSamples
 
 
 class ShipSimNode(Node):
@@ -50,7 +51,7 @@ class ShipSimNode(Node):
         self.depth = params['ship.rotation_centre_depth_m']
         ship_rng, imu_rng = ship_rngs(params['sea.seed'])
         try:
-            self.ship = ShipMotion.from_params(params, ship_rng)
+            self.ship = ShipSamples(ShipMotion.from_params(params, ship_rng), self.dt)
         except RaoTableError as exc:
             raise ParameterError('ship.rao_file', str(exc)) from None
         self.imu = ImuSensor.from_params(params, imu_rng)
@@ -84,7 +85,7 @@ class ShipSimNode(Node):
         self.publish_sample(*self.sample_clock.tick(self.get_clock().now().nanoseconds))
 
     def publish_sample(self, k: int, stamp: int) -> None:
-        roll, pitch = self.ship.attitude(k * self.dt)
+        roll, pitch = self.ship.attitude(k)
         measured = self.imu.measure_orientation(roll, pitch)
         self.imu_pub.publish(self.imu_writer.encode(stamp, measured))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
