@@ -24,13 +24,13 @@ import mpmpc_common.kinematics
 from mpmpc_controller.stabilizer import ControlOutput, StabilizerController
 from mpmpc_plant.plants import GuardedPlant
 from mpmpc_predictor.motion_predictor import Forecast, MotionPredictor
-from mpmpc_ship_sim.ship_motion import ShipMotion
+from mpmpc_ship_sim.ship_samples import ShipSamples
 
 ATTITUDE = (0.01, -0.02)                       # the ship's constant roll and pitch [rad]
 
 
-def _attitude(ship: ShipMotion, t: float) -> tuple[float, float]:
-    """Stands for ShipMotion.attitude: the ship holds ATTITUDE."""
+def _attitude(ship: ShipSamples, k: int) -> tuple[float, float]:
+    """Stands for ShipSamples.attitude: the ship holds ATTITUDE."""
     return ATTITUDE
 
 
@@ -69,7 +69,7 @@ def _replace(stack: ExitStack, owner: Any, name: str, value: Any) -> None:
 def replaced_algorithms() -> Iterator[None]:
     """The algorithms of this process replaced by the stand-ins while entered, restored on exit."""
     with ExitStack() as stack:
-        _replace(stack, ShipMotion, 'attitude', _attitude)
+        _replace(stack, ShipSamples, 'attitude', _attitude)
         _replace(stack, MotionPredictor, 'update', _forecast)
         _replace(stack, StabilizerController, 'step', _control)
         _replace(stack, GuardedPlant, 'step', _hold)
