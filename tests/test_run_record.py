@@ -106,3 +106,29 @@ def test_the_monitor_drops_an_unreadable_message_and_files_the_chains(tmp_path):
     assert recorder.unreadable >= 1
     monitored = recorder.run_log(params, 'mpmpc')
     np.testing.assert_array_equal(monitored.legs, log.legs)
+
+
+def test_lockstep_starts_each_sample_once_and_at_most_lead_ahead_of_the_oldest_open(tmp_path):
+    """The monitor's pipeline (timing.lockstep_lead_samples): samples 0 .. lead start at once, then
+    sample k + lead as sample k - 1 completes; every sample of the run starts once, in order, never
+    more than lead samples ahead of the oldest one not complete and never past the run."""
+    params, log, path = recorded_run(tmp_path, {})
+    recording = read_recording(str(path))
+    n = log.t.size
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    messages = sorted(((int.from_bytes(data[8:12], 'little') + 10**9 * int.from_bytes(data[4:8], 'little'), topic,
+                        data) for topic in TOPIC_TYPES if topic in recording.topics
+                       for data in recording.topics[topic].data), key=lambda m: m[0])
+    for lead in (0, 1, 3):
+        started = []
+
+        def start(k, lead=lead):
+            assert k <= recorder.step + lead       # recorder.step: the oldest sample not complete
+            started.append(k)
+        recorder = RunRecorder(n, dt_ns, forecast_horizon(params), lockstep=True, start_sample=start, lead=lead)
+        recorder.start()
+        assert started == list(range(lead + 1))
+        for _, topic, data in messages:
+            recorder.add(topic, data)
+        # (The offline record has no leg state after its last sample: that one stays open.)
+        assert started == list(range(n)) and recorder.samples_done == n - 1

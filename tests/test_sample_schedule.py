@@ -148,6 +148,27 @@ def test_lockstep_answers_an_invalid_imu_sample_on_the_last_valid_attitude():
     np.testing.assert_array_equal(sample.attitude, attitude(2))
 
 
+def test_lockstep_falls_back_on_an_earlier_attitude_never_on_a_later_sample_already_in():
+    """The ship runs ahead of the steps (timing.lockstep_lead_samples): samples 4 and 5 are in before 3
+    steps; an invalid sample 3 falls back on sample 2's attitude, as the offline loop does, and after
+    sample 3 is forgotten an invalid sample 4 on sample 2's still; sample 5 on its own."""
+    s = started(lockstep=True)
+    s.add_imu(stamp(3), None, stamp(5))
+    s.add_imu(stamp(4), None, stamp(5))
+    s.add_imu(stamp(5), attitude(5), stamp(5))
+    for k in (3, 4, 5):
+        s.add_forecast(stamp(k), None)
+    s.add_legs(stamp(3), LEGS)
+    [sample] = s.due(stamp(3))[1]
+    np.testing.assert_array_equal(sample.attitude, attitude(2))
+    assert run(s, 3) == [3]
+    s.add_legs(stamp(4), LEGS)
+    np.testing.assert_array_equal(s.due(stamp(4))[1][0].attitude, attitude(2))
+    assert run(s, 4) == [4]
+    s.add_legs(stamp(5), LEGS)
+    np.testing.assert_array_equal(s.due(stamp(5))[1][0].attitude, attitude(5))
+
+
 def test_real_time_a_usable_forecast_answers_its_sample_before_the_imu_sample():
     s = started()
     s.add_forecast(stamp(3), forecast(3))

@@ -5,8 +5,9 @@ It subscribes to every graph topic and hands each message to a
 the same ``RunLog`` the offline simulator does (and the same metrics), and
 reads the nodes' ``/diagnostics`` into
 :class:`~mpmpc_bringup.node_reports.NodeReports` (the handshake and the nodes'
-account of the run). In lockstep it owns ``/clock``: sample k+1 starts only
-when every message of sample k has arrived here. With the run's command key it
+account of the run). In lockstep it owns ``/clock``: sample k+1+lead
+(``timing.lockstep_lead_samples``) starts only when every message of sample k
+has arrived here. With the run's command key it
 files only valve commands whose MAC holds: what another publisher sends on the
 topic is neither the run's record nor a sample's completion.
 """
@@ -72,7 +73,7 @@ class GraphMonitor(Node):
         deadline_ns = command_deadline_ns(0, self.dt_ns, int(round(params['plant.tick_lead_s'] * 1e9)))
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if lockstep else None
         self.recorder = RunRecorder(n_steps, self.dt_ns, forecast_horizon(params), lockstep,
-                                    self.publish_clock if lockstep else None)
+                                    self.publish_clock if lockstep else None, params['timing.lockstep_lead_samples'])
         self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers, self.recorder.command_latency)
         for topic in SCORED_TOPICS:
             self.create_subscription(TOPIC_TYPES[topic], topic, partial(self.on_message, topic), DATA_QOS, raw=True)

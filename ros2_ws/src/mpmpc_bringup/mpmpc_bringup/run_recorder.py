@@ -9,9 +9,11 @@ are filed (the leg reference and platform pose are the recorder's: each message
 observed costs the chain's process a callback per sample). In lockstep
 sample k is stamped k dt and is complete when every scored topic of it is in,
 with the leg state of k+1 standing for the plant's step; the clock's owner then
-starts sample k+1. In real time the IMU samples are numbered as they come
-(each with the ship's true pose of its stamp), the chain's answers carry their
-stamps, and the newest leg state stands for the latest sample.
+starts sample k+1+lead: the ship and the predictor may run ``lead`` samples
+ahead of the controller and the plant, which need the plant's step of k first.
+In real time the IMU samples are numbered as they come (each with the ship's
+true pose of its stamp), the chain's answers carry their stamps, and the newest
+leg state stands for the latest sample.
 """
 from __future__ import annotations
 
@@ -66,15 +68,20 @@ class RunRecorder:
         Forecast horizon H [samples].
     lockstep : bool
     start_sample : callable or None
-        Lockstep: called with k when sample k may start (every message of k - 1 is in).
+        Lockstep: called with k when sample k may start (every message of k - 1 - lead is in).
+    lead : int
+        Lockstep: samples started ahead of the oldest one not complete (>= 0).
     """
 
     def __init__(self, n_steps: int, sample_time_ns: int, horizon: int, lockstep: bool,
-                 start_sample: Callable[[int], None] | None = None):
+                 start_sample: Callable[[int], None] | None = None, lead: int = 0):
+        if lead < 0:
+            raise ValueError(f'lead must be >= 0, got {lead}')
         self.n = n_steps
         self.dt_ns = sample_time_ns
         self.lockstep = lockstep
         self.start_sample = start_sample
+        self.lead = lead
         self.received = np.zeros(n_steps + 1, dtype=np.int64)    # per sample: the _PART bits filed
         self.samples = empty_samples(n_steps, horizon)
         roll_pitch_from_quaternions(np.array([[0.0, 0.0, 0.0, 1.0]]), np.empty((1, 2)))   # the kernel loads now
@@ -96,7 +103,8 @@ class RunRecorder:
         self.started = True
         self.start_wall = time.perf_counter()
         if self.lockstep and self.start_sample is not None:
-            self.start_sample(0)
+            for k in range(min(self.lead + 1, self.n)):
+                self.start_sample(k)
 
     @property
     def imu_stamps(self) -> np.ndarray:
@@ -199,8 +207,8 @@ class RunRecorder:
                 self.step += 1
                 if self.step >= self.n:
                     self.end_wall = time.perf_counter()
-                elif self.start_sample is not None:
-                    self.start_sample(self.step)
+                elif self.start_sample is not None and self.step + self.lead < self.n:
+                    self.start_sample(self.step + self.lead)
 
     def _store(self, topic: str, k: int, data: bytes) -> bool:
         """Decode a scored topic's message into sample k; False (counted) when it cannot be read."""

@@ -114,6 +114,8 @@ def _i(name, low, high, description):
 
 SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('timing.sample_time_s', 0.0, 0.1, 'loop and sampling period [s]', open_low=True),
+    _i('timing.lockstep_lead_samples', 0, 8, 'lockstep: samples the ship and the predictor may run ahead of the '
+                                             'controller and the HDUs [samples]'),
     _i('sea.seed', 0, 2**31 - 1, 'seed of the sea (harmonic phases) and of the IMU noise'),
     _f('sea.hs_m', 0.0, 20.0, 'significant wave height [m]', open_low=True),
     _f('sea.mean_period_s', 1.0, 30.0, 'ITTC mean wave period T1 [s]'),
@@ -475,6 +477,12 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
     if p['safety.stamp_future_s'] < 2 * dt:
         fail('safety.stamp_future_s', f"{p['safety.stamp_future_s']:g} s would drop the next sample's leg state in "
                                       f'lockstep; allowed: at least 2 * timing.sample_time_s = {2 * dt:g} s')
+    # Lockstep: /clock runs that far ahead of the chain's oldest open sample, whose messages must stay in time.
+    lead, past = p['timing.lockstep_lead_samples'], p['safety.stamp_past_s']
+    if (lead + 1) * dt > past:
+        fail('timing.lockstep_lead_samples',
+             f'{lead} samples would drop the chain\'s own messages as past in lockstep (safety.stamp_past_s = '
+             f'{past:g} s); allowed: (lead + 1) * timing.sample_time_s <= safety.stamp_past_s')
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         fail('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

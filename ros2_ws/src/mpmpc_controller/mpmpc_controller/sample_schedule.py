@@ -71,7 +71,7 @@ class SampleSchedule:
         self.forecasts: dict[int, np.ndarray | None] = {}   # stamp -> (H, 2) attitudes, None: none
         self.legs: dict[int, np.ndarray] = {}          # lockstep: stamp -> leg lengths [m]
         self.latest_legs: np.ndarray | None = None
-        self.last_attitude: np.ndarray | None = None   # of the last valid IMU sample
+        self.last_attitude: np.ndarray | None = None   # of the newest valid IMU sample forgotten
         self.last_imu_stamp = -1
         self.last_forecast_arrival: int | None = None  # [ns] on the node's clock
         self.done = -1                                 # stamp of the last sample answered or skipped
@@ -102,8 +102,6 @@ class SampleSchedule:
     def add_imu(self, stamp: int, measured: np.ndarray | None, now_ns: int) -> bool:
         """IMU sample ``stamp`` (None: invalid, lockstep only). True if it is to run without a forecast
         because the predictor is silent."""
-        if measured is not None:
-            self.last_attitude = measured
         self.last_imu_stamp = stamp
         self.imu[stamp] = measured
         if self.predictor_silent(now_ns) and stamp not in self.forecasts:
@@ -120,9 +118,13 @@ class SampleSchedule:
         self.forecasts[stamp] = attitudes
 
     def attitude_for(self, stamp: int) -> np.ndarray | None:
-        """The measured attitude of ``stamp`` if in and valid, else the last valid one (None before any)."""
-        measured = self.imu.get(stamp)
-        return self.last_attitude if measured is None else measured
+        """The measured attitude of ``stamp`` if in and valid, else that of the newest valid sample before
+        it (None before any): never a later sample's (in lockstep the ship runs ahead of the steps)."""
+        newest, attitude = -1, self.last_attitude
+        for s, measured in self.imu.items():
+            if measured is not None and newest < s <= stamp:
+                newest, attitude = s, measured
+        return attitude
 
     def add_legs(self, stamp: int, legs: np.ndarray) -> bool:
         """A leg state; True if it is the first (the loops start from it)."""
@@ -179,6 +181,7 @@ class SampleSchedule:
 
     def forget_through(self, stamp: int) -> None:
         """Drop every input stamped ``stamp`` or older (called once its step has run)."""
+        self.last_attitude = self.attitude_for(stamp)
         for inputs in (self.imu, self.forecasts, self.legs):
             for old in [s for s in inputs if s <= stamp]:
                 del inputs[old]
