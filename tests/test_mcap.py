@@ -34,6 +34,7 @@ from mpmpc_analysis.metrics import summarize
 from mpmpc_analysis.offline_sim import run
 from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.cdr_codec import header_stamp_ns
+from mpmpc_common.parameters import load_parameters
 from mpmpc_recording import replay_cli, report_cli
 from mpmpc_recording.mcap_log import (
     McapLogWriter,
@@ -176,15 +177,18 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
 
 
 def test_lockstep_recording_lost_nothing(recorded):
-    """Every graph topic holds each sample 0..n-1 exactly once (stamps are k * dt in lockstep)."""
+    """Every graph topic holds each sample 0..n-1 exactly once (stamps are k * dt in lockstep), and
+    /clock every move of the clock: timing.lockstep_lead_samples at a time, up to the last sample."""
     n = int(round(DURATION / 0.01))
+    lead = load_parameters()['timing.lockstep_lead_samples']
     for mode in ('mpc', 'mpmpc'):
         rec = read_recording(str(recorded[mode]))
         for topic in TOPIC_TYPES:
             stamps = [header_stamp_ns(d) for d in rec.topics[topic].data]
             ks = [s // 10_000_000 for s in stamps if s < n * 10_000_000]
             assert sorted(ks) == list(range(n)), (mode, topic)
-        assert len(rec.topics['/clock'].data) == n
+        clock = [header_stamp_ns(d) // 10_000_000 for d in rec.topics['/clock'].data]   # Clock: a Time first
+        assert clock == list(range(lead, n - 1, lead)) + [n - 1], mode
 
 
 def test_fast_cdr_reader_equals_rclpy(recorded):

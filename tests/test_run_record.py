@@ -108,10 +108,10 @@ def test_the_monitor_drops_an_unreadable_message_and_files_the_chains(tmp_path):
     np.testing.assert_array_equal(monitored.legs, log.legs)
 
 
-def test_lockstep_starts_each_sample_once_and_at_most_lead_ahead_of_the_oldest_open(tmp_path):
-    """The monitor's pipeline (timing.lockstep_lead_samples): samples 0 .. lead start at once, then
-    sample k + lead as sample k - 1 completes; every sample of the run starts once, in order, never
-    more than lead samples ahead of the oldest one not complete and never past the run."""
+def test_lockstep_moves_the_clock_lead_samples_past_the_oldest_open_one_once_it_is_there(tmp_path):
+    """The monitor's pipeline (timing.lockstep_lead_samples): the clock starts at lead and moves on
+    to k + lead only once sample k, the oldest open one, is at it; so it never leads the oldest open
+    sample by more than lead, moves once per lead samples, and stops at the run's last sample."""
     params, log, path = recorded_run(tmp_path, {})
     recording = read_recording(str(path))
     n = log.t.size
@@ -119,16 +119,28 @@ def test_lockstep_starts_each_sample_once_and_at_most_lead_ahead_of_the_oldest_o
     messages = sorted(((int.from_bytes(data[8:12], 'little') + 10**9 * int.from_bytes(data[4:8], 'little'), topic,
                         data) for topic in TOPIC_TYPES if topic in recording.topics
                        for data in recording.topics[topic].data), key=lambda m: m[0])
-    for lead in (0, 1, 3):
-        started = []
+    for lead in (1, 2, 5):
+        clock = []
 
-        def start(k, lead=lead):
-            assert k <= recorder.step + lead       # recorder.step: the oldest sample not complete
-            started.append(k)
-        recorder = RunRecorder(n, dt_ns, forecast_horizon(params), lockstep=True, start_sample=start, lead=lead)
+        def clock_to(k, lead=lead):
+            # recorder.step: the oldest sample not complete; the clock only moves once it is there.
+            assert (not clock or recorder.step == clock[-1]) and k == min(recorder.step + lead, n - 1)
+            clock.append(k)
+        recorder = RunRecorder(n, dt_ns, forecast_horizon(params), lockstep=True, clock_to=clock_to, lead=lead)
         recorder.start()
-        assert started == list(range(lead + 1))
-        for _, topic, data in messages:
-            recorder.add(topic, data)
+        assert clock == [lead]
+        for stamp, topic, data in messages:
+            if stamp // dt_ns <= clock[-1]:              # the ship publishes the samples up to the clock
+                recorder.add(topic, data)
+        pending = [m for m in messages if m[0] // dt_ns > clock[-1]]
+        while pending:        # what came after the clock moved (a sample's chain runs on once it starts)
+            before = clock[-1]
+            for _, topic, data in [m for m in pending if m[0] // dt_ns <= before]:
+                recorder.add(topic, data)
+            pending = [m for m in pending if m[0] // dt_ns > before]
+            if clock[-1] == before:
+                break
+        assert clock == sorted(set(clock)) and clock[-1] == n - 1
+        assert np.all(np.diff(clock[:-1]) == lead)
         # (The offline record has no leg state after its last sample: that one stays open.)
-        assert started == list(range(n)) and recorder.samples_done == n - 1
+        assert recorder.samples_done == n - 1

@@ -5,9 +5,9 @@ It subscribes to every graph topic and hands each message to a
 the same ``RunLog`` the offline simulator does (and the same metrics), and
 reads the nodes' ``/diagnostics`` into
 :class:`~mpmpc_bringup.node_reports.NodeReports` (the handshake and the nodes'
-account of the run). In lockstep it owns ``/clock``: sample k+1+lead
-(``timing.lockstep_lead_samples``) starts only when every message of sample k
-has arrived here. With the run's command key it
+account of the run). In lockstep it owns ``/clock`` (the ship publishes every
+sample up to it): once every message of the oldest open sample k has arrived
+here and k is at the clock, the clock moves to k + ``timing.lockstep_lead_samples``. With the run's command key it
 files only valve commands whose MAC holds: what another publisher sends on the
 topic is neither the run's record nor a sample's completion.
 """
@@ -85,7 +85,7 @@ class GraphMonitor(Node):
             self.clock_pub is None or self.clock_pub.get_subscription_count() >= self.reports.clock_subscribers)
 
     def publish_clock(self, k: int) -> None:
-        """Lockstep: sample ``k`` starts."""
+        """Lockstep: the clock moves to sample ``k`` (the ship publishes every sample up to it)."""
         self.clock_pub.publish(Clock(clock=time_from_step(k, self.dt)))
 
     def on_message(self, topic: str, data: bytes) -> None:

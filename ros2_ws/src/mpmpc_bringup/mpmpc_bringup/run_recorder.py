@@ -8,9 +8,12 @@ a message that cannot be read is dropped and counted). Only the scored topics
 are filed (the leg reference and platform pose are the recorder's: each message
 observed costs the chain's process a callback per sample). In lockstep
 sample k is stamped k dt and is complete when every scored topic of it is in,
-with the leg state of k+1 standing for the plant's step; the clock's owner then
-starts sample k+1+lead: the ship and the predictor may run ``lead`` samples
-ahead of the controller and the plant, which need the plant's step of k first.
+with the leg state of k+1 standing for the plant's step. The clock's owner moves
+the clock ``lead`` samples past the oldest open sample whenever that sample
+reaches it, and the ship publishes every sample up to the clock: the ship and
+the predictor work ahead while the controller and the plant, who need the
+plant's step of k first, do k, and the clock is published once per ``lead``
+samples (each message on ``/clock`` wakes every node).
 In real time the IMU samples are numbered as they come (each with the ship's
 true pose of its stamp), the chain's answers carry their stamps, and the newest
 leg state stands for the latest sample.
@@ -67,21 +70,23 @@ class RunRecorder:
     horizon : int
         Forecast horizon H [samples].
     lockstep : bool
-    start_sample : callable or None
-        Lockstep: called with k when sample k may start (every message of k - 1 - lead is in).
+    clock_to : callable or None
+        Lockstep: called with k when the clock moves to sample k (samples up to k may start).
     lead : int
-        Lockstep: samples started ahead of the oldest one not complete (>= 0).
+        Lockstep: how far the clock moves past the oldest open sample when that one reaches it
+        (>= 1; samples started ahead of it: 0 .. ``lead``).
     """
 
     def __init__(self, n_steps: int, sample_time_ns: int, horizon: int, lockstep: bool,
-                 start_sample: Callable[[int], None] | None = None, lead: int = 0):
-        if lead < 0:
-            raise ValueError(f'lead must be >= 0, got {lead}')
+                 clock_to: Callable[[int], None] | None = None, lead: int = 1):
+        if lead < 1:
+            raise ValueError(f'lead must be >= 1, got {lead}')
         self.n = n_steps
         self.dt_ns = sample_time_ns
         self.lockstep = lockstep
-        self.start_sample = start_sample
+        self.clock_to = clock_to
         self.lead = lead
+        self.clock_step = -1                        # lockstep: the sample the clock is at
         self.received = np.zeros(n_steps + 1, dtype=np.int64)    # per sample: the _PART bits filed
         self.samples = empty_samples(n_steps, horizon)
         roll_pitch_from_quaternions(np.array([[0.0, 0.0, 0.0, 1.0]]), np.empty((1, 2)))   # the kernel loads now
@@ -102,9 +107,8 @@ class RunRecorder:
         """Sample 0 starts: IMU samples count from now on."""
         self.started = True
         self.start_wall = time.perf_counter()
-        if self.lockstep and self.start_sample is not None:
-            for k in range(min(self.lead + 1, self.n)):
-                self.start_sample(k)
+        if self.lockstep:
+            self._move_clock()
 
     @property
     def imu_stamps(self) -> np.ndarray:
@@ -207,8 +211,16 @@ class RunRecorder:
                 self.step += 1
                 if self.step >= self.n:
                     self.end_wall = time.perf_counter()
-                elif self.start_sample is not None and self.step + self.lead < self.n:
-                    self.start_sample(self.step + self.lead)
+                elif self.clock_step <= self.step:
+                    self._move_clock()
+
+    def _move_clock(self) -> None:
+        """Lockstep: the oldest open sample is at the clock: the clock moves ``lead`` past it."""
+        target = min(self.step + self.lead, self.n - 1)
+        if target > self.clock_step:
+            self.clock_step = target
+            if self.clock_to is not None:
+                self.clock_to(target)
 
     def _store(self, topic: str, k: int, data: bytes) -> bool:
         """Decode a scored topic's message into sample k; False (counted) when it cannot be read."""

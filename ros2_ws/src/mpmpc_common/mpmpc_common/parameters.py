@@ -114,8 +114,8 @@ def _i(name, low, high, description):
 
 SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('timing.sample_time_s', 0.0, 0.1, 'loop and sampling period [s]', open_low=True),
-    _i('timing.lockstep_lead_samples', 0, 8, 'lockstep: samples the ship and the predictor may run ahead of the '
-                                             'controller and the HDUs [samples]'),
+    _i('timing.lockstep_lead_samples', 1, 8, 'lockstep: how far /clock moves past the oldest open sample once '
+                                             'that sample reaches it [samples]'),
     _i('sea.seed', 0, 2**31 - 1, 'seed of the sea (harmonic phases) and of the IMU noise'),
     _f('sea.hs_m', 0.0, 20.0, 'significant wave height [m]', open_low=True),
     _f('sea.mean_period_s', 1.0, 30.0, 'ITTC mean wave period T1 [s]'),

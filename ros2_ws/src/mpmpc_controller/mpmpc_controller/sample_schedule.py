@@ -2,8 +2,8 @@
 
 Step k runs once the IMU sample k and its forecast (same stamp) are both in;
 in lockstep it also waits for the leg state of sample k, in real time it uses
-the latest. If the predictor is silent for longer than
-``predictor.stale_timeout_s``, or its forecast for k is empty, step k runs as
+the latest. If its forecast for k is empty, or (real time) the predictor is
+silent for longer than ``predictor.stale_timeout_s``, step k runs as
 traditional MPC on the IMU sample; so do the samples still waiting for a
 forecast when a later one steps. In real time a forecast not in by
 ``controller.forecast_wait_s`` after its IMU stamp is not waited for: the
@@ -94,9 +94,13 @@ class SampleSchedule:
         return max(self.last_imu_stamp, self.done)
 
     def predictor_silent(self, now_ns: int) -> bool:
-        """No forecast for ``stale_timeout_ns``; in real time also before the first one."""
+        """Real time: no forecast for ``stale_timeout_ns``, or none yet. Never in lockstep, which waits
+        for every forecast: there the chain drives the clock, so the predictor's silence stops it (the
+        launcher reports the stall), and the clock's lead over the chain is no silence."""
+        if self.lockstep:
+            return False
         if self.last_forecast_arrival is None:
-            return not self.lockstep
+            return True
         return now_ns - self.last_forecast_arrival > self.stale_timeout_ns
 
     def add_imu(self, stamp: int, measured: np.ndarray | None, now_ns: int) -> bool:

@@ -73,12 +73,14 @@ class PredictorNode(Node):
         self.forecasts = 0
         self.missing_samples = 0           # real time: samples that never came, fed as NaN
         self.step_ns: deque[int] = deque(maxlen=1000)
-        # A watchdog, reset by every sample: it fires only after stale_timeout_s of silence. (A 100 Hz
-        # polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
-        # The callback re-checks the elapsed time: a firing queued just before a reset still runs.
-        self.watchdog = self.create_timer(params['predictor.stale_timeout_s'], self.check_stale)
-        # Lockstep leaves the re-selections to the next update: there no sample waits for another.
         lockstep = self.get_parameter('use_sim_time').value
+        # Real time: a watchdog, reset by every sample, fires only after stale_timeout_s of silence. (A
+        # 100 Hz polling timer cost ~120 us of this process's CPU per sample with the EventsExecutor.)
+        # The callback re-checks the elapsed time: a firing queued just before a reset still runs.
+        # Lockstep has none: the chain drives /clock there, so the IMU's silence stops the clock, and
+        # the clock's lead over the chain (timing.lockstep_lead_samples) is no silence.
+        self.watchdog = None if lockstep else self.create_timer(params['predictor.stale_timeout_s'], self.check_stale)
+        # Lockstep leaves the re-selections to the next update: there no sample waits for another.
         self.inputs = PredictorInputs(InputLimits.from_params(params), SHIP_FRAME.encode(), int(self.horizon_ns[-1]),
                                       self.dt_ns, lockstep)
         self.maintenance = None if lockstep else OneShotTimer(self, self.maintain_predictor)
@@ -96,7 +98,8 @@ class PredictorNode(Node):
         if not verdict.alive:
             return
         restart, back = self.watch.sample(stamp, now)
-        self.watchdog.reset()
+        if self.watchdog is not None:
+            self.watchdog.reset()
         if restart:
             self.retired_rejected += self.predictor.rejected_samples
             self.retired_resets += self.predictor.rls_resets

@@ -5,8 +5,8 @@ true pose of the lower platform in the inertial frame for evaluation.
 Real time: a wall-clock timer firing on the whole periods of the system
 clock, so samples fall on the same grid as the other nodes' timers; each tick
 publishes the sample of its grid point (``RealTimeSampleClock``).
-Lockstep (``use_sim_time``): one sample per ``/clock`` step, sample k at
-t = k * dt.
+Lockstep (``use_sim_time``): every sample up to ``/clock``, in order, sample k
+at t = k * dt (the clock moves ``timing.lockstep_lead_samples`` at a time).
 """
 from __future__ import annotations
 
@@ -31,7 +31,6 @@ from mpmpc_common.ros_interface import (
     SHIP_TRUE_POSE,
     WORLD_FRAME,
     declare_parameters,
-    stamp_ns,
     step_from_time,
 )
 from mpmpc_ship_sim.imu import ImuSensor
@@ -48,6 +47,7 @@ class ShipSimNode(Node):
         super().__init__('ship_sim', **kwargs)
         params = declare_parameters(self)
         self.dt = params['timing.sample_time_s']
+        self.dt_ns = int(round(self.dt * 1e9))
         self.depth = params['ship.rotation_centre_depth_m']
         ship_rng, imu_rng = ship_rngs(params['sea.seed'])
         try:
@@ -77,9 +77,9 @@ class ShipSimNode(Node):
 
     def on_clock(self, msg: Clock) -> None:
         k = step_from_time(msg.clock, self.dt)
-        if k == self.step:                 # each sample once, in order
-            self.publish_sample(k, stamp_ns(msg.clock))
-            self.step = k + 1
+        while self.step <= k:              # each sample once, in order, up to the clock
+            self.publish_sample(self.step, self.step * self.dt_ns)
+            self.step += 1
 
     def on_tick(self) -> None:
         self.publish_sample(*self.sample_clock.tick(self.get_clock().now().nanoseconds))

@@ -7,7 +7,7 @@
   ros__parameters:
     timing:
       sample_time_s: 0.01          # paper II.B: 10 ms sampling of the time series and the loop
-      lockstep_lead_samples: 2     # a pipeline: the ship and predictor work on samples k+1, k+2 while the controller and HDUs do k (docs/graph.md); results do not depend on it
+      lockstep_lead_samples: 2     # measured: five-process lockstep 5.0 -> 7.8x real time against one sample per /clock, 4 no faster (docs/performance.md); results do not depend on it
     sea:
       seed: 0                      # seeds the harmonic phases and the IMU noise: same seed, same run
       hs_m: 2.1                    # paper II.A: class-four sea, significant wave height
