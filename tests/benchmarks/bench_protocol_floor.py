@@ -30,9 +30,11 @@ from mpmpc_common.parameters import load_parameters
 from mpmpc_common.ros_interface import DATA_QOS, LEG_NAMES
 
 # Per lockstep sample today, in one process (graph_monitor.py, the four nodes): /clock to the five
-# sim-time subscribers; the ship's IMU and pose; forecast and predictor state; valve command and leg
-# reference; leg state and platform pose; the monitor's six subscriptions (the scored topics).
-TODAY = {'publishes': 9, 'callbacks': 5 + 1 + 3 + 2 + 6}
+# sim-time subscribers, once per timing.lockstep_lead_samples samples; the ship's IMU and pose; forecast and
+# predictor state; valve command and leg reference; leg state and platform pose; the monitor's six
+# subscriptions (the scored topics).
+CLOCK_SHARE = 1 / load_parameters()['timing.lockstep_lead_samples']
+TODAY = {'publishes': CLOCK_SHARE + 8, 'callbacks': 5 * CLOCK_SHARE + 1 + 3 + 2 + 6}
 # A self-clocked chain (the ship starts sample k+1 on the plant's leg state of k+1, no /clock on the
 # sample path) whose monitor takes the five topics its scores need.
 SELF_CLOCKED = {'publishes': 8, 'callbacks': 1 + 3 + 2 + 1 + 5}
@@ -110,7 +112,7 @@ def main() -> None:
     for name, events in (('lockstep today', TODAY), ('self-clocked, monitor on 5 topics', SELF_CLOCKED)):
         floor = max(events['publishes'], events['callbacks']) * per_hop
         total = floor + core
-        print(f"| {name} | {events['publishes']} | {events['callbacks']} | {floor:.0f} | {total:.0f} | "
+        print(f"| {name} | {events['publishes']:g} | {events['callbacks']:g} | {floor:.0f} | {total:.0f} | "
               f'{1e4 / total:.1f}x |')
 
 
