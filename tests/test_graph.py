@@ -102,12 +102,20 @@ _INTRUDER = """
 import signal, sys, numpy as np, rclpy
 from rclpy.context import Context
 from rclpy.node import Node
-from mpmpc_common.ros_interface import (DATA_QOS, IMU, LEG_NAMES, LEG_STATE, SHIP_FRAME, SHIP_TRUE_POSE,
-                                        VALVE_COMMAND, WORLD_FRAME)
+from rosgraph_msgs.msg import Clock
+from mpmpc_bringup.node_reports import NODE_PUBLISHES
+from mpmpc_common.ros_interface import (CLOCK, CLOCK_QOS, DATA_QOS, IMU, LEG_NAMES, LEG_STATE, SHIP_FRAME,
+                                        SHIP_TRUE_POSE, VALVE_COMMAND, WORLD_FRAME)
+from mpmpc_recording.run_decoder import TOPIC_TYPES
 from mpmpc_common.node_runtime import make_executor
 context = Context()
 rclpy.init(args=[], context=context)
 node = Node('intruder', context=context)
+# On every topic of the graph, so that the run starts only once it hears the whole graph (run_beside:
+# an extra subscriber of the handshake); a short lockstep run may otherwise end before discovery.
+for topic in {t for topics in NODE_PUBLISHES.values() for t in topics}:
+    node.create_subscription(TOPIC_TYPES[topic], topic, lambda data: None, DATA_QOS, raw=True)
+node.create_subscription(Clock, CLOCK, lambda data: None, CLOCK_QOS, raw=True)
 """
 _INTRUDER_SPIN = """
 executor = make_executor(context)
@@ -127,7 +135,7 @@ def run_beside(script: str, params, duration_s: float, in_process: bool):
                                 text=True)
     try:
         assert intruder.stdout.readline().strip() == 'ready'
-        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=in_process)
+        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=in_process, extra_subscribers=1)
     finally:
         intruder.terminate()
         out, err = intruder.communicate(timeout=30)
