@@ -69,11 +69,11 @@ class ShipSimNode(Node):
         self.step = 0                      # the next sample in lockstep
         self.published = 0
         self.lockstep = self.get_parameter('use_sim_time').value
-        self.sample_clock = RealTimeSampleClock(int(round(self.dt * 1e9)))
+        self.sample_clock = RealTimeSampleClock(self.dt_ns)
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, CLOCK_QOS)
         else:
-            create_phase_locked_timer(self, int(round(self.dt * 1e9)), 0, self.on_tick)
+            create_phase_locked_timer(self, self.dt_ns, 0, self.on_tick)
 
     def on_clock(self, msg: Clock) -> None:
         k = step_from_time(msg.clock, self.dt)
