@@ -2,6 +2,7 @@
 import copy
 import json
 import math
+import multiprocessing
 import subprocess
 import sys
 
@@ -70,6 +71,47 @@ def test_same_seed_same_numbers_other_seed_other_sea(tmp_path):
     assert set(a['controllers']['mpmpc']) >= keys
     assert len(a['controllers']['mpmpc']['leg_error_max_mm']) == 6
     assert all(math.isfinite(v) for v in a['controllers']['mpmpc']['residual_max'].values())
+
+
+def test_same_numbers_with_and_without_the_pipeline(tmp_path):
+    assert sim_json(tmp_path, 'a.json', '--pipeline') == sim_json(tmp_path, 'b.json', '--no-pipeline')
+
+
+def assert_same_record(a, b):
+    for name in offline_sim._SAMPLE_FIELDS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.saturation == b.saturation
+
+
+def test_the_pipelined_run_is_the_run(params, runs, monkeypatch):
+    # The ship side a block ahead in another process changes no bit of the record: whole, handed over in
+    # blocks that the ship side's blocks straddle, and replayed from recorded samples.
+    whole = runs['mpmpc']
+    assert_same_record(run(params, 'mpmpc', DURATION, seed=3, pipeline=True), whole)
+    monkeypatch.setattr(offline_sim, 'BLOCK_SAMPLES', 700)
+    blocks = []
+    run(params, 'mpmpc', DURATION, seed=3, blocks=lambda b: blocks.append(copy.deepcopy(b)), pipeline=True)
+    for name in offline_sim._SAMPLE_FIELDS:
+        np.testing.assert_array_equal(np.concatenate([getattr(b, name) for b in blocks]), getattr(whole, name))
+    sea = (whole.truth[:1234], whole.measured[:1234])
+    assert_same_record(run(params, 'mpc', DURATION, seed=0, sea=sea, pipeline=True),
+                       run(params, 'mpc', DURATION, seed=0, sea=sea))
+
+
+def test_a_failing_ship_side_process_fails_the_run(params, monkeypatch):
+    # A fault in the forked ship side reaches the caller with its own message, and leaves no process behind.
+    original = offline_sim.MotionPredictor.update
+    calls = []
+
+    def update(self, roll, pitch):
+        calls.append(1)
+        if len(calls) > 300:
+            raise FloatingPointError('injected predictor fault')
+        return original(self, roll, pitch)
+    monkeypatch.setattr(offline_sim.MotionPredictor, 'update', update)
+    with pytest.raises(RuntimeError, match='injected predictor fault'):
+        run(params, 'mpmpc', 10.0, seed=3, pipeline=True)
+    assert not multiprocessing.active_children()
 
 
 def test_blocks_handed_over_are_the_record(params, runs, monkeypatch):

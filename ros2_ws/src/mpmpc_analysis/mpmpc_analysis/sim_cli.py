@@ -105,13 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     if params is None:
         return 2
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
+    pipeline = len(os.sched_getaffinity(0)) >= 2 if args.pipeline is None else args.pipeline
     seed = params['sea.seed']
     lag = filter_lag_samples(params)
     scorers, logs = {}, {}
     try:
         for m in modes:         # scored as it runs: only the step times are kept
             scorers[m] = metrics.RunScorer(params, m, lag, prediction=not scorers)
-            logs[m] = run(params, m, args.duration, seed, progress_bar(m), blocks=scorers[m].add)
+            logs[m] = run(params, m, args.duration, seed, progress_bar(m), blocks=scorers[m].add,
+                          pipeline=pipeline)
     except KeyboardInterrupt:
         print('\nmpmpc-sim: interrupted', file=sys.stderr)
         return 130

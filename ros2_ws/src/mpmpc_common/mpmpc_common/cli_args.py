@@ -39,6 +39,9 @@ without ROS (the same objects the nodes hold); prints the scenario, a table of t
 scores (leg errors, the platform's remaining motion, saturation counts) and a warning
 line for a controller that ran into a limit.""")
     add_run_arguments(parser)
+    parser.add_argument('--pipeline', action=argparse.BooleanOptionalAction, default=None,
+                        help='run ship, IMU and predictor a block of samples ahead in a second process; the '
+                             'same results (default: on when this process may use 2 or more CPUs)')
     return parser
 
 
