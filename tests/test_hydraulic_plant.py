@@ -283,6 +283,25 @@ def test_a_state_that_is_not_finite_ends_each_sample_at_once():
         plant.step(np.zeros(6), (math.nan, 0.0))
 
 
+def test_an_input_that_is_not_finite_is_refused_and_changes_nothing():
+    # Refused before the sample starts: the state, the dead-time line and the base history stay as they
+    # were, so the plant then runs on exactly as a twin that never got the input.
+    plant, twin = (HydraulicPlant.from_params(hydraulic_params(), (0.01, -0.02)) for _ in range(2))
+    command = np.array([0.5, -0.3, 0.2, 0.0, 0.1, -0.4])
+    for p in (plant, twin):
+        p.step(command, (0.011, -0.019))
+    for leg in range(6):
+        for bad in (math.nan, math.inf, -math.inf):
+            with pytest.raises(ValueError, match='valve input must be 6 finite numbers'):
+                plant.step(np.where(np.arange(6) == leg, bad, command), (0.012, -0.018))
+    with pytest.raises(ValueError, match='ship attitude must be finite'):
+        plant.step(command, (0.012, math.inf))
+    for k in range(5):
+        np.testing.assert_array_equal(plant.step(command, (0.012 + k * 1e-3, -0.018)),
+                                      twin.step(command, (0.012 + k * 1e-3, -0.018)))
+    np.testing.assert_array_equal(plant.state, twin.state)
+
+
 def test_stiff_plant_tracking_its_legs_sits_where_the_kinematics_puts_it():
     # Oil 10x stiffer (the integrator shortens its steps ~3x by itself): the frames and conventions of the
     # dynamic model, its base motion and the project's kinematics must agree, and the legs must hold the

@@ -53,15 +53,17 @@ def bench_hydraulic_plant(params, steps: int = 5000) -> None:
 
 
 def bench_sim_cli(duration_s: float) -> None:
-    """``mpmpc-sim`` on the defaults as a user runs it, with and without OPENBLAS_NUM_THREADS in its environment."""
+    """``mpmpc-sim`` on the defaults as a user runs it, with and without OPENBLAS_NUM_THREADS in its environment,
+    and without its pipeline (the ship side in a second process, on by default with 2+ CPUs)."""
     print(f'mpmpc-sim --duration {duration_s:g} (both controllers, hydraulic plant), own process '
           f'(goal >= {SIM_GOAL:.0f}x)')
-    for label, blas_threads in (('OPENBLAS_NUM_THREADS=1', '1'), ('OPENBLAS_NUM_THREADS unset', None)):
+    for label, blas_threads, options in (('OPENBLAS_NUM_THREADS=1', '1', []), ('OPENBLAS_NUM_THREADS unset', None, []),
+                                         ('--no-pipeline', None, ['--no-pipeline'])):
         env = {k: v for k, v in os.environ.items() if k != 'OPENBLAS_NUM_THREADS'}
         if blas_threads is not None:
             env['OPENBLAS_NUM_THREADS'] = blas_threads
-        out = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', f'{duration_s:g}'],
-                             env=env, capture_output=True, text=True, check=True).stdout
+        out = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', f'{duration_s:g}',
+                              *options], env=env, capture_output=True, text=True, check=True).stdout
         line = next(line for line in out.splitlines() if line.startswith('real-time factor'))
         factor = re.match(r'real-time factor (\d+)x', line).group(1)
         print(f'  {label:28s} {factor:>5s}x   ({line})')

@@ -407,8 +407,14 @@ def sample_step(y: np.ndarray, command: np.ndarray, roll: float, pitch: float, h
 
     ``line`` (N, 6) holds the last N commands, the oldest at row ``head``: it drives the spools
     over this sample and ``command`` takes its place (N = 0: the command acts at once). Returns
-    the new head; ``event_samples`` (3, 6) counts the samples with each event.
+    the new head; ``event_samples`` (3, 6) counts the samples with each event. A command (-1) or an
+    attitude (-2) that is not finite changes nothing and returns that code.
     """
+    for i in range(6):
+        if not math.isfinite(command[i]):
+            return -1
+    if not (math.isfinite(roll) and math.isfinite(pitch)):
+        return -2
     for i in range(2):
         history[i, 0] = history[i, 1]
         history[i, 1] = history[i, 2]
@@ -624,15 +630,19 @@ class HydraulicPlant:
         the spools over [t_k, t_k+1]. Returns the leg lengths y(k+1) [m].
         """
         u = np.array(valve_input, dtype=float)           # writable: the kernel's type loaded at construction
-        if u.shape != (6,) or not math.isfinite(u.sum()):
+        if u.shape != (6,):
             raise ValueError(f'valve input must be 6 finite numbers, got {u!r}')
-        if not (math.isfinite(ship_attitude[0]) and math.isfinite(ship_attitude[1])):
+        # The kernel tests finiteness before it changes anything: a numpy test would cost more than it does.
+        head = sample_step(self._y, u, float(ship_attitude[0]), float(ship_attitude[1]), self._history, self._coef,
+                           self._line, self._line_head, self.sample_time_s, self._step_s, self.max_step_s,
+                           self.hydraulics.tolerance, self._scales, self._prm, self._base_joints, self._top_joints,
+                           self._inertia, self._inertia_inv, self._work, self._legs, self._events,
+                           self.event_samples, self.step_counts)
+        if head == -1:
+            raise ValueError(f'valve input must be 6 finite numbers, got {u!r}')
+        if head == -2:
             raise ValueError(f'ship attitude must be finite, got {ship_attitude!r}')
-        self._line_head = sample_step(self._y, u, float(ship_attitude[0]), float(ship_attitude[1]), self._history,
-                                      self._coef, self._line, self._line_head, self.sample_time_s, self._step_s,
-                                      self.max_step_s, self.hydraulics.tolerance, self._scales, self._prm,
-                                      self._base_joints, self._top_joints, self._inertia, self._inertia_inv,
-                                      self._work, self._legs, self._events, self.event_samples, self.step_counts)
+        self._line_head = head
         return self._legs[LEG_LENGTH].copy()
 
 
