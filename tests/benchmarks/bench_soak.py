@@ -45,6 +45,9 @@ def main() -> None:
         late = [r for t, r in series if t >= 60.0] or [series[-1][1]]
         print(f'{duration:10g} {wall:7.0f} {peak:8.1f} {late[0] / 1e6:9.1f} {late[-1] / 1e6:7.1f} '
               f'{(late[-1] - late[0]) / 1e6:10.1f}')
+        for name, worker in list(sampler.samples.items())[1:]:     # the pipeline's ship side, one per run
+            print(f'  {name}: peak {max(r for _, r in worker) / 1e6:.1f} MB RSS (pages shared with its parent '
+                  'count in both)')
         print('  ' + next(line for line in out.splitlines() if line.startswith('real-time factor')))
 
 

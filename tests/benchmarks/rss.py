@@ -88,7 +88,10 @@ class RssSampler:
                 rss = vm_rss_bytes(pid)
                 if rss is not None:
                     if pid not in self._names:
-                        self._names[pid] = 'this process' if pid == os.getpid() else process_name(pid)
+                        name = 'this process' if pid == os.getpid() else process_name(pid)
+                        if pid != self.pid and name == self._names.get(self.pid):
+                            name += ' (worker)'     # a forked worker (mpmpc-sim's ship side) has its parent's command
+                        self._names[pid] = name
                     self.samples.setdefault(self._names[pid], []).append((now, rss))
             if self.traced and tracemalloc.is_tracing():
                 self.samples.setdefault(self.TRACED, []).append((now, tracemalloc.get_traced_memory()[0]))

@@ -34,10 +34,11 @@ def sim_parser() -> argparse.ArgumentParser:
     parser = _parser('mpmpc-sim', """\
 The offline MPC-vs-MPMPC comparison on one simulated sea.
 
-Ship motion, IMU, predictor, controller and plant step by step in one Python loop,
-without ROS (the same objects the nodes hold); prints the scenario, a table of the
-scores (leg errors, the platform's remaining motion, saturation counts) and a warning
-line for a controller that ran into a limit.""")
+Ship motion, IMU, predictor, controller and plant step by step without ROS (the same
+objects the nodes hold; ship, IMU and predictor a block of samples ahead, in a second
+process with --pipeline); prints the scenario, a table of the scores (leg errors, the
+platform's remaining motion, saturation counts) and a warning line for a controller
+that ran into a limit.""")
     add_run_arguments(parser)
     parser.add_argument('--pipeline', action=argparse.BooleanOptionalAction, default=None,
                         help='run ship, IMU and predictor a block of samples ahead in a second process; the '
