@@ -19,6 +19,7 @@ from mpmpc_common.input_checks import (
     limit_step,
     valves_closed,
 )
+from mpmpc_common.parameters import ParameterError, validate
 from mpmpc_common.quaternion import quaternion_from_rpy, quaternions_from_rpy, rpy_from_quaternions
 from mpmpc_common.quaternion_kernel import attitudes_through_quaternions, quaternions_of
 from mpmpc_controller.forecast_check import check_forecast
@@ -29,6 +30,31 @@ LEGS = tuple(f'leg_{i}'.encode() for i in range(1, 7))
 @pytest.fixture
 def limits(params):
     return InputLimits.from_params(params)
+
+
+@pytest.mark.parametrize('future_s', [0.05, 0.09])
+def test_every_lockstep_lead_the_parameters_accept_keeps_the_chains_messages_in_time(params, future_s):
+    # /clock moves by the lead each time (tests/test_run_record.py); a node's clock may still be at the
+    # previous value (0 before the first) when the messages of the samples up to the new one reach it, the
+    # leg state one sample more, and at the new value when the oldest open sample's still come. None of them
+    # may be dropped as future or past: such a drop stalls the chain. The rule refuses every lead where one
+    # would be (at 8 with a 5-sample window, three IMU samples were dropped and the graph stalled).
+    dt_ns = round(params['timing.sample_time_s'] * 1e9)
+    accepted = []
+    for lead in range(1, 9):
+        p = dict(params, **{'timing.lockstep_lead_samples': lead, 'safety.stamp_future_s': future_s})
+        try:
+            validate(p)
+        except ParameterError:
+            continue
+        accepted.append(lead)
+        limits = InputLimits.from_params(p)
+        for previous in range(0, 40 * lead, lead):
+            clock = previous + lead
+            for now in (previous, clock):
+                for sample in range(clock - lead, clock + 2):       # the oldest open one .. the leg state of k+1
+                    assert check_stamp(limits, sample * dt_ns, now * dt_ns, b'f', b'f', None) is None, (lead, now)
+    assert accepted == list(range(1, round(future_s / params['timing.sample_time_s'])))
 
 
 def test_limits_come_from_the_parameters(params, limits):

@@ -68,6 +68,8 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
     ('{timing: {lockstep_lead_samples: 8}, safety: {stamp_past_s: 0.05}}', 'timing.lockstep_lead_samples',
      '(lead + 1) * timing.sample_time_s <= safety.stamp_past_s'),
     ('timing: {lockstep_lead_samples: 0}', 'timing.lockstep_lead_samples', '[1, 8]'),
+    ('timing: {lockstep_lead_samples: 5}', 'timing.lockstep_lead_samples',
+     '(lead + 1) * timing.sample_time_s <= safety.stamp_future_s'),
     ('controller: {constraints: true}', 'controller.constraints', 'one of none, clip, qp'),
     ('controller: {leg_speed_limit_mps: 0.0}', 'controller.leg_speed_limit_mps', '(0, 10]'),
     ('controller: {leg_speed_limit_mps: fast}', 'controller.leg_speed_limit_mps', 'not a number'),

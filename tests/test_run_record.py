@@ -144,3 +144,23 @@ def test_lockstep_moves_the_clock_lead_samples_past_the_oldest_open_one_once_it_
         assert np.all(np.diff(clock[:-1]) == lead)
         # (The offline record has no leg state after its last sample: that one stays open.)
         assert recorder.samples_done == n - 1
+
+
+def test_a_stalled_lockstep_sample_names_the_messages_it_waits_for(tmp_path):
+    # What the launcher's stall error says: the oldest open sample's missing messages, the plant's step
+    # as the leg state of the next sample.
+    params, log, path = recorded_run(tmp_path, {})
+    recording = read_recording(str(path))
+    n = log.t.size
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    recorder = RunRecorder(n, dt_ns, forecast_horizon(params), lockstep=True, lead=2)
+    recorder.start()
+    assert recorder.waiting_for() == [f'{topic} of sample {1 if topic == "/hdu/leg_state" else 0}'
+                                      for topic in ('/imu', '/ship/true_pose', '/forecast', '/predictor/state',
+                                                    '/stabilizer/valve_command', '/hdu/leg_state')]
+    for topic in ('/imu', '/ship/true_pose', '/stabilizer/valve_command', '/hdu/leg_state'):
+        for data in recording.topics[topic].data[:40]:
+            recorder.add(topic, data)
+    # The forecasts and the predictor states never came: the chain stops at sample 0 and says so.
+    assert recorder.samples_done == 0
+    assert recorder.waiting_for() == ['/forecast of sample 0', '/predictor/state of sample 0']

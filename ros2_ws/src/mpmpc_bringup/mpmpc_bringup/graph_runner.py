@@ -269,7 +269,9 @@ def _run_samples(spinner: _Spinner, monitor: GraphMonitor, n_steps: int, stall_t
                 report_progress(min(progress / n_steps, 1.0))
             last_step, last_change = progress, time.monotonic()
         elif time.monotonic() - last_change > stall_timeout_s:
-            raise GraphError(f'the chain stalled at sample {progress}')
+            missing = recorder.waiting_for() if recorder.lockstep else []
+            raise GraphError(f'the chain stalled at sample {progress}'
+                             + (f' (no {", ".join(missing)} came)' if missing else ''))
 
 
 def _collect_accounts(spinner: _Spinner, monitor: GraphMonitor) -> None:

@@ -214,6 +214,14 @@ class RunRecorder:
                 elif self.clock_step <= self.step:
                     self._move_clock()
 
+    def waiting_for(self) -> list[str]:
+        """Lockstep: the messages the oldest open sample k still lacks (the plant's step: the leg state of k+1)."""
+        if self.step >= self.n:
+            return []
+        bits = self.received[self.step]
+        return [f'{topic} of sample {self.step + 1 if topic == LEG_STATE else self.step}'
+                for topic, part in _PART.items() if not bits & part]
+
     def _move_clock(self) -> None:
         """Lockstep: the oldest open sample is at the clock: the clock moves ``lead`` past it."""
         target = min(self.step + self.lead, self.n - 1)

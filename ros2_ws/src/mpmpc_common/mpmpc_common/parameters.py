@@ -474,15 +474,22 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
              f'timing.sample_time_s - plant.tick_lead_s = {dt:g} - {lead:g} = {dt - lead:g} s')
     errors += _check_hydraulic_plant(p)
     # Lockstep: the plant's leg state of sample k+1 reaches the controller before /clock says k+1.
-    if p['safety.stamp_future_s'] < 2 * dt:
-        fail('safety.stamp_future_s', f"{p['safety.stamp_future_s']:g} s would drop the next sample's leg state in "
+    future = p['safety.stamp_future_s']
+    if future < 2 * dt:
+        fail('safety.stamp_future_s', f"{future:g} s would drop the next sample's leg state in "
                                       f'lockstep; allowed: at least 2 * timing.sample_time_s = {2 * dt:g} s')
-    # Lockstep: /clock runs that far ahead of the chain's oldest open sample, whose messages must stay in time.
+    # Lockstep: /clock runs that far ahead of the chain's oldest open sample, whose messages must stay in time;
+    # and a node's clock may still be at the previous /clock when the messages of samples up to the new one
+    # (the leg state one more) reach it.
     lead, past = p['timing.lockstep_lead_samples'], p['safety.stamp_past_s']
     if (lead + 1) * dt > past:
         fail('timing.lockstep_lead_samples',
              f'{lead} samples would drop the chain\'s own messages as past in lockstep (safety.stamp_past_s = '
              f'{past:g} s); allowed: (lead + 1) * timing.sample_time_s <= safety.stamp_past_s')
+    elif future >= 2 * dt and (lead + 1) * dt > future:
+        fail('timing.lockstep_lead_samples',
+             f'{lead} samples would drop the chain\'s own messages as future in lockstep (safety.stamp_future_s = '
+             f'{future:g} s); allowed: (lead + 1) * timing.sample_time_s <= safety.stamp_future_s')
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         fail('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')

@@ -127,7 +127,7 @@
       residual_pitch_deg: 2.0      # the same source, peak pitch
       residual_heave_mm: 2.0       # no published displacement criterion (helideck criteria bound heave rate); the leg-error limit, which a common-mode leg error turns into about as much heave
     safety:                        # input checks of every subscription (mpmpc_common.input_checks); a message that fails one is dropped and counted by reason
-      stamp_future_s: 0.05         # 5 samples: all nodes read one host clock (real time) and a lockstep sample leads the receiver's /clock by at most one sample; beyond is a broken clock
+      stamp_future_s: 0.05         # 5 samples: all nodes read one host clock (real time), and in lockstep a message leads the receiver's /clock by at most timing.lockstep_lead_samples + 1 samples (a rule); beyond is a broken clock
       stamp_past_s: 0.5            # the subscriptions' queue depth (50 samples): a queued backlog is still used (the predictor's window stays whole), anything older is a replay or a broken clock
       quaternion_tolerance: 1.0e-3 # orientations are normalised (float32 roundoff is 1e-7); a zero, scaled or garbage quaternion is off by far more
       attitude_limit_deg: 25.0     # the stroke compensates ~8.5 deg of roll or pitch; the roughest sea run here (Hs 3 m, 135 deg) rolls 18 deg and must still flow (the legs saturate); 30 deg is no sea this platform works in
