@@ -182,7 +182,7 @@ def ship_samples(params, n: int) -> np.ndarray:
     ship_rng, imu_rng = ship_rngs(params['sea.seed'])
     ship = ShipSamples(ShipMotion.from_params(params, ship_rng), params['timing.sample_time_s'])
     imu = ImuSensor.from_params(params, imu_rng)
-    return np.array([imu.measure(*ship.attitude(k)) for k in range(n)])
+    return np.array([imu.measure(*ship.attitude(k), k) for k in range(n)])
 
 
 def warm_up_samples(params) -> int:

@@ -282,7 +282,7 @@ def test_realisation_rejects_an_empty_band(params):
 
 def imu_noise(params, seed, n):
     imu = ImuSensor.from_params(params, ship_rngs(seed)[1])
-    return np.array([imu.measure(0.3, -0.2) for _ in range(n)]) - (0.3, -0.2)
+    return np.array([imu.measure(0.3, -0.2, k) for k in range(n)]) - (0.3, -0.2)
 
 
 def test_imu_noise_is_uniform_within_bounds(params):
@@ -312,8 +312,8 @@ def test_imu_options_quantise_bias_and_drop_without_changing_the_noise(params):
     plain = ImuSensor.from_params(dict(params, **{'sea.seed': seed}), ship_rngs(seed)[1])
     sensor = ImuSensor.from_params(p, ship_rngs(seed)[1])
     truth = np.column_stack((0.3 * np.sin(0.01 * np.arange(n)), -0.2 * np.cos(0.013 * np.arange(n))))
-    reference = np.array([plain.measure(*x) for x in truth])
-    out = np.array([sensor.measure(*x) for x in truth])
+    reference = np.array([plain.measure(*x, k) for k, x in enumerate(truth)])
+    out = np.array([sensor.measure(*x, k) for k, x in enumerate(truth)])
     missing = np.isnan(out).any(axis=1)
     assert np.array_equal(np.isnan(out[:, 0]), np.isnan(out[:, 1])) and sensor.dropped == missing.sum()
     assert abs(missing.mean() - 0.02) < 5 * math.sqrt(0.02 * 0.98 / n)
@@ -324,9 +324,28 @@ def test_imu_options_quantise_bias_and_drop_without_changing_the_noise(params):
     assert np.all(np.abs(kept - expected) <= q / 2 + 1e-15)
     # The same seed drops the same samples; another seed other ones.
     again = ImuSensor.from_params(p, ship_rngs(seed)[1])
-    np.testing.assert_array_equal(np.isnan([again.measure(*x)[0] for x in truth]), missing)
+    np.testing.assert_array_equal(np.isnan([again.measure(*x, k)[0] for k, x in enumerate(truth)]), missing)
     other = ImuSensor.from_params(dict(p, **{'sea.seed': seed + 1}), ship_rngs(seed + 1)[1])
-    assert not np.array_equal(np.isnan([other.measure(*x)[0] for x in truth]), missing)
+    assert not np.array_equal(np.isnan([other.measure(*x, k)[0] for k, x in enumerate(truth)]), missing)
+
+
+def test_a_samples_noise_and_drop_do_not_depend_on_the_samples_skipped(params):
+    # A real-time ship skips samples when its timer is late: the samples it measures still get the noise
+    # and the drops the offline simulator gives them, also across the blocks the noise is drawn in.
+    p = dict(params, **{'sea.seed': 13, 'imu.drop_probability': 0.05})
+    truth = np.column_stack((0.3 * np.sin(0.01 * np.arange(20000)), -0.2 * np.cos(0.013 * np.arange(20000))))
+    every = ImuSensor.from_params(p, ship_rngs(13)[1])
+    sequential = np.array([every.measure(*x, k) for k, x in enumerate(truth)])
+    skipping = ImuSensor.from_params(p, ship_rngs(13)[1])
+    rng = np.random.default_rng(0)
+    taken = np.sort(rng.choice(len(truth), 300, replace=False))
+    taken = np.concatenate([taken, [4095, 4096, 12287, 16384]])      # block edges, and two blocks skipped whole
+    taken = np.unique(taken[taken < len(truth)])
+    measured = np.array([skipping.measure(*truth[k], k) for k in taken])
+    np.testing.assert_array_equal(measured, sequential[taken])
+    assert np.isnan(measured).any() and skipping.dropped == np.isnan(measured[:, 0]).sum()
+    with pytest.raises(ValueError, match='before the noise drawn already'):
+        skipping.measure(0.0, 0.0, 100)
 
 
 @pytest.mark.parametrize('resolution_deg', [0.0, 0.02])
@@ -336,5 +355,5 @@ def test_measurement_variance_is_the_variance_of_the_imu_error(params, resolutio
     n = 100000
     sensor = ImuSensor.from_params(p, ship_rngs(12)[1])
     truth = 0.3 * np.sin(0.0123 * np.arange(n))
-    error = np.array([sensor.measure(x, 0.0)[0] for x in truth]) - truth
+    error = np.array([sensor.measure(x, 0.0, k)[0] for k, x in enumerate(truth)]) - truth
     np.testing.assert_allclose(error.var(), measurement_variance(p), rtol=0.02)

@@ -94,7 +94,7 @@ def step_times(methods: list[str], duration_s: float) -> None:
     ship_rng, imu_rng = ship_rngs(0)
     ship, imu = ShipMotion.from_params(params, ship_rng), ImuSensor.from_params(params, imu_rng)
     dt = params['timing.sample_time_s']
-    samples = [imu.measure(*ship.attitude(k * dt)) for k in range(int(round(duration_s / dt)))]
+    samples = [imu.measure(*ship.attitude(k * dt), k) for k in range(int(round(duration_s / dt)))]
     clock = time.perf_counter_ns
     print(f"{'method':7s} {'update p50 us':>13s} {'p99 us':>8s} {'max us':>8s} {'maintain calls':>14s} "
           f"{'p50 us':>8s} {'max us':>8s}  (predictor alone, default sea, seed 0)")

@@ -164,7 +164,7 @@ class _ShipSide:
             # The truth, the IMU's measurement and the base attitude the plant reads from the ship's pose.
             def sample(k: int):
                 roll, pitch = ship.attitude(k)
-                return (roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch))[:2],
+                return (roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch, k))[:2],
                         attitude_through_quaternion(roll, pitch))
         else:
             truth_in, measured_in = (np.asarray(a, dtype=float).tolist() for a in sea)

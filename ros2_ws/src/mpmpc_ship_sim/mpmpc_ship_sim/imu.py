@@ -18,7 +18,9 @@ class ImuSensor:
 
     A sample is ``q round((truth + bias + noise) / q)`` (q = 0: no rounding), or missing (NaN on
     both axes) with probability ``drop_probability``. The drops come from their own generator,
-    so the noise sequence does not depend on them.
+    so the noise sequence does not depend on them. The noise and the drop of sample k depend on
+    k alone, not on which samples were measured before it: a real-time ship that skips samples
+    measures the others as the offline simulator does.
 
     Parameters
     ----------
@@ -47,7 +49,7 @@ class ImuSensor:
         self.noise_rad = float(noise_rad)
         self._rng = rng
         self._noise: list[float] = []
-        self._next = 0
+        self._block = -1                        # the block of samples the noise (and drops) are drawn for
         self._resolution = float(resolution_rad)
         self._bias = (float(bias_rad[0]), float(bias_rad[1]))
         self._drop_probability = float(drop_probability)
@@ -62,37 +64,42 @@ class ImuSensor:
         return cls(math.radians(params['imu.noise_deg']), rng, math.radians(params['imu.resolution_deg']),
                    tuple(math.radians(b) for b in params['imu.bias_deg']), params['imu.drop_probability'], drop_rng)
 
-    def measure(self, roll: float, pitch: float) -> tuple[float, float]:
+    def measure(self, roll: float, pitch: float, sample: int) -> tuple[float, float]:
         """One noisy sample of the attitude.
 
         Parameters
         ----------
         roll, pitch : float
             True angles [rad].
+        sample : int
+            Its index k >= 0; not of a block of ``_NOISE_BLOCK_SAMPLES`` before the last one measured.
 
         Returns
         -------
         (float, float)
             Measured ``(roll, pitch)`` [rad]; NaN, NaN for a missing sample.
         """
-        i = self._next
-        if i == len(self._noise):
-            a = self.noise_rad
-            self._noise = self._rng.uniform(-a, a, 2 * _NOISE_BLOCK_SAMPLES).tolist()
-            if self._drop_probability > 0.0:
-                self._drops = (self._drop_rng.random(_NOISE_BLOCK_SAMPLES) < self._drop_probability).tolist()
-            i = 0
-        self._next = i + 2
-        noise = self._noise
-        if self._drops and self._drops[i // 2]:
+        block, j = divmod(sample, _NOISE_BLOCK_SAMPLES)
+        if block != self._block:
+            if sample < 0 or block < self._block:
+                raise ValueError(f'sample {sample} lies before the noise drawn already (block {self._block} of '
+                                 f'{_NOISE_BLOCK_SAMPLES} samples)')
+            while self._block < block:           # skipped blocks take their draws: the noise depends on k alone
+                self._block += 1
+                a = self.noise_rad
+                self._noise = self._rng.uniform(-a, a, 2 * _NOISE_BLOCK_SAMPLES).tolist()
+                if self._drop_probability > 0.0:
+                    self._drops = (self._drop_rng.random(_NOISE_BLOCK_SAMPLES) < self._drop_probability).tolist()
+        if self._drops and self._drops[j]:
             self.dropped += 1
             return math.nan, math.nan
-        measured = (roll + self._bias[0] + noise[i], pitch + self._bias[1] + noise[i + 1])
+        noise = self._noise
+        measured = (roll + self._bias[0] + noise[2 * j], pitch + self._bias[1] + noise[2 * j + 1])
         q = self._resolution
         if q > 0.0:
             return q * round(measured[0] / q), q * round(measured[1] / q)
         return measured
 
-    def measure_orientation(self, roll: float, pitch: float) -> tuple[float, float, float, float]:
-        """One noisy sample as the unit quaternion (x, y, z, w) an IMU message carries (yaw 0)."""
-        return quaternion_from_rpy(*self.measure(roll, pitch))
+    def measure_orientation(self, roll: float, pitch: float, sample: int) -> tuple[float, float, float, float]:
+        """Sample k's measurement as the unit quaternion (x, y, z, w) an IMU message carries (yaw 0)."""
+        return quaternion_from_rpy(*self.measure(roll, pitch, sample))
