@@ -9,7 +9,7 @@ real time beside two busy processes, without and with ``--rt-priority``. Lockste
 speed-up over real time of ``--lockstep`` simulated seconds. Each real-time run is
 set beside the offline run of its seed (which lockstep equals) on the same samples
 of the sea: its max leg error there (``offl mm``), how far apart the two runs' legs
-are (``legs Δ mm``), and the samples the ship's timer skipped. Each configuration
+are (``legs Δ mm``), and the samples the ship's timer published late and skipped. Each configuration
 runs in a fresh launcher process, so no run inherits another's heap or threads.
 Figures are printed, not asserted.
 
@@ -122,8 +122,9 @@ def run_one(in_process: bool, lockstep: bool, duration: float, stand_ins: bool, 
             f"{scores['fallback_steps']:8d} {fmt(scores['error_max_mm'], 7)}")
     if not lockstep:
         offline_mm, legs_apart_mm = offline_on_the_same_samples(params, run.log)
-        skipped = int(run.node_values['ship_sim'].get('skipped_samples', 0))
-        line += f" {fmt(offline_mm, 7)} {fmt(legs_apart_mm, 9, 4)} {skipped:7d}"
+        ship = run.node_values['ship_sim']
+        late_skipped = f"{int(ship.get('late_samples', 0))}/{int(ship.get('skipped_samples', 0))}"
+        line += f" {fmt(offline_mm, 7)} {fmt(legs_apart_mm, 9, 4)} {late_skipped:>12s}"
     if machine is not None and report:
         line += (f" {fmt(report['steal_percent'], 7, 1)} {fmt(report['late_p99_ms'])} "
                  f"{fmt(report['late_max_ms'])} {report['stalls']:7d}")
@@ -153,7 +154,7 @@ def main() -> None:
         return
     header = (f"{'clock':9s} {'processes':>9s} {'rate Hz':>9s} {'misses':>7s} {'lat p50':>8s} {'lat p99':>8s} "
               f"{'lat max':>8s} {'x real time':>11s} {'fallback':>8s} {'err mm':>7s} {'offl mm':>7s} {'legs Δ mm':>9s} "
-              f"{'skipped':>7s} {'steal %':>7s} "
+              f"{'late/skipped':>12s} {'steal %':>7s} "
               f"{'bare p99':>8s} {'bare max':>8s} {'stalls':>7s}")
     five_realtime = CONFIGS.index((False, False))
     tables = [('the graph', [], range(len(CONFIGS))),

@@ -69,7 +69,9 @@ class ShipSimNode(Node):
         self.step = 0                      # the next sample in lockstep
         self.published = 0
         self.lockstep = self.get_parameter('use_sim_time').value
-        self.sample_clock = RealTimeSampleClock(self.dt_ns)
+        # A late tick publishes the samples it missed while their receivers still take them (stamp_past_s).
+        past_ns = int(round(params['safety.stamp_past_s'] * 1e9))
+        self.sample_clock = RealTimeSampleClock(self.dt_ns, max(past_ns // self.dt_ns - 1, 0))
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, CLOCK_QOS)
         else:
@@ -82,7 +84,8 @@ class ShipSimNode(Node):
             self.step += 1
 
     def on_tick(self) -> None:
-        self.publish_sample(*self.sample_clock.tick(self.get_clock().now().nanoseconds))
+        for k, stamp in self.sample_clock.tick(self.get_clock().now().nanoseconds):
+            self.publish_sample(k, stamp)
 
     def publish_sample(self, k: int, stamp: int) -> None:
         roll, pitch = self.ship.attitude(k)
@@ -97,6 +100,7 @@ class ShipSimNode(Node):
         if not self.lockstep and self.sample_clock.first_stamp_ns is not None:
             # The launcher places a run's samples in the sea by these (sample k at t = k * dt).
             values['first_sample_stamp_ns'] = self.sample_clock.first_stamp_ns
+            values['late_samples'] = self.sample_clock.late
             values['skipped_samples'] = self.sample_clock.skipped
         return values
 
