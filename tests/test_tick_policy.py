@@ -157,3 +157,33 @@ def test_a_late_tick_steps_on_its_own_samples_command_and_ship_pose():
     u, _ = ticks.tick(tick_at(2) + 2 * MS)
     np.testing.assert_array_equal(u, valve(1))
     assert ticks.tick_attitude == (0.3, 0.0) and ticks.late_ticks == 1
+
+
+def test_the_base_moves_on_with_the_ship_while_commands_or_poses_are_silent():
+    """A tick steps the plant on the ship attitude of its own sample even when it holds (the controller
+    silent), and carries a silent ship's attitude on by the quadratic through its last three samples, which
+    a quadratic motion follows exactly, for at most EXTRAPOLATED_MAX samples."""
+    from mpmpc_plant.tick_policy import EXTRAPOLATED_MAX
+
+    def motion(k):
+        return (0.02 + 0.003 * k - 0.0004 * k * k, -0.01 + 0.001 * k)
+    ticks = TickPolicy(SAMPLE, LEAD, TIMEOUT)
+    ticks.take(valve(0), T0, T0 + MS)
+    for k in range(3):
+        ticks.add_ship_attitude(motion(k), T0 + k * SAMPLE)
+    for k in range(3, 3 + EXTRAPOLATED_MAX):           # no pose and, past the timeout, no command either
+        u, held = ticks.tick(tick_at(k))
+        np.testing.assert_allclose(ticks.tick_attitude, motion(k), rtol=0, atol=1e-13)   # rounding grows as k^2
+        assert held == (tick_at(k) - (T0 + MS) > TIMEOUT)
+    ticks.tick(tick_at(3 + EXTRAPOLATED_MAX))       # beyond: the newest attitude held
+    assert ticks.tick_attitude == motion(2)
+    # The controller silent, the ship not: a holding tick steps on its own sample's pose.
+    ticks.add_ship_attitude((0.5, 0.5), T0 + (4 + EXTRAPOLATED_MAX) * SAMPLE)
+    _, held = ticks.tick(tick_at(4 + EXTRAPOLATED_MAX))
+    assert held and ticks.tick_attitude == (0.5, 0.5)
+    # Two poses apart are no history to carry on: the newest is held.
+    gappy = TickPolicy(SAMPLE, LEAD, TIMEOUT)
+    for k in (0, 1, 3):
+        gappy.add_ship_attitude(motion(k), T0 + k * SAMPLE)
+    gappy.tick(tick_at(5))
+    assert gappy.tick_attitude == motion(3)

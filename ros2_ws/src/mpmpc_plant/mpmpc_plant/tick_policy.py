@@ -80,6 +80,9 @@ class LockstepPairing:
 
 # Real time: the commands and ship attitudes a tick chooses from (they come within a sample or two).
 _KEPT = 8
+# Real time: the most samples a tick extrapolates the ship's attitude over when its poses are silent
+# (the quadratic through the last three is ~3e-4 rad off after 0.5 s of a 1.5 deg, 0.84 rad/s roll).
+EXTRAPOLATED_MAX = 50
 
 
 class TickPolicy:
@@ -143,22 +146,38 @@ class TickPolicy:
         The tick due at t (``scheduled_ns``) steps the plant from sample k to k+1 on command k and
         ship pose k, as the offline simulator does, however late its callback runs: the newest
         command of sample k or before that was in by t (an older one makes the tick late), and the
-        newest ship attitude of sample k or before (``tick_attitude``).
+        ship attitude of sample k (``tick_attitude``, :meth:`attitude_at`), also on a tick that holds.
         """
+        due = self.scheduled_ns(now_ns)
+        sample = due + self.tick_lead_ns - self.sample_ns
+        self.tick_attitude = self.attitude_at(sample)       # the ship moves on while the commands are silent
         if self.command_arrival_ns is None or now_ns - self.command_arrival_ns > self.command_timeout_ns:
             self.holds += 1
             return np.zeros(6), True
-        due = self.scheduled_ns(now_ns)
-        sample = due + self.tick_lead_ns - self.sample_ns
         valve, stamp = self.command, self.command_stamp_ns
         for stamp_ns, arrival_ns, command in reversed(self.commands):
             if stamp_ns <= sample and arrival_ns <= due:
                 valve, stamp = command, stamp_ns
                 break
-        self.tick_attitude = next((a for s, a in reversed(self.ship_attitudes) if s <= sample), self.ship_attitude)
         # The tick before sample k+1 is due to apply command k, stamped less than a sample before it.
         self.late_ticks += int(due - stamp >= self.sample_ns)
         return valve, False
+
+    def attitude_at(self, sample_ns: int) -> Attitude:
+        """The ship's attitude at sample ``sample_ns``: its pose's, else the newest one before it carried on
+        by the quadratic through the last three consecutive samples (up to ``EXTRAPOLATED_MAX`` samples on,
+        as the plant carries the base on within a sample), else the newest one before it held."""
+        known = [(s, a) for s, a in self.ship_attitudes if s <= sample_ns]
+        if not known:
+            return self.ship_attitude
+        newest, now = known[-1]
+        ahead = (sample_ns - newest) // self.sample_ns
+        if ahead == 0 or ahead > EXTRAPOLATED_MAX or len(known) < 3 or \
+                known[-3][0] != newest - 2 * self.sample_ns or known[-2][0] != newest - self.sample_ns:
+            return now
+        (_, older), (_, old) = known[-3], known[-2]
+        return tuple(n + ahead * (3.0 * n - 4.0 * o + oo) / 2.0 + ahead * ahead * (n - 2.0 * o + oo) / 2.0
+                     for n, o, oo in zip(now, old, older))
 
     def latency_values(self) -> dict:
         """Latency percentiles [ms] and the (stamp:latency [ns]) of the commands since the last call."""
