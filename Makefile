@@ -95,6 +95,7 @@ bench: venv
 	$(PY) tests/benchmarks/bench_plant_integrator.py
 	$(PY) tests/benchmarks/bench_predictor.py
 	$(PY) tests/benchmarks/bench_graph.py
+	$(PY) tests/benchmarks/bench_stall.py --stall-at 30
 	$(PY) tests/benchmarks/bench_protocol_floor.py
 	$(PY) tests/benchmarks/bench_callbacks.py --cpu
 	$(PY) tests/benchmarks/bench_sweep.py
