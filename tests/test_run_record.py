@@ -164,3 +164,39 @@ def test_a_stalled_lockstep_sample_names_the_messages_it_waits_for(tmp_path):
     # The forecasts and the predictor states never came: the chain stops at sample 0 and says so.
     assert recorder.samples_done == 0
     assert recorder.waiting_for() == ['/forecast of sample 0', '/predictor/state of sample 0']
+
+
+def test_real_time_files_each_leg_state_under_its_own_sample_also_when_the_imu_comes_late(tmp_path):
+    # Real time: the plant's tick before sample k's grid point brings it to k, and its leg state comes
+    # before sample k's IMU message. After a stall of the ship, the samples it caught up on come late, in
+    # a burst: each must get its own leg state, not the newest.
+    params, log, path = recorded_run(tmp_path, {})
+    recording = read_recording(str(path))
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    lead_ns = int(round(params['plant.tick_lead_s'] * 1e9))
+    offset = 10**9                      # real-time stamps: positive, the legs' a tick lead before the grid
+
+    def restamp(data, ns):
+        return data[:4] + struct.pack('<iI', ns // 10**9, ns % 10**9) + data[12:]
+
+    def stamp(data):
+        return int.from_bytes(data[4:8], 'little', signed=True) * 10**9 + int.from_bytes(data[8:12], 'little')
+    by_sample = {topic: {stamp(d) // dt_ns: d for d in recording.topics[topic].data}
+                 for topic in ('/imu', '/ship/true_pose', '/hdu/leg_state')}
+    n = 120
+    recorder = RunRecorder(n, dt_ns, forecast_horizon(params), lockstep=False)
+    recorder.start()
+    stall = range(50, 80)
+
+    def ship(k):
+        for topic in ('/imu', '/ship/true_pose'):
+            recorder.add(topic, restamp(by_sample[topic][k], offset + k * dt_ns))
+    for k in range(n):
+        recorder.add('/hdu/leg_state', restamp(by_sample['/hdu/leg_state'][k], offset + k * dt_ns - lead_ns))
+        if k in stall:
+            continue
+        if k == stall.stop:
+            for late in stall:
+                ship(late)
+        ship(k)
+    np.testing.assert_array_equal(recorder.samples.legs[:n], log.legs[:n])

@@ -346,6 +346,8 @@ def test_a_samples_noise_and_drop_do_not_depend_on_the_samples_skipped(params):
     assert np.isnan(measured).any() and skipping.dropped == np.isnan(measured[:, 0]).sum()
     with pytest.raises(ValueError, match='before the noise drawn already'):
         skipping.measure(0.0, 0.0, 100)
+    with pytest.raises(ValueError, match='sample -1 lies before'):
+        ImuSensor.from_params(p, ship_rngs(13)[1]).measure(0.0, 0.0, -1)
 
 
 @pytest.mark.parametrize('resolution_deg', [0.0, 0.02])

@@ -162,7 +162,7 @@ def test_a_late_tick_steps_on_its_own_samples_command_and_ship_pose():
 def test_the_base_moves_on_with_the_ship_while_commands_or_poses_are_silent():
     """A tick steps the plant on the ship attitude of its own sample even when it holds (the controller
     silent), and carries a silent ship's attitude on by the quadratic through its last three samples, which
-    a quadratic motion follows exactly, for at most EXTRAPOLATED_MAX samples."""
+    a quadratic motion follows exactly, for EXTRAPOLATED_MAX samples, then held there."""
     from mpmpc_plant.tick_policy import EXTRAPOLATED_MAX
 
     def motion(k):
@@ -175,8 +175,10 @@ def test_the_base_moves_on_with_the_ship_while_commands_or_poses_are_silent():
         u, held = ticks.tick(tick_at(k))
         np.testing.assert_allclose(ticks.tick_attitude, motion(k), rtol=0, atol=1e-13)   # rounding grows as k^2
         assert held == (tick_at(k) - (T0 + MS) > TIMEOUT)
-    ticks.tick(tick_at(3 + EXTRAPOLATED_MAX))       # beyond: the newest attitude held
-    assert ticks.tick_attitude == motion(2)
+    reached = ticks.tick_attitude
+    for k in (3 + EXTRAPOLATED_MAX, 10 + EXTRAPOLATED_MAX):     # beyond: held where it got to, no jump back
+        ticks.tick(tick_at(k))
+        assert ticks.tick_attitude == reached
     # The controller silent, the ship not: a holding tick steps on its own sample's pose.
     ticks.add_ship_attitude((0.5, 0.5), T0 + (4 + EXTRAPOLATED_MAX) * SAMPLE)
     _, held = ticks.tick(tick_at(4 + EXTRAPOLATED_MAX))

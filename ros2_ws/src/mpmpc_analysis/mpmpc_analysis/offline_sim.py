@@ -8,6 +8,7 @@ and with ``pipeline`` in a second process, as their nodes do in the graph.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import signal
@@ -37,6 +38,8 @@ BLOCK_SAMPLES = 8192
 # Samples per block of the ship side (the first ones shorter): ~0.3 MB through the pipe, tens of ms of work.
 SHIP_SIDE_BLOCK_SAMPLES = 512
 _FIRST_SHIP_SIDE_BLOCK = 32
+# How long a ship-side process that sent its last block is given to exit by itself [s].
+_WORKER_EXIT_S = 5.0
 
 
 @dataclass
@@ -216,9 +219,10 @@ class _ShipSide:
             start += size
 
 
-def _produce(ship_side: _ShipSide, sender) -> None:
+def _produce(ship_side: _ShipSide, sender, receiver) -> None:
     """The worker process: every block of ``ship_side`` down ``sender``, then None (or the failure's text)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)        # the parent's Ctrl-C ends the run; it ends this process
+    receiver.close()            # the parent's end: with it closed here, a parent gone breaks the pipe
     try:
         for block in ship_side.blocks():
             sender.send(block)
@@ -233,25 +237,30 @@ def _blocks_from_worker(ship_side: _ShipSide) -> Iterator[ShipSideBlock]:
     """``ship_side.blocks()`` computed ahead in a forked process (a pipe of a block or two in flight)."""
     context = multiprocessing.get_context('fork')
     receiver, sender = context.Pipe(duplex=False)
-    worker = context.Process(target=_produce, args=(ship_side, sender), name='mpmpc-ship-side', daemon=True)
+    worker = context.Process(target=_produce, args=(ship_side, sender, receiver), name='mpmpc-ship-side',
+                             daemon=True)
     worker.start()
     sender.close()
+    finished = False
     try:
         while True:
             try:
                 item = receiver.recv()
             except EOFError:
+                worker.join(_WORKER_EXIT_S)
                 raise RuntimeError(f'the ship-side process ended early (exit code {worker.exitcode})') from None
             if item is None:
+                finished = True
                 return
             if isinstance(item, str):
                 raise RuntimeError(f'the ship-side process failed:\n{item}')
             yield item
     finally:
         receiver.close()
+        worker.join(_WORKER_EXIT_S if finished else 0.0)     # done: it exits by itself; else it is stopped
         if worker.is_alive():
             worker.terminate()
-        worker.join()
+            worker.join()
 
 
 def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Callable[[float], None] | None,
@@ -284,31 +293,33 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     legs = plant.lengths_m
     scoring_ns = 0                      # the time ``blocks`` took: not the loop's
     start = clock()
-    for side in (_blocks_from_worker(ship_side) if pipeline else ship_side.blocks()):
-        ns_pred[side.start:side.start + len(side.base)] = side.predictor_ns
-        for j, (base, held, on_forecast) in enumerate(zip(side.base, side.held, side.has_forecast.tolist())):
-            k = side.start + j
-            i = k % size
-            if j == 0 or i == 0:        # the side block's rows up to its end or the record's wrap
-                rows = min(len(side.base) - j, size - i)
-                for name in _SHIP_SIDE_FIELDS:
-                    getattr(log, name)[i:i + rows] = getattr(side, name)[j:j + rows]
-            t1 = clock()
-            out = controller.step(legs, held, side.received[j] if on_forecast else None)
-            t2 = clock()
-            saturation.count(out.valve, out.reference_limited, legs)
-            log.legs[i] = legs
-            legs = plant.step(out.valve, base)
-            t3 = clock()
-            ns_ctrl[k], ns_plant[k] = t2 - t1, t3 - t2
-            log.valve[i] = out.valve
-            log.used_forecast[i] = out.used_forecast
-            if blocks is not None and (i == size - 1 or k == n - 1):
-                t4 = clock()
-                hand_over(k + 1)
-                scoring_ns += clock() - t4
-            if progress is not None and k % report_every == 0:
-                progress(k / n)
+    source = _blocks_from_worker(ship_side) if pipeline else ship_side.blocks()
+    with contextlib.closing(source):            # a run that fails stops the ship-side process at once
+        for side in source:
+            ns_pred[side.start:side.start + len(side.base)] = side.predictor_ns
+            for j, (base, held, on_forecast) in enumerate(zip(side.base, side.held, side.has_forecast.tolist())):
+                k = side.start + j
+                i = k % size
+                if j == 0 or i == 0:        # the side block's rows up to its end or the record's wrap
+                    rows = min(len(side.base) - j, size - i)
+                    for name in _SHIP_SIDE_FIELDS:
+                        getattr(log, name)[i:i + rows] = getattr(side, name)[j:j + rows]
+                t1 = clock()
+                out = controller.step(legs, held, side.received[j] if on_forecast else None)
+                t2 = clock()
+                saturation.count(out.valve, out.reference_limited, legs)
+                log.legs[i] = legs
+                legs = plant.step(out.valve, base)
+                t3 = clock()
+                ns_ctrl[k], ns_plant[k] = t2 - t1, t3 - t2
+                log.valve[i] = out.valve
+                log.used_forecast[i] = out.used_forecast
+                if blocks is not None and (i == size - 1 or k == n - 1):
+                    t4 = clock()
+                    hand_over(k + 1)
+                    scoring_ns += clock() - t4
+                if progress is not None and k % report_every == 0:
+                    progress(k / n)
     log.wall_s = (clock() - start - scoring_ns) * 1e-9
     log.saturation = saturation.as_dict()
     if blocks is None:

@@ -97,6 +97,7 @@ class RunRecorder:
         self.index: dict[int, int] = {}            # real time: recent IMU stamps -> sample index
         self.before_imu: dict[int, list] = {}      # real time: stamp -> (topic, data) in before its IMU sample
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state
+        self.newest_legs_ns = -1                    # real time: its stamp
         self.unpaired: dict[str, dict[int, bytes]] = {IMU: {}, SHIP_TRUE_POSE: {}}   # real time, by stamp
         self.step = 0                               # lockstep: the sample in progress
         self.closed = False                         # real time: the IMU sample after the last one came
@@ -179,7 +180,7 @@ class RunRecorder:
                     self._store(held_topic, self.imu_count - 1, held)
                 if self.before_imu:      # anything of this stamp may be in already (the chain runs in other processes)
                     for waiting_topic, waiting_data in self.before_imu.pop(ns, ()):
-                        self.file(waiting_topic, waiting_data, ns)
+                        self.file(waiting_topic, waiting_data, header_stamp_ns(waiting_data))
                     self.before_imu = {s: v for s, v in self.before_imu.items() if s > ns}
         if self.lockstep:
             k = ns // self.dt_ns
@@ -188,13 +189,21 @@ class RunRecorder:
                     return
                 k, part = k - 1, _LEGS_NEXT
         elif topic == LEG_STATE:
-            self.newest[topic] = data
+            if ns >= self.newest_legs_ns:        # one that waited for its sample's IMU message is older
+                self.newest[topic], self.newest_legs_ns = data, ns
             if self.closed:
                 return
             # Real time: the plant's tick before sample k's grid point brings it to sample k (offline's
-            # legs(k)); before that sample's IMU message is in, it waits as the newest, filed with it.
-            k = self.index.get(-(-ns // self.dt_ns) * self.dt_ns, -1)
+            # legs(k)); before that sample's IMU message is in, it waits, filed with it (a late sample, one
+            # the ship caught up on after a stall, would otherwise get the newest leg state).
+            grid = -(-ns // self.dt_ns) * self.dt_ns
+            k = self.index.get(grid, -1)
             if k < 0:
+                if self.started and self.imu_count < self.n and (not self.imu_count or
+                                                                 grid > self._imu_stamps[self.imu_count - 1]):
+                    self.before_imu.setdefault(grid, []).append((topic, data))
+                    if len(self.before_imu) > _UNPAIRED_MAX:         # a silent ship: keep the latest
+                        del self.before_imu[next(iter(self.before_imu))]
                 return
         else:
             k = self.index.get(ns, -1)

@@ -80,8 +80,8 @@ class LockstepPairing:
 
 # Real time: the commands and ship attitudes a tick chooses from (they come within a sample or two).
 _KEPT = 8
-# Real time: the most samples a tick extrapolates the ship's attitude over when its poses are silent
-# (the quadratic through the last three is ~3e-4 rad off after 0.5 s of a 1.5 deg, 0.84 rad/s roll).
+# Real time: the most samples a tick extrapolates the ship's attitude over when its poses are silent, then
+# holds (the quadratic through the last three is ~3e-4 rad off after 0.5 s of a 1.5 deg, 0.84 rad/s roll).
 EXTRAPOLATED_MAX = 50
 
 
@@ -165,14 +165,14 @@ class TickPolicy:
 
     def attitude_at(self, sample_ns: int) -> Attitude:
         """The ship's attitude at sample ``sample_ns``: its pose's, else the newest one before it carried on
-        by the quadratic through the last three consecutive samples (up to ``EXTRAPOLATED_MAX`` samples on,
-        as the plant carries the base on within a sample), else the newest one before it held."""
+        by the quadratic through the last three consecutive samples (as the plant carries the base on
+        within a sample) and held where it is ``EXTRAPOLATED_MAX`` samples on, else the newest one held."""
         known = [(s, a) for s, a in self.ship_attitudes if s <= sample_ns]
         if not known:
             return self.ship_attitude
         newest, now = known[-1]
-        ahead = (sample_ns - newest) // self.sample_ns
-        if ahead == 0 or ahead > EXTRAPOLATED_MAX or len(known) < 3 or \
+        ahead = min((sample_ns - newest) // self.sample_ns, EXTRAPOLATED_MAX)
+        if ahead == 0 or len(known) < 3 or \
                 known[-3][0] != newest - 2 * self.sample_ns or known[-2][0] != newest - self.sample_ns:
             return now
         (_, older), (_, old) = known[-3], known[-2]

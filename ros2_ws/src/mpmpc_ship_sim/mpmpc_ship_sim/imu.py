@@ -80,7 +80,7 @@ class ImuSensor:
             Measured ``(roll, pitch)`` [rad]; NaN, NaN for a missing sample.
         """
         block, j = divmod(sample, _NOISE_BLOCK_SAMPLES)
-        if block != self._block:
+        if block != self._block or sample < 0:
             if sample < 0 or block < self._block:
                 raise ValueError(f'sample {sample} lies before the noise drawn already (block {self._block} of '
                                  f'{_NOISE_BLOCK_SAMPLES} samples)')

@@ -69,9 +69,10 @@ class ShipSimNode(Node):
         self.step = 0                      # the next sample in lockstep
         self.published = 0
         self.lockstep = self.get_parameter('use_sim_time').value
-        # A late tick publishes the samples it missed while their receivers still take them (stamp_past_s).
+        # A late tick publishes the samples it missed while their receivers still take them (stamp_past_s),
+        # a sample short of it for the tick's phase in its period and one for the delivery of the backlog.
         past_ns = int(round(params['safety.stamp_past_s'] * 1e9))
-        self.sample_clock = RealTimeSampleClock(self.dt_ns, max(past_ns // self.dt_ns - 1, 0))
+        self.sample_clock = RealTimeSampleClock(self.dt_ns, max(past_ns // self.dt_ns - 2, 0))
         if self.lockstep:
             self.create_subscription(Clock, CLOCK, self.on_clock, CLOCK_QOS)
         else:
