@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 
 from mpmpc_common.input_checks import is_stale
+from mpmpc_plant.hydraulic_plant import quadratic_extrapolation
 
 Attitude = tuple[float, float]          # roll, pitch [rad]
 
@@ -175,9 +176,10 @@ class TickPolicy:
         if ahead == 0 or len(known) < 3 or \
                 known[-3][0] != newest - 2 * self.sample_ns or known[-2][0] != newest - self.sample_ns:
             return now
-        (_, older), (_, old) = known[-3], known[-2]
-        return tuple(n + ahead * (3.0 * n - 4.0 * o + oo) / 2.0 + ahead * ahead * (n - 2.0 * o + oo) / 2.0
-                     for n, o, oo in zip(now, old, older))
+        coef = np.empty((2, 3))
+        quadratic_extrapolation(np.array([known[-3][1], known[-2][1], now]).T.copy(), coef)
+        roll, pitch = coef @ (1.0, ahead, ahead * ahead)
+        return float(roll), float(pitch)
 
     def latency_values(self) -> dict:
         """Latency percentiles [ms] and the (stamp:latency [ns]) of the commands since the last call."""

@@ -80,16 +80,15 @@ class ImuSensor:
             Measured ``(roll, pitch)`` [rad]; NaN, NaN for a missing sample.
         """
         block, j = divmod(sample, _NOISE_BLOCK_SAMPLES)
-        if block != self._block or sample < 0:
-            if sample < 0 or block < self._block:
-                raise ValueError(f'sample {sample} lies before the noise drawn already (block {self._block} of '
-                                 f'{_NOISE_BLOCK_SAMPLES} samples)')
-            while self._block < block:           # skipped blocks take their draws: the noise depends on k alone
-                self._block += 1
-                a = self.noise_rad
-                self._noise = self._rng.uniform(-a, a, 2 * _NOISE_BLOCK_SAMPLES).tolist()
-                if self._drop_probability > 0.0:
-                    self._drops = (self._drop_rng.random(_NOISE_BLOCK_SAMPLES) < self._drop_probability).tolist()
+        if sample < 0 or block < self._block:
+            raise ValueError(f'sample {sample} lies before the noise drawn already (block {self._block} of '
+                             f'{_NOISE_BLOCK_SAMPLES} samples)')
+        while self._block < block:               # skipped blocks take their draws: the noise depends on k alone
+            self._block += 1
+            a = self.noise_rad
+            self._noise = self._rng.uniform(-a, a, 2 * _NOISE_BLOCK_SAMPLES).tolist()
+            if self._drop_probability > 0.0:
+                self._drops = (self._drop_rng.random(_NOISE_BLOCK_SAMPLES) < self._drop_probability).tolist()
         if self._drops and self._drops[j]:
             self.dropped += 1
             return math.nan, math.nan
