@@ -2,8 +2,9 @@
 
 The ship is stopped (SIGSTOP) ``--stall-for`` seconds long, ``--stall-at`` seconds after its process
 appears (2.5 s: during the launcher's start-up, before the recorded run; 30 s: inside it), then
-continued. Printed: the chain's account (misses, fallbacks, the ship's late and skipped samples),
-the MPMPC max leg error of the run and of the offline run on the same samples of the sea, and per
+continued. Printed: the chain's account (misses, fallbacks, the ship's late and skipped samples, the
+controller's late forecasts and stale samples, the plant's own misses, holds and late ticks), the MPMPC
+max leg error of the run and of the offline run on the same samples of the sea, and per
 10 s of the run how far its legs and forecasts are from the offline run's. Figures, not asserted.
 
     python tests/benchmarks/bench_stall.py [--realtime 60] [--stall-at 2.5] [--stall-for 0.3]
@@ -63,13 +64,16 @@ def main() -> None:
     log = run.log
     steps = np.round(log.t / dt).astype(int)
     offline = offline_sim.run(params, 'mpmpc', (steps[-1] + 2) * dt, params['sea.seed'])
-    ship, controller = run.node_values['ship_sim'], run.node_values['stabilizer_controller']
+    ship, controller, plant = (run.node_values[n] for n in ('ship_sim', 'stabilizer_controller', 'hdu_plant'))
     scores = summarize(params, {'mpmpc': log}, args.realtime, params['sea.seed'], timing={})['controllers']['mpmpc']
     settle = int(round(params['sim.settle_s'] / dt))
     offline_error = np.abs(offline.legs[steps] - offline.reference[steps]).max(axis=1)[settle:].max() * 1e3
     print(f"misses {run.graph['deadline_misses']}, fallbacks {scores['fallback_steps']}, ship late "
           f"{ship.get('late_samples', 0)} skipped {ship.get('skipped_samples', 0)}, controller late forecasts "
-          f"{controller.get('late_forecasts', 0)}, stale samples {controller.get('stale_samples', 0)}")
+          f"{controller.get('late_forecasts', 0)}, stale samples {controller.get('stale_samples', 0)}; "
+          f"commands not recorded {run.graph['missing_commands']}; plant deadline misses "
+          f"{plant.get('deadline_misses', 0)}, hold steps {plant.get('hold_steps', 0)}, late ticks "
+          f"{plant.get('late_ticks', 0)}")
     print(f"MPMPC max leg error {scores['error_max_mm']:.4f} mm; offline on the same samples {offline_error:.4f} mm")
     legs_apart = np.abs(log.legs - offline.legs[steps]).max(axis=1) * 1e3
     forecasts_apart = np.abs(log.forecast - offline.forecast[steps]).max(axis=(1, 2))
