@@ -124,9 +124,14 @@ def test_forecast_values_and_its_start(limits):
     assert check_forecast(limits, q, start + [0.0, -(jump + 1e-9)])[0] == 'jump'
 
 
-def test_forecast_attitudes_are_the_numpy_conversions_bit_for_bit(limits):
-    """The compiled check's roll and pitch against rpy_from_quaternions, on random unit quaternions
-    (yaw anywhere, roll and pitch inside the envelope) and on non-contiguous input."""
+# numpy's transcendental ufuncs run SIMD code where the CPU has it (AVX-512: SVML's, within 4 ulp), the
+# kernels libm's: the two agree bit for bit only where numpy takes libm's path too, else to an ulp or two.
+ULPS_4 = 4 * np.finfo(float).eps
+
+
+def test_forecast_attitudes_are_the_numpy_conversions(limits):
+    """The compiled check's roll and pitch against rpy_from_quaternions (to 4 ulp), on random unit
+    quaternions (yaw anywhere, roll and pitch inside the envelope) and on non-contiguous input."""
     rng = np.random.default_rng(7)
     lim = limits.attitude_limit_rad
     for _ in range(50):
@@ -136,19 +141,20 @@ def test_forecast_attitudes_are_the_numpy_conversions_bit_for_bit(limits):
         q *= rng.choice([-1.0, 1.0], (16, 1))                   # q and -q are one attitude
         reason, attitudes = check_forecast(limits, np.asfortranarray(q), None)
         assert reason is None
-        assert np.array_equal(attitudes, rpy_from_quaternions(q)[:, :2])
+        np.testing.assert_allclose(attitudes, rpy_from_quaternions(q)[:, :2], rtol=0, atol=ULPS_4)
     bad = q.copy()
     bad[3] = [math.inf, 0.0, 0.0, 1.0]          # finiteness comes before the norm
     assert check_forecast(limits, bad, None)[0] == 'not_finite'
 
 
-def test_forecast_quaternions_are_the_numpy_conversions_bit_for_bit():
-    """The compiled encoding the predictor sends against quaternions_from_rpy, and its round trip."""
+def test_forecast_quaternions_are_the_numpy_conversions():
+    """The compiled encoding the predictor sends against quaternions_from_rpy, and its round trip (to 4 ulp)."""
     rng = np.random.default_rng(8)
     attitudes = np.asfortranarray(rng.normal(0.0, 0.3, (2000, 2)))
     q = quaternions_of(attitudes)
-    assert np.array_equal(q, quaternions_from_rpy(attitudes[:, 0], attitudes[:, 1]))
-    assert np.array_equal(attitudes_through_quaternions(attitudes), rpy_from_quaternions(q)[:, :2])
+    np.testing.assert_allclose(q, quaternions_from_rpy(attitudes[:, 0], attitudes[:, 1]), rtol=0, atol=ULPS_4)
+    np.testing.assert_allclose(attitudes_through_quaternions(attitudes), rpy_from_quaternions(q)[:, :2],
+                               rtol=0, atol=ULPS_4)
     assert np.abs(attitudes_through_quaternions(attitudes) - attitudes).max() < 1e-15
 
 
