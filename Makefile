@@ -94,6 +94,7 @@ bench: venv
 	$(PY) tests/benchmarks/bench_offline.py
 	$(PY) tests/benchmarks/bench_plant_integrator.py
 	$(PY) tests/benchmarks/bench_predictor.py
+	$(PY) tests/benchmarks/bench_forecast_reuse.py
 	$(PY) tests/benchmarks/bench_graph.py
 	$(PY) tests/benchmarks/bench_stall.py --stall-at 30
 	$(PY) tests/benchmarks/bench_protocol_floor.py

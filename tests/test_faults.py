@@ -184,7 +184,8 @@ def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, par
     # Never silent here, only late. A sample is not waited for past 1 ms, and its command is due at 9 ms (the
     # defaults leave 3 ms, which a loaded machine's timer can miss: the sample is skipped then).
     c = ControllerProbe(ros, params, stale_s=5.0, values={'controller.forecast_wait_s': 0.001,
-                                                          'plant.tick_lead_s': 0.001})
+                                                          'plant.tick_lead_s': 0.001,
+                                                          'controller.forecast_reuse_samples': 0})
     measured = (0.01, -0.004)
     for k in range(3):
         c.step(k, measured, varying_forecast(k, c.horizon))
@@ -197,7 +198,33 @@ def test_controller_does_not_wait_past_the_deadline_for_a_late_forecast(ros, par
     assert c.step(6, measured, varying_forecast(6, c.horizon))
     stamps = [stamp_ns(m.header.stamp) for _, m in c.commands]
     assert stamps == [c.stamp(k) for k in range(7)]
-    ros.wait_status('stabilizer_controller', values={'steps': '7', 'late_forecasts': '3'})
+    ros.wait_status('stabilizer_controller', values={'steps': '7', 'late_forecasts': '3', 'reused_forecasts': '0'})
+
+
+def test_a_late_forecasts_sample_steps_on_the_last_forecast_moved_on_while_it_is_recent(ros, params):
+    """Real time, controller.forecast_reuse_samples = 2: of three samples whose forecasts are late, the first
+    two step on the forecast of the sample before them, moved on by one and two samples (its later rows, then
+    the slope of its last two carried on), the third as traditional MPC."""
+    c = ControllerProbe(ros, params, stale_s=5.0, values={'controller.forecast_wait_s': 0.001,
+                                                          'plant.tick_lead_s': 0.001,
+                                                          'controller.forecast_reuse_samples': 2})
+    c.stamp = ProbeStamps(ros, spacing_ns=c.dt_ns)            # samples a period apart (more if the test lags)
+    measured = (0.01, -0.004)
+    fallbacks = sum(not c.step(k, measured, varying_forecast(k, c.horizon)) for k in range(3))
+    for k in (3, 4, 5):
+        c.imu_pub.publish(imu_msg(c.stamp(k), *measured))
+    last = varying_forecast(2, c.horizon)
+    reused = 0
+    for k in (3, 4, 5):
+        age = (c.stamp(k) - c.stamp(2)) // c.dt_ns
+        carried = last[-1] + np.arange(1, age + 1)[:, None] * (last[-1] - last[-2])
+        assert c.check(k, measured, np.vstack((last[age:], carried)) if age <= 2 else None) == (age <= 2), age
+        reused += age <= 2
+    assert reused >= 1                                          # sample 3 is a period after sample 2
+    assert c.step(6, measured, varying_forecast(6, c.horizon))
+    ros.wait_status('stabilizer_controller', values={'steps': '7', 'late_forecasts': '3',
+                                                     'reused_forecasts': str(reused),
+                                                     'fallback_steps': str(fallbacks + 3 - reused)})
 
 
 # --- plant -------------------------------------------------------------------------------------

@@ -299,3 +299,39 @@ def test_scheduled_steps_hold_over_gaps_restart_after_closed_valves_and_skip_lat
     sample_at(steps, late + 1, True, dt_ns)             # its command would come after its tick: skipped
     assert run(late + 1, T0 + (late + 2) * dt_ns)
     assert steps.stale_samples == 1 and len(emitted) == 3 and steps.schedule.done == T0 + (late + 1) * dt_ns
+
+
+def test_a_late_forecasts_sample_steps_on_the_newest_forecast_moved_on_while_it_is_recent():
+    """reuse_samples = 2: a ramp's forecast moved on one and two samples is the ramp's forecast of those
+    samples (its later rows, then the slope of its last two carried on); three samples on it is too old."""
+    def ramp(k: int) -> np.ndarray:                  # the attitudes of samples k+1 .. k+H, a straight line
+        return np.outer(k + 1 + np.arange(HORIZON), [1e-3, -2e-3]) + [0.01, 0.02]
+    s = SampleSchedule(False, SAMPLE, LEAD, WAIT, STALE, TIMEOUT, uses, reuse_samples=2)
+    s.add_legs(stamp(0), LEGS)
+    for k in range(3):
+        s.forecast_heard(stamp(k))
+        s.add_forecast(stamp(k), ramp(k))
+        s.add_imu(stamp(k), attitude(k), stamp(k))
+        assert run(s, k) == [k]
+    assert s.moved_on_forecast(stamp(2)) is None                       # not older
+    assert s.moved_on_forecast(stamp(3) - 1) is None                   # less than a sample period older
+    for k in (3, 4, 5):
+        s.add_imu(stamp(k), attitude(k), stamp(k))
+    assert s.expire(stamp(5) + WAIT) == stamp(5)
+    _, samples = s.due(stamp(5))
+    assert [x.stamp_ns for x in samples] == [stamp(3), stamp(4), stamp(5)]
+    for x, k in zip(samples[:2], (3, 4)):
+        np.testing.assert_allclose(x.forecast, ramp(k), rtol=0, atol=1e-15)
+    assert samples[2].forecast is None                                  # 3 samples old: traditional MPC
+    assert (s.late_forecasts, s.reused_forecasts) == (3, 2)
+    s.add_forecast(stamp(1), ramp(1))                                   # an older one stands for nothing newer
+    s.add_forecast(stamp(6), np.full((HORIZON, 2), np.nan))             # nor does an unusable one
+    np.testing.assert_array_equal(s.newest_usable[1], ramp(2))
+
+
+def test_without_reuse_a_late_forecasts_sample_runs_as_traditional_mpc():
+    s = started()                                                        # reuse_samples = 0
+    s.add_imu(stamp(3), attitude(3), stamp(3))
+    assert s.moved_on_forecast(stamp(3)) is None
+    assert s.expire(stamp(3) + WAIT) == stamp(3)
+    assert s.due(stamp(3))[1][0].forecast is None and s.reused_forecasts == 0

@@ -62,7 +62,8 @@ def node_counters(node_values: dict) -> dict:
 
 # What the console says of each node's account (the JSON has every counter).
 ACCOUNT = {'hdu_plant': ('deadline_misses', 'late_ticks', 'hold_steps', 'accepted_commands'),
-           'stabilizer_controller': ('steps', 'fallback_steps', 'late_forecasts', 'imu_late_steps', 'stale_samples'),
+           'stabilizer_controller': ('steps', 'fallback_steps', 'late_forecasts', 'reused_forecasts', 'imu_late_steps',
+                                     'stale_samples'),
            'predictor': ('forecasts', 'restarts'), 'ship_sim': ('samples', 'late_samples', 'skipped_samples')}
 
 

@@ -168,7 +168,10 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec('controller.observer_poles', 'float_list', 'discrete observer poles (distinct)', 0.0, 0.999,
               length=4),
     _f('controller.forecast_wait_s', 0.0, 0.1,
-       "real time: longest wait for a sample's forecast before it runs as traditional MPC [s]", open_low=True),
+       "real time: longest wait for a sample's forecast before it runs without it [s]", open_low=True),
+    _i('controller.forecast_reuse_samples', 0, 98,
+       'real time: a sample whose forecast is late steps on the newest usable one if at most this much older, '
+       'moved on to its stamp (0: traditional MPC) [samples]'),
     _f('controller.valve_limit', 0.0, 1e3, 'valve command bound [eq. 10 input units]', open_low=True),
     ParamSpec('controller.constraints', 'str',
               'limits: none (raw move), clip (command clipped to the valve limit), qp (valve, stroke, leg speed)',
@@ -472,6 +475,12 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
         fail('controller.forecast_wait_s',
              f"{p['controller.forecast_wait_s']:g} s would miss the plant's tick; allowed: below "
              f'timing.sample_time_s - plant.tick_lead_s = {dt:g} - {lead:g} = {dt - lead:g} s')
+    # The moved-on forecast carries on the slope of the last two rows it still has.
+    horizon = forecast_horizon(p)
+    if p['controller.forecast_reuse_samples'] > horizon - 2:
+        fail('controller.forecast_reuse_samples',
+             f"{p['controller.forecast_reuse_samples']} leaves fewer than two rows of the forecast; allowed: "
+             f'at most controller.model.delay_steps + controller.prediction_horizon - 2 = {horizon - 2}')
     errors += _check_hydraulic_plant(p)
     # Lockstep: the plant's leg state of sample k+1 reaches the controller before /clock says k+1.
     future = p['safety.stamp_future_s']

@@ -6,9 +6,13 @@ the latest. If its forecast for k is empty, or (real time) the predictor is
 silent for longer than ``predictor.stale_timeout_s``, step k runs as
 traditional MPC on the IMU sample; so do the samples still waiting for a
 forecast when a later one steps. In real time a forecast not in by
-``controller.forecast_wait_s`` after its IMU stamp is not waited for: the
-sample runs as traditional MPC, so a slow or stalled predictor costs
-prediction, never the command's deadline. Likewise in real time an MPMPC step
+``controller.forecast_wait_s`` after its IMU stamp is not waited for, so a
+slow or stalled predictor costs prediction, never the command's deadline: the
+sample steps on the newest usable forecast if that is at most
+``controller.forecast_reuse_samples`` older, moved on to its stamp (the rows
+it still covers, then the last two rows' slope), else as traditional MPC,
+whose reference held at the present attitude is ~15 times further off the
+ship's attitude (``tests/benchmarks/bench_forecast_reuse.py``). Likewise in real time an MPMPC step
 whose forecast is usable does not wait for its IMU sample (which it needs only
 to fall back on): a reliable stream holds every later sample back until a lost
 one is repaired, ~100 ms here, and the command must not wait for that. Commands
@@ -58,11 +62,16 @@ class SampleSchedule:
         timeout, after which its valves are closed [ns].
     uses : callable
         ``uses(forecast) -> bool``: whether the controller would step on this forecast.
+    reuse_samples : int
+        Real time: how many samples older than a late forecast's sample the newest usable
+        forecast may be to stand in for it (0: never; at most H - 2).
     """
 
     def __init__(self, lockstep: bool, sample_ns: int, tick_lead_ns: int, forecast_wait_ns: int,
-                 stale_timeout_ns: int, command_timeout_ns: int, uses: Callable[[np.ndarray | None], bool]):
+                 stale_timeout_ns: int, command_timeout_ns: int, uses: Callable[[np.ndarray | None], bool],
+                 reuse_samples: int = 0):
         self.lockstep = lockstep
+        self.reuse_samples = reuse_samples
         self.sample_ns, self.tick_lead_ns = sample_ns, tick_lead_ns
         self.forecast_wait_ns, self.stale_timeout_ns = forecast_wait_ns, stale_timeout_ns
         self.command_timeout_ns = command_timeout_ns
@@ -77,6 +86,8 @@ class SampleSchedule:
         self.done = -1                                 # stamp of the last sample answered or skipped
         self.last_stepped: int | None = None           # stamp of the last step run
         self.late_forecasts = 0                        # samples run without waiting longer for their forecast
+        self.reused_forecasts = 0                      # late ones that stepped on an older forecast moved on
+        self.newest_usable: tuple[int, np.ndarray] | None = None     # (stamp, attitudes) of the newest usable
 
     @classmethod
     def from_params(cls, params: Mapping, lockstep: bool,
@@ -85,7 +96,8 @@ class SampleSchedule:
             return int(round(params[name] * 1e9))
         # The timeouts truncated as the plant and the predictor do.
         return cls(lockstep, ns('timing.sample_time_s'), ns('plant.tick_lead_s'), ns('controller.forecast_wait_s'),
-                   int(params['predictor.stale_timeout_s'] * 1e9), int(params['plant.command_timeout_s'] * 1e9), uses)
+                   int(params['predictor.stale_timeout_s'] * 1e9), int(params['plant.command_timeout_s'] * 1e9), uses,
+                   params['controller.forecast_reuse_samples'])
 
     # -- inputs ---------------------------------------------------------------
     @property
@@ -120,6 +132,25 @@ class SampleSchedule:
     def add_forecast(self, stamp: int, attitudes: np.ndarray | None) -> None:
         """The forecast of sample ``stamp``; None: none, the sample runs as traditional MPC."""
         self.forecasts[stamp] = attitudes
+        if (self.newest_usable is None or stamp > self.newest_usable[0]) and self.uses(attitudes):
+            self.newest_usable = stamp, attitudes
+
+    def moved_on_forecast(self, stamp: int) -> np.ndarray | None:
+        """Real time: the newest usable forecast moved on to sample ``stamp``, if it is 1 to
+        ``reuse_samples`` whole sample periods older; else None.
+
+        Its rows from sample ``stamp``'s first on, then the slope of its last two rows carried on:
+        (H, 2) [rad].
+        """
+        if self.newest_usable is None:
+            return None
+        newest, attitudes = self.newest_usable
+        age = (stamp - newest) // self.sample_ns
+        if not 1 <= age <= self.reuse_samples:
+            return None
+        slope = attitudes[-1] - attitudes[-2]
+        carried = attitudes[-1] + np.arange(1, age + 1)[:, None] * slope
+        return np.concatenate((attitudes[age:], carried))
 
     def attitude_for(self, stamp: int) -> np.ndarray | None:
         """The measured attitude of ``stamp`` if in and valid, else that of the newest valid sample before
@@ -201,7 +232,8 @@ class SampleSchedule:
 
     def expire(self, now_ns: int) -> int | None:
         """The forecast deadline has come: the newest sample past it, to answer (the older ones on the
-        way, :meth:`due`), with no forecast if it has none; None if nothing is due.
+        way, :meth:`due`); each past it without a forecast steps on :meth:`moved_on_forecast`, or
+        as traditional MPC; None if nothing is due.
 
         Each sample is judged by its own stamp, so a deadline computed for an older sample changes
         nothing. Nothing steps before the first leg state (which re-arms the deadline).
@@ -211,8 +243,11 @@ class SampleSchedule:
         expired = [s for s in self.imu if self.done < s <= now_ns - self.forecast_wait_ns]
         if not expired:
             return None
-        self.late_forecasts += sum(s not in self.forecasts for s in expired)
-        self.forecasts.setdefault(max(expired), None)
+        for s in expired:
+            if s not in self.forecasts:
+                self.late_forecasts += 1
+                self.forecasts[s] = self.moved_on_forecast(s)
+                self.reused_forecasts += self.forecasts[s] is not None
         return max(expired)
 
 
@@ -267,5 +302,6 @@ class ScheduledSteps:
 
     def values(self) -> dict:
         return {'steps': self.steps, 'fallback_steps': self.fallback_steps,
-                'late_forecasts': self.schedule.late_forecasts, 'imu_late_steps': self.imu_late_steps,
+                'late_forecasts': self.schedule.late_forecasts, 'reused_forecasts': self.schedule.reused_forecasts,
+                'imu_late_steps': self.imu_late_steps,
                 'stale_samples': self.stale_samples, 'held_samples': self.held_samples}

@@ -61,7 +61,8 @@
       valve_limit: 10.0            # |u| bound of the valve command (eq. 10 input units)
       constraints: qp              # none: raw unconstrained move; clip: command clipped to valve_limit (paper: no constraints stated); qp: eq. 15 under valve (hard), stroke and leg-speed (soft) limits, equal to the unconstrained move when nothing binds
       leg_speed_limit_mps: 0.5     # qp: rated piston speed of standard industrial cylinders with end cushioning (ISO 6020/2 mill-type data sheets: 0.5 m/s); the default sea needs ~0.1 m/s, eq. 10 at the valve limit gives 0.8 m/s
-      forecast_wait_s: 0.005       # real time: a sample whose forecast is later than this runs as traditional MPC, so its command still meets the deadline
+      forecast_wait_s: 0.005       # real time: a sample whose forecast is later than this runs without it, so its command still meets the deadline
+      forecast_reuse_samples: 5    # real time: ...then on the newest forecast up to 5 samples (50 ms) older, moved on to its stamp, else as traditional MPC: over the tracked samples a forecast 5 samples old, moved on, is at most 0.046-0.056 deg off the ship (a fresh one 0.030-0.038), traditional MPC's held reference 0.70-0.92 deg (tests/benchmarks/bench_forecast_reuse.py)
       model:                       # what the controller believes of the HDU (mpmpc-identify prints a drop-in replacement)
         numerator: [79.216]                      # paper eq. 10: valve input -> displacement in mm
         denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
