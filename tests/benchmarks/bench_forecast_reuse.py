@@ -43,9 +43,9 @@ def main() -> None:
         for age in args.ages:
             schedule = SampleSchedule(False, dt_ns, 0, 0, 0, 0, lambda forecast: True, age)
             moved = np.empty((ks.size, horizon, 2))
-            for i, k in enumerate(ks):
-                schedule.newest_usable = (0, log.forecast[k - age])
-                moved[i] = schedule.moved_on_forecast(age * dt_ns)
+            for i, k in enumerate(ks):                   # sample k's forecast late: k - age's is the newest
+                schedule.add_forecast((k - age) * dt_ns, log.forecast[k - age])
+                moved[i] = schedule.moved_on_forecast(k * dt_ns)
             row(f'forecast {age} samples old, moved on', moved)
         row('traditional MPC: the measured attitude held', np.repeat(log.measured[ks][:, None, :], horizon, axis=1))
 
