@@ -551,7 +551,7 @@ def test_lockstep_ignores_samples_stamped_off_its_grid(ros_domain, params):
 
 
 def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
-    """Real time, five processes, the predictor stalled (SIGSTOP) for 0.4 s once commands flow: the
+    """Real time, five processes, the predictor stalled (SIGSTOP) for 0.4 s in the recorded run: the
     controller runs those samples as traditional MPC and counts them, and every counter of the
     launcher's JSON is the value of that node's last /diagnostics report in the run's recording."""
     from mcap_ros2.reader import read_ros2_messages
@@ -565,6 +565,7 @@ def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
             time.sleep(0.1)
         predictor = [pid for pid in nodes if b'mpmpc_predictor' in open(f'/proc/{pid}/cmdline', 'rb').read()]
         assert len(predictor) == 1 and _first_command(60.0)
+        time.sleep(6.0)             # inside the recorded run, which starts at most STEADY_WAIT_S after commands flow
         os.kill(predictor[0], signal.SIGSTOP)
         time.sleep(0.4)
         os.kill(predictor[0], signal.SIGCONT)
@@ -583,6 +584,16 @@ def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
         assert values and all(str(v) == last[node][k] for k, v in values.items()), node
     controller = counters['stabilizer_controller']
     assert controller['late_forecasts'] + controller['fallback_steps'] >= 20, controller   # the 40 stalled samples
+    # The recording's score takes the samples the controller reported it ran as traditional MPC as such, though
+    # their (late) forecasts are recorded.
+    from mpmpc_recording.recording import load_run
+    fell_back = {int(s) for m in read_ros2_messages(str(mcap), topics=[DIAGNOSTICS]) for status in m.ros_msg.status
+                 for kv in status.values if kv.key == 'fallback_stamps_ns' for s in kv.value.split()}
+    imu_stamps = [stamp_ns(m.ros_msg.header.stamp) for m in read_ros2_messages(str(mcap), topics=[IMU])]
+    recorded = load_run(str(mcap)).log
+    first = int(round(recorded.t[0] / 0.01))
+    rows = [p - first for p, stamp in enumerate(imu_stamps) if stamp in fell_back and 0 <= p - first < len(recorded.t)]
+    assert len(rows) >= 10 and not recorded.used_forecast[rows].any()
 
 
 def test_lockstep_with_dropped_imu_samples_is_the_offline_simulation(ros_domain, params):

@@ -13,6 +13,7 @@ import sys
 import numpy as np
 
 from mpmpc_analysis.offline_sim import run
+from mpmpc_bringup.node_reports import NodeReports
 from mpmpc_bringup.run_recorder import RunRecorder
 from mpmpc_common.parameters import forecast_horizon, load_parameters
 from mpmpc_controller.stabilizer import StabilizerController
@@ -20,7 +21,7 @@ from mpmpc_predictor.motion_predictor import MotionPredictor
 from mpmpc_recording.mcap_log import read_recording
 from mpmpc_recording.recorder import run_metadata
 from mpmpc_recording.recording import load_run
-from mpmpc_recording.run_decoder import TOPIC_TYPES
+from mpmpc_recording.run_decoder import SCORED_TOPICS, TOPIC_TYPES
 from mpmpc_recording.run_mcap import write_run_mcap
 
 DURATION_S = 8.0
@@ -200,3 +201,28 @@ def test_real_time_files_each_leg_state_under_its_own_sample_also_when_the_imu_c
                 ship(late)
         ship(k)
     np.testing.assert_array_equal(recorder.samples.legs[:n], log.legs[:n])
+
+
+def test_real_time_samples_the_controller_ran_as_mpc_did_not_use_their_recorded_forecast(tmp_path):
+    """In real time a late forecast is recorded all the same: the samples the controller's reports name
+    (fallback_stamps_ns, through NodeReports) are scored as traditional MPC, and only those."""
+    params, log, path = recorded_run(tmp_path, {})
+    recording = read_recording(str(path))
+    dt_ns = int(round(params['timing.sample_time_s'] * 1e9))
+    offset = 10**9
+    first, n = 300, 40
+    recorder = RunRecorder(n, dt_ns, forecast_horizon(params), lockstep=False)
+    reports = NodeReports(params['timing.sample_time_s'], dt_ns, fell_back=recorder.fell_back)
+    recorder.start()
+    for topic in SCORED_TOPICS:
+        for data in recording.topics[topic].data:
+            ns = int.from_bytes(data[4:8], 'little', signed=True) * 10**9 + int.from_bytes(data[8:12], 'little')
+            if first <= ns // dt_ns < first + n:              # past the predictor's warm-up
+                recorder.add(topic, data[:4] + struct.pack('<iI', (offset + ns) // 10**9, (offset + ns) % 10**9)
+                             + data[12:])
+    before = recorder.run_log(params, 'mpmpc').used_forecast.copy()
+    assert before.all()                                        # a forecast recorded for every sample
+    reports.add('stabilizer_controller',
+                {'fallback_stamps_ns': f'{offset + (first + 31) * dt_ns} {offset + (first + 33) * dt_ns}'}, 0, False)
+    used = recorder.run_log(params, 'mpmpc').used_forecast
+    assert np.flatnonzero(before & ~used).tolist() == [31, 33]

@@ -291,6 +291,8 @@ def test_scheduled_steps_hold_over_gaps_restart_after_closed_valves_and_skip_lat
     mirror.hold(legs)
     expect(3, False)
     assert (steps.held_samples, steps.fallback_steps, steps.steps) == (2, 1, 2)
+    assert steps.fallback_values() == {'fallback_stamps_ns': str(T0 + 3 * dt_ns)}     # the samples it fell back on,
+    assert steps.fallback_values() == {'fallback_stamps_ns': ''}                       # once each
     late = 4 + timeout_periods + 1                      # past the plant's timeout: the loops restart
     sample_at(steps, late, True, dt_ns)
     assert run(late, T0 + late * dt_ns)

@@ -74,7 +74,8 @@ class GraphMonitor(Node):
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if lockstep else None
         self.recorder = RunRecorder(n_steps, self.dt_ns, forecast_horizon(params), lockstep,
                                     self.publish_clock if lockstep else None, params['timing.lockstep_lead_samples'])
-        self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers, self.recorder.command_latency)
+        self.reports = NodeReports(self.dt, deadline_ns, extra_subscribers, self.recorder.command_latency,
+                                   self.recorder.fell_back)
         for topic in SCORED_TOPICS:
             self.create_subscription(TOPIC_TYPES[topic], topic, partial(self.on_message, topic), DATA_QOS, raw=True)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)

@@ -2,7 +2,8 @@
 
 The start-up handshake (every node's publishers matched), the plant's command
 latencies (whether the chain runs steadily within its deadlines, and the
-run's latency figures), and whether each node's last report covers the run.
+run's latency figures), the controller's MPMPC steps run as traditional MPC,
+and whether each node's last report covers the run.
 """
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from mpmpc_common.ros_interface import (
     SUBSCRIBERS,
     VALVE_COMMAND,
 )
+from mpmpc_recording.run_decoder import fallback_stamps
 
 NODE_PUBLISHES = {'ship_sim': (IMU, SHIP_TRUE_POSE), 'predictor': (FORECAST, PREDICTOR_STATE),
                   'stabilizer_controller': (VALVE_COMMAND, LEG_REFERENCE),
@@ -43,12 +45,16 @@ class NodeReports:
         Subscribers besides the graph's own on every topic (a recorder).
     command_latency : callable, optional
         Takes each (IMU stamp, latency [ns]) the plant reports for a command.
+    fell_back : callable, optional
+        Takes the stamp [ns] of each sample the controller reports it ran as traditional MPC in MPMPC.
     """
 
     def __init__(self, sample_time_s: float, deadline_ns: int, extra_subscribers: int = 0,
-                 command_latency: Callable[[int, int], None] | None = None):
+                 command_latency: Callable[[int, int], None] | None = None,
+                 fell_back: Callable[[int], None] | None = None):
         self.dt = sample_time_s
         self.command_latency = command_latency
+        self.fell_back = fell_back
         self.deadline_ns = deadline_ns
         self.extra = extra_subscribers
         self.matched: dict[str, dict[str, int]] = {}
@@ -71,6 +77,9 @@ class NodeReports:
                     self.command_latency(stamp, latency)
                 if self.streak_from_ns is not None and stamp >= self.streak_from_ns:
                     self.on_time_streak = self.on_time_streak + 1 if latency < self.deadline_ns else 0
+        if node == 'stabilizer_controller' and self.fell_back is not None:
+            for stamp in fallback_stamps(values):
+                self.fell_back(stamp)
         self.matched[node] = {key[len('matched '):]: int(v) for key, v in values.items()
                               if key.startswith('matched ')}
 

@@ -94,6 +94,7 @@ class RunRecorder:
         self._imu_stamps = np.zeros(n_steps, dtype=np.int64)
         self.imu_count = 0
         self.latency_ns = np.full(n_steps, -1, dtype=np.int64)   # real time: IMU stamp -> command at the plant
+        self.fell_back_at = np.zeros(n_steps, dtype=bool)   # the controller ran the sample as traditional MPC
         self.index: dict[int, int] = {}            # real time: recent IMU stamps -> sample index
         self.before_imu: dict[int, list] = {}      # real time: stamp -> (topic, data) in before its IMU sample
         self.newest: dict[str, bytes] = {}         # real time: the latest leg state
@@ -255,12 +256,20 @@ class RunRecorder:
         if k is not None:
             self.latency_ns[k] = latency_ns
 
+    def fell_back(self, stamp_ns: int) -> None:
+        """The controller reports it ran the sample stamped ``stamp_ns`` as traditional MPC (in MPMPC)."""
+        k = stamp_ns // self.dt_ns if self.lockstep else self.index.get(stamp_ns, -1)
+        if 0 <= k < self.n:
+            self.fell_back_at[k] = True
+
     def run_log(self, params: Mapping, mode: str, first_sample_stamp_ns: int | None = None) -> RunLog:
-        """The record as the offline simulator's ``RunLog`` (samples not received stay NaN).
+        """The record as the offline simulator's ``RunLog`` (samples not received stay NaN); a sample the
+        controller ran as traditional MPC did not use its forecast, even one recorded.
 
         Real time: ``first_sample_stamp_ns``, the ship's sample 0, places the samples in the sea.
         """
         log = run_log(params, mode, self.samples, slice(0, self.n), self.end_wall - self.start_wall)
+        log.used_forecast &= ~self.fell_back_at
         if not self.lockstep:
             steps = sea_steps(self.imu_stamps, first_sample_stamp_ns, self.dt_ns, self.n)
             log.t = steps * params['timing.sample_time_s']

@@ -155,7 +155,8 @@ class ControllerNode(Node):
             self.diagnostics.set(OK, 'MPMPC on the forecast')
 
     def diagnostic_values(self) -> dict:
-        return {'mode': self.controller.mode, **self.steps.values(), **self.inputs.values(),
+        return {'mode': self.controller.mode, **self.steps.values(), **self.steps.fallback_values(),
+                **self.inputs.values(),
                 **self.saturation.diagnostic_values(), **step_time_values(self.steps.step_ns)}
 
 

@@ -264,6 +264,9 @@ class ScheduledSteps:
         self.controller, self.schedule = controller, schedule
         self.steps = self.fallback_steps = self.stale_samples = self.held_samples = self.imu_late_steps = 0
         self.step_ns: deque[int] = deque(maxlen=1000)     # how long the recent controller steps took
+        # Stamps of the MPMPC steps run as traditional MPC since the last report: the record of a real-time
+        # run cannot tell them (a late forecast is recorded all the same).
+        self.fallback_stamps: deque[int] = deque(maxlen=1000)
 
     def run(self, stamp: int, now_ns: Callable[[], int], emit: Callable[[int, object, np.ndarray], None]) -> bool:
         """Answer what an input for ``stamp`` makes due, oldest first: ``emit(stamp, output, legs)`` for each
@@ -291,7 +294,9 @@ class ScheduledSteps:
             self.step_ns.append(time.perf_counter_ns() - start)
             self.schedule.answered(sample.stamp_ns, stepped=True)
             self.steps += 1
-            self.fallback_steps += self.falls_back(out)
+            if self.falls_back(out):
+                self.fallback_steps += 1
+                self.fallback_stamps.append(sample.stamp_ns)
             emit(sample.stamp_ns, out, legs)
         self.schedule.forget_through(stamp)
         return True
@@ -305,3 +310,9 @@ class ScheduledSteps:
                 'late_forecasts': self.schedule.late_forecasts, 'reused_forecasts': self.schedule.reused_forecasts,
                 'imu_late_steps': self.imu_late_steps,
                 'stale_samples': self.stale_samples, 'held_samples': self.held_samples}
+
+    def fallback_values(self) -> dict:
+        """The stamps [ns] of the MPMPC steps run as traditional MPC since the last call (``fallback_stamps_ns``)."""
+        stamps = ' '.join(map(str, self.fallback_stamps))
+        self.fallback_stamps.clear()
+        return {'fallback_stamps_ns': stamps}

@@ -30,6 +30,7 @@ from mpmpc_recording.run_decoder import (
     TOPIC_TYPES,
     UnreadableMessage,
     decode_samples,
+    fallback_stamps,
     imu_roll_pitch,
     pose_roll_pitch,
     run_log,
@@ -155,13 +156,31 @@ def _decoded(path: str, topic: str, read: Callable[[bytes], Any], data: bytes) -
         raise RecordingError(f'{path}: a {topic} message cannot be read: {exc}') from None
 
 
-def _last_diagnostics(rec: Recording) -> dict:
+def _diagnostics(rec: Recording) -> tuple[dict, list[int]]:
+    """Each node's last report, and the stamps of every sample the controller reported it ran as
+    traditional MPC in MPMPC."""
     values: dict[str, dict[str, str]] = {}
+    fell_back: list[int] = []
     log = rec.topics.get(DIAGNOSTICS)
     for data in (log.data if log else ()):
         for status in deserialize_message(data, DiagnosticArray).status:
-            values[status.name.rsplit('/', 1)[-1]] = {kv.key: kv.value for kv in status.values}
-    return values
+            node = status.name.rsplit('/', 1)[-1]
+            values[node] = {kv.key: kv.value for kv in status.values}
+            if node == 'stabilizer_controller':
+                fell_back += fallback_stamps(values[node])
+    return values, fell_back
+
+
+def _samples_of(stamps: list[int], imu_stamps: np.ndarray, lockstep: bool, dt_ns: int, n: int) -> np.ndarray:
+    """(n,) bool: the samples of these message stamps (lockstep: k dt; real time: the IMU sample's)."""
+    marked = np.zeros(n, dtype=bool)
+    if lockstep:
+        ks = np.array([round(s / dt_ns) for s in stamps], dtype=np.int64)
+    else:
+        position = {int(s): i for i, s in enumerate(imu_stamps.tolist())}
+        ks = np.array([position.get(s, -1) for s in stamps], dtype=np.int64)
+    marked[ks[(ks >= 0) & (ks < n)]] = True
+    return marked
 
 
 def _mode(rec: Recording, node_values: dict, params: dict) -> str:
@@ -218,7 +237,7 @@ def load_run(path: str) -> RecordedRun:
     notes: list[str] = []
     params = _params(rec, notes)
     run_meta = rec.metadata.get(RUN, {})
-    node_values = _last_diagnostics(rec)
+    node_values, fell_back = _diagnostics(rec)
     mode = _mode(rec, node_values, params)
     params = dict(params, **{'controller.mode': mode})
     clock = run_meta.get('clock', 'realtime')
@@ -258,6 +277,8 @@ def load_run(path: str) -> RecordedRun:
     if end_meta.get('first_imu_wall_ns') and int(end_meta['last_imu_wall_ns']) > int(end_meta['first_imu_wall_ns']):
         wall_s = (int(end_meta['last_imu_wall_ns']) - int(end_meta['first_imu_wall_ns'])) / 1e9
     log = run_log(params, mode, samples, slice(first, end), wall_s or 0.0)
+    # A late forecast is recorded all the same: the samples the controller ran as traditional MPC, it says.
+    log.used_forecast &= ~_samples_of(fell_back, _stamps(rec.topics[IMU].data), lockstep, dt_ns, n)[first:end]
     return RecordedRun(path, params, mode, int(params['sea.seed']), clock, log, expected, gaps, rec,
                        node_values, wall_s, notes)
 
@@ -314,4 +335,4 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
         truth.append(_decoded(path, SHIP_TRUE_POSE, pose_roll_pitch, pose))
     if not truth:
         raise RecordingError(f'{path}: no IMU sample with its true ship pose: no sea to rerun')
-    return params, _mode(rec, _last_diagnostics(rec), params), np.array(truth), np.array(measured)
+    return params, _mode(rec, _diagnostics(rec)[0], params), np.array(truth), np.array(measured)

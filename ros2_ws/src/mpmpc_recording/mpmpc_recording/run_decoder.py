@@ -170,6 +170,13 @@ def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wa
                   samples.valve[window], (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s)
 
 
+def fallback_stamps(controller_values: Mapping[str, str]) -> list[int]:
+    """The stamps [ns] of the samples a controller's ``/diagnostics`` report says it ran as traditional MPC in
+    MPMPC since its previous report (in real time a late forecast is recorded all the same, so the record
+    alone cannot tell)."""
+    return [int(stamp) for stamp in controller_values.get('fallback_stamps_ns', '').split()]
+
+
 def sea_steps(imu_stamps: Sequence[int], first_sample_stamp_ns: int | None, sample_time_ns: int, n: int) -> np.ndarray:
     """Index k in the sea (the ship at t = k dt) of each of a real-time run's n samples.
 
