@@ -223,6 +223,7 @@ def test_real_time_samples_the_controller_ran_as_mpc_did_not_use_their_recorded_
     before = recorder.run_log(params, 'mpmpc').used_forecast.copy()
     assert before.all()                                        # a forecast recorded for every sample
     reports.add('stabilizer_controller',
-                {'fallback_stamps_ns': f'{offset + (first + 31) * dt_ns} {offset + (first + 33) * dt_ns}'}, 0, False)
+                {'fallback_stamps_ns': f'{offset + (first + 31) * dt_ns} -5 x {offset + (first + 33) * dt_ns}'}, 0,
+                False)                                         # what is not a stamp is left out
     used = recorder.run_log(params, 'mpmpc').used_forecast
     assert np.flatnonzero(before & ~used).tolist() == [31, 33]

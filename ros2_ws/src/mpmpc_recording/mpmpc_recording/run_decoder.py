@@ -173,8 +173,8 @@ def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wa
 def fallback_stamps(controller_values: Mapping[str, str]) -> list[int]:
     """The stamps [ns] of the samples a controller's ``/diagnostics`` report says it ran as traditional MPC in
     MPMPC since its previous report (in real time a late forecast is recorded all the same, so the record
-    alone cannot tell)."""
-    return [int(stamp) for stamp in controller_values.get('fallback_stamps_ns', '').split()]
+    alone cannot tell); what is not a stamp is left out."""
+    return [int(stamp) for stamp in controller_values.get('fallback_stamps_ns', '').split() if stamp.isdigit()]
 
 
 def sea_steps(imu_stamps: Sequence[int], first_sample_stamp_ns: int | None, sample_time_ns: int, n: int) -> np.ndarray:
