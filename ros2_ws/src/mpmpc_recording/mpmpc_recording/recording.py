@@ -171,16 +171,12 @@ def _diagnostics(rec: Recording) -> tuple[dict, list[int]]:
     return values, fell_back
 
 
-def _samples_of(stamps: list[int], imu_stamps: np.ndarray, lockstep: bool, dt_ns: int, n: int) -> np.ndarray:
-    """(n,) bool: the samples of these message stamps (lockstep: k dt; real time: the IMU sample's)."""
-    marked = np.zeros(n, dtype=bool)
-    if lockstep:
-        ks = np.array([round(s / dt_ns) for s in stamps], dtype=np.int64)
-    else:
-        position = {int(s): i for i, s in enumerate(imu_stamps.tolist())}
-        ks = np.array([position.get(s, -1) for s in stamps], dtype=np.int64)
-    marked[ks[(ks >= 0) & (ks < n)]] = True
-    return marked
+def _samples_of(stamps: np.ndarray, position: dict[int, int] | None, dt_ns: int) -> np.ndarray:
+    """The sample index of each message stamp: lockstep (``position`` None) stamp / dt; real time the IMU
+    sample's, ``position`` mapping IMU stamps to samples (-1: none)."""
+    if position is None:
+        return np.rint(stamps / dt_ns).astype(np.int64)
+    return np.array([position.get(int(s), -1) for s in stamps.tolist()], dtype=np.int64)
 
 
 def _mode(rec: Recording, node_values: dict, params: dict) -> str:
@@ -189,17 +185,18 @@ def _mode(rec: Recording, node_values: dict, params: dict) -> str:
             or node_values.get('stabilizer_controller', {}).get('mode') or params['controller.mode'])
 
 
-def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str, np.ndarray], int]:
-    """Per needed topic, the sample index of each message (-1: none); and the number of samples."""
+def _sample_index(rec: Recording, lockstep: bool,
+                  dt_ns: int) -> tuple[dict[str, np.ndarray], int, dict[int, int] | None]:
+    """Per needed topic, the sample index of each message (-1: none); the number of samples; real time, the
+    IMU stamps' samples (:func:`_samples_of`'s ``position``)."""
     stamps = {t: _stamps(rec.topics[t].data) for t in SCORED_TOPICS}
     if lockstep:
-        index = {t: np.rint(s / dt_ns).astype(np.int64) for t, s in stamps.items()}
+        index = {t: _samples_of(s, None, dt_ns) for t, s in stamps.items()}
         n = int(index[IMU].max()) + 1
-        return index, n
+        return index, n, None
     imu = stamps[IMU]
     position = {int(s): i for i, s in enumerate(imu.tolist())}
-    index = {t: np.array([position.get(int(s), -1) for s in stamps[t].tolist()], dtype=np.int64)
-             for t in SCORED_TOPICS if t != LEG_STATE}
+    index = {t: _samples_of(stamps[t], position, dt_ns) for t in SCORED_TOPICS if t != LEG_STATE}
     # Per sample: which leg state. A plant tick before sample k's grid point brings the legs to sample k
     # (as the launcher files them); a sample no tick came for has the newest stamped before it.
     legs = stamps[LEG_STATE]
@@ -208,7 +205,7 @@ def _sample_index(rec: Recording, lockstep: bool, dt_ns: int) -> tuple[dict[str,
     ticks = np.nonzero(brought_to >= 0)[0]
     per_sample[brought_to[ticks]] = ticks
     index[LEG_STATE] = per_sample
-    return index, imu.size
+    return index, imu.size, position
 
 
 def check_topic_types(rec: Recording) -> None:
@@ -244,7 +241,7 @@ def load_run(path: str) -> RecordedRun:
     lockstep = clock == 'lockstep'
     dt = params['timing.sample_time_s']
     dt_ns = int(round(dt * 1e9))
-    index, n = _sample_index(rec, lockstep, dt_ns)
+    index, n, position = _sample_index(rec, lockstep, dt_ns)
     expected = int(run_meta['n_steps']) if 'n_steps' in run_meta else None
 
     messages = {}
@@ -278,7 +275,9 @@ def load_run(path: str) -> RecordedRun:
         wall_s = (int(end_meta['last_imu_wall_ns']) - int(end_meta['first_imu_wall_ns'])) / 1e9
     log = run_log(params, mode, samples, slice(first, end), wall_s or 0.0)
     # A late forecast is recorded all the same: the samples the controller ran as traditional MPC, it says.
-    log.used_forecast &= ~_samples_of(fell_back, _stamps(rec.topics[IMU].data), lockstep, dt_ns, n)[first:end]
+    ks = _samples_of(np.array(fell_back, dtype=np.int64), position, dt_ns)
+    ks = ks[(ks >= first) & (ks < end)] - first
+    log.used_forecast[ks] = False
     return RecordedRun(path, params, mode, int(params['sea.seed']), clock, log, expected, gaps, rec,
                        node_values, wall_s, notes)
 
