@@ -64,7 +64,8 @@ def test_partial_file_overrides_only_its_keys(tmp_path):
      'below timing.sample_time_s - plant.tick_lead_s = 0.01 - 0.002 = 0.008'),
     ('plant: {tick_lead_s: 0.02}', 'plant.tick_lead_s', 'below timing.sample_time_s = 0.01'),
     ('controller: {forecast_reuse_samples: 15}', 'controller.forecast_reuse_samples',
-     'at most controller.model.delay_steps + controller.prediction_horizon - 2 = 14'),
+     'at most controller.model.delay_steps + max(controller.legs.extra_delay_steps) '
+     '+ controller.prediction_horizon - 2 = 14'),
     ('controller: {forecast_reuse_samples: -1}', 'controller.forecast_reuse_samples', '[0, 98]'),
     ('controller: {constraints: osqp}', 'controller.constraints', 'one of none, clip, qp'),
     ('safety: {stamp_future_s: 0.015}', 'safety.stamp_future_s', 'at least 2 * timing.sample_time_s = 0.02'),
@@ -206,3 +207,33 @@ def test_a_duration_beyond_the_memory_budget_is_refused_up_front():
     proc = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', '1e6'],
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2 and 'at most' in proc.stderr and 'Traceback' not in proc.stderr
+
+
+def test_an_alias_bomb_is_refused_before_it_expands(tmp_path):
+    # Nine levels of nine aliases: 9^9 = 387 million list elements if expanded (a "billion laughs").
+    lines = ['/**:', '  ros__parameters:', '    l0: &l0 [1, 1, 1, 1, 1, 1, 1, 1, 1]']
+    lines += [f'    l{i}: &l{i} [' + ', '.join([f'*l{i - 1}'] * 9) + ']' for i in range(1, 9)]
+    path = tmp_path / 'laughs.yaml'
+    path.write_text('\n'.join(lines) + '\n')
+    with pytest.raises(ParameterError, match='aliases') as err:
+        load_parameters(path)
+    assert '\n' not in str(err.value) and len(str(err.value)) < 500
+
+
+def test_a_file_that_is_not_utf8_is_refused_in_one_line(tmp_path):
+    path = tmp_path / 'bytes.yaml'
+    path.write_bytes(b'/**:\n  ros__parameters:\n    sea:\n      hs_m: \xff\xfe\x00\x81\n')
+    with pytest.raises(ParameterError, match='not UTF-8') as err:
+        load_parameters(path)
+    assert '\n' not in str(err.value)
+
+
+@pytest.mark.parametrize('value', ['x' * 500_000, list(range(60_000)), {'deep': [[[[['x' * 10_000]]]]]}])
+def test_an_error_quotes_a_bounded_prefix_of_a_huge_value(tmp_path, value):
+    for name in ('controller.mode', 'sea.hs_m', 'imu.bias_deg', 'no_such.parameter'):
+        path = tmp_path / 'huge.yaml'
+        path.write_text(yaml.safe_dump({'/**': {'ros__parameters': {name: value}}}))
+        with pytest.raises(ParameterError) as err:
+            load_parameters(path)
+        text = str(err.value)
+        assert name in text and '\n' not in text and len(text) < 600, (name, len(text))

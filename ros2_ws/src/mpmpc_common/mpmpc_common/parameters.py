@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
+import reprlib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -56,7 +57,7 @@ class ParamSpec:
     """Type and allowed range of one parameter.
 
     ``kind`` is 'float', 'int', 'str' (one of ``choices``), 'text' (any one-line
-    string up to ``MAX_TEXT_CHARS``), 'bool' or 'float_list'. ``low``/``high``
+    string up to ``MAX_TEXT_CHARS``), 'bool', 'float_list' or 'int_list'. ``low``/``high``
     bound numbers (and list elements); ``open_low`` makes the lower bound strict.
     """
 
@@ -96,6 +97,9 @@ class ParamSpec:
         elif self.kind == 'float_list':
             n = f'{self.length} ' if self.length else ''
             text = f'a list of {n}numbers, each in {text}'
+        elif self.kind == 'int_list':
+            n = f'{self.length} ' if self.length else ''
+            text = f'a list of {n}integers, each in [{int(self.low)}, {int(self.high)}]'
         else:
             text = 'a number in ' + text
         return text
@@ -139,6 +143,10 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
        'IMU output resolution: roll and pitch rounded to multiples of it (0: off) [deg]'),
     ParamSpec('imu.bias_deg', 'float_list', 'constant IMU bias on roll, pitch [deg]', -5.0, 5.0, length=2),
     _f('imu.drop_probability', 0.0, 0.5, 'chance that a sample is missing (seeded by sea.seed) [-]'),
+    _f('imu.markov_sigma_deg', 0.0, 5.0,
+       'stationary sigma of the first-order Gauss-Markov noise on roll and pitch (seeded by sea.seed; 0: off) [deg]'),
+    _f('imu.markov_time_constant_s', 0.0, 1e4, 'correlation time tau of the Gauss-Markov noise [s]', open_low=True),
+    _i('imu.latency_samples', 0, 100, 'IMU output latency: the sample published at k measures k - N [samples]'),
     ParamSpec('predictor.method', 'str', 'forecast method: ar (paper: moving average + AR), kalman '
               '(kinematic Kalman filter + AR), wiener (direct FIR Wiener predictor)',
               choices=('ar', 'kalman', 'wiener')),
@@ -161,6 +169,8 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _i('predictor.wiener.cross_channel_rows', 1, 100000,
        'wiener: rows in the window from which the cross-channel forecast is used [samples]'),
     _f('predictor.stale_timeout_s', 0.0, 10.0, 'IMU silence that marks the forecast stale [s]', open_low=True),
+    _i('predictor.imu_latency_samples', 0, 100, 'IMU output latency the predictor is told (datasheet): it '
+                                                'forecasts this much further ahead [samples]'),
     ParamSpec('controller.mode', 'str', 'reference handling', choices=('mpc', 'mpmpc')),
     _i('controller.prediction_horizon', 1, 100, 'MPC prediction horizon N_p [samples]'),
     _i('controller.control_horizon', 1, 100, 'MPC control horizon N_c [samples]'),
@@ -185,6 +195,24 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _i('controller.model.delay_steps', 0, 100, "controller's HDU model: transport delay = N_d [samples]"),
     _f('controller.model.extension_gain_ratio', 0.2, 5.0,
        "controller's HDU model: velocity gain of extension over retraction [-] (1: one model for both)"),
+    ParamSpec('controller.legs.extension_gain_scale', 'float_list',
+              "each leg's extending velocity gain relative to the controller's model; the command is divided by it "
+              '[-]', 0.1, 10.0, open_low=True, length=6),
+    ParamSpec('controller.legs.retraction_gain_scale', 'float_list',
+              "each leg's retracting velocity gain relative to the controller's model; the command is divided by it "
+              '[-]', 0.1, 10.0, open_low=True, length=6),
+    ParamSpec('controller.legs.extra_delay_steps', 'int_list',
+              "each leg's transport delay beyond controller.model.delay_steps [samples]", 0, 20, length=6),
+    ParamSpec('controller.legs.overlap', 'float_list',
+              "each leg's valve overlap (deadband) as a fraction of the full opening, compensated in the command [-]",
+              0.0, 0.2, length=6),
+    ParamSpec('controller.adaptation.enabled', 'bool',
+              "online recursive least squares of each leg's extension and retraction gain scale"),
+    _f('controller.adaptation.forgetting', 0.9, 1.0, 'adaptation: forgetting factor of the least squares [-]',
+       open_low=True),
+    ParamSpec('controller.adaptation.gain_bounds', 'float_list',
+              'adaptation: lowest and highest estimate, relative to the controller.legs scales [-]', 0.1, 10.0,
+              open_low=True, length=2),
     ParamSpec('plant.model', 'str', 'simulated plant: hydraulic physics or the linear eq. 10 reference',
               choices=('hydraulic', 'linear')),
     ParamSpec('plant.linear.numerator', 'float_list',
@@ -251,8 +279,40 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('plant.platform.hdu_moving_mass_kg', 0.0, 1e4,
        'hydraulic plant: part of an HDU moving with its upper joint (rod, piston, rod-end joint) [kg]'),
     _f('plant.platform.payload_mass_kg', 0.0, 1e5, 'hydraulic plant: payload mass on the upper platform [kg]'),
-    _f('plant.platform.payload_com_height_m', -10.0, 10.0,
-       'hydraulic plant: payload centre of mass above the {p} origin [m]'),
+    ParamSpec('plant.platform.payload_com_m', 'float_list',
+              'hydraulic plant: payload centre of mass in {p}, x, y, z [m]', -10.0, 10.0, length=3),
+    ParamSpec('plant.platform.payload_inertia_kgm2', 'float_list',
+              'hydraulic plant: payload principal inertia about its centre of mass, {p} x, y, z [kg m^2]',
+              0.0, 1e6, length=3),
+    _f('plant.platform.payload_from_s', 0.0, 1e6,
+       'hydraulic plant: time the payload is set down, moving with the plate; 0: from the start [s]'),
+    _f('plant.valve.overlap', 0.0, 0.5, 'hydraulic plant: overlap (deadband) of each metering edge, '
+                                        'fraction of the rated spool opening [-]'),
+    _f('plant.valve.hysteresis', 0.0, 0.5, 'hydraulic plant: loop width of the spool position against the '
+                                           'command (play operator), fraction of the rated opening [-]'),
+    _f('plant.valve.null_bias', -0.5, 0.5, 'hydraulic plant: spool position at zero command, fraction of the '
+                                           'rated opening [-]'),
+    _f('plant.valve.edge_gain_mismatch', -1.0, 1.0, 'hydraulic plant: flow gain of the extending edges (P-A, B-T) '
+                                                    'x (1 + m/2), retracting edges x (1 - m/2) [-]'),
+    ParamSpec('plant.supply.model', 'str', 'hydraulic plant: supply pressure constant, or a pump, relief and '
+                                           'gas accumulator (a state)', choices=('constant', 'accumulator')),
+    _f('plant.supply.pump_flow_m3_s', 0.0, 1.0, 'accumulator supply: fixed-displacement pump delivery [m^3/s]'),
+    _f('plant.supply.relief_override_pa', 0.0, 1e8, 'accumulator supply: pressure rise above cracking '
+                                                    '(plant.hydraulic.supply_pressure_pa) at full pump flow [Pa]',
+       open_low=True),
+    _f('plant.supply.accumulator_volume_m3', 0.0, 1.0, 'accumulator supply: gas volume at precharge [m^3]'),
+    _f('plant.supply.precharge_ratio', 0.0, 1.0, 'accumulator supply: gas precharge pressure over the supply '
+                                                 'pressure [-]', open_low=True),
+    _f('plant.supply.polytropic_exponent', 1.0, 1.7, 'accumulator supply: polytropic exponent of the gas [-]'),
+    _f('plant.supply.line_volume_m3', 0.0, 1.0, 'accumulator supply: oil volume of line and manifold [m^3]',
+       open_low=True),
+    _f('plant.leg_sensor.resolution_m', 0.0, 0.01, 'leg position sensor: output resolution; 0: none [m]'),
+    _f('plant.leg_sensor.noise_m', 0.0, 0.01, 'leg position sensor: standard deviation of white noise [m]'),
+    _i('rig.seed', 0, 2**31 - 1, 'seed of the per-leg spread and the leg sensor noise (not the sea)'),
+    _f('rig.flow_gain_spread', 0.0, 0.9, 'per-leg valve flow gain factor 1 + s U(-1, 1): s [-]'),
+    _f('rig.friction_spread', 0.0, 0.9, 'per-leg friction (viscous and Coulomb) factor 1 + s U(-1, 1): s [-]'),
+    _f('rig.leakage_spread', 0.0, 0.9, 'per-leg leakage (internal and external) factor 1 + s U(-1, 1): s [-]'),
+    _i('rig.late_legs', 0, 6, 'legs (drawn from rig.seed) whose dead time is one sample longer'),
     _f('platform.base_radius_m', 0.0, 10.0, 'lower platform joint circle radius [m]', open_low=True),
     _f('platform.base_short_side_m', 0.0, 10.0, 'lower platform short side [m]'),
     _f('platform.top_radius_m', 0.0, 10.0, 'upper platform joint circle radius [m]', open_low=True),
@@ -302,6 +362,33 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
 MAX_PARAMS_FILE_BYTES = 1 << 20
 
 
+# An error message quotes at most this much of a value: a file may hold a value of a megabyte.
+MAX_SHOWN_CHARS = 60
+_REPR = reprlib.Repr()
+_REPR.maxstring = _REPR.maxother = _REPR.maxlong = MAX_SHOWN_CHARS
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = 6
+_REPR.maxlevel = 2
+
+
+def shown(value: Any, limit: int = MAX_SHOWN_CHARS) -> str:
+    """A bounded one-line quote of ``value`` for an error message: its repr, cut (with '...') to about
+    ``limit`` characters without building the whole repr of a large value."""
+    text = _REPR.repr(value) if not isinstance(value, str) or len(value) > limit else repr(value)
+    text = text.replace('\n', ' ')
+    return text if len(text) <= limit + 10 else text[:limit] + '...'
+
+
+class _ParameterLoader(yaml.SafeLoader):
+    """Safe YAML without aliases: a parameter file needs none, and an alias of aliases (a "billion
+    laughs") expands a file of a kilobyte into gigabytes."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            raise yaml.composer.ComposerError(None, None, 'aliases (*name) are not allowed in a parameter file',
+                                              self.peek_event().start_mark)
+        return super().compose_node(parent, index)
+
+
 def check_params_file(path: str | Path) -> None:
     """Refuse a parameter file that is missing, over ``MAX_PARAMS_FILE_BYTES`` or not ROS 2 parameter YAML.
 
@@ -321,26 +408,30 @@ def read_ros_yaml(path: str | Path) -> dict[str, Any]:
         size = path.stat().st_size
         if size > MAX_PARAMS_FILE_BYTES:
             raise ParameterError('--params', f'{path} has {size} bytes; allowed: at most {MAX_PARAMS_FILE_BYTES}')
-        doc = yaml.safe_load(path.read_text())
+        text = path.read_bytes().decode('utf-8')
+        doc = yaml.load(text, Loader=_ParameterLoader)
+    except UnicodeDecodeError as exc:
+        raise ParameterError('--params', f'{path} is not UTF-8 text (byte {exc.start} is not)') from None
     except (OSError, yaml.YAMLError) as exc:
-        reason = str(exc).replace('\n', ' ')
+        reason = ' '.join(str(exc).split())
+        reason = reason if len(reason) <= 4 * MAX_SHOWN_CHARS else reason[:4 * MAX_SHOWN_CHARS] + '...'
         raise ParameterError('--params', f'cannot read {path}: {reason}') from None
     if not isinstance(doc, Mapping):
         raise ParameterError('--params', f'{path} is not a ROS 2 parameter file')
     flat: dict[str, Any] = {}
     for node, section in doc.items():
         if not isinstance(section, Mapping) or 'ros__parameters' not in section:
-            raise ParameterError(str(node), f"{path}: expected '<node>: ros__parameters:' sections")
+            raise ParameterError(shown(node), f"{path}: expected '<node>: ros__parameters:' sections")
         params = section['ros__parameters']
         if not isinstance(params, Mapping):
-            raise ParameterError(str(node), f'{path}: ros__parameters must be a mapping')
+            raise ParameterError(shown(node), f'{path}: ros__parameters must be a mapping')
         flat.update(flatten(params))
     return flat
 
 
 def _check_number(spec: ParamSpec, value: Any, name: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(name, f'{value!r} is not a number; allowed: {spec.range_text()}')
+        raise ParameterError(name, f'{shown(value)} is not a number; allowed: {spec.range_text()}')
     value = float(value)
     too_low = value <= spec.low if spec.open_low else value < spec.low
     if not math.isfinite(value) or too_low or value > spec.high:
@@ -355,26 +446,36 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
         return value
     if spec.kind == 'str':
         if value not in spec.choices:
-            raise ParameterError(name, f'{value!r} is not allowed; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{shown(value)} is not allowed; allowed: {spec.range_text()}')
         return value
     if spec.kind == 'text':
         if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS or not value.isprintable():
-            raise ParameterError(name, f'{value!r:.80} is not allowed; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{shown(value)} is not allowed; allowed: {spec.range_text()}')
         return value
     if spec.kind == 'bool':
         if not isinstance(value, bool):
-            raise ParameterError(name, f'{value!r} is not allowed; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{shown(value)} is not allowed; allowed: {spec.range_text()}')
         return value
     if spec.kind == 'float_list':
         if not isinstance(value, (list, tuple)) or not value:
-            raise ParameterError(name, f'{value!r} is not a list; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{shown(value)} is not a list; allowed: {spec.range_text()}')
         if spec.length is not None and len(value) != spec.length:
-            raise ParameterError(name, f'{value!r} has {len(value)} elements; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{shown(value)} has {len(value)} elements; allowed: {spec.range_text()}')
         return [_check_number(spec, v, name) for v in value]
+    if spec.kind == 'int_list':
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ParameterError(name, f'{shown(value)} is not a list; allowed: {spec.range_text()}')
+        if spec.length is not None and len(value) != spec.length:
+            raise ParameterError(name, f'{shown(value)} has {len(value)} elements; allowed: {spec.range_text()}')
+        numbers = [_check_number(spec, v, name) for v in value]
+        for v, number in zip(value, numbers):
+            if number != int(number):      # as 'int': an integral float (6.0) is that integer
+                raise ParameterError(name, f'{shown(v)} is not an integer; allowed: {spec.range_text()}')
+        return [int(number) for number in numbers]
     number = _check_number(spec, value, name)
     if spec.kind == 'int':
         if number != int(number) or isinstance(value, float) and not value.is_integer():
-            raise ParameterError(name, f'{value!r} is not an integer; allowed: {spec.range_text()}')
+            raise ParameterError(name, f'{shown(value)} is not an integer; allowed: {spec.range_text()}')
         return int(number)
     return number
 
@@ -383,21 +484,24 @@ AUTO = 'auto'
 
 
 def forecast_horizon(params: Mapping[str, Any]) -> int:
-    """H = N_d + N_p [samples]: the forecast covers the HDU delay, then the MPC's prediction horizon."""
-    return params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+    """H = N_d + max(extra) + N_p [samples]: the forecast covers the latest leg's HDU delay
+    (``controller.legs.extra_delay_steps``), then the MPC's prediction horizon."""
+    return (params['controller.model.delay_steps'] + max(params['controller.legs.extra_delay_steps'])
+            + params['controller.prediction_horizon'])
 
 
 def ar_lag_spacing(params: Mapping[str, Any]) -> int:
-    """``predictor.lag_spacing`` m [samples]; ``auto``: (W-1)/2 + H.
+    """``predictor.lag_spacing`` m [samples]; ``auto``: (W-1)/2 + N_lat + H (N_lat: ``predictor.imu_latency_samples``).
 
-    The AR model forecasts the moving average (W-1)/2 + H samples ahead; with lags that far
+    The AR model forecasts the moving average (W-1)/2 + N_lat + H samples ahead; with lags that far
     apart every forecast step is a one-step prediction of its m-spaced sub-series, from
     measured data only (no step feeds on a prediction).
     """
     spacing = params['predictor.lag_spacing']
     if spacing != AUTO:
         return spacing
-    return (params['predictor.filter_window'] - 1) // 2 + forecast_horizon(params)
+    return ((params['predictor.filter_window'] - 1) // 2 + params['predictor.imu_latency_samples']
+            + forecast_horizon(params))
 
 
 def measurement_variance(params: Mapping[str, Any]) -> float:
@@ -433,7 +537,8 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
         fail('predictor.filter_window', f"{p['predictor.filter_window']} is even; allowed: an odd integer in [1, 51]")
     spacing, spacing_spec = ar_lag_spacing(p), SCHEMA['predictor.lag_spacing']
     if p['predictor.lag_spacing'] == AUTO and not spacing_spec.low <= spacing <= spacing_spec.high:
-        fail('predictor.lag_spacing', 'auto gives (predictor.filter_window - 1) / 2 + controller.model.delay_steps '
+        fail('predictor.lag_spacing', 'auto gives (predictor.filter_window - 1) / 2 + predictor.imu_latency_samples '
+                                      '+ controller.model.delay_steps + max(controller.legs.extra_delay_steps) '
                                       f'+ controller.prediction_horizon = {spacing}; '
                                       f'allowed: {spacing_spec.range_text()}')
     max_order = p['predictor.max_order']
@@ -480,7 +585,8 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
     if p['controller.forecast_reuse_samples'] > horizon - 2:
         fail('controller.forecast_reuse_samples',
              f"{p['controller.forecast_reuse_samples']} leaves fewer than two rows of the forecast; allowed: "
-             f'at most controller.model.delay_steps + controller.prediction_horizon - 2 = {horizon - 2}')
+             'at most controller.model.delay_steps + max(controller.legs.extra_delay_steps) '
+             f'+ controller.prediction_horizon - 2 = {horizon - 2}')
     errors += _check_hydraulic_plant(p)
     # Lockstep: the plant's leg state of sample k+1 reaches the controller before /clock says k+1.
     future = p['safety.stamp_future_s']
@@ -502,6 +608,11 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
     poles = p['controller.observer_poles']
     if len(set(poles)) != len(poles):
         fail('controller.observer_poles', f'{poles} repeats a pole; allowed: distinct poles')
+    # The adaptation starts from the identified gains: a correction of 1.
+    low, high = p['controller.adaptation.gain_bounds']
+    if not low <= 1.0 <= high:
+        fail('controller.adaptation.gain_bounds', f'[{low:g}, {high:g}] does not contain 1 (the identified gains, '
+                                                  'where the estimates start); allowed: low <= 1 <= high')
     return errors
 
 
@@ -548,6 +659,11 @@ def _check_hydraulic_plant(p: Mapping[str, Any]) -> list[ParameterError]:
              f'(p_supply A1 - p_tank A2 = {capacity:.0f} N with {hyd}supply_pressure_pa = {supply:g}, '
              f'tank_pressure_pa = {tank:g}, bore_diameter_m = {bore:g}, rod_diameter_m = {rod:g}); '
              'allowed: a lighter payload, a larger bore or a higher supply')
+    # A rigid body's principal moments obey the triangle inequalities (I_x + I_y >= I_z, ...).
+    inertia = p[plat + 'payload_inertia_kgm2']
+    if any(2.0 * moment > sum(inertia) for moment in inertia):
+        fail(plat + 'payload_inertia_kgm2', f'{inertia} is no rigid body\'s principal inertia; allowed: each '
+                                            'moment at most the sum of the other two')
     return errors
 
 
@@ -565,7 +681,7 @@ def _unknown(name: str, value: Any, source: str | None) -> ParameterError:
     where = f' in {source}' if source else ''
     hint = suggestions(name)
     hint = f"did you mean {' or '.join(repr(h) for h in hint)}? " if hint else ''
-    return ParameterError(name, f'unknown parameter (value {value!r:.60}){where}; {hint}'
+    return ParameterError(name, f'unknown parameter (value {shown(value)}){where}; {hint}'
                                 f'mpmpc-params lists every parameter ({DEFAULTS_PATH})')
 
 

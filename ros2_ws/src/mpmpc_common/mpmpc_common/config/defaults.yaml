@@ -33,6 +33,9 @@
       resolution_deg: 0.0          # output rounded to multiples of this (paper II.B's SINVT: 0.01 deg resolution); 0: off
       bias_deg: [0.0, 0.0]         # constant roll, pitch offset (the SINVT's 0.1 deg accuracy bounds it); a bias is not observable from roll/pitch alone
       drop_probability: 0.0        # chance that a sample is missing (published with a NaN orientation), seeded by sea.seed
+      markov_sigma_deg: 0.0        # first-order Gauss-Markov (coloured) noise on top of the white noise: the bias instability of MEMS AHRS datasheets (~0.01-0.1 deg); issue 26's rig: 0.01; 0: off
+      markov_time_constant_s: 0.5  # its correlation time tau (AHRS filter / bias-instability time scale, 0.1 s to minutes); issue 26's rig: 0.5 s; used only when markov_sigma_deg > 0
+      latency_samples: 0           # output latency: the sample published at k measures the attitude of k - N (AHRS datasheets: a few ms of filter and transport delay); issue 26's rig: 1; 0: off
     predictor:
       method: wiener               # ar: the paper's moving average + AR (BIC, RLS); kalman: kinematic Kalman filter + AR; wiener: direct FIR Wiener predictor; wiener beats ar on every sea measured (docs/predictor.md)
       filter_window: 9             # moving-average length (odd: its (W-1)/2 lag is whole samples); chosen by measurement, see docs/modelling.md
@@ -52,6 +55,7 @@
         cross_channel: true        # roll and pitch answer the same waves: both channels' blocks predict each
         cross_channel_rows: 1000   # ... once the window holds 10 s of rows (twice the regressors need more); before, each channel predicts itself; by measurement, docs/predictor.md
       stale_timeout_s: 0.05        # no IMU sample for this long: the forecast is marked stale
+      imu_latency_samples: 0       # the IMU's output latency as its datasheet gives it (a fact the user knows, not the sea): the forecast reaches this much further so it still covers k+1 .. k+H of the true attitude; 0: none
     controller:
       mode: mpmpc                  # mpc (reference = current measurement) or mpmpc (reference = AR forecast)
       prediction_horizon: 10       # paper TABLE 4: N_p = 10
@@ -68,6 +72,15 @@
         denominator: [1.21e-4, 9.1e-3, 0.98, 0.01]
         delay_steps: 6                           # paper FIGURE 11: 6 samples = 60 ms; also N_d of MPMPC
         extension_gain_ratio: 1.15               # extension / retraction velocity gain: sqrt(A1/A2) = sqrt(1/0.75) of the 40/20 mm cylinder's nameplate, the textbook ratio of a valve-controlled differential cylinder (paper III.B: the two directions differ); mpmpc-identify measures it (1.0 = eq. 10 alone for both)
+      legs:                        # per-leg corrections of the common model (mpmpc-identify --legs all writes them); neutral values = the common model for every leg
+        extension_gain_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]   # each leg's extending gain / the model's (after extension_gain_ratio); 1 = identical legs, as the paper's rig is modelled
+        retraction_gain_scale: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # each leg's retracting gain / the model's
+        extra_delay_steps: [0, 0, 0, 0, 0, 0]                  # each leg's dead time beyond delay_steps (a slower amplifier or longer hose); 0 = paper FIGURE 11's 60 ms for all
+        overlap: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]                # valve overlap per leg, fraction of the full opening (servo valves: ~0, proportional valves with overlapped spools: 1-5 %); 0 = zero-lap, as eq. 10 assumes
+      adaptation:                  # online RLS of each leg's extension and retraction gain (docs/modelling.md); off: the gains are the fixed ones above
+        enabled: false
+        forgetting: 0.998                        # memory of 1 / (1 - 0.998) = 500 samples = 5 s, about one wave period: follows a payload change within a few periods, averages the leg sensor's quantisation over hundreds of samples
+        gain_bounds: [0.5, 2.0]                  # estimates kept within half and twice the identified gains (a payload or supply change moves the gain tens of %, not 2x)
     plant:
       model: hydraulic             # hydraulic: valve-controlled asymmetric cylinders under the rigid platform; linear: eq. 10 itself (reference)
       linear:                      # the linear reference plant: the controller's own model
@@ -105,13 +118,37 @@
         upper_inertia_kgm2: [5.69, 5.69, 11.34]  # uniform disc of 75 kg, 0.55 m radius, 50 mm thick: m (3 r^2 + t^2) / 12 and m r^2 / 2
         hdu_moving_mass_kg: 5.0                  # of TABLE 5's 25 kg HDU: rod (20 mm x 0.5 m steel, 1.2 kg), piston 0.6 kg, rod eye and upper joint 3 kg, lumped at b_i; barrel, valve and manifold (20 kg) ride on the base
         payload_mass_kg: 0.0                     # nothing on the platform, as the paper's rig
-        payload_com_height_m: 0.2                # a point mass this far above {p} when a payload is set
+        payload_com_m: [0.0, 0.0, 0.2]           # centre of mass in {p} of a payload when one is set: on the axis, 0.2 m up
+        payload_inertia_kgm2: [0.0, 0.0, 0.0]    # principal, about its own centre of mass ({p} axes): a point mass unless set
+        payload_from_s: 0.0                      # on the platform from the start; > 0: set down then, moving with the plate (a load step)
+      valve:                       # a real valve's imperfections, fractions of the rated spool opening (docs/plant.md); 0 = the ideal zero-lap valve eq. 10 was fitted to
+        overlap: 0.0                             # per metering edge: zero-lap servo and servo-proportional valves (Moog D63x, Rexroth 4WRPEH class) 0-0.5 %; proportional valves with positive overlap (Rexroth 4WRE, Parker D*FW class) 5-20 %
+        hysteresis: 0.0                          # spool position vs command loop width (ISO 10770-1 test): servo-proportional catalogues <= 0.1-0.2 %, proportional valves with spool feedback ~1 %, without 3-5 %
+        null_bias: 0.0                           # spool offset at zero command (ISO 10770-1 null bias): factory-set near 0, drifts ~0.5-2 % with temperature and supply pressure
+        edge_gain_mismatch: 0.0                  # flow gain of the extending over the retracting edges: servo valve catalogues quote symmetry within 10 %
+      supply:                      # the six valves' supply (docs/plant.md)
+        model: constant                          # constant: plant.hydraulic.supply_pressure_pa, whatever the legs draw (eq. 10's world); accumulator: a pump, relief and gas accumulator, supply pressure a state that sags
+        pump_flow_m3_s: 5.0e-4                   # fixed-displacement pump: 30 L/min, a small power pack; config/examples/rig.yaml sizes it to the legs' rms demand
+        relief_override_pa: 1.0e+6               # the relief cracks at supply_pressure_pa and passes the full pump flow 10 bar higher: a direct-acting relief's p-Q curve (5-15 bar override)
+        accumulator_volume_m3: 1.0e-3            # 1 L gas volume at precharge: a small bladder accumulator (issue 26's rig)
+        precharge_ratio: 0.7                     # gas precharge over supply pressure: below the working pressure so the bladder never seats in service (bladder accumulators: p0 <= 0.9 p_min)
+        polytropic_exponent: 1.4                 # adiabatic nitrogen: compression and expansion in seconds (isothermal, n = 1, takes minutes); the accumulator sizing law p V^n = const
+        line_volume_m3: 5.0e-4                   # oil between pump, accumulator and the six valves: ~2 m of 16 mm hose and a manifold, compressed at plant.hydraulic.bulk_modulus_pa
+      leg_sensor:                  # the leg lengths the plant reports (lengths_m), both 0 = the true lengths
+        resolution_m: 0.0                        # magnetostrictive cylinder position sensors (Temposonics, Balluff BTL class): 1-10 um resolution
+        noise_m: 0.0                             # white noise sigma per reading, seeded by rig.seed: ~1 um for those sensors
       guard:                       # the plant's own envelope, whatever it is sent (a wrong controller, a foreign publisher)
         valve_limit: 10.0          # the valve's input range (eq. 7: u = K_v x_v, full spool opening at 10)
         slew_limit: 5.0            # per 10 ms sample: full range in 40 ms; nominal runs change by <= 2.9 (MPMPC warm-up, Hs 4 m), ~0.2 otherwise
         taper_m: 0.005             # last 5 mm before a stroke end: commands toward it taper to zero (nominal legs stay >= 7.8 mm away at Hs 4 m)
       command_timeout_s: 0.05      # commands silent this long: valves to zero, legs hold
       tick_lead_s: 0.002           # real time: the HDUs advance 2 ms before each sample
+    rig:                           # what makes one rig's six legs differ (mpmpc_plant.rig); each factor 1 + s U(-1, 1) per leg; 0 = six identical legs
+      seed: 0                                    # seeds the per-leg spread and the leg sensor noise, not the sea: a rig keeps its legs in every sea
+      flow_gain_spread: 0.0                      # valve flow gain (all four edges) of each leg
+      friction_spread: 0.0                       # viscous and Coulomb friction of each leg
+      leakage_spread: 0.0                        # internal and external leakage of each leg
+      late_legs: 0                               # this many legs (drawn from seed) have a dead time one sample longer
     platform:
       base_radius_m: 0.600         # paper TABLE 5: R_a = 600 mm
       base_short_side_m: 0.075     # paper TABLE 5: l_a = 75 mm
