@@ -65,7 +65,7 @@ def test_static_leg_forces_equal_the_jacobian_transpose_of_gravity():
     mass = moving_mass(params)
     # Centre of mass in {p}: the plate, the payload and the rods at the upper joints (z = 0, centred).
     com_z = (params['plant.platform.upper_mass_kg'] * params['plant.platform.upper_com_height_m']
-             + params['plant.platform.payload_mass_kg'] * params['plant.platform.payload_com_height_m']) / mass
+             + params['plant.platform.payload_mass_kg'] * params['plant.platform.payload_com_m'][2]) / mass
 
     def legs_and_potential(q):
         """Leg lengths and potential energy for the pose q of {p} in {g} (the base tilted)."""
@@ -243,7 +243,7 @@ def test_integrator_agrees_with_radau_over_a_dynamic_manoeuvre():
         coef = plant.base_coefficients
         sol = solve_ivp(lambda t, y: plant.derivative(t, y, command, coef), (0.0, 0.01), reference,
                         method='Radau', rtol=1e-10, atol=np.r_[np.full(13, 1e-13), np.full(12, 1e-12),
-                                                               np.full(12, 1e-4), 1e-9])
+                                                               np.full(12, 1e-4), 1e-9, 1e-4, 1e-15])
         assert sol.success
         reference = sol.y[:, -1]
     y = plant.state

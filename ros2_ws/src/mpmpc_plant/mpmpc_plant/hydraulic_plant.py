@@ -1,6 +1,6 @@
 """The hydraulic plant: six valve-controlled asymmetric cylinders under the rigid upper platform.
 
-State (``STATE_SIZE`` = 38 floats, SI, {g} the inertial frame):
+State (``STATE_SIZE`` = 40 floats, SI, {g} the inertial frame):
 
 ====================  =========================================================
 ``POS`` (3)           centre of mass of the moving body in {g} [m]
@@ -11,6 +11,8 @@ State (``STATE_SIZE`` = 38 floats, SI, {g} the inertial frame):
 ``SPOOL_RATE`` (6)    their rates [1/s]
 ``PSI_A``/``PSI_B``   pseudo-pressures of bore and rod chambers [Pa] (see ``hydraulics``)
 ``WORK`` (1)          work done by the six leg forces on the moving body [J]
+``SUPPLY`` (1)        supply pressure [Pa]: constant, or the accumulator's state
+``DRAWN`` (1)         oil volume drawn from the supply through the P edges [m^3]
 ====================  =========================================================
 
 Newton-Euler: m a = sum_i F_i u_i - m g e_z and I w' = tau - w x I w (in {p}
@@ -27,6 +29,14 @@ rates). For a smooth attitude its error is theta''' T^3 tau (tau + 1)(tau + 2) /
 at tau = (t - t_k) / T, at most theta''' T^3 (~3e-8 rad for 1.5 deg of roll at
 0.84 rad/s, T = 10 ms); the next sample restarts from the true attitude, so the
 base jumps by that much at the samples.
+
+The rig's imperfections (``hydraulics``, ``rig``) are all off by default: valve overlap and edge gain
+mismatch act in the orifices, hysteresis and null bias on the command once a sample (the play
+operator's state is the plant's), the per-leg spread in per-leg parameter rows, a late leg by reading
+the dead-time line one sample further back; the payload may be set down at a sample (the body's
+centre of mass moves, its rigid motion does not), and the leg sensors quantise and add noise to the
+reported lengths. The work and the drawn volume are diagnostics, outside the error control, as is the
+supply pressure when it is constant: the default run's steps are those of the ideal rig.
 
 Integration: adaptive Dormand-Prince 5(4) with PI step control, in a numba kernel on preallocated
 arrays, each sample from its start to its end (the command and the base extrapolation change there).
@@ -49,25 +59,41 @@ from numba import njit
 
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import euler_from_matrix, stabilizing_leg_lengths
-from mpmpc_plant.hydraulics import U_FULL, HydraulicParameters, chamber_pressure, orifice_flow, pseudo_pressure
+from mpmpc_plant.hydraulics import (
+    U_FULL,
+    HydraulicParameters,
+    SupplyParameters,
+    ValveImperfections,
+    chamber_pressure,
+    orifice_flow,
+    pseudo_pressure,
+    supply_capacitance,
+)
 from mpmpc_plant.platform_dynamics import GRAVITY_MPS2, MassProperties, static_leg_forces
+from mpmpc_plant.rig import LegSensor, RigSpread
 
-POS, VEL, QUAT, OMEGA, SPOOL, SPOOL_RATE, PSI_A, PSI_B, WORK = 0, 3, 6, 10, 13, 19, 25, 31, 37
-STATE_SIZE = 38
+POS, VEL, QUAT, OMEGA, SPOOL, SPOOL_RATE, PSI_A, PSI_B, WORK, SUPPLY, DRAWN = 0, 3, 6, 10, 13, 19, 25, 31, 37, 38, 39
+STATE_SIZE = 40
 # Rows of the per-leg output of the right-hand side.
-LEG_LENGTH, LEG_RATE, LEG_FORCE, PRESSURE_A, PRESSURE_B = range(5)
+LEG_LENGTH, LEG_RATE, LEG_FORCE, PRESSURE_A, PRESSURE_B, SUPPLY_FLOW = range(6)
+_LEG_OUTPUTS = 6
 # Per-sample event flags: a leg beyond its stroke, a chamber cavitating, a chamber above relief cracking.
 EVENT_END_STOP, EVENT_CAVITATION, EVENT_RELIEF = range(3)
 
 # Indices into the packed scalar parameters of the kernel.
-(_PS, _PT, _PV, _PREL, _CREL, _BETA, _A1, _A2, _VD1, _VD2, _KV, _PTR, _WV, _ZV, _CI, _CE, _BV, _FC, _VS, _KS,
- _CS, _LMIN, _LMAX, _MASS, _DEPTH, _GRAV) = range(26)
-_N_SCALARS = 26
+(_PT, _PV, _PREL, _CREL, _BETA, _A1, _A2, _VD1, _VD2, _PTR, _WV, _ZV, _VS, _KS, _CS, _LMIN, _LMAX, _MASS, _DEPTH,
+ _GRAV, _OVERLAP, _HALF_PLAY, _BIAS, _ACCUMULATOR, _PUMP, _CRACK, _RELIEF_GAIN, _PRECHARGE, _GAS, _POLY,
+ _LINE) = range(31)
+_N_SCALARS = 31
+# Rows of the packed per-leg parameters: flow coefficients of the extending (P->A, B->T) and retracting
+# (P->B, A->T) edges, internal and external leakage, viscous and Coulomb friction.
+_K_EXTEND, _K_RETRACT, _LEAK_IN, _LEAK_EX, _VISCOUS, _COULOMB = range(6)
+_N_LEG_PARAMS = 6
 
 
 @njit(cache=True)
 def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time_s: float,
-        prm: np.ndarray, base_joints: np.ndarray, top_joints: np.ndarray, inertia: np.ndarray,
+        prm: np.ndarray, legp: np.ndarray, base_joints: np.ndarray, top_joints: np.ndarray, inertia: np.ndarray,
         inertia_inv: np.ndarray, dy: np.ndarray, legs: np.ndarray) -> None:
     """Time derivative of the plant state.
 
@@ -75,7 +101,7 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
     ----------
     t : float
         Time since the start of the sample [s].
-    y : (38,) ndarray
+    y : (40,) ndarray
         State (module doc).
     valve : (6,) ndarray
         Valve commands reaching the spools over this sample [eq. 10 input units].
@@ -83,18 +109,21 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
         Roll and pitch over the sample: c0 + c1 tau + c2 tau^2, tau = t / T [rad].
     sample_time_s : float
         T [s].
-    prm : (26,) ndarray
+    prm : (31,) ndarray
         Packed scalar parameters (``HydraulicPlant._pack``).
+    legp : (6, 6) ndarray
+        Packed per-leg parameters, one column a leg (``HydraulicPlant._pack_legs``).
     base_joints : (6, 3) ndarray
         a_i in {e} [m].
     top_joints : (6, 3) ndarray
         b_i relative to the centre of mass, {p} axes [m].
     inertia, inertia_inv : (3, 3) ndarray
         Inertia about the centre of mass in {p} axes and its inverse [kg m^2].
-    dy : (38,) ndarray
+    dy : (40,) ndarray
         Output: the derivative.
-    legs : (5, 6) ndarray
-        Output per leg: length [m], rate [m/s], force [N], bore and rod chamber pressures [Pa].
+    legs : (6, 6) ndarray
+        Output per leg: length [m], rate [m/s], force [N], bore and rod chamber pressures [Pa], flow
+        drawn from the supply [m^3/s].
     """
     tau = t / sample_time_s
     roll = base_coef[0, 0] + tau * (base_coef[0, 1] + tau * base_coef[0, 2])
@@ -125,12 +154,13 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
     wy = r10 * wbx + r11 * wby + r12 * wbz
     wz = r20 * wbx + r21 * wby + r22 * wbz
 
-    ps, pt, pv, prel, crel = prm[_PS], prm[_PT], prm[_PV], prm[_PREL], prm[_CREL]
-    beta, a1, a2, kv, ptr = prm[_BETA], prm[_A1], prm[_A2], prm[_KV], prm[_PTR]
-    lmin, lmax = prm[_LMIN], prm[_LMAX]
+    ps, pt, pv, prel, crel = y[SUPPLY], prm[_PT], prm[_PV], prm[_PREL], prm[_CREL]
+    beta, a1, a2, ptr = prm[_BETA], prm[_A1], prm[_A2], prm[_PTR]
+    lmin, lmax, overlap = prm[_LMIN], prm[_LMAX], prm[_OVERLAP]
     fx = fy = fz = 0.0
     tx = ty = tz = 0.0
     power = 0.0
+    drawn = 0.0
     for i in range(6):
         # Base joint relative to the rotation centre, and its velocity.
         ax, ay, az = base_joints[i, 0], base_joints[i, 1], base_joints[i, 2] + depth
@@ -158,19 +188,25 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
         p1 = chamber_pressure(y[PSI_A + i], pv)
         p2 = chamber_pressure(y[PSI_B + i], pv)
         xv = min(max(y[SPOOL + i], -1.0), 1.0)
+        # An edge opens beyond its overlap only, by |x_v| - overlap.
         if xv >= 0.0:
-            q1 = orifice_flow(kv * xv, ps - p1, ptr)
-            q2 = -orifice_flow(kv * xv, p2 - pt, ptr)
+            coefficient = legp[_K_EXTEND, i] * max(xv - overlap, 0.0)
+            q1 = orifice_flow(coefficient, ps - p1, ptr)
+            q2 = -orifice_flow(coefficient, p2 - pt, ptr)
+            supplied = q1
         else:
-            q1 = -orifice_flow(-kv * xv, p1 - pt, ptr)
-            q2 = orifice_flow(-kv * xv, ps - p2, ptr)
-        q_int = prm[_CI] * (p1 - p2)
-        q1 -= q_int + prm[_CE] * (p1 - pt) + crel * max(p1 - prel, 0.0) + a1 * rate
-        q2 += q_int - prm[_CE] * (p2 - pt) - crel * max(p2 - prel, 0.0) + a2 * rate
+            coefficient = legp[_K_RETRACT, i] * max(-xv - overlap, 0.0)
+            q1 = -orifice_flow(coefficient, p1 - pt, ptr)
+            q2 = orifice_flow(coefficient, ps - p2, ptr)
+            supplied = q2
+        drawn += supplied
+        q_int = legp[_LEAK_IN, i] * (p1 - p2)
+        q1 -= q_int + legp[_LEAK_EX, i] * (p1 - pt) + crel * max(p1 - prel, 0.0) + a1 * rate
+        q2 += q_int - legp[_LEAK_EX, i] * (p2 - pt) - crel * max(p2 - prel, 0.0) + a2 * rate
         dy[PSI_A + i] = beta * q1 / (prm[_VD1] + a1 * (length - lmin))
         dy[PSI_B + i] = beta * q2 / (prm[_VD2] + a2 * (lmax - length))
 
-        force = p1 * a1 - p2 * a2 - prm[_BV] * rate - prm[_FC] * math.tanh(rate / prm[_VS])
+        force = p1 * a1 - p2 * a2 - legp[_VISCOUS, i] * rate - legp[_COULOMB, i] * math.tanh(rate / prm[_VS])
         if length < lmin:
             force += max(prm[_KS] * (lmin - length) - prm[_CS] * rate, 0.0)
         elif length > lmax:
@@ -192,6 +228,7 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
         legs[LEG_FORCE, i] = force
         legs[PRESSURE_A, i] = p1
         legs[PRESSURE_B, i] = p2
+        legs[SUPPLY_FLOW, i] = supplied
 
     mass = prm[_MASS]
     for k in range(3):
@@ -217,6 +254,13 @@ def rhs(t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sampl
     dy[QUAT + 2] = 0.5 * (qw * wby + qz * wbx - qx * wbz)
     dy[QUAT + 3] = 0.5 * (qw * wbz + qx * wby - qy * wbx)
     dy[WORK] = power
+    dy[DRAWN] = drawn
+    if prm[_ACCUMULATOR] > 0.0:
+        # Pump less relief less the six valves' draw, into the accumulator and the line.
+        net = prm[_PUMP] - prm[_RELIEF_GAIN] * max(ps - prm[_CRACK], 0.0) - drawn
+        dy[SUPPLY] = net / supply_capacitance(ps, prm[_PRECHARGE], prm[_GAS], prm[_POLY], prm[_LINE])
+    else:
+        dy[SUPPLY] = 0.0
 
 
 # Dormand-Prince 5(4) (Dormand & Prince 1980; Hairer, Norsett & Wanner, Solving ODEs I, 2nd ed., table
@@ -248,12 +292,14 @@ _FIRST_STEP_SHARE = 0.1
 STEPS_ACCEPTED, STEPS_REJECTED, STEPS_FORCED = range(3)
 
 
-def error_scales(spool_natural_freq_rad_s: float) -> np.ndarray:
-    """The unit each state's local error is measured in, for the tolerance of :func:`advance`, shape (38,).
+def error_scales(spool_natural_freq_rad_s: float, supply_state: bool) -> np.ndarray:
+    """The unit each state's local error is measured in, for the tolerance of :func:`advance`, shape (40,).
 
     1 mm and 0.1 m/s of the centre of mass, 1e-3 of the quaternion and 0.1 rad/s (about the platform's
     motion at sea), the full spool travel and its rate at the valve's bandwidth, 1 MPa of pressure (a
-    tenth of the supply); the work is a diagnostic, integrated along but not controlled.
+    tenth of the supply), the supply pressure's too where it is a state (``supply_state``); the work
+    and the drawn volume are diagnostics, integrated along but not controlled, and a zero scale keeps a
+    state out of the error norm entirely (a constant supply does not change the ideal rig's steps).
     """
     scales = np.zeros(STATE_SIZE)
     scales[POS:POS + 3] = 1.0e-3
@@ -263,6 +309,8 @@ def error_scales(spool_natural_freq_rad_s: float) -> np.ndarray:
     scales[SPOOL:SPOOL + 6] = 1.0
     scales[SPOOL_RATE:SPOOL_RATE + 6] = spool_natural_freq_rad_s
     scales[PSI_A:WORK] = 1.0e6
+    if supply_state:
+        scales[SUPPLY] = 1.0e6
     return scales
 
 
@@ -279,17 +327,17 @@ def _flag_events(y: np.ndarray, legs: np.ndarray, prm: np.ndarray, events: np.nd
 
 @njit(cache=True)
 def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time_s: float, step_s: np.ndarray,
-            max_step_s: float, tolerance: float, scales: np.ndarray, prm: np.ndarray, base_joints: np.ndarray,
-            top_joints: np.ndarray, inertia: np.ndarray, inertia_inv: np.ndarray, work: np.ndarray, legs: np.ndarray,
-            events: np.ndarray, step_counts: np.ndarray) -> None:
+            max_step_s: float, tolerance: float, scales: np.ndarray, prm: np.ndarray, legp: np.ndarray,
+            base_joints: np.ndarray, top_joints: np.ndarray, inertia: np.ndarray, inertia_inv: np.ndarray,
+            work: np.ndarray, legs: np.ndarray, events: np.ndarray, step_counts: np.ndarray) -> None:
     """Integrate one sample in place with adaptive Dormand-Prince 5(4) steps.
 
-    A step is accepted when the RMS over the state of its local error estimate, each component in
-    units of ``scales`` (38,), is at most ``tolerance``; the steps are within [1e-4 of the sample,
+    A step is accepted when the RMS over the states with a scale above zero of its local error estimate,
+    each in units of ``scales`` (40,), is at most ``tolerance``; the steps are within [1e-4 of the sample,
     ``max_step_s``] [s], except the last, which ends on the sample (up to 1.1 ``max_step_s``). A step
     failing at the shortest length is taken and counted as forced; a non-finite one ends the sample
     (the state then is not finite either). ``step_s`` (1,) carries the proposed step [s] from
-    sample to sample. ``work`` is scratch (9, 38). On return ``legs`` (5, 6) holds the per-leg outputs
+    sample to sample. ``work`` is scratch (9, 40). On return ``legs`` (6, 6) holds the per-leg outputs
     at the end of the sample, ``events`` (3, 6) flags per leg an end-stop contact, a cavitating
     chamber or a chamber above relief cracking at the start or the end of any step of the sample, and
     ``step_counts`` (3,) has grown by the steps taken (see ``rhs`` for the other arguments).
@@ -299,7 +347,7 @@ def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time
     n = y.size
     min_step = _MIN_STEP_SHARE * sample_time_s
     events[:] = 0
-    rhs(0.0, y, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv, k1, legs)
+    rhs(0.0, y, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia, inertia_inv, k1, legs)
     _flag_events(y, legs, prm, events)
     t = 0.0
     h = min(max(step_s[0], min_step), max_step_s)
@@ -316,27 +364,27 @@ def advance(y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray, sample_time
             last = True
         for j in range(n):
             stage[j] = y[j] + hs * _A21 * k1[j]
-        rhs(t + _C2 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+        rhs(t + _C2 * hs, stage, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia,
             inertia_inv, k2, legs)
         for j in range(n):
             stage[j] = y[j] + hs * (_A31 * k1[j] + _A32 * k2[j])
-        rhs(t + _C3 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+        rhs(t + _C3 * hs, stage, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia,
             inertia_inv, k3, legs)
         for j in range(n):
             stage[j] = y[j] + hs * (_A41 * k1[j] + _A42 * k2[j] + _A43 * k3[j])
-        rhs(t + _C4 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+        rhs(t + _C4 * hs, stage, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia,
             inertia_inv, k4, legs)
         for j in range(n):
             stage[j] = y[j] + hs * (_A51 * k1[j] + _A52 * k2[j] + _A53 * k3[j] + _A54 * k4[j])
-        rhs(t + _C5 * hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia,
+        rhs(t + _C5 * hs, stage, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia,
             inertia_inv, k5, legs)
         for j in range(n):
             stage[j] = y[j] + hs * (_A61 * k1[j] + _A62 * k2[j] + _A63 * k3[j] + _A64 * k4[j] + _A65 * k5[j])
-        rhs(t + hs, stage, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv,
+        rhs(t + hs, stage, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia, inertia_inv,
             k6, legs)
         for j in range(n):
             trial[j] = y[j] + hs * (_B1 * k1[j] + _B3 * k3[j] + _B4 * k4[j] + _B5 * k5[j] + _B6 * k6[j])
-        rhs(t + hs, trial, valve, base_coef, sample_time_s, prm, base_joints, top_joints, inertia, inertia_inv,
+        rhs(t + hs, trial, valve, base_coef, sample_time_s, prm, legp, base_joints, top_joints, inertia, inertia_inv,
             k7, legs)
         total, controlled = 0.0, 0
         for j in range(n):
@@ -398,17 +446,20 @@ def quadratic_extrapolation(history: np.ndarray, coef: np.ndarray) -> None:
 
 @njit(cache=True)
 def sample_step(y: np.ndarray, command: np.ndarray, roll: float, pitch: float, history: np.ndarray,
-                base_coef: np.ndarray, line: np.ndarray, head: int, sample_time_s: float, step_s: np.ndarray,
-                max_step_s: float, tolerance: float, scales: np.ndarray, prm: np.ndarray, base_joints: np.ndarray,
-                top_joints: np.ndarray, inertia: np.ndarray, inertia_inv: np.ndarray, work: np.ndarray,
-                legs: np.ndarray, events: np.ndarray, event_samples: np.ndarray, step_counts: np.ndarray) -> int:
+                base_coef: np.ndarray, line: np.ndarray, head: int, delays: np.ndarray, play: np.ndarray,
+                sample_time_s: float, step_s: np.ndarray, max_step_s: float, tolerance: float, scales: np.ndarray,
+                prm: np.ndarray, legp: np.ndarray, base_joints: np.ndarray, top_joints: np.ndarray,
+                inertia: np.ndarray, inertia_inv: np.ndarray, work: np.ndarray, legs: np.ndarray, events: np.ndarray,
+                event_samples: np.ndarray, step_counts: np.ndarray) -> int:
     """One plant sample: the attitude (roll, pitch) [rad] of sample k enters the history (2, 3), the
     command u(k) (6,) the dead-time line; then :func:`advance`.
 
-    ``line`` (N, 6) holds the last N commands, the oldest at row ``head``: it drives the spools
-    over this sample and ``command`` takes its place (N = 0: the command acts at once). Returns
-    the new head; ``event_samples`` (3, 6) counts the samples with each event. A command (-1) or an
-    attitude (-2) that is not finite changes nothing and returns that code.
+    ``line`` (L, 6) holds the last L commands, the oldest at row ``head``; leg i is driven over this
+    sample by the one ``delays[i]`` (6,) samples old (0: the command acts at once), which passes the
+    valve's play operator (state ``play`` (6,) [input units], half width ``prm[_HALF_PLAY]``) and takes
+    its null bias; then ``command`` takes the oldest row's place. Returns the new head;
+    ``event_samples`` (3, 6) counts the samples with each event. A command (-1) or an attitude (-2)
+    that is not finite changes nothing and returns that code.
     """
     for i in range(6):
         if not math.isfinite(command[i]):
@@ -421,13 +472,18 @@ def sample_step(y: np.ndarray, command: np.ndarray, roll: float, pitch: float, h
     history[0, 2] = roll
     history[1, 2] = pitch
     quadratic_extrapolation(history, base_coef)
-    if line.shape[0]:
-        valve = line[head].copy()
+    rows = line.shape[0]
+    valve = np.empty(6)
+    half, bias = prm[_HALF_PLAY], prm[_BIAS]
+    for i in range(6):
+        delay = delays[i]
+        held = command[i] if delay == 0 else line[(head + rows - delay) % rows, i]
+        play[i] = max(held - half, min(held + half, play[i]))
+        valve[i] = play[i] + bias
+    if rows:
         line[head] = command
-        head = (head + 1) % line.shape[0]
-    else:
-        valve = command
-    advance(y, valve, base_coef, sample_time_s, step_s, max_step_s, tolerance, scales, prm, base_joints,
+        head = (head + 1) % rows
+    advance(y, valve, base_coef, sample_time_s, step_s, max_step_s, tolerance, scales, prm, legp, base_joints,
             top_joints, inertia, inertia_inv, work, legs, events, step_counts)
     event_samples += events
     return head
@@ -440,6 +496,7 @@ class HydraulicPlant:
     ----------
     hydraulics : HydraulicParameters
     mass : MassProperties
+        The moving body at sample 0.
     geometry : PlatformGeometry
     rotation_centre_depth_m : float
         Depth of the ship's rotation centre below the base centre [m].
@@ -449,14 +506,35 @@ class HydraulicPlant:
         Ship attitude at sample 0 [rad]. The plant starts at rest with the platform at its
         stabilised home pose in {g}, spools closed, each cylinder's chambers at the one pressure
         p = F / (A1 - A2) that balances its static leg force F with no flow across the piston
-        (so only the external leakage moves it), and the dead-time line full of zero commands.
+        (so only the external leakage moves it), the dead-time line full of zero commands, the
+        valves' play at zero and an accumulator supply at its no-draw pressure, cracking plus override.
+    valve : ValveImperfections, optional
+        Overlap, hysteresis, null bias and edge gain mismatch (default: none).
+    supply : SupplyParameters, optional
+        Default: the constant ``supply_pressure_pa``.
+    spread : RigSpread, optional
+        Per-leg factors and late legs (default: six identical legs).
+    sensor : LegSensor, optional
+        The leg position sensors behind ``lengths_m`` (default: the true lengths).
+    payload : (int, MassProperties), optional
+        At the start of this sample the payload is set down: the body becomes this one, moving as the
+        plate does (default: ``mass`` throughout).
     """
 
     def __init__(self, hydraulics: HydraulicParameters, mass: MassProperties, geometry: PlatformGeometry,
-                 rotation_centre_depth_m: float, sample_time_s: float, initial_attitude: tuple[float, float]):
+                 rotation_centre_depth_m: float, sample_time_s: float, initial_attitude: tuple[float, float],
+                 valve: ValveImperfections | None = None, supply: SupplyParameters | None = None,
+                 spread: RigSpread | None = None, sensor: LegSensor | None = None,
+                 payload: tuple[int, MassProperties] | None = None):
         self.hydraulics = hydraulics
         self.mass = mass
         self.geometry = geometry
+        self.valve = valve if valve is not None else ValveImperfections()
+        self.supply = supply if supply is not None else SupplyParameters()
+        self.spread = spread if spread is not None else RigSpread.ideal()
+        self.sensor = sensor if sensor is not None else LegSensor(0.0, 0.0, np.random.default_rng(0))
+        self._payload = payload
+        self.samples = 0
         self.sample_time_s = float(sample_time_s)
         self.depth_m = float(rotation_centre_depth_m)
         delay = hydraulics.dead_time_s / self.sample_time_s
@@ -464,19 +542,22 @@ class HydraulicPlant:
         if abs(delay - self.delay_steps) > 1e-9:
             raise ValueError(f'dead time {hydraulics.dead_time_s} s is not a whole number of samples of '
                              f'{self.sample_time_s} s')
-        self._prm = self._pack(hydraulics, mass, geometry, self.depth_m)
+        self._prm = self._pack(hydraulics, mass, geometry, self.depth_m, self.valve, self.supply)
+        self._legp = self._pack_legs(hydraulics, self.valve, self.spread)
         self._base_joints = np.ascontiguousarray(geometry.base_joints)
         self._top_joints = np.ascontiguousarray(geometry.top_joints - mass.com_in_p)
         self._inertia = np.ascontiguousarray(mass.inertia_kgm2)
         self._inertia_inv = np.ascontiguousarray(np.linalg.inv(mass.inertia_kgm2))
         self._work = np.zeros((9, STATE_SIZE))
-        self._scales = error_scales(hydraulics.spool_natural_freq_rad_s)
+        self._scales = error_scales(hydraulics.spool_natural_freq_rad_s, self.supply.accumulator)
         self._step_s = np.array([_FIRST_STEP_SHARE * self.sample_time_s])
         self.step_counts = np.zeros(3, dtype=np.int64)     # STEPS_ACCEPTED, STEPS_REJECTED, STEPS_FORCED so far
-        self._legs = np.zeros((5, 6))
+        self._legs = np.zeros((_LEG_OUTPUTS, 6))
         self._events = np.zeros((3, 6), dtype=np.int64)
-        self._line = np.zeros((self.delay_steps, 6))
+        self._delays = (self.delay_steps + self.spread.late).astype(np.int64)
+        self._line = np.zeros((int(self._delays.max()), 6))
         self._line_head = 0
+        self._play = np.zeros(6)
         attitude = np.array([float(initial_attitude[0]), float(initial_attitude[1])])
         self._history = np.repeat(attitude[:, None], 3, axis=1)
         self._coef = np.empty((2, 3))
@@ -491,23 +572,27 @@ class HydraulicPlant:
         pressure = np.maximum(forces / (a1 - a2), hydraulics.tank_pressure_pa)
         self._y[PSI_A:PSI_A + 6] = pseudo_pressure((forces + pressure * a2) / a1, hydraulics.vapour_pressure_pa)
         self._y[PSI_B:PSI_B + 6] = pseudo_pressure(pressure, hydraulics.vapour_pressure_pa)
+        self._y[SUPPLY] = hydraulics.supply_pressure_pa
+        if self.supply.accumulator:
+            self._y[SUPPLY] += self.supply.relief_override_pa
         self._evaluate(0.0)
         expected = stabilizing_leg_lengths(geometry, attitude[0], attitude[1], self.depth_m)
         if not np.allclose(self._legs[LEG_LENGTH], expected, atol=1e-12):
             raise AssertionError('initial leg lengths differ from the stabilising ones')
+        self._reading = self.sensor.measure(self._legs[LEG_LENGTH])
         self.max_step_s = min(self.sample_time_s, _STABLE_STEP / self.spectral_radius())
         # Load (or compile) the sample's kernel now, not inside the first sample (in real time, a late tick).
         sample_step(self._y.copy(), np.zeros(6), 0.0, 0.0, self._history.copy(), self._coef.copy(), self._line.copy(),
-                    0, self.sample_time_s, self._step_s.copy(), self.max_step_s, hydraulics.tolerance, self._scales,
-                    self._prm, self._base_joints, self._top_joints, self._inertia, self._inertia_inv,
-                    self._work.copy(), self._legs.copy(), self._events.copy(), self.event_samples.copy(),
-                    self.step_counts.copy())
+                    0, self._delays, self._play.copy(), self.sample_time_s, self._step_s.copy(), self.max_step_s,
+                    hydraulics.tolerance, self._scales, self._prm, self._legp, self._base_joints, self._top_joints,
+                    self._inertia, self._inertia_inv, self._work.copy(), self._legs.copy(), self._events.copy(),
+                    self.event_samples.copy(), self.step_counts.copy())
 
     def spectral_radius(self) -> float:
         """Largest |eigenvalue| of the right-hand side's Jacobian at the present state, closed valves [1/s].
 
-        By central differences of a millionth of each state's error scale; the work is left out (nothing
-        depends on it).
+        By central differences of a millionth of each state's error scale; the states outside the error
+        norm are left out (the diagnostics and a constant supply: nothing changes them or depends on them).
         """
         controlled = np.flatnonzero(self._scales)
         jacobian = np.empty((controlled.size, controlled.size))
@@ -521,35 +606,83 @@ class HydraulicPlant:
 
     @classmethod
     def from_params(cls, params: Mapping, initial_attitude: tuple[float, float]) -> 'HydraulicPlant':
-        """Build from validated flat parameters (``plant.hydraulic.*``, ``plant.platform.*``, geometry)."""
+        """Build from validated flat parameters (``plant.hydraulic.*``, ``plant.platform.*``, ``plant.valve.*``,
+        ``plant.supply.*``, ``plant.leg_sensor.*``, ``rig.*``, geometry).
+
+        A payload set down at ``plant.platform.payload_from_s`` > 0 comes at the first sample starting then
+        or later; before it the body is the platform without it.
+        """
         geometry = PlatformGeometry.from_params(params)
-        return cls(HydraulicParameters.from_params(params), MassProperties.from_params(params, geometry), geometry,
-                   params['ship.rotation_centre_depth_m'], params['timing.sample_time_s'], initial_attitude)
+        loaded = MassProperties.from_params(params, geometry)
+        sample_time_s = params['timing.sample_time_s']
+        set_down = math.ceil(params['plant.platform.payload_from_s'] / sample_time_s - 1e-9)
+        mass, payload = loaded, None
+        if set_down > 0:
+            mass, payload = MassProperties.from_params(params, geometry, payload=False), (set_down, loaded)
+        return cls(HydraulicParameters.from_params(params), mass, geometry, params['ship.rotation_centre_depth_m'],
+                   sample_time_s, initial_attitude, ValveImperfections.from_params(params),
+                   SupplyParameters.from_params(params), RigSpread.from_params(params), LegSensor.from_params(params),
+                   payload)
 
     @staticmethod
-    def _pack(h: HydraulicParameters, mass: MassProperties, geometry: PlatformGeometry, depth: float) -> np.ndarray:
+    def _pack(h: HydraulicParameters, mass: MassProperties, geometry: PlatformGeometry, depth: float,
+              valve: ValveImperfections, supply: SupplyParameters) -> np.ndarray:
         prm = np.empty(_N_SCALARS)
-        prm[[_PS, _PT, _PV, _PREL, _CREL, _BETA]] = (h.supply_pressure_pa, h.tank_pressure_pa, h.vapour_pressure_pa,
-                                                     h.relief_pressure_pa, h.relief_conductance_m3_s_pa,
-                                                     h.bulk_modulus_pa)
-        prm[[_A1, _A2, _VD1, _VD2, _KV, _PTR]] = (h.bore_area_m2, h.annulus_area_m2, h.dead_volume_a_m3,
-                                                  h.dead_volume_b_m3, h.flow_coefficient, h.valve_laminar_pressure_pa)
-        prm[[_WV, _ZV, _CI, _CE]] = (h.spool_natural_freq_rad_s, h.spool_damping_ratio, h.internal_leakage_m3_s_pa,
-                                     h.external_leakage_m3_s_pa)
-        prm[[_BV, _FC, _VS, _KS, _CS]] = (h.viscous_friction_n_s_m, h.coulomb_friction_n, h.friction_smoothing_mps,
-                                          h.end_stop_stiffness_n_m, h.end_stop_damping_n_s_m)
+        prm[[_PT, _PV, _PREL, _CREL, _BETA]] = (h.tank_pressure_pa, h.vapour_pressure_pa, h.relief_pressure_pa,
+                                                h.relief_conductance_m3_s_pa, h.bulk_modulus_pa)
+        prm[[_A1, _A2, _VD1, _VD2, _PTR]] = (h.bore_area_m2, h.annulus_area_m2, h.dead_volume_a_m3,
+                                             h.dead_volume_b_m3, h.valve_laminar_pressure_pa)
+        prm[[_WV, _ZV, _VS, _KS, _CS]] = (h.spool_natural_freq_rad_s, h.spool_damping_ratio,
+                                          h.friction_smoothing_mps, h.end_stop_stiffness_n_m, h.end_stop_damping_n_s_m)
         prm[[_LMIN, _LMAX, _MASS, _DEPTH, _GRAV]] = (geometry.leg_min_m, geometry.leg_max_m, mass.mass_kg, depth,
                                                      GRAVITY_MPS2)
+        prm[[_OVERLAP, _HALF_PLAY, _BIAS]] = (valve.overlap, valve.hysteresis * U_FULL / 2.0,
+                                              valve.null_bias * U_FULL)
+        prm[[_ACCUMULATOR, _PUMP, _CRACK, _RELIEF_GAIN]] = (float(supply.accumulator), supply.pump_flow_m3_s,
+                                                            h.supply_pressure_pa,
+                                                            supply.pump_flow_m3_s / supply.relief_override_pa)
+        prm[[_PRECHARGE, _GAS, _POLY, _LINE]] = (supply.precharge_ratio * h.supply_pressure_pa,
+                                                 supply.accumulator_volume_m3, supply.polytropic_exponent,
+                                                 supply.line_volume_m3 / h.bulk_modulus_pa)
         return prm
+
+    @staticmethod
+    def _pack_legs(h: HydraulicParameters, valve: ValveImperfections, spread: RigSpread) -> np.ndarray:
+        legp = np.empty((_N_LEG_PARAMS, 6))
+        gain = h.flow_coefficient * spread.flow_gain
+        legp[_K_EXTEND] = gain * (1.0 + valve.edge_gain_mismatch / 2.0)
+        legp[_K_RETRACT] = gain * (1.0 - valve.edge_gain_mismatch / 2.0)
+        legp[_LEAK_IN] = h.internal_leakage_m3_s_pa * spread.leakage
+        legp[_LEAK_EX] = h.external_leakage_m3_s_pa * spread.leakage
+        legp[_VISCOUS] = h.viscous_friction_n_s_m * spread.friction
+        legp[_COULOMB] = h.coulomb_friction_n * spread.friction
+        return legp
+
+    def _carry(self, mass: MassProperties) -> None:
+        """The body becomes ``mass``, moving as before: its centre of mass state moves to the new centre."""
+        rot = _rotation(self._y[QUAT:QUAT + 4])
+        shift = rot @ (mass.com_in_p - self.mass.com_in_p)
+        self._y[POS:POS + 3] += shift
+        self._y[VEL:VEL + 3] += np.cross(rot @ self._y[OMEGA:OMEGA + 3], shift)
+        self.mass = mass
+        self._prm[_MASS] = mass.mass_kg
+        self._top_joints = np.ascontiguousarray(self.geometry.top_joints - mass.com_in_p)
+        self._inertia = np.ascontiguousarray(mass.inertia_kgm2)
+        self._inertia_inv = np.ascontiguousarray(np.linalg.inv(mass.inertia_kgm2))
 
     def _evaluate(self, t: float) -> np.ndarray:
         dy = np.empty(STATE_SIZE)
-        rhs(t, self._y, np.zeros(6), self._coef, self.sample_time_s, self._prm, self._base_joints,
+        rhs(t, self._y, np.zeros(6), self._coef, self.sample_time_s, self._prm, self._legp, self._base_joints,
             self._top_joints, self._inertia, self._inertia_inv, dy, self._legs)
         return dy
 
     @property
     def lengths_m(self) -> np.ndarray:
+        """Leg lengths y(k) as the leg sensors report them [m], shape (6,)."""
+        return self._reading.copy()
+
+    @property
+    def true_lengths_m(self) -> np.ndarray:
         """Leg lengths y(k) [m], shape (6,)."""
         return self._legs[LEG_LENGTH].copy()
 
@@ -567,6 +700,21 @@ class HydraulicPlant:
     def pressures_pa(self) -> np.ndarray:
         """Bore- and rod-chamber pressures at k [Pa, absolute], shape (6, 2)."""
         return self._legs[PRESSURE_A:PRESSURE_B + 1].T.copy()
+
+    @property
+    def supply_pressure_pa(self) -> float:
+        """Supply pressure at k [Pa, absolute]."""
+        return float(self._y[SUPPLY])
+
+    @property
+    def supply_flows_m3_s(self) -> np.ndarray:
+        """Flow each leg's valve draws from the supply through its open P edge at k [m^3/s], shape (6,)."""
+        return self._legs[SUPPLY_FLOW].copy()
+
+    @property
+    def drawn_volume_m3(self) -> float:
+        """Oil drawn from the supply by the six valves since sample 0 [m^3]."""
+        return float(self._y[DRAWN])
 
     @property
     def spool_positions(self) -> np.ndarray:
@@ -590,7 +738,7 @@ class HydraulicPlant:
 
     @property
     def state(self) -> np.ndarray:
-        """A copy of the state vector (module doc), shape (38,)."""
+        """A copy of the state vector (module doc), shape (40,)."""
         return self._y.copy()
 
     @property
@@ -605,13 +753,14 @@ class HydraulicPlant:
         return float(roll), float(pitch)
 
     def derivative(self, t: float, y: np.ndarray, valve: np.ndarray, base_coef: np.ndarray) -> np.ndarray:
-        """The right-hand side at time t [s] into a sample with spool commands ``valve`` (6,) and the base
-        extrapolation ``base_coef`` (2, 3): for checks of the integrator, shape (38,)."""
+        """The right-hand side at time t [s] into a sample with spool commands ``valve`` (6,) (after the play
+        operator and null bias) and the base extrapolation ``base_coef`` (2, 3): for checks of the
+        integrator, shape (40,)."""
         dy = np.empty(STATE_SIZE)
-        legs = np.empty((5, 6))
+        legs = np.empty((_LEG_OUTPUTS, 6))
         rhs(float(t), np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(valve, dtype=float),
-            np.ascontiguousarray(base_coef, dtype=float), self.sample_time_s, self._prm, self._base_joints,
-            self._top_joints, self._inertia, self._inertia_inv, dy, legs)
+            np.ascontiguousarray(base_coef, dtype=float), self.sample_time_s, self._prm, self._legp,
+            self._base_joints, self._top_joints, self._inertia, self._inertia_inv, dy, legs)
         return dy
 
     def residual_motion(self) -> np.ndarray:
@@ -626,24 +775,30 @@ class HydraulicPlant:
     def step(self, valve_input: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:
         """Apply the commands u(k) (6,) [eq. 10 input units] with the ship at (roll, pitch) [rad] at k.
 
-        The command enters the dead-time line; the one given ``delay_steps`` samples ago drives
-        the spools over [t_k, t_k+1]. Returns the leg lengths y(k+1) [m].
+        The command enters the dead-time line; the one given ``delay_steps`` samples ago (one more on a
+        late leg) drives the spools over [t_k, t_k+1]. Returns the leg lengths y(k+1) the sensors
+        report [m].
         """
         u = np.array(valve_input, dtype=float)           # writable: the kernel's type loaded at construction
         if u.shape != (6,):
             raise ValueError(f'valve input must be 6 finite numbers, got {u!r}')
+        if self._payload is not None and self.samples >= self._payload[0]:
+            self._carry(self._payload[1])
+            self._payload = None
         # The kernel tests finiteness before it changes anything: a numpy test would cost more than it does.
         head = sample_step(self._y, u, float(ship_attitude[0]), float(ship_attitude[1]), self._history, self._coef,
-                           self._line, self._line_head, self.sample_time_s, self._step_s, self.max_step_s,
-                           self.hydraulics.tolerance, self._scales, self._prm, self._base_joints, self._top_joints,
-                           self._inertia, self._inertia_inv, self._work, self._legs, self._events,
-                           self.event_samples, self.step_counts)
+                           self._line, self._line_head, self._delays, self._play, self.sample_time_s, self._step_s,
+                           self.max_step_s, self.hydraulics.tolerance, self._scales, self._prm, self._legp,
+                           self._base_joints, self._top_joints, self._inertia, self._inertia_inv, self._work,
+                           self._legs, self._events, self.event_samples, self.step_counts)
         if head == -1:
             raise ValueError(f'valve input must be 6 finite numbers, got {u!r}')
         if head == -2:
             raise ValueError(f'ship attitude must be finite, got {ship_attitude!r}')
         self._line_head = head
-        return self._legs[LEG_LENGTH].copy()
+        self.samples += 1
+        self._reading = self.sensor.measure(self._legs[LEG_LENGTH])
+        return self._reading.copy()
 
 
 def _rotation(q: np.ndarray) -> np.ndarray:

@@ -23,6 +23,20 @@ cylinder (bore side A, area A1; rod side B, area A2 = A1 - rod area):
 * cylinder force F = p1 A1 - p2 A2 - b x_p' - F_c tanh(x_p' / v_s) + end stop,
   the stops being spring-dampers k delta + c delta' (never pulling) at both
   stroke ends.
+
+Rig imperfections (:class:`ValveImperfections`, :class:`SupplyParameters`; all
+off by default):
+
+* overlap o of each metering edge: an edge opens only for |x_v| > o, with the
+  opening |x_v| - o; edge gain mismatch m: the extending edges (P->A, B->T)
+  pass K (1 + m/2), the retracting ones (P->B, A->T) K (1 - m/2);
+* hysteresis h: the spool is commanded by a play operator of loop width h on
+  the command (once a sample); null bias b: the spool sits at b at zero command;
+* supply: constant, or one pump of fixed displacement Q_p with a relief
+  cracking at p_c (conductance Q_p / override) and a gas accumulator, V_g =
+  V_0 (p_0 / p)^(1/n) above its precharge p_0, charged with oil through the
+  supply line: C(p) dp/dt = Q_p - Q_relief - sum of the P-edge flows, C(p) =
+  V_g / (n p) + V_line / beta (only the line below precharge).
 """
 from __future__ import annotations
 
@@ -122,6 +136,102 @@ class HydraulicParameters:
     def flow_coefficient(self) -> float:
         """K of q = K x_v sqrt(dp) at full opening [m^3/(s Pa^0.5)]."""
         return self.valve_rated_flow_m3_s / math.sqrt(self.valve_rated_drop_pa)
+
+
+@dataclass(frozen=True)
+class ValveImperfections:
+    """What a real valve adds to the ideal critical-centre one, each a fraction of the rated opening [-].
+
+    Attributes
+    ----------
+    overlap : float
+        Overlap of each metering edge (deadband): an edge opens only where |x_v| exceeds it.
+    hysteresis : float
+        Loop width of the spool position against the command (play operator).
+    null_bias : float
+        Spool position at zero command.
+    edge_gain_mismatch : float
+        m: extending edges pass K (1 + m/2), retracting ones K (1 - m/2).
+    """
+
+    overlap: float = 0.0
+    hysteresis: float = 0.0
+    null_bias: float = 0.0
+    edge_gain_mismatch: float = 0.0
+
+    @classmethod
+    def from_params(cls, params: Mapping) -> 'ValveImperfections':
+        """From the flat ``plant.valve.*`` parameters."""
+        return cls(**{f.name: params[f'plant.valve.{f.name}'] for f in fields(cls)})
+
+
+SUPPLY_MODELS = ('constant', 'accumulator')
+
+
+@dataclass(frozen=True)
+class SupplyParameters:
+    """The supply of the six valves: a constant pressure, or a pump, relief and gas accumulator.
+
+    Attributes
+    ----------
+    model : str
+        'constant' (the supply pressure is fixed) or 'accumulator' (it is a state).
+    pump_flow_m3_s : float
+        Delivery of the fixed-displacement pump [m^3/s].
+    relief_override_pa : float
+        Pressure rise above cracking (``supply_pressure_pa``) at which the relief passes the pump's
+        whole flow [Pa].
+    accumulator_volume_m3 : float
+        Gas volume at precharge, V_0 [m^3].
+    precharge_ratio : float
+        Precharge p_0 as a fraction of the supply (cracking) pressure [-].
+    polytropic_exponent : float
+        n of p V_g^n = const (1 isothermal, 1.4 adiabatic nitrogen) [-].
+    line_volume_m3 : float
+        Oil volume of the supply line and manifold, compressed at the bulk modulus [m^3].
+    """
+
+    model: str = 'constant'
+    pump_flow_m3_s: float = 0.0
+    relief_override_pa: float = 1.0
+    accumulator_volume_m3: float = 0.0
+    precharge_ratio: float = 1.0
+    polytropic_exponent: float = 1.0
+    line_volume_m3: float = 0.0
+
+    @classmethod
+    def from_params(cls, params: Mapping) -> 'SupplyParameters':
+        """From the flat ``plant.supply.*`` parameters."""
+        return cls(**{f.name: params[f'plant.supply.{f.name}'] for f in fields(cls)})
+
+    @property
+    def accumulator(self) -> bool:
+        """The supply pressure is a state."""
+        return self.model == 'accumulator'
+
+
+@njit(cache=True)
+def supply_capacitance(pressure_pa: float, precharge_pa: float, gas_volume_m3: float, exponent: float,
+                       line_capacitance_m3_pa: float) -> float:
+    """dV_oil/dp of accumulator and line [m^3/Pa]: V_g / (n p) + V_line / beta above precharge, the line below.
+
+    Parameters
+    ----------
+    pressure_pa : float
+        Supply pressure p [Pa].
+    precharge_pa : float
+        Gas precharge p_0 [Pa].
+    gas_volume_m3 : float
+        Gas volume at precharge V_0 [m^3]; above it V_g = V_0 (p_0 / p)^(1/n).
+    exponent : float
+        Polytropic exponent n [-].
+    line_capacitance_m3_pa : float
+        V_line / beta [m^3/Pa].
+    """
+    if pressure_pa <= precharge_pa:
+        return line_capacitance_m3_pa
+    gas = gas_volume_m3 * (precharge_pa / pressure_pa) ** (1.0 / exponent)
+    return gas / (exponent * pressure_pa) + line_capacitance_m3_pa
 
 
 @njit(cache=True)

@@ -18,6 +18,7 @@ from mpmpc_common.linear_hdu import hdu_from_params
 from mpmpc_plant.command_guard import CommandGuard
 from mpmpc_plant.hdu_plant import HduBank
 from mpmpc_plant.hydraulic_plant import HydraulicPlant
+from mpmpc_plant.rig import LegSensor
 
 PLANT_MODELS = ('hydraulic', 'linear')
 
@@ -32,6 +33,10 @@ class Plant(Protocol):
 
     @property
     def lengths_m(self) -> np.ndarray:
+        """Leg lengths y(k) as the leg sensors report them [m], shape (6,)."""
+
+    @property
+    def true_lengths_m(self) -> np.ndarray:
         """Leg lengths y(k) [m], shape (6,)."""
 
     @property
@@ -39,7 +44,8 @@ class Plant(Protocol):
         """Leg extension rates at k [m/s], shape (6,)."""
 
     def step(self, valve_input: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:
-        """Apply the valve commands u(k) (6,) with the ship at (roll, pitch) [rad] at k; returns y(k+1) [m]."""
+        """Apply the valve commands u(k) (6,) with the ship at (roll, pitch) [rad] at k; returns y(k+1) as
+        the sensors report it [m]."""
 
 
 class LinearPlant:
@@ -51,13 +57,21 @@ class LinearPlant:
     ----------
     bank : HduBank
         The six linear HDUs.
+    sensor : LegSensor, optional
+        The leg position sensors behind ``lengths_m`` (default: the true lengths).
     """
 
-    def __init__(self, bank: HduBank):
+    def __init__(self, bank: HduBank, sensor: LegSensor | None = None):
         self.bank = bank
+        self.sensor = sensor if sensor is not None else LegSensor(0.0, 0.0, np.random.default_rng(0))
+        self._reading = self.sensor.measure(bank.lengths_m)
 
     @property
     def lengths_m(self) -> np.ndarray:
+        return self._reading.copy()
+
+    @property
+    def true_lengths_m(self) -> np.ndarray:
         return self.bank.lengths_m
 
     @property
@@ -65,7 +79,8 @@ class LinearPlant:
         return self.bank.state[:, 1] / self.bank.model.MM_PER_M
 
     def step(self, valve_input: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:
-        return self.bank.step(valve_input)
+        self._reading = self.sensor.measure(self.bank.step(valve_input))
+        return self._reading.copy()
 
 
 class GuardedPlant:
@@ -79,6 +94,10 @@ class GuardedPlant:
     @property
     def lengths_m(self) -> np.ndarray:
         return self.plant.lengths_m
+
+    @property
+    def true_lengths_m(self) -> np.ndarray:
+        return self.plant.true_lengths_m
 
     @property
     def leg_velocities_mps(self) -> np.ndarray:
@@ -108,5 +127,5 @@ def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> Guarde
         legs0 = stabilizing_leg_lengths(geometry, *initial_attitude, params['ship.rotation_centre_depth_m'])
         bank = HduBank(hdu_from_params(params, 'plant.linear'), geometry.home_leg_length_m, legs0,
                        (geometry.leg_min_m, geometry.leg_max_m))
-        return GuardedPlant(LinearPlant(bank), guard)
+        return GuardedPlant(LinearPlant(bank, LegSensor.from_params(params)), guard)
     raise ValueError(f'plant.model: {model!r} is not one of {", ".join(PLANT_MODELS)}')
