@@ -11,6 +11,7 @@
   <exec_depend>mpmpc_common</exec_depend>
   <exec_depend>mpmpc_controller</exec_depend>
   <exec_depend>mpmpc_predictor</exec_depend>
+  <exec_depend>mpmpc_ship_sim</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -13,7 +13,7 @@ import numpy as np
 
 from mpmpc_analysis.offline_sim import BLOCK_SAMPLES, RunLog, log_block
 from mpmpc_common.geometry import PlatformGeometry
-from mpmpc_common.kinematics import residual_motion
+from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
 from mpmpc_controller.saturation import SATURATION_KINDS, saturation_flags
 from mpmpc_predictor.motion_predictor import filter_lag_samples
 
@@ -223,6 +223,66 @@ class ControllerScorer:
                 'leg_speed_max_mm_s': float(self._speed_max) if self._speed_max > -np.inf else nan}
 
 
+class LegErrorScorer:
+    """Max (per leg) and rms of legs minus a reference, from sample ``first`` on; rows with a NaN left out."""
+
+    def __init__(self, first: int) -> None:
+        self._first = int(first)
+        self._start = 0
+        self._error_max = np.full(6, -np.inf)
+        self._square_sum = 0.0
+        self._scored = 0
+
+    def add(self, legs: np.ndarray, reference: np.ndarray) -> None:
+        """The next block: (m, 6) legs and their reference [m]."""
+        skip = max(self._first - self._start, 0)
+        self._start += len(legs)
+        legs, reference = legs[skip:], reference[skip:]
+        scored = np.isfinite(legs).all(axis=1) & np.isfinite(reference).all(axis=1)
+        error_mm = (legs[scored] - reference[scored]) * 1e3
+        if not len(error_mm):
+            return
+        self._scored += len(error_mm)
+        self._error_max = np.maximum(self._error_max, np.abs(error_mm).max(axis=0))
+        self._square_sum += float((error_mm ** 2).sum())
+
+    def scores(self) -> dict:
+        nan = float('nan')
+        if not self._scored:
+            return {'leg_error_max_mm': [nan] * 6, 'error_max_mm': nan, 'error_rms_mm': nan, 'samples_scored': 0}
+        return {'leg_error_max_mm': [float(v) for v in self._error_max], 'error_max_mm': float(self._error_max.max()),
+                'error_rms_mm': float(np.sqrt(self._square_sum / (6 * self._scored))), 'samples_scored': self._scored}
+
+
+class SensorTiltScorer:
+    """The attitude error the IMU's bias and coloured noise cause, ``sensed - truth`` (rms and max |.|, roll and
+    pitch [rad] -> degrees), from sample ``first`` on; and whether it was ever non-zero."""
+
+    def __init__(self, first: int) -> None:
+        self._first = int(first)
+        self._start = 0
+        self._square_sum = np.zeros(2)
+        self._max = np.zeros(2)
+        self._count = 0
+        self.differs = False
+
+    def add(self, truth: np.ndarray, sensed: np.ndarray) -> None:
+        """The next block: (m, 2) true and sensed roll, pitch [rad]."""
+        self.differs = self.differs or not np.array_equal(truth, sensed, equal_nan=True)
+        skip = max(self._first - self._start, 0)
+        self._start += len(truth)
+        tilt = (sensed - truth)[skip:]
+        tilt = tilt[np.isfinite(tilt).all(axis=1)]
+        self._square_sum += (tilt ** 2).sum(axis=0)
+        self._max = np.maximum(self._max, np.abs(tilt).max(axis=0, initial=0.0))
+        self._count += len(tilt)
+
+    def scores(self) -> dict:
+        rms = np.sqrt(self._square_sum / self._count) if self._count else np.full(2, np.nan)
+        return {'sensed_differs': bool(self.differs), 'roll_deg_rms': _deg(rms[0]), 'roll_deg_max': _deg(self._max[0]),
+                'pitch_deg_rms': _deg(rms[1]), 'pitch_deg_max': _deg(self._max[1])}
+
+
 class RunScorer:
     """Every score of one controller's run, from its record block by block (:meth:`add`).
 
@@ -240,6 +300,8 @@ class RunScorer:
         self.ship = ShipScorer() if prediction else None
         self.prediction = PredictionScorer(self.first, lag_samples, horizon) if prediction else None
         self.controller = ControllerScorer(self._geometry, self._depth, self.first, dt)
+        self.vs_sensed = LegErrorScorer(self.first)       # legs against the legs for the sensed attitude
+        self.tilt = SensorTiltScorer(self.first)
         self._fallback = 0
         self._start = 0
         self._saturation = {kind: np.zeros(6, dtype=np.int64) for kind in SATURATION_KINDS}
@@ -250,6 +312,13 @@ class RunScorer:
             self.ship.add(log.truth)
             self.prediction.add(log.truth, log.filtered, log.forecast, log.orders)
         self.controller.add(log.legs, log.reference, log.truth, log.valve)
+        sensed = log.truth if log.sensed is None else log.sensed
+        self.tilt.add(log.truth, sensed)
+        if np.array_equal(sensed, log.truth, equal_nan=True):
+            self.vs_sensed.add(log.legs, log.reference)
+        else:
+            self.vs_sensed.add(log.legs, stabilizing_leg_lengths(self._geometry, sensed[:, 0], sensed[:, 1],
+                                                                 self._depth))
         skip = max(self.first - self._start, 0)
         self._start += len(log.t)
         if self.mode == 'mpmpc':
@@ -260,9 +329,12 @@ class RunScorer:
 
     def controller_scores(self) -> dict:
         """``controllers.<mode>``: :class:`ControllerScorer`'s, the MPMPC samples after the settling time that
-        ran as MPC (``fallback_steps``) and every limit the run met (``saturation``)."""
+        ran as MPC (``fallback_steps``), every limit the run met (``saturation``) and the leg errors against the
+        legs for the sensed attitude (``vs_sensed``: truth + IMU bias + coloured noise, what a perfect controller
+        with this sensor would hold; the same as against the truth when the sensor has neither)."""
         return {**self.controller.scores(), 'fallback_steps': self._fallback,
-                'saturation': {kind: [int(c) for c in counts] for kind, counts in self._saturation.items()}}
+                'saturation': {kind: [int(c) for c in counts] for kind, counts in self._saturation.items()},
+                'vs_sensed': self.vs_sensed.scores()}
 
 
 def _blocks(n: int):
@@ -338,6 +410,7 @@ def document(params: Mapping, scorers: Mapping[str, RunScorer], duration_s: floa
         'plant': {'model': params['plant.model']},
         'predictor': {'method': params['predictor.method']},
         'ship': first.ship.scores(),
+        'sensor_tilt': first.tilt.scores(),
         'prediction': first.prediction.scores(),
         'controllers': {mode: scorer.controller_scores() for mode, scorer in scorers.items()},
         'timing': timing,
@@ -361,8 +434,16 @@ def format_table(doc: dict) -> str:
     for kind, label in SATURATION_LABELS.items():
         lines.append(f'{label + " [samples]":34s}' + ''.join(f"{sum(ctrl[m]['saturation'][kind]):12d}" for m in modes))
     lines.append(f'{"samples scored":34s}' + ''.join(f"{ctrl[m]['samples_scored']:12d}" for m in modes))
+    tilt = doc.get('sensor_tilt')
+    if tilt is not None and tilt['sensed_differs']:       # the IMU's bias or coloured noise: also against it
+        for label, key in (('max leg error vs sensed [mm]', 'error_max_mm'),
+                           ('rms leg error vs sensed [mm]', 'error_rms_mm')):
+            lines.append(f'{label:34s}' + ''.join(f"{ctrl[m]['vs_sensed'][key]:12.3f}" for m in modes))
     if len(modes) == 2:
         lines.append(f"MPC / MPMPC max error ratio: {ctrl['mpc']['error_max_mm'] / ctrl['mpmpc']['error_max_mm']:.2f}")
+        if tilt is not None and tilt['sensed_differs']:
+            lines.append('MPC / MPMPC max error ratio vs sensed: '
+                         f"{ctrl['mpc']['vs_sensed']['error_max_mm'] / ctrl['mpmpc']['vs_sensed']['error_max_mm']:.2f}")
     for m in modes:
         c = ctrl[m]
         if c['samples_scored'] < c['samples_after_settle']:
@@ -376,6 +457,10 @@ def format_table(doc: dict) -> str:
         lines.append('warning: no forecast after the settling time: the prediction is not scored')
     lines.append(f"ship roll {s['roll_deg_rms']:.2f} deg rms ({s['roll_deg_max']:.2f} max), "
                  f"pitch {s['pitch_deg_rms']:.2f} deg rms ({s['pitch_deg_max']:.2f} max)")
+    if tilt is not None and tilt['sensed_differs']:
+        lines.append(f"IMU bias + coloured noise (sensed - true): roll {tilt['roll_deg_rms']:.4f} deg rms "
+                     f"({tilt['roll_deg_max']:.4f} max), pitch {tilt['pitch_deg_rms']:.4f} deg rms "
+                     f"({tilt['pitch_deg_max']:.4f} max)")
     lines.append(f"predictor {doc['predictor']['method']}: order roll {p['ar_order']['roll']}, "
                  f"pitch {p['ar_order']['pitch']}; eq. 3 error vs true: roll {p['mu_percent_vs_true']['roll']:.3f} %, "
                  f"pitch {p['mu_percent_vs_true']['pitch']:.3f} % "

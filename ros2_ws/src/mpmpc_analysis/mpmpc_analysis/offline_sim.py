@@ -61,6 +61,8 @@ class RunLog:
     step_ns : dict stage -> (n,) int step times [ns]
     wall_s : float, wall time of the loop [s] (without the time ``run``'s ``blocks`` took)
     saturation : dict kind -> six per-leg counts the controller's steps saw (``saturation``), or None
+    sensed : (n, 2) noise-free sensed roll, pitch: truth + IMU bias + Gauss-Markov noise, no white noise, rounding
+        or latency (``ImuSensor.sensed``; the truth for a replayed sea) [rad], or None (then the truth)
     """
 
     mode: str
@@ -77,6 +79,7 @@ class RunLog:
     step_ns: dict = field(default_factory=dict)
     wall_s: float = 0.0
     saturation: dict | None = None
+    sensed: np.ndarray | None = None
 
 
 @dataclass
@@ -87,6 +90,7 @@ class ShipSideBlock:
     ----------
     start : int
     truth, measured : (b, 2) true and IMU roll, pitch [rad]
+    sensed : (b, 2) noise-free sensed roll, pitch [rad] (``RunLog.sensed``)
     base : b (roll, pitch) tuples, the ship's attitude the plant reads from its pose [rad]
     held : b (roll, pitch) tuples, the controller's fallback reference: the last IMU sample [rad]
     received : (b, H, 2) the forecasts as the controller reads them from the predictor's poses [rad]
@@ -98,6 +102,7 @@ class ShipSideBlock:
     start: int
     truth: np.ndarray
     measured: np.ndarray
+    sensed: np.ndarray
     base: list
     held: list
     received: np.ndarray
@@ -109,9 +114,9 @@ class ShipSideBlock:
 
 
 # The fields of a ShipSideBlock the record keeps as they are.
-_SHIP_SIDE_FIELDS = ('truth', 'measured', 'forecast', 'filtered', 'orders')
+_SHIP_SIDE_FIELDS = ('truth', 'measured', 'sensed', 'forecast', 'filtered', 'orders')
 _SAMPLE_FIELDS = ('t', 'truth', 'measured', 'filtered', 'forecast', 'orders', 'legs', 'reference', 'valve',
-                  'used_forecast')
+                  'used_forecast', 'sensed')
 
 
 def run(params: Mapping, mode: str, duration_s: float, seed: int,
@@ -140,12 +145,17 @@ def run(params: Mapping, mode: str, duration_s: float, seed: int,
 def _empty_log(mode: str, n: int, horizon: int) -> RunLog:
     return RunLog(mode, np.empty(n), np.empty((n, 2)), np.empty((n, 2)), np.full((n, 2), np.nan),
                   np.full((n, horizon, 2), np.nan), np.zeros((n, 2), dtype=int), np.empty((n, 6)),
-                  np.empty((n, 6)), np.empty((n, 6)), np.zeros(n, dtype=bool))
+                  np.empty((n, 6)), np.empty((n, 6)), np.zeros(n, dtype=bool), sensed=np.empty((n, 2)))
+
+
+def _samples_of(log: RunLog, start: int, stop: int) -> dict:
+    """The per-sample fields of ``log``, rows ``start`` .. ``stop - 1`` (views; ``sensed`` None stays None)."""
+    return {name: None if getattr(log, name) is None else getattr(log, name)[start:stop] for name in _SAMPLE_FIELDS}
 
 
 def log_block(log: RunLog, start: int, stop: int) -> RunLog:
     """Samples ``start`` .. ``stop - 1`` of ``log`` (views; no step times)."""
-    return RunLog(log.mode, *(getattr(log, name)[start:stop] for name in _SAMPLE_FIELDS))
+    return RunLog(log.mode, **_samples_of(log, start, stop))
 
 
 class _ShipSide:
@@ -164,11 +174,12 @@ class _ShipSide:
             imu = ImuSensor.from_params(params, imu_rng)
             self.attitude0 = attitude_through_quaternion(*ship.attitude(0))
 
-            # The truth, the IMU's measurement and the base attitude the plant reads from the ship's pose.
+            # The truth, the IMU's output (as the ship node publishes it), the base attitude the plant reads
+            # from the ship's pose and the noise-free sensed attitude.
             def sample(k: int):
                 roll, pitch = ship.attitude(k)
-                return (roll, pitch, rpy_from_quaternion(*imu.measure_orientation(roll, pitch, k))[:2],
-                        attitude_through_quaternion(roll, pitch))
+                return (roll, pitch, rpy_from_quaternion(*imu.output_orientation(roll, pitch, k, ship.attitude))[:2],
+                        attitude_through_quaternion(roll, pitch), imu.sensed(roll, pitch, k))
         else:
             truth_in, measured_in = (np.asarray(a, dtype=float).tolist() for a in sea)
             self.n = min(self.n, len(truth_in))
@@ -176,7 +187,7 @@ class _ShipSide:
 
             def sample(k: int):          # a recorded truth is what the plant read from the poses already
                 roll, pitch = truth_in[k]
-                return roll, pitch, tuple(measured_in[k]), (roll, pitch)
+                return roll, pitch, tuple(measured_in[k]), (roll, pitch), (roll, pitch)
         self._sample = sample
         self._predictor = MotionPredictor.from_params(params)
         self.horizon = forecast_horizon(params)
@@ -189,12 +200,12 @@ class _ShipSide:
         while start < self.n:
             # Short blocks first, so that the loop waits little for the first.
             size = min(SHIP_SIDE_BLOCK_SAMPLES, max(start, _FIRST_SHIP_SIDE_BLOCK), self.n - start)
-            block = ShipSideBlock(start, np.empty((size, 2)), np.empty((size, 2)), [], [],
+            block = ShipSideBlock(start, np.empty((size, 2)), np.empty((size, 2)), np.empty((size, 2)), [], [],
                                   np.full((size, self.horizon, 2), np.nan), np.zeros(size, dtype=bool),
                                   np.full((size, self.horizon, 2), np.nan), np.full((size, 2), np.nan),
                                   np.zeros((size, 2), dtype=int), np.empty(size, dtype=np.int64))
             for j in range(size):
-                roll, pitch, measured, base = sample(start + j)
+                roll, pitch, measured, base, sensed = sample(start + j)
                 if math.isfinite(measured[0] + measured[1]) or held is None:
                     held = measured
                 t0 = clock()
@@ -205,6 +216,7 @@ class _ShipSide:
                     predictor.maintain()
                 block.truth[j] = roll, pitch
                 block.measured[j] = measured
+                block.sensed[j] = sensed
                 block.base.append(base)
                 block.held.append(held)
                 if forecast is not None:
@@ -326,8 +338,8 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
         log.t = np.arange(n) * dt
         log.reference = stabilizing_leg_lengths(geometry, log.truth[:, 0], log.truth[:, 1], depth)
     else:
-        log = RunLog(mode, *(getattr(log, name)[:0] for name in _SAMPLE_FIELDS), log.step_ns, log.wall_s,
-                     log.saturation)
+        log = RunLog(mode, **_samples_of(log, 0, 0), step_ns=log.step_ns, wall_s=log.wall_s,
+                     saturation=log.saturation)
     if progress is not None:
         progress(1.0)
     return log

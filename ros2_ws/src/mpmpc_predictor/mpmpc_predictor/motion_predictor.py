@@ -99,11 +99,18 @@ class MotionPredictor:
         :attr:`rejected_samples` but kept as a gap in the time series: the forecast at it comes
         from the samples before it, on time, instead of none. Its fit is refreshed by a batch
         refit every ``reselect_period_steps`` samples, on the same schedule as the re-selections.
+        Built with the horizon ``latency_samples + horizon``.
+    latency_samples : int
+        The IMU's output latency N_lat the predictor is told [samples], >= 0: the sample taken at k
+        measures the attitude of k - N_lat, so the forecast reaches N_lat further (the AR chain's lag
+        becomes (W-1)/2 + N_lat; ``wiener`` regresses N_lat more steps) and its rows still stand for
+        the true attitude at k+1 .. k+H.
     """
 
     def __init__(self, filter_window: int, data_window: int, max_order: int, horizon: int,
                  reselect_period_steps: int, covariance_limit: float, lag_spacing: int = 1,
-                 denoiser: KinematicKalmanFilter | None = None, wiener: WienerPredictor | None = None) -> None:
+                 denoiser: KinematicKalmanFilter | None = None, wiener: WienerPredictor | None = None,
+                 latency_samples: int = 0) -> None:
         if filter_window < 1 or filter_window % 2 == 0:
             raise ValueError(f'filter_window must be odd and >= 1, got {filter_window}')
         if max_order < 1 or data_window < min_data_window(max_order):
@@ -116,8 +123,11 @@ class MotionPredictor:
             raise ValueError(f'covariance_limit must be > 0, got {covariance_limit}')
         if lag_spacing < 1:
             raise ValueError(f'lag_spacing must be >= 1, got {lag_spacing}')
+        if latency_samples < 0:
+            raise ValueError(f'latency_samples must be >= 0, got {latency_samples}')
         self._filter = MovingAverageFilter(filter_window, channels=2) if denoiser is None else denoiser
         self._lag = (self._filter.window - 1) // 2
+        self._latency = int(latency_samples)
         self._wiener = wiener
         self._spacing = int(lag_spacing)
         self._window_samples = int(data_window) * self._spacing
@@ -140,13 +150,14 @@ class MotionPredictor:
         """Build ``predictor.method`` from the flat parameter dict of ``mpmpc_common.parameters.load_parameters``."""
         method = params['predictor.method']
         horizon = forecast_horizon(params)
+        latency = params['predictor.imu_latency_samples']
         denoiser = wiener = None
         if method == 'kalman':
             denoiser = KinematicKalmanFilter(params['predictor.kalman.states'],
                                              params['predictor.kalman.process_density'],
                                              measurement_variance(params), params['timing.sample_time_s'])
         elif method == 'wiener':
-            wiener = WienerPredictor(horizon, params['predictor.wiener.blocks'],
+            wiener = WienerPredictor(latency + horizon, params['predictor.wiener.blocks'],
                                      params['predictor.wiener.block_samples'],
                                      params['predictor.wiener.window_samples'],
                                      params['predictor.wiener.cross_channel'], params['predictor.covariance_limit'],
@@ -158,12 +169,17 @@ class MotionPredictor:
                    reselect_period_steps=params['predictor.reselect_period_steps'],
                    covariance_limit=params['predictor.covariance_limit'],
                    lag_spacing=ar_lag_spacing(params),
-                   denoiser=denoiser, wiener=wiener)
+                   denoiser=denoiser, wiener=wiener, latency_samples=latency)
 
     @property
     def horizon(self) -> int:
         """Prediction horizon H [samples]."""
         return self._horizon
+
+    @property
+    def latency_samples(self) -> int:
+        """The IMU latency N_lat the forecast makes up for [samples]."""
+        return self._latency
 
     @property
     def lag_spacing(self) -> int:
@@ -270,9 +286,10 @@ class MotionPredictor:
                 if since[channel] >= self._period:
                     since[channel] = 0
                     self._due.append(channel)
-        lag = self._lag
+        lag = self._lag + self._latency
         steps = lag + self._horizon
-        # Row 0 is f(k); row i is f_hat(k + i); the true attitude at k + j is row lag + j.
+        # Row 0 is f(k); row i is f_hat(k + i); the true attitude at k + j is row lag + j (the filter's lag
+        # and the IMU's latency).
         trajectory = np.empty((steps + 1, 2))
         trajectory[0] = filtered
         trajectory[1:, 0] = models[0].forecast(steps)
@@ -297,10 +314,13 @@ class MotionPredictor:
             since[0] = 0
             self._due.append(0)
         self._orders = (self._wiener.regressors, self._wiener.regressors)
-        return Forecast(step=self._samples - 1, current=out[0], horizon=out[1:],
+        n = self._latency                   # row n + j: the measurement at k + n + j, the true attitude at k + j
+        return Forecast(step=self._samples - 1, current=out[n], horizon=out[n + 1:],
                         filtered=np.full(2, math.nan) if filtered is None else filtered, orders=self._orders)
 
 
 def filter_lag_samples(params: Mapping) -> int:
-    """Lag of the ``filtered`` attitude behind the truth for ``predictor.method`` [samples]."""
-    return 0 if params['predictor.method'] == 'kalman' else (params['predictor.filter_window'] - 1) // 2
+    """Lag of the ``filtered`` attitude behind the truth for ``predictor.method`` [samples]: the filter's and the
+    IMU's output latency (``imu.latency_samples``)."""
+    lag = 0 if params['predictor.method'] == 'kalman' else (params['predictor.filter_window'] - 1) // 2
+    return lag + params['imu.latency_samples']

@@ -38,6 +38,7 @@ from mpmpc_common.ros_interface import (
     SHIP_TRUE_POSE,
     VALVE_COMMAND,
 )
+from mpmpc_ship_sim.imu import sensed_attitudes
 
 TOPIC_TYPES = {IMU: Imu, SHIP_TRUE_POSE: PoseStamped, FORECAST: Path,
                PREDICTOR_STATE: DiagnosticArray, VALVE_COMMAND: JointState,
@@ -159,7 +160,9 @@ def decode_samples(messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int, 
 
 
 def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wall_s: float) -> RunLog:
-    """The samples of ``window`` as a ``RunLog`` (t = k dt of each), the reference computed from the truth."""
+    """The samples of ``window`` as a ``RunLog`` (t = k dt of each), the reference computed from the truth, the
+    sensed attitude from the truth and the IMU's parameters (its bias and Gauss-Markov noise depend on the seed
+    alone)."""
     dt = params['timing.sample_time_s']
     truth, forecast = samples.truth[window], samples.forecast[window]
     reference = stabilizing_leg_lengths(PlatformGeometry.from_params(params), truth[:, 0], truth[:, 1],
@@ -167,7 +170,8 @@ def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wa
     first = window.start or 0
     return RunLog(mode, (first + np.arange(truth.shape[0])) * dt, truth, samples.measured[window],
                   samples.filtered[window], forecast, samples.orders[window], samples.legs[window], reference,
-                  samples.valve[window], (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s)
+                  samples.valve[window], (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s,
+                  sensed=sensed_attitudes(params, truth, first))
 
 
 def fallback_stamps(controller_values: Mapping[str, str]) -> list[int]:

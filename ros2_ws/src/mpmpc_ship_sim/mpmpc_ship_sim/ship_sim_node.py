@@ -90,7 +90,7 @@ class ShipSimNode(Node):
 
     def publish_sample(self, k: int, stamp: int) -> None:
         roll, pitch = self.ship.attitude(k)
-        measured = self.imu.measure_orientation(roll, pitch, k)
+        measured = self.imu.output_orientation(roll, pitch, k, self.ship.attitude)   # imu.latency_samples late
         self.imu_pub.publish(self.imu_writer.encode(stamp, measured))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
         self.pose_pub.publish(self.pose_writer.encode(stamp, [*position.tolist(), *quaternion_from_rpy(roll, pitch)]))
