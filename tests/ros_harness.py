@@ -26,7 +26,7 @@ from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
 from mpmpc_common.kinematics import stabilizing_leg_lengths
 from mpmpc_common.node_runtime import freeze_startup_heap, make_executor
-from mpmpc_common.parameters import ar_lag_spacing
+from mpmpc_common.parameters import ar_lag_spacing, forecast_horizon
 from mpmpc_common.ros_interface import (
     DATA_QOS,
     DIAGNOSTICS,
@@ -259,7 +259,7 @@ class ControllerProbe:
         self.dt_ns, self.timeout_ns = int(round(params['timing.sample_time_s'] * 1e9)), int(
             params['plant.command_timeout_s'] * 1e9)
         self.stamp = ProbeStamps(ros, int(lead_s * 1e9))
-        self.horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+        self.horizon = forecast_horizon(params)
         self.imu_pub, self.forecast_pub = ros.publisher(Imu, IMU), ros.publisher(Path, FORECAST)
         self.legs_pub = ros.publisher(JointState, LEG_STATE)
         self.commands = ros.record(JointState, VALVE_COMMAND)

@@ -135,7 +135,7 @@ def saturation_flags(params: Mapping, measured: np.ndarray, forecast: np.ndarray
     params : mapping
         Validated flat parameters of the run.
     measured : (n, 2) IMU roll, pitch [rad]
-    forecast : (n, N_d + N_p, 2) forecast attitudes [rad] (NaN when none)
+    forecast : (n, H, 2) forecast attitudes [rad] (NaN when none; H: ``parameters.forecast_horizon``)
     used_forecast : (n,) bool, whether MPMPC ran on the forecast of the sample
     legs_m : (n, 6) measured legs [m]
     valve : (n, 6) valve commands
@@ -148,13 +148,16 @@ def saturation_flags(params: Mapping, measured: np.ndarray, forecast: np.ndarray
     limits = SaturationLimits.from_params(params)
     geometry = PlatformGeometry.from_params(params)
     depth = params['ship.rotation_centre_depth_m']
-    delay = params['controller.model.delay_steps']
+    delays = params['controller.model.delay_steps'] + np.array(params['controller.legs.extra_delay_steps'])
     used = np.asarray(used_forecast, dtype=bool)
-    # The reference each step tracked: r(k) of the measured attitude, or the forecast past the delay.
+    # The reference each step tracked: r(k) of the measured attitude, or the forecast past each leg's delay.
     limited = limits.outside_stroke(
         stabilizing_leg_lengths(geometry, measured[:, 0], measured[:, 1], depth)[:, None, :])
-    ahead = forecast[used, delay:delay + params['controller.prediction_horizon']]
-    limited[used] = limits.outside_stroke(stabilizing_leg_lengths(geometry, ahead[..., 0], ahead[..., 1], depth))
+    for delay in np.unique(delays):
+        legs = delays == delay
+        ahead = forecast[used, delay:delay + params['controller.prediction_horizon']]
+        cut = limits.outside_stroke(stabilizing_leg_lengths(geometry, ahead[..., 0], ahead[..., 1], depth))
+        limited[np.ix_(used, legs)] = cut[:, legs]
     return {'valve_clipped': limits.valve_clipped(valve), 'reference_limited': limited,
             'end_stop': limits.at_end_stop(legs_m)}
 

@@ -6,6 +6,12 @@ measured now. MPMPC (paper IV.B, FIGURE 14, eq. 25-29): the AR forecast of the
 next N_d + N_p attitudes is turned into leg trajectories R_p; the first N_d
 samples cover the HDU delay and samples N_d+1 ... N_d+N_p are the reference.
 Without a usable forecast, MPMPC falls back to the traditional reference.
+
+Per leg (``mpmpc_controller.leg_models``): a leg i with its own delay N_d + e_i
+(``controller.legs.extra_delay_steps``) tracks samples N_d+e_i+1 ... N_d+e_i+N_p
+of a forecast of N_d + max(e) + N_p; the legs of one delay share one vectorised
+MPC. Its command is divided by its gain scales, compensated for its valve's
+overlap and, with ``controller.adaptation.enabled``, its gains are estimated online.
 """
 from __future__ import annotations
 
@@ -21,6 +27,14 @@ from mpmpc_common.kinematics import stabilizing_form
 from mpmpc_common.kinematics_kernel import stabilizing_legs
 from mpmpc_common.linear_hdu import DiscreteHdu, hdu_from_params
 from mpmpc_common.parameters import forecast_horizon
+from mpmpc_controller.leg_models import (
+    DEADBAND_BAND,
+    FULL_OPENING,
+    GainAdaptation,
+    is_neutral,
+    leg_commands,
+    model_input_limit,
+)
 from mpmpc_controller.mpc import DelayAwareMpc
 
 MODES = ('mpc', 'mpmpc')
@@ -34,8 +48,8 @@ class ControlOutput:
     ----------
     valve : (6,) ndarray
         Valve commands u(k).
-    reference_m : (6, N_d + N_p) ndarray
-        Leg-length trajectory for k+1 ... k+N_d+N_p [m] (r(k) repeated for
+    reference_m : (6, H) ndarray
+        Leg-length trajectory for k+1 ... k+H, H = N_d + max(e) + N_p [m] (r(k) repeated for
         traditional MPC), already limited to the stroke.
     used_forecast : bool
         False when MPMPC had no usable forecast and ran as traditional MPC.
@@ -61,7 +75,7 @@ class StabilizerController:
     prediction_horizon, control_horizon : int
         N_p and N_c [samples].
     horizon : int
-        Length of the forecast MPMPC takes and of the leg reference, N_d + N_p [samples]
+        Length of the forecast MPMPC takes and of the leg reference, N_d + max(e) + N_p [samples]
         (:func:`mpmpc_common.parameters.forecast_horizon`).
     weight : float
     observer_poles : sequence of float
@@ -76,14 +90,30 @@ class StabilizerController:
         Velocity gain of extension over retraction the controller assumes (1: eq. 10's one
         model for both directions); the commands are scaled by direction so that the model's
         mean gain holds both ways (:func:`valve_command`).
+    extension_gain_scale, retraction_gain_scale : (6,) sequence of float
+        Each leg's velocity gain per direction relative to the model's; its command is divided by it.
+    extra_delay_steps : (6,) sequence of int
+        e_i: each leg's delay is N_d + e_i; the legs of one delay share one ``DelayAwareMpc``.
+    overlap : (6,) sequence of float
+        Each leg's valve overlap as a fraction of the full opening, compensated in the command
+        (:func:`mpmpc_controller.leg_models.deadband_inverse`).
+    adaptation : (forgetting, (low, high)) or None
+        Online RLS of each leg's gain corrections (:class:`mpmpc_controller.leg_models.GainAdaptation`);
+        None: the gains are fixed.
     """
 
     def __init__(self, geometry: PlatformGeometry, model: DiscreteHdu, mode: str, prediction_horizon: int,
                  control_horizon: int, horizon: int, weight: float, observer_poles, valve_limit: float,
                  rotation_centre_depth_m: float, constraints: str = 'clip', leg_speed_limit_mps: float = np.inf,
-                 extension_gain_ratio: float = 1.0):
+                 extension_gain_ratio: float = 1.0, extension_gain_scale=(1.0,) * 6,
+                 retraction_gain_scale=(1.0,) * 6, extra_delay_steps=(0,) * 6, overlap=(0.0,) * 6,
+                 adaptation: tuple[float, tuple[float, float]] | None = None):
         if mode not in MODES:
             raise ValueError(f"controller.mode: {mode!r} is not one of {', '.join(MODES)}")
+        extra = np.array(extra_delay_steps, dtype=np.int64)
+        if extra.shape != (6,) or extra.min() < 0 or horizon < model.delay_steps + extra.max() + prediction_horizon:
+            raise ValueError(f'extra_delay_steps {extra_delay_steps}: six whole samples >= 0 whose largest, '
+                             f'with N_d + N_p, fits the horizon {horizon}')
         self.geometry = geometry
         self.mode = mode
         self.delay_steps = model.delay_steps
@@ -96,35 +126,96 @@ class StabilizerController:
         self._stroke = (geometry.leg_min_m, geometry.leg_max_m)
         stroke_mm = ((geometry.leg_min_m - self._home) * self._mm, (geometry.leg_max_m - self._home) * self._mm)
         self.direction_scale = direction_scales(extension_gain_ratio)
+        self.leg_delays = model.delay_steps + extra             # N_d + e_i: each leg's first tracked sample
+        self.valve_limit = float(valve_limit)
+        self._gain_e = np.array(extension_gain_scale, dtype=float)
+        self._gain_r = np.array(retraction_gain_scale, dtype=float)
+        self._overlap_units = np.array(overlap, dtype=float) * FULL_OPENING
+        # Neutral legs and no adaptation: today's command path, bit for bit.
+        self._per_leg = adaptation is not None or not is_neutral(self._gain_e, self._gain_r, self._overlap_units)
         # The MPC's input is the model's; its limit is the one whose scaled command stays in the valve's.
-        self.mpc = DelayAwareMpc(model, prediction_horizon, control_horizon, weight, observer_poles,
-                                 valve_limit / max(self.direction_scale), n_legs=6, constraints=constraints,
-                                 stroke_mm=stroke_mm, speed_limit_mm_s=leg_speed_limit_mps * self._mm)
+        self.groups: list[tuple[np.ndarray, DelayAwareMpc]] = []
+        for delay in sorted(set(self.leg_delays.tolist())):
+            legs = np.flatnonzero(self.leg_delays == delay)
+            limit = model_input_limit(valve_limit, self.direction_scale, self._gain_e[legs], self._gain_r[legs],
+                                      self._overlap_units[legs])
+            self.groups.append((legs, DelayAwareMpc(model, prediction_horizon, control_horizon, weight,
+                                                    observer_poles, limit, n_legs=legs.size,
+                                                    model_delay_steps=int(delay), constraints=constraints,
+                                                    stroke_mm=stroke_mm,
+                                                    speed_limit_mm_s=leg_speed_limit_mps * self._mm)))
+        self._all_legs = len(self.groups) == 1
+        self.adaptation = None if adaptation is None else GainAdaptation(
+            model, self.leg_delays, self._gain_e, self._gain_r, adaptation[0], adaptation[1])
+        self._valve, self._delivered = np.empty(6), np.empty(6)
         self._no_forecast = np.empty((0, 2))
         # Loads (or compiles) the kernels now, not inside the first step.
         self._inputs(np.zeros((horizon, 2)), np.zeros(2), np.full(6, self._home))
         valve_command(np.zeros(6), self.direction_scale)
+        if self._per_leg:
+            self._leg_commands(np.zeros(6))
 
     @classmethod
     def from_params(cls, params: Mapping, mode: str | None = None) -> 'StabilizerController':
         """Controller of the parameter set; ``mode`` overrides ``controller.mode``."""
+        adaptation = None
+        if params['controller.adaptation.enabled']:
+            adaptation = params['controller.adaptation.forgetting'], tuple(params['controller.adaptation.gain_bounds'])
         return cls(PlatformGeometry.from_params(params), hdu_from_params(params),
                    mode or params['controller.mode'], params['controller.prediction_horizon'],
                    params['controller.control_horizon'], forecast_horizon(params), params['controller.du_weight'],
                    params['controller.observer_poles'], params['controller.valve_limit'],
                    params['ship.rotation_centre_depth_m'], params['controller.constraints'],
-                   params['controller.leg_speed_limit_mps'], params['controller.model.extension_gain_ratio'])
+                   params['controller.leg_speed_limit_mps'], params['controller.model.extension_gain_ratio'],
+                   params['controller.legs.extension_gain_scale'], params['controller.legs.retraction_gain_scale'],
+                   params['controller.legs.extra_delay_steps'], params['controller.legs.overlap'], adaptation)
+
+    @property
+    def mpc(self) -> DelayAwareMpc:
+        """The one MPC of all six legs (they share a delay); with several delays, see :attr:`groups`."""
+        if not self._all_legs:
+            raise AttributeError('the legs have several delays: one MPC per delay, in groups')
+        return self.groups[0][1]
+
+    @property
+    def gain_scales(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each leg's extension and retraction gain scale in use (6,), (6,) [-] (the adapted ones if adapting)."""
+        if self.adaptation is not None:
+            return self.adaptation.extension_gain, self.adaptation.retraction_gain
+        return self._gain_e.copy(), self._gain_r.copy()
 
     def reset(self, leg_lengths_m: np.ndarray) -> None:
         """Start with the legs at rest at ``leg_lengths_m`` (6,)."""
-        self.mpc.reset((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
+        y_mm = (np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm
+        if self._all_legs:
+            self.groups[0][1].reset(y_mm)
+        else:
+            for legs, mpc in self.groups:
+                mpc.reset(y_mm[legs])
+        if self.adaptation is not None:
+            self.adaptation.reset(y_mm)
 
     def hold(self, leg_lengths_m: np.ndarray) -> None:
         """A sample skipped (its command would be late): the loops advance with a zero increment.
 
         The plant held the last command over it; ``leg_lengths_m`` (6,) [m] is the latest measurement.
         """
-        self.mpc.hold((np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm)
+        y_mm = (np.asarray(leg_lengths_m, dtype=float) - self._home) * self._mm
+        if self._all_legs:
+            self.groups[0][1].hold(y_mm)
+        else:
+            for legs, mpc in self.groups:
+                mpc.hold(y_mm[legs])
+        if self.adaptation is not None:             # the valves held their command: the models see it again
+            self.adaptation.update(y_mm, learn=False)
+            self.adaptation.push(self.adaptation.last_input())
+
+    def _leg_commands(self, u: np.ndarray) -> np.ndarray:
+        """The valve commands of the model inputs ``u`` (6,) with each leg's gains and overlap."""
+        gain_e, gain_r = self.gain_scales
+        leg_commands(np.array(u, dtype=float), self.direction_scale[0], self.direction_scale[1], gain_e, gain_r,
+                     self._overlap_units, DEADBAND_BAND, self.valve_limit, self._valve, self._delivered)
+        return self._valve.copy()
 
     def _inputs(self, forecast: np.ndarray, measured_attitude: np.ndarray,
                 leg_lengths_m: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -137,15 +228,15 @@ class StabilizerController:
         on_forecast = _step_inputs(np.array(forecast, dtype=float, order='C'),
                                    np.array(measured_attitude, dtype=float, order='C'),
                                    np.array(leg_lengths_m, dtype=float, order='C'), self._form, *self._stroke,
-                                   self._home, self._mm, self.delay_steps, trajectory, reference_mm, y_mm, limited)
+                                   self._home, self._mm, self.leg_delays, trajectory, reference_mm, y_mm, limited)
         return on_forecast, trajectory, reference_mm, y_mm, limited
 
     def _takes(self, forecast: np.ndarray | None) -> bool:
-        """MPMPC, and a forecast of (N_d + N_p, 2) attitudes (finite or not)."""
+        """MPMPC, and a forecast of (H, 2) attitudes (finite or not)."""
         return self.mode == 'mpmpc' and forecast is not None and np.shape(forecast) == (self.horizon, 2)
 
     def uses(self, forecast: np.ndarray | None) -> bool:
-        """Whether :meth:`step` would run on ``forecast``: MPMPC, and (N_d + N_p, 2) finite attitudes."""
+        """Whether :meth:`step` would run on ``forecast``: MPMPC, and (H, 2) finite attitudes."""
         return self._takes(forecast) and bool(np.isfinite(forecast).all())
 
     def step(self, leg_lengths_m: np.ndarray, measured_attitude: np.ndarray,
@@ -158,8 +249,8 @@ class StabilizerController:
             Measured leg lengths y(k) [m].
         measured_attitude : (2,) ndarray
             IMU roll and pitch at k [rad] (traditional MPC's r(k)).
-        forecast : (N_d + N_p, 2) ndarray or None
-            Predicted roll and pitch at k+1 ... k+N_d+N_p [rad]; None (or a
+        forecast : (H, 2) ndarray or None
+            Predicted roll and pitch at k+1 ... k+H, H = N_d + max(e) + N_p [rad]; None (or a
             non-finite one) makes MPMPC fall back to traditional MPC.
 
         Returns
@@ -169,8 +260,20 @@ class StabilizerController:
         # The kernel tests finiteness itself: uses()'s numpy test would cost as much as the kernel.
         on_forecast, trajectory, reference_mm, y_mm, limited = self._inputs(
             forecast if self._takes(forecast) else self._no_forecast, measured_attitude, leg_lengths_m)
-        u = self.mpc.step(y_mm, reference_mm)
-        return ControlOutput(valve_command(u, self.direction_scale), trajectory, on_forecast, limited)
+        if self._all_legs:
+            u = self.groups[0][1].step(y_mm, reference_mm)
+        else:
+            u = np.empty(6)
+            for legs, mpc in self.groups:
+                u[legs] = mpc.step(y_mm[legs], reference_mm[legs])
+        if not self._per_leg:
+            return ControlOutput(valve_command(u, self.direction_scale), trajectory, on_forecast, limited)
+        if self.adaptation is not None:             # the gains of sample k from the legs measured at k
+            self.adaptation.update(y_mm)
+        valve = self._leg_commands(u)
+        if self.adaptation is not None:
+            self.adaptation.push(self._delivered)
+        return ControlOutput(valve, trajectory, on_forecast, limited)
 
 
 def direction_scales(extension_gain_ratio: float) -> tuple[float, float]:
@@ -200,13 +303,13 @@ def _scale_by_direction(u: np.ndarray, extension: float, retraction: float, out:
 
 @njit(cache=True)
 def _step_inputs(forecast: np.ndarray, measured: np.ndarray, legs_m: np.ndarray, form: np.ndarray, leg_min_m: float,
-                 leg_max_m: float, home_m: float, mm_per_m: float, delay: int, trajectory: np.ndarray,
+                 leg_max_m: float, home_m: float, mm_per_m: float, delays: np.ndarray, trajectory: np.ndarray,
                  reference_mm: np.ndarray, y_mm: np.ndarray, limited: np.ndarray) -> bool:
     """:meth:`StabilizerController._inputs` into the arrays given; True if on the forecast.
 
-    A ``forecast`` (N_d + N_p, 2) all finite gives the trajectory, whose samples N_d+1 .. N_d+N_p are the
-    reference; otherwise (none: (0, 2)) the legs of the ``measured`` attitude (2,) are the whole
-    trajectory. One kernel for what cost a dozen small numpy calls (~25 us a step).
+    A ``forecast`` (H, 2) all finite gives the trajectory, whose samples d_i+1 .. d_i+N_p are leg i's
+    reference (``delays`` (6,) int: d_i = N_d + e_i); otherwise (none: (0, 2)) the legs of the ``measured``
+    attitude (2,) are the whole trajectory. One kernel for what cost a dozen small numpy calls (~25 us a step).
     """
     on_forecast = forecast.shape[0] == trajectory.shape[1]
     for k in range(forecast.shape[0]):
@@ -215,14 +318,13 @@ def _step_inputs(forecast: np.ndarray, measured: np.ndarray, legs_m: np.ndarray,
     cut = np.empty((6, horizon), dtype=np.bool_)
     if on_forecast:
         stabilizing_legs(forecast, form, leg_min_m, leg_max_m, trajectory, cut)
-        first = delay
     else:
         stabilizing_legs(measured.reshape(1, 2), form, leg_min_m, leg_max_m, trajectory[:, :1], cut[:, :1])
         for j in range(1, horizon):
             trajectory[:, j] = trajectory[:, 0]
             cut[:, j] = cut[:, 0]
-        first = 0
     for i in range(6):
+        first = delays[i] if on_forecast else 0
         limited[i] = False
         for j in range(reference_mm.shape[1]):
             reference_mm[i, j] = (trajectory[i, first + j] - home_m) * mm_per_m
