@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Mapping
+from typing import Callable, Mapping
 
 import numpy as np
 import scipy.linalg
@@ -272,6 +272,242 @@ def extension_gain_ratio(plant: Plant, sample_time_s: float, leg: int = 0, valve
     return float(speeds[0] / -speeds[1])
 
 
+def _drive_one_leg(plant: Plant, leg: int, command: np.ndarray, position_gain_per_mm: float,
+                   settle_s: float, sample_time_s: float) -> np.ndarray:
+    """Displacement y(k) [mm] (N,) of ``leg`` under ``command`` (N,), the other legs held.
+
+    As :func:`run_experiment`: the ship still, every leg held by the weak position feedback for
+    ``settle_s`` first; then ``leg`` gets ``command`` alone (no feedback, so the command is what the
+    valve is given) and the others keep the feedback. y(k) is measured before u(k) is applied,
+    from the length at the end of the settling.
+    """
+    n_settle = int(round(settle_s / sample_time_s))
+    start = np.array(plant.lengths_m, dtype=float)
+    lengths = start.copy()
+    trace = np.empty(command.size)
+    for k in range(n_settle + command.size):
+        if not np.all(np.isfinite(lengths)):
+            raise IdentificationError(f'the plant reported leg lengths {lengths} at sample {k}')
+        u = -position_gain_per_mm * (lengths - start) * MM_PER_M
+        if k >= n_settle:
+            trace[k - n_settle] = lengths[leg]
+            u[leg] = command[k - n_settle]
+        lengths = plant.step(u, (0.0, 0.0))
+    return (trace - trace[0]) * MM_PER_M
+
+
+@dataclass(frozen=True)
+class DirectionGains:
+    """Steady velocity gains of one leg per direction, beyond any valve overlap.
+
+    Attributes
+    ----------
+    extension_mm_s, retraction_mm_s : float
+        d(speed) / d(input) while extending and while retracting [mm/s per input unit], both > 0.
+    openings : (2,) tuple of float
+        The two inputs each direction was held at [input units].
+    speeds_mm_s : (4,) tuple of float
+        Steady speeds at +o1, +o2, -o1, -o2 [mm/s].
+    """
+
+    extension_mm_s: float
+    retraction_mm_s: float
+    openings: tuple[float, float]
+    speeds_mm_s: tuple[float, float, float, float]
+
+    @property
+    def ratio(self) -> float:
+        """Extension over retraction gain [-] (``controller.model.extension_gain_ratio``)."""
+        return self.extension_mm_s / self.retraction_mm_s
+
+    @property
+    def mean_mm_s(self) -> float:
+        """Mean of the two gains [mm/s per input unit]: the K that the ratio splits into 2rK/(1+r), 2K/(1+r)."""
+        return 0.5 * (self.extension_mm_s + self.retraction_mm_s)
+
+
+def direction_gains(plant: Plant, sample_time_s: float, leg: int = 0, openings: tuple[float, float] = (0.3, 0.6),
+                    hold_s: float = 0.5, position_gain_per_mm: float = 0.02, settle_s: float = 2.0) -> DirectionGains:
+    """Each direction's velocity gain from steady speeds at two openings (:func:`extension_gain_ratio` twice).
+
+    The leg is held at +o1, +o2, -o1, -o2 for ``hold_s`` each (the others held, ship still); each
+    speed is the slope of its hold's last half. The gain is the speed difference over the opening
+    difference, so a valve overlap, a null bias or a hysteresis (the same offset at both openings
+    of one direction, both reached from the same side) drops out.
+
+    Parameters
+    ----------
+    openings : (o1, o2)
+        0 < o1 < o2 [input units]; o1 must lie beyond the overlap.
+
+    Returns
+    -------
+    DirectionGains
+
+    Raises
+    ------
+    IdentificationError
+        When the leg does not move faster at the larger opening in either direction.
+    """
+    o1, o2 = openings
+    if not 0.0 < o1 < o2:
+        raise ValueError(f'openings must be 0 < o1 < o2, got {openings}')
+    n_hold = int(round(hold_s / sample_time_s))
+    command = np.repeat([o1, o2, -o1, -o2], n_hold)
+    y = _drive_one_leg(plant, leg, np.r_[command, 0.0], position_gain_per_mm, settle_s, sample_time_s)
+    t = np.arange(n_hold - n_hold // 2) * sample_time_s
+    speeds = [float(np.polyfit(t, y[(i + 1) * n_hold - t.size + 1:(i + 1) * n_hold + 1], 1)[0]) for i in range(4)]
+    extension, retraction = (speeds[1] - speeds[0]) / (o2 - o1), (speeds[2] - speeds[3]) / (o2 - o1)
+    if not (extension > 0.0 and retraction > 0.0):
+        raise IdentificationError(f'leg {leg + 1} did not move faster at +-{o2} than at +-{o1} '
+                                  f'(speeds {np.round(speeds, 3).tolist()} mm/s)')
+    return DirectionGains(float(extension), float(retraction), (float(o1), float(o2)),
+                          tuple(speeds))
+
+
+#: Valve input at the full spool opening [input units]: the unit of ``controller.legs.overlap``.
+FULL_OPENING_INPUT = 10.0
+
+
+@dataclass(frozen=True)
+class OverlapEstimate:
+    """The command band in which one leg does not move, from a slow triangular ramp.
+
+    Attributes
+    ----------
+    overlap : float
+        Half-width of the band as a fraction of the full opening [-] (``controller.legs.overlap``).
+    null_offset : float
+        Centre of the band as a fraction of the full opening [-]: the command at which the spool
+        sits centred (minus the valve's null bias).
+    edges : (2, 2) tuple
+        (lower, upper) band edge on the falling and on the rising sweep [input units], the
+        command delayed by the leg's dead time.
+    gains_mm_s : (2, 2) tuple
+        (retraction, extension) slope of speed over command beyond the band, per sweep
+        [mm/s per input unit].
+    creep_mm_s : float
+        Median |speed| in the middle half of the band [mm/s] (leakage under the load); 0 without a band.
+    command : (N,) ndarray
+        The ramp [input units].
+    displacement_mm : (N,) ndarray
+        The leg's displacement y(k) [mm].
+    """
+
+    overlap: float
+    null_offset: float
+    edges: tuple[tuple[float, float], tuple[float, float]]
+    gains_mm_s: tuple[tuple[float, float], tuple[float, float]]
+    creep_mm_s: float
+    command: np.ndarray
+    displacement_mm: np.ndarray
+
+    @property
+    def sweep_offset(self) -> float:
+        """Half the shift of the band between the rising and the falling sweep [input units]:
+        the hysteresis half-width plus the lag the delay shift does not cover."""
+        return 0.25 * (sum(self.edges[1]) - sum(self.edges[0]))
+
+
+def ramp_command(amplitude: float, rate_per_s: float, sample_time_s: float, rest_s: float = 0.3) -> np.ndarray:
+    """The triangle 0 -> +A -> -A -> +A -> 0 at ``rate_per_s``, then ``rest_s`` at 0 [input units], (N,)."""
+    n = int(round(amplitude / rate_per_s / sample_time_s))
+    quarter = np.linspace(0.0, amplitude, n + 1)
+    down = quarter[::-1][1:]
+    return np.r_[quarter[1:], down, -quarter[1:], -down, quarter[1:], down,
+                 np.zeros(int(round(rest_s / sample_time_s)))]
+
+
+_SLOPE_WINDOW = 7      # half-length of the Savitzky-Golay speed estimate [samples]
+
+
+def estimate_overlap(command: np.ndarray, displacement_mm: np.ndarray, sample_time_s: float, delay_steps: int,
+                     turn_s: float = 0.15, moving_fraction: float = 0.2) -> OverlapEstimate:
+    """The band of :class:`OverlapEstimate` from a ramp record (:func:`ramp_command`).
+
+    The speed (a 15-sample Savitzky-Golay slope of y) is compared with the command ``delay_steps + 1``
+    samples earlier, the one that moves the leg at k. On each sweep (+A -> -A, then -A -> +A), each side
+    of the band where the leg moves at least ``moving_fraction`` of that side's largest speed, and
+    ``turn_s`` after the sweep's turn, is fitted with a line speed = g (u - e): its zero e is the
+    band's edge. The lag a sweep leaves shifts both edges alike, so each sweep's width is the band's;
+    the centre is the mean of both sweeps. A linear leg gives a band of width 0.
+
+    Parameters
+    ----------
+    command, displacement_mm : (N,) ndarray
+        [input units], [mm].
+    sample_time_s : float
+    delay_steps : int
+        The leg's identified delay [samples].
+    turn_s : float
+        Left out after each turn of the ramp [s].
+    moving_fraction : float
+        Speeds below this fraction of the side's largest are not fitted (the band's knee) [-].
+
+    Returns
+    -------
+    OverlapEstimate
+
+    Raises
+    ------
+    IdentificationError
+        When a side has too few moving samples (the band is as wide as the ramp).
+    """
+    speed = scipy.signal.savgol_filter(displacement_mm, 2 * _SLOPE_WINDOW + 1, 2, deriv=1, delta=sample_time_s)
+    shift = delay_steps + 1
+    u = np.r_[np.full(shift, command[0]), command[:-shift]]          # u(k - d - 1)
+    n_turn = int(round(turn_s / sample_time_s))
+    top = int(np.argmax(command))
+    bottom = top + int(np.argmin(command[top:]))
+    top2 = bottom + int(np.argmax(command[bottom:]))
+    peak = float(command[top])
+    edges, gains, inside = [], [], np.zeros(u.size, dtype=bool)
+    for first, last in ((top, bottom), (bottom, top2)):              # the falling sweep, then the rising one
+        sweep = np.zeros(u.size, dtype=bool)
+        sweep[first + shift + n_turn:last + shift - _SLOPE_WINDOW] = True      # the slope window must not span a turn
+        sweep_edges, sweep_gains = {}, {}
+        for side in (-1.0, 1.0):
+            moving = sweep & (np.sign(speed) == side)
+            if moving.any():
+                moving &= np.abs(speed) >= moving_fraction * np.abs(speed[moving]).max()
+            if moving.sum() < 5:
+                raise IdentificationError(f'the leg moved on only {int(moving.sum())} samples of one side of the '
+                                          f'ramp to +-{peak:g}: the band is as wide as the ramp')
+            gain, intercept = np.polyfit(u[moving], speed[moving], 1)
+            sweep_edges[side], sweep_gains[side] = -intercept / gain, gain
+        edges.append((float(sweep_edges[-1.0]), float(sweep_edges[1.0])))
+        gains.append((float(sweep_gains[-1.0]), float(sweep_gains[1.0])))
+        quarter = 0.25 * (sweep_edges[1.0] - sweep_edges[-1.0])     # the middle half: clear of the knees
+        inside |= sweep & (u > sweep_edges[-1.0] + quarter) & (u < sweep_edges[1.0] - quarter)
+    half_width = max(0.25 * sum(hi - lo for lo, hi in edges), 0.0)
+    centre = 0.25 * sum(lo + hi for lo, hi in edges)
+    creep = float(np.median(np.abs(speed[inside]))) if inside.any() else 0.0
+    return OverlapEstimate(half_width / FULL_OPENING_INPUT, centre / FULL_OPENING_INPUT, tuple(edges), tuple(gains),
+                           creep, np.asarray(command, dtype=float), np.asarray(displacement_mm, dtype=float))
+
+
+def overlap_experiment(plant: Plant, sample_time_s: float, leg: int, delay_steps: int, amplitude: float = 1.0,
+                       rate_per_s: float = 2.0, position_gain_per_mm: float = 0.02,
+                       settle_s: float = 2.0) -> OverlapEstimate:
+    """Drive ``leg`` with :func:`ramp_command` (the others held, ship still) and find its band.
+
+    Deterministic (nothing seeded). At the defaults the ramp spans +-1 input unit (10 % of the full
+    opening: overlaps up to about 5 %) at 2 units/s, 5 s and about 50 mm of travel at eq. 10's gain.
+
+    Parameters
+    ----------
+    plant : Plant
+        A fresh plant.
+    delay_steps : int
+        The leg's delay [samples] (:func:`identify`).
+    amplitude, rate_per_s : float
+        Ramp peak [input units] and slope [input units/s].
+    """
+    command = ramp_command(amplitude, rate_per_s, sample_time_s)
+    y = _drive_one_leg(plant, leg, command, position_gain_per_mm, settle_s, sample_time_s)
+    return estimate_overlap(command, y, sample_time_s, delay_steps)
+
+
 # -- ARX and the delay ------------------------------------------------------------
 def arx_fit(u: np.ndarray, y: np.ndarray, delay_steps: int, bias_from: int | None = None, na: int = 3,
             nb: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
@@ -411,8 +647,18 @@ def simulate(model: HduModel, u: np.ndarray) -> np.ndarray:
     (N,) ndarray
         y(k) [mm]; y(0) = 0.
     """
+    return _simulate_discrete(model, _zoh(model), u)
+
+
+def _zoh(model: HduModel) -> tuple[np.ndarray, np.ndarray]:
+    # The ZOH discretisation (numerator, denominator) of the model's rational part.
     num_d, den_d, _ = scipy.signal.cont2discrete(([model.numerator], list(model.denominator)),
                                                  model.sample_time_s, method='zoh')
+    return num_d, den_d
+
+
+def _simulate_discrete(model: HduModel, discrete: tuple[np.ndarray, np.ndarray], u: np.ndarray) -> np.ndarray:
+    num_d, den_d = discrete
     delayed = np.r_[np.zeros(model.delay_steps), u[:u.size - model.delay_steps]]
     return scipy.signal.lfilter(np.ravel(num_d), den_d, delayed)
 
@@ -455,10 +701,11 @@ def simulate_with_bias(model: HduModel, u: np.ndarray, bias_from: int | None,
     bias : float
         [input units]; 0 without ``bias_from``.
     """
-    simulated = simulate(model, u)
+    discrete = _zoh(model)              # once for both responses: the discretisation is most of the cost
+    simulated = _simulate_discrete(model, discrete, u)
     if bias_from is None:
         return simulated, 0.0
-    step_response = simulate(model, (np.arange(u.size) >= bias_from).astype(float))
+    step_response = _simulate_discrete(model, discrete, (np.arange(u.size) >= bias_from).astype(float))
     if bias is None:
         energy = step_response @ step_response
         bias = float((y - simulated) @ step_response / energy) if energy > 0.0 else 0.0
@@ -633,7 +880,8 @@ def identify(estimation: ExperimentRecord, validation: ExperimentRecord) -> Iden
 
 
 def identify_plant(params: Mapping, leg: int = 0, duration_s: float = 20.0, amplitude: float = 2.0,
-                   seed: int = 0, position_gain_per_mm: float = 0.02) -> IdentificationResult:
+                   seed: int = 0, position_gain_per_mm: float = 0.02,
+                   plant_factory: Callable[[], Plant] | None = None) -> IdentificationResult:
     """Identify leg ``leg`` of the plant of ``params`` (``plant.model``), as :func:`identify` does.
 
     The estimation record uses ``seed``, the validation record ``seed + 1``, each on a fresh
@@ -648,9 +896,127 @@ def identify_plant(params: Mapping, leg: int = 0, duration_s: float = 20.0, ampl
     duration_s, amplitude, position_gain_per_mm
         As :func:`run_experiment` [s, input units, input units per mm].
     seed : int
+    plant_factory : callable, optional
+        Makes each fresh plant (default: ``make_plant(params, (0, 0))``).
     """
     dt = params['timing.sample_time_s']
-    records = [run_experiment(make_plant(params, (0.0, 0.0)), dt, leg, duration_s, amplitude, s,
-                              position_gain_per_mm) for s in (seed, seed + 1)]
-    ratio = extension_gain_ratio(make_plant(params, (0.0, 0.0)), dt, leg, position_gain_per_mm=position_gain_per_mm)
+    fresh = plant_factory or (lambda: make_plant(params, (0.0, 0.0)))
+    records = [run_experiment(fresh(), dt, leg, duration_s, amplitude, s, position_gain_per_mm)
+               for s in (seed, seed + 1)]
+    ratio = extension_gain_ratio(fresh(), dt, leg, position_gain_per_mm=position_gain_per_mm)
     return replace(identify(*records), extension_gain_ratio=ratio)
+
+
+# -- every leg ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class LegIdentification:
+    """One leg's experiment: its model and delay, its direction gains and its valve band.
+
+    Attributes
+    ----------
+    result : IdentificationResult
+        The white-noise identification of the leg (:func:`identify_plant`).
+    gains : DirectionGains
+        Extension and retraction gain beyond the band (:func:`direction_gains`).
+    band : OverlapEstimate
+        Overlap and null offset (:func:`overlap_experiment`).
+    """
+
+    result: IdentificationResult
+    gains: DirectionGains
+    band: OverlapEstimate
+
+    @property
+    def leg(self) -> int:
+        """Leg index 0..5."""
+        return self.result.estimation.leg
+
+    @property
+    def delay_steps(self) -> int:
+        """The identified delay [samples]."""
+        return self.result.model.delay_steps
+
+
+def identify_leg(params: Mapping, leg: int, duration_s: float = 20.0, amplitude: float = 2.0, seed: int = 0,
+                 position_gain_per_mm: float = 0.02,
+                 plant_factory: Callable[[], Plant] | None = None) -> LegIdentification:
+    """Every number the controller takes per leg, each experiment on a fresh plant of ``params``.
+
+    The white-noise records (:func:`identify_plant`, the same as a single-leg run) give the model and
+    the delay; the delayed ramp (:func:`overlap_experiment`) the band; holds 0.3 and 0.6 input units
+    beyond the band (:func:`direction_gains`) the two gains.
+    Deterministic for a given ``seed``; ``plant_factory`` as :func:`identify_plant`.
+    """
+    dt = params['timing.sample_time_s']
+    fresh = plant_factory or (lambda: make_plant(params, (0.0, 0.0)))
+    result = identify_plant(params, leg, duration_s, amplitude, seed, position_gain_per_mm, fresh)
+    band = overlap_experiment(fresh(), dt, leg, result.model.delay_steps,
+                              position_gain_per_mm=position_gain_per_mm)
+    beyond = FULL_OPENING_INPUT * (band.overlap + abs(band.null_offset))
+    gains = direction_gains(fresh(), dt, leg, (beyond + 0.3, beyond + 0.6),
+                            position_gain_per_mm=position_gain_per_mm)
+    return LegIdentification(result, gains, band)
+
+
+@dataclass(frozen=True)
+class CommonModel:
+    """The model every leg shares and each leg's corrections of it (``controller.model``, ``controller.legs``).
+
+    Attributes
+    ----------
+    model : HduModel
+        The reference leg's pole pair and slow pole, its mean direction gain K = b0 / a1 and the
+        smallest delay of all legs.
+    extension_gain_ratio : float
+        The reference leg's r = extension / retraction gain.
+    reference_leg : int
+        Index 0..5 of the leg the model is taken from.
+    extension_gain_scale, retraction_gain_scale : (n,) tuple of float
+        Each leg's gain over the model's 2 r K / (1 + r) and 2 K / (1 + r) [-].
+    extra_delay_steps : (n,) tuple of int
+        Each leg's delay minus the model's [samples], >= 0.
+    overlap : (n,) tuple of float
+        Each leg's overlap, fraction of the full opening [-].
+    """
+
+    model: HduModel
+    extension_gain_ratio: float
+    reference_leg: int
+    extension_gain_scale: tuple[float, ...]
+    retraction_gain_scale: tuple[float, ...]
+    extra_delay_steps: tuple[int, ...]
+    overlap: tuple[float, ...]
+
+
+def _significant(x: float, digits: int = 6) -> float:
+    return float(f'{x:.{digits}g}')
+
+
+def common_model(legs: list[LegIdentification]) -> CommonModel:
+    """The common model of ``legs`` (in the order the controller numbers them) and each leg's corrections.
+
+    The reference is the leg of median mean gain (the lower of the middle two of six): a leg that
+    exists, so its pole pair and slow pole are one valve's and one cylinder's, not an average of
+    poles no leg has, and one odd leg (a slow valve, a worn seal) does not move it. Its gain is the
+    mean of its two direction gains beyond the band (what the command moves once the overlap is
+    compensated; the white-noise fit of a leg with overlap sees the band as a lower gain), its ratio
+    theirs, so its scales are 1. The delay is the smallest, so every extra delay is >= 0. The
+    numbers are rounded as the parameter file carries them (six significant digits, the ratio to
+    four decimals) and the scales are taken against the rounded model.
+    """
+    if not legs:
+        raise ValueError('no legs to make a common model of')
+    by_gain = sorted(legs, key=lambda leg: (leg.gains.mean_mm_s, leg.leg))
+    reference = by_gain[(len(by_gain) - 1) // 2]
+    fitted = reference.result.model
+    a1 = fitted.denominator[2]
+    model = HduModel(_significant(reference.gains.mean_mm_s * a1), tuple(_significant(a) for a in fitted.denominator),
+                     min(leg.delay_steps for leg in legs), fitted.sample_time_s)
+    ratio = round(reference.gains.ratio, 4)
+    gain = model.numerator / model.denominator[2]
+    extend, retract = 2.0 * ratio * gain / (1.0 + ratio), 2.0 * gain / (1.0 + ratio)
+    return CommonModel(model, ratio, reference.leg,
+                       tuple(round(leg.gains.extension_mm_s / extend, 4) for leg in legs),
+                       tuple(round(leg.gains.retraction_mm_s / retract, 4) for leg in legs),
+                       tuple(leg.delay_steps - model.delay_steps for leg in legs),
+                       tuple(round(min(max(leg.band.overlap, 0.0), 0.2), 5) for leg in legs))

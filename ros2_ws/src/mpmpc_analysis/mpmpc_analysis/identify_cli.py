@@ -11,6 +11,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Any, Mapping
 
 import matplotlib
 
@@ -19,9 +20,19 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from mpmpc_analysis.identification import EQ10, HduModel, IdentificationError, IdentificationResult, identify_plant  # noqa: E402
-from mpmpc_common import cli_args
-from mpmpc_common.parameters import ParameterError, load_parameters  # noqa: E402
+from mpmpc_analysis.identification import (  # noqa: E402
+    EQ10,
+    CommonModel,
+    HduModel,
+    IdentificationError,
+    IdentificationResult,
+    LegIdentification,
+    common_model,
+    identify_leg,
+    identify_plant,
+)
+from mpmpc_common import cli_args  # noqa: E402
+from mpmpc_common.parameters import ParameterError, load_parameters, read_ros_yaml  # noqa: E402
 
 PROG = 'mpmpc-identify'
 
@@ -31,14 +42,58 @@ def _significant(x: float) -> float:
     return float(f'{x:.6g}')
 
 
+def _model_section(model: HduModel, extension_gain_ratio: float) -> dict:
+    return {'numerator': [_significant(model.numerator)], 'denominator': [_significant(a) for a in model.denominator],
+            'delay_steps': model.delay_steps, 'extension_gain_ratio': round(extension_gain_ratio, 4)}
+
+
+def _ros_yaml(section: Mapping) -> str:
+    body = yaml.safe_dump(dict(section), default_flow_style=None, sort_keys=False)
+    return '/**:\n  ros__parameters:\n' + ''.join(f'    {line}\n' for line in body.splitlines())
+
+
 def parameter_yaml(model: HduModel, extension_gain_ratio: float) -> str:
     """A ROS 2 parameter file that makes ``model`` and the direction ratio the controller's HDU model."""
-    section = {'controller': {'model': {'numerator': [_significant(model.numerator)],
-                                        'denominator': [_significant(a) for a in model.denominator],
-                                        'delay_steps': model.delay_steps,
-                                        'extension_gain_ratio': round(extension_gain_ratio, 4)}}}
-    body = yaml.safe_dump(section, default_flow_style=None, sort_keys=False)
-    return '/**:\n  ros__parameters:\n' + ''.join(f'    {line}\n' for line in body.splitlines())
+    return _ros_yaml({'controller': {'model': _model_section(model, extension_gain_ratio)}})
+
+
+def legs_section(common: CommonModel) -> dict:
+    """``controller.model`` and ``controller.legs`` of a common model of all six legs, nested."""
+    return {'controller': {'model': _model_section(common.model, common.extension_gain_ratio),
+                           'legs': {'extension_gain_scale': list(common.extension_gain_scale),
+                                    'retraction_gain_scale': list(common.retraction_gain_scale),
+                                    'extra_delay_steps': list(common.extra_delay_steps),
+                                    'overlap': list(common.overlap)}}}
+
+
+def _nested(flat: Mapping[str, Any]) -> dict:
+    tree: dict = {}
+    for name, value in flat.items():
+        *path, leaf = name.split('.')
+        node = tree
+        for key in path:
+            node = node.setdefault(key, {})
+        node[leaf] = value
+    return tree
+
+
+def _merge(base: dict, top: Mapping) -> dict:
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(base.get(key), dict):
+            _merge(base[key], value)
+        else:
+            base[key] = value
+    return base
+
+
+def merged_parameter_yaml(base: Mapping[str, Any], section: Mapping, header: str) -> str:
+    """One ROS 2 parameter file: the flat overrides ``base`` (a --params file's), then ``section`` (nested) over them.
+
+    mpmpc-sim and the other tools take one --params file, so the identified controller is written
+    into a copy of the file the rig was identified with rather than beside it.
+    """
+    comment = ''.join(f'# {line}\n' for line in header.splitlines())
+    return comment + _ros_yaml(_merge(_nested(base), section))
 
 
 def _model_doc(model: HduModel) -> dict:
@@ -117,6 +172,104 @@ def format_table(doc: dict) -> str:
     return '\n'.join(lines)
 
 
+COMMON_MODEL_CHOICE = ("the leg of median mean gain (the lower middle of six): a real leg's pole pair and slow pole, "
+                       'not an average of poles no leg has, and not moved by one odd leg; its gain is the mean of '
+                       'its two direction gains beyond the valve band, its ratio theirs; the delay is the smallest '
+                       "leg's")
+
+
+def _leg_doc(leg: LegIdentification) -> dict:
+    r, g, b = leg.result, leg.gains, leg.band
+    return {'leg': leg.leg + 1, 'identified': _model_doc(r.model), 'input_bias': r.input_bias,
+            'arx_delay_steps': r.arx_delay_steps,
+            'fit': {'estimation_nrmse_percent': r.estimation_fit_percent,
+                    'validation_nrmse_percent': r.validation_fit_percent,
+                    'validation_eq11_error_percent': r.validation_eq11_percent},
+            'other_legs_max_mm': r.estimation.other_legs_max_mm,
+            'extension_gain_mm_s': g.extension_mm_s, 'retraction_gain_mm_s': g.retraction_mm_s,
+            'extension_gain_ratio': g.ratio, 'gain_openings': list(g.openings),
+            'steady_speeds_mm_s': list(g.speeds_mm_s),
+            'overlap': b.overlap, 'null_offset': b.null_offset,
+            'band_edges': {'falling_sweep': list(b.edges[0]), 'rising_sweep': list(b.edges[1])},
+            'ramp_gains_mm_s': {'falling_sweep': list(b.gains_mm_s[0]), 'rising_sweep': list(b.gains_mm_s[1])},
+            'sweep_offset': b.sweep_offset, 'creep_mm_s': b.creep_mm_s,
+            'ramp_displacement_max_mm': float(np.abs(b.displacement_mm).max())}
+
+
+def summarize_legs(legs: list[LegIdentification], common: CommonModel, plant_model: str, wall_s: float) -> dict:
+    """The ``--json`` document of ``--legs``: each leg, the common model and, for all six legs, controller.legs."""
+    est = legs[0].result.estimation
+    doc = {'plant_model': plant_model,
+           'experiment': {'sample_time_s': est.sample_time_s, 'estimation_seed': est.seed,
+                          'validation_seed': legs[0].result.validation.seed,
+                          'duration_s': est.valve_input.size * est.sample_time_s,
+                          'noise_amplitude': float(np.abs(est.excitation).max()),
+                          'ramp_amplitude': float(np.abs(legs[0].band.command).max())},
+           'normalisation': f'a1 = {EQ10.denominator[2]} (eq. 10)',
+           'legs': [_leg_doc(leg) for leg in legs],
+           'common': {'reference_leg': common.reference_leg + 1, 'choice': COMMON_MODEL_CHOICE,
+                      'model': _model_doc(common.model), 'extension_gain_ratio': common.extension_gain_ratio},
+           'corrections': {'legs': [leg.leg + 1 for leg in legs],
+                           'extension_gain_scale': list(common.extension_gain_scale),
+                           'retraction_gain_scale': list(common.retraction_gain_scale),
+                           'extra_delay_steps': list(common.extra_delay_steps),
+                           'overlap': list(common.overlap)},
+           'wall_s': wall_s}
+    if [leg.leg for leg in legs] == list(range(6)):
+        doc['parameters_yaml'] = _ros_yaml(legs_section(common))
+    else:
+        doc['parameters_yaml'] = parameter_yaml(common.model, common.extension_gain_ratio)
+    return doc
+
+
+def format_legs_table(doc: dict) -> str:
+    """The readable per-leg table of ``--legs``."""
+    e, c = doc['experiment'], doc['common']
+    lines = [f"plant {doc['plant_model']}, legs {', '.join(str(leg['leg']) for leg in doc['legs'])}: white noise "
+             f"+-{e['noise_amplitude']:.3g} input units, {e['duration_s']:g} s estimation "
+             f"(seed {e['estimation_seed']}) "
+             f"and validation (seed {e['validation_seed']}); ramp +-{e['ramp_amplitude']:g}; holds beyond the band",
+             f"{'leg':>3s}{'delay':>6s}{'K fit':>9s}{'w_n':>8s}{'zeta':>7s}{'fit %':>7s}{'K ext':>9s}{'K ret':>9s}"
+             f"{'ratio':>8s}{'overlap %':>10s}{'null %':>8s}{'creep':>7s}",
+             f"{'':3s}{'[T]':>6s}{'[mm/s]':>9s}{'[rad/s]':>8s}{'':7s}{'':7s}{'[mm/s]':>9s}{'[mm/s]':>9s}{'':8s}"
+             f"{'':10s}{'':8s}{'[mm/s]':>7s}"]
+    for leg in doc['legs']:
+        ch = leg['identified']['characteristics']
+        lines.append(f"{leg['leg']:3d}{ch['delay_steps']:6d}{ch['velocity_gain_mm_s']:9.3f}"
+                     f"{ch['natural_frequency_rad_s']:8.2f}{ch['damping_ratio']:7.3f}"
+                     f"{leg['fit']['validation_nrmse_percent']:7.2f}{leg['extension_gain_mm_s']:9.3f}"
+                     f"{leg['retraction_gain_mm_s']:9.3f}{leg['extension_gain_ratio']:8.4f}"
+                     f"{100 * leg['overlap']:10.3f}{100 * leg['null_offset']:8.3f}{leg['creep_mm_s']:7.3f}")
+    lines.append('(K fit: the white-noise model b0/a1; K ext, K ret: steady speed per input unit beyond the band; '
+                 'overlap, null: half-width and centre of the band, % of the full opening 10)')
+    ch = c['model']['characteristics']
+    lines.append(f"common model: leg {c['reference_leg']}, {COMMON_MODEL_CHOICE}")
+    lines.append(f"  K {ch['velocity_gain_mm_s']:.4f} mm/s per u, "
+                 f"extension_gain_ratio {c['extension_gain_ratio']:.4f}, "
+                 f"w_n {ch['natural_frequency_rad_s']:.3f} rad/s, zeta {ch['damping_ratio']:.4f}, "
+                 f"delay {ch['delay_steps']} samples")
+    k = doc['corrections']
+    for name in ('extension_gain_scale', 'retraction_gain_scale', 'extra_delay_steps', 'overlap'):
+        lines.append(f"  controller.legs.{name}: {k[name]}")
+    lines.append(f"identified in {doc['wall_s']:.2f} s")
+    lines.append('controller model and legs as a --params file:')
+    lines.append(doc['parameters_yaml'].rstrip('\n'))
+    return '\n'.join(lines)
+
+
+def _parse_legs(values: list[str]) -> list[int]:
+    """--legs: ``all`` or distinct numbers 1..6, as leg indices 0..5 (ValueError otherwise)."""
+    if values == ['all']:
+        return list(range(6))
+    try:
+        legs = [int(v) for v in values]
+    except ValueError:
+        raise ValueError(f"--legs takes 'all' or numbers 1..6, got {' '.join(values)}") from None
+    if not all(1 <= leg <= 6 for leg in legs) or len(set(legs)) != len(legs):
+        raise ValueError(f'--legs takes distinct numbers 1..6, got {" ".join(values)}')
+    return [leg - 1 for leg in legs]
+
+
 def write_figure(result: IdentificationResult, path: str) -> None:
     """FIGURE 10 style: measured vs identified displacement on the validation record, input and error."""
     val = result.validation
@@ -167,23 +320,48 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     try:
+        legs = _parse_legs(args.legs) if args.legs else None
+        if legs is not None and args.write_params and legs != list(range(6)):
+            raise ValueError('--write-params with --legs needs all six legs (--legs all): '
+                             'controller.legs has one value per leg')
         params = load_parameters(args.params)
+        base = read_ros_yaml(args.params) if args.params else {}
         started = time.perf_counter()
-        result = identify_plant(params, args.leg - 1, args.duration, args.amplitude, args.seed)
+        if legs is None:
+            result = identify_plant(params, args.leg - 1, args.duration, args.amplitude, args.seed)
+        else:
+            identified = [identify_leg(params, leg, args.duration, args.amplitude, args.seed) for leg in legs]
+            common = common_model(identified)
+            result = identified[0].result
     except (ParameterError, ValueError) as exc:     # make_plant refuses a plant.model it cannot build
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
     except IdentificationError as exc:
         print(f'{PROG}: identification failed: {exc}', file=sys.stderr)
         return 1
-    doc = summarize(result, params['plant.model'], time.perf_counter() - started)
-    print(format_table(doc))
+    wall_s = time.perf_counter() - started
+    if legs is None:
+        doc = summarize(result, params['plant.model'], wall_s)
+        print(format_table(doc))
+        section = {'controller': {'model': _model_section(result.model, result.extension_gain_ratio)}}
+    else:
+        doc = summarize_legs(identified, common, params['plant.model'], wall_s)
+        print(format_legs_table(doc))
+        section = legs_section(common)
     try:
         if args.json:
             with open(args.json, 'w') as f:
                 json.dump(doc, f, indent=2)
         if args.plot:
             write_figure(result, args.plot)
+        if args.write_params:
+            what = 'controller.model and controller.legs' if legs is not None else 'controller.model'
+            header = (f'{PROG} {"--legs all" if legs is not None else f"--leg {args.leg}"}: {what} identified on '
+                      f'plant {params["plant.model"]}\nof {args.params or "the defaults"}, '
+                      'whose other parameters follow unchanged')
+            with open(args.write_params, 'w') as f:
+                f.write(merged_parameter_yaml(base, section, header))
+            load_parameters(args.write_params)      # what the other tools will do with it
     except (OSError, ValueError) as exc:            # savefig refuses an unknown image format with ValueError
         print(f'{PROG}: cannot write the output: {exc}', file=sys.stderr)
         return 2

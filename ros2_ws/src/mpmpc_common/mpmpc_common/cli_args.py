@@ -153,7 +153,11 @@ Identify one HDU of the plant of plant.model as the paper did (III.B).
 Drives one leg with seeded white noise (ship still), estimates the delay and a
 third-order transfer function like eq. 10 on one record, scores it on another (NRMSE
 fit and eq. 11 error), prints the comparison with eq. 10 and a controller.model
-parameter file that the other tools take with --params.""")
+parameter file that the other tools take with --params.
+
+--legs all identifies every leg of the rig the same way, and each leg's extension and
+retraction gain and valve overlap; prints the common model (the median leg's) and the
+controller.legs corrections, and --write-params writes them into a copy of --params.""")
     parser.add_argument('--params', metavar='FILE.yaml',
                         help='ROS 2 parameter YAML overriding some defaults; plant.model picks the plant '
                              '(default: the defaults, hydraulic)')
@@ -166,6 +170,14 @@ parameter file that the other tools take with --params.""")
     parser.add_argument('--amplitude', type=float, default=2.0, help='white-noise bound [input units] (default 2)')
     parser.add_argument('--seed', type=int, default=0,
                         help='noise seed of the estimation record; validation uses seed + 1 (default 0)')
+    parser.add_argument('--legs', nargs='+', metavar='all|1..6',
+                        help='identify these legs (all, or numbers 1..6), each also its direction gains and its '
+                             'valve overlap from a slow ramp, and the common model with per-leg corrections '
+                             '(default: --leg alone, as the paper)')
+    parser.add_argument('--write-params', metavar='OUT.yaml',
+                        help='write the --params file with the identified controller.model (and, with --legs all, '
+                             'controller.legs) in place: one file for the other tools\' --params '
+                             '(default: not written)')
     return parser
 
 
