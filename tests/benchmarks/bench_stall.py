@@ -1,6 +1,7 @@
 """A real-time five-process run whose ship or predictor stalls once, beside the offline run on the same samples.
 
-The ship (``--node predictor_node``: the predictor) is stopped (SIGSTOP) ``--stall-for`` seconds long,
+The ship (``--node predictor_node``: the predictor; ``controller_node``: the controller) is stopped (SIGSTOP)
+``--stall-for`` seconds long,
 ``--stall-at`` seconds after its process appears (2.5 s: during the launcher's start-up, before the
 recorded run; 30 s: inside it), then continued. Printed: the chain's account (misses, fallbacks, the
 ship's late and skipped samples, the controller's late and reused forecasts and stale samples, the
@@ -50,7 +51,8 @@ def main() -> None:
     parser.add_argument('--realtime', type=float, default=60.0, help='seconds of the recorded run (default 60)')
     parser.add_argument('--stall-at', type=float, default=2.5, help='seconds after the node started (default 2.5)')
     parser.add_argument('--stall-for', type=float, default=0.3, help='seconds the node is stopped (default 0.3)')
-    parser.add_argument('--node', choices=('ship_sim_node', 'predictor_node'), default='ship_sim_node',
+    parser.add_argument('--node', choices=('ship_sim_node', 'predictor_node', 'controller_node'),
+                        default='ship_sim_node',
                         help='the node process stopped (default ship_sim_node)')
     parser.add_argument('--params', metavar='FILE.yaml', help='ROS 2 parameter YAML over the defaults (default none)')
     args = parser.parse_args()
@@ -82,6 +84,10 @@ def main() -> None:
           f"{plant.get('deadline_misses', 0)}, hold steps {plant.get('hold_steps', 0)}, late ticks "
           f"{plant.get('late_ticks', 0)}")
     print(f"MPMPC max leg error {scores['error_max_mm']:.4f} mm; offline on the same samples {offline_error:.4f} mm")
+    slew = np.abs(np.diff(log.valve, axis=0))
+    print(f"max leg speed {scores['leg_speed_max_mm_s']:.1f} mm/s (limit "
+          f"{params['controller.leg_speed_limit_mps'] * 1e3:.0f}); max |valve command| "
+          f"{np.nanmax(np.abs(log.valve)):.2f}, max change a sample {np.nanmax(slew):.2f}")
     legs_apart = np.abs(log.legs - offline.legs[steps]).max(axis=1) * 1e3
     forecasts_apart = np.abs(log.forecast - offline.forecast[steps]).max(axis=(1, 2))
     block = int(round(10.0 / dt))

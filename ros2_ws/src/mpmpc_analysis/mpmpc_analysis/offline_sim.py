@@ -303,6 +303,7 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
     clock = time.perf_counter_ns
     report_every = max(1, n // 100)
     legs = plant.lengths_m
+    applied = None                      # the valve commands the plant applied over the last sample (its leg state's)
     scoring_ns = 0                      # the time ``blocks`` took: not the loop's
     start = clock()
     source = _blocks_from_worker(ship_side) if pipeline else ship_side.blocks()
@@ -317,11 +318,13 @@ def _run(params: Mapping, mode: str, duration_s: float, seed: int, progress: Cal
                     for name in _SHIP_SIDE_FIELDS:
                         getattr(log, name)[i:i + rows] = getattr(side, name)[j:j + rows]
                 t1 = clock()
+                controller.follow(applied)          # as the controller node does with the leg state's efforts
                 out = controller.step(legs, held, side.received[j] if on_forecast else None)
                 t2 = clock()
                 saturation.count(out.valve, out.reference_limited, legs)
                 log.legs[i] = legs
                 legs = plant.step(out.valve, base)
+                applied = plant.applied
                 t3 = clock()
                 ns_ctrl[k], ns_plant[k] = t2 - t1, t3 - t2
                 log.valve[i] = out.valve

@@ -683,6 +683,25 @@ def read_joint_positions(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tu
     return _decode(data, 'JointState', read)
 
 
+def read_leg_state(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tuple[float, ...], tuple[float, ...]]:
+    """Header stamp [ns], frame id, joint names, positions and efforts of a serialized ``sensor_msgs/JointState``.
+
+    The plant's leg state: lengths [m] as positions, and as efforts the valve commands it applied over
+    the sample (none in its first). The velocities are skipped, but must be there.
+
+    Raises
+    ------
+    ValueError
+        Bytes that are not a complete little-endian serialized JointState.
+    """
+    def read(cdr: CdrReader):
+        stamp, frame = cdr.header_frame()
+        names, position = cdr.strings(), cdr.double_sequence()
+        cdr.double_sequence()
+        return stamp, frame, names, position, cdr.double_sequence()
+    return _decode(data, 'JointState', read)
+
+
 def encode_tf_message(stamp_ns: int, transforms: Sequence[tuple[str, str, Sequence[float], Sequence[float]]]) -> bytes:
     """A serialized ``tf2_msgs/TFMessage`` (tf2_msgs has no PyPI wheel, so no rclpy class to serialize it).
 

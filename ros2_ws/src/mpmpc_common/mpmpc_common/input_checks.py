@@ -43,6 +43,7 @@ REASONS = {
     'ship_pose': STAMP_REASONS + ATTITUDE_REASONS,
     'forecast': STAMP_REASONS + ATTITUDE_REASONS + ('jump',),
     'leg_state': STAMP_REASONS + ('names', 'not_finite', 'stroke'),
+    'applied': ('size', 'not_finite', 'range'),       # a leg state's applied commands (its legs still taken)
 }
 
 
@@ -64,6 +65,8 @@ class InputLimits:
         Largest change of the plant's base roll or pitch a sample (:func:`limit_step`) [rad].
     leg_min_m, leg_max_m : float
         Accepted leg lengths [m]: the stroke widened by the margin.
+    valve_limit : float
+        Largest |valve command| a leg state may report as applied (``plant.guard.valve_limit``) [command units].
     """
 
     future_ns: int
@@ -74,6 +77,7 @@ class InputLimits:
     base_step_rad: float
     leg_min_m: float
     leg_max_m: float
+    valve_limit: float = math.inf
 
     @classmethod
     def from_params(cls, params: Mapping) -> 'InputLimits':
@@ -82,7 +86,8 @@ class InputLimits:
                    params['safety.quaternion_tolerance'], math.radians(params['safety.attitude_limit_deg']),
                    math.radians(params['safety.attitude_jump_deg']),
                    math.radians(params['safety.ship_rate_limit_deg_s']) * params['timing.sample_time_s'],
-                   params['platform.leg_min_m'] - margin, params['platform.leg_max_m'] + margin)
+                   params['platform.leg_min_m'] - margin, params['platform.leg_max_m'] + margin,
+                   params['plant.guard.valve_limit'])
 
 
 def stamp_is_valid(ns: int) -> bool:
@@ -163,6 +168,23 @@ def check_leg_state(limits: InputLimits, names: Sequence[bytes], expected_names:
         return 'not_finite'
     if min(positions) < limits.leg_min_m or max(positions) > limits.leg_max_m:
         return 'stroke'
+    return None
+
+
+def check_applied(limits: InputLimits, efforts: Sequence[float], n_legs: int) -> str | None:
+    """The reason a leg state's applied valve commands (its efforts) are not taken, or None.
+
+    None for none at all (the plant's first leg state, before any step) and for ``n_legs`` finite
+    commands within the valve limit.
+    """
+    if len(efforts) == 0:
+        return None
+    if len(efforts) != n_legs:
+        return 'size'
+    if not all(map(math.isfinite, efforts)):
+        return 'not_finite'
+    if max(map(abs, efforts)) > limits.valve_limit:
+        return 'range'
     return None
 
 

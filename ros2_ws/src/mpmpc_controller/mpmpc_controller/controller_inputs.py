@@ -19,6 +19,7 @@ import numpy as np
 from mpmpc_common.input_checks import (
     DropCounts,
     InputLimits,
+    check_applied,
     check_leg_state,
     check_orientation,
     check_stamp,
@@ -54,7 +55,7 @@ class ControllerInputs:
         check_forecast(limits, np.array([[0.0, 0.0, 0.0, 1.0]]), None)     # the kernel loads now, not mid-run
         self.sequence_ns = sample_ns if schedule.lockstep else None     # lockstep takes each sample in turn
         self.imu_frame, self.forecast_frame, self.leg_names = imu_frame, forecast_frame, tuple(leg_names)
-        self.dropped = DropCounts(['imu', 'forecast', 'leg_state'])
+        self.dropped = DropCounts(['imu', 'forecast', 'leg_state', 'applied'])
         self.last_forecast_stamp = self.last_legs_stamp = -1    # of the last used
         self.bad_forecasts = self.bad_stamps = 0
 
@@ -100,8 +101,12 @@ class ControllerInputs:
         return stamp
 
     def legs(self, stamp: int, frame: bytes, names: Sequence[bytes], position: Sequence[float],
-             now_ns: int) -> tuple[int | None, np.ndarray | None]:
-        """A leg state [m]: its stamp if taken, and its lengths if it is the first (the loops start from it)."""
+             now_ns: int, effort: Sequence[float] = ()) -> tuple[int | None, np.ndarray | None]:
+        """A leg state [m]: its stamp if taken, and its lengths if it is the first (the loops start from it).
+
+        Its efforts, if any, are the valve commands the plant applied over the sample before ``stamp``;
+        ones that fail their check are not taken (``dropped_applied_<reason>``), its lengths still are.
+        """
         reason = check_stamp(self.limits, stamp, now_ns, frame, b'', self.last_legs_stamp, self.sequence_ns)
         if reason is None:
             reason = check_leg_state(self.limits, names, self.leg_names, position)
@@ -110,7 +115,14 @@ class ControllerInputs:
             return None, None
         self.last_legs_stamp = stamp
         legs = np.array(position)
-        return stamp, legs if self.schedule.add_legs(stamp, legs) else None
+        applied = None
+        if len(effort):
+            reason = check_applied(self.limits, effort, len(self.leg_names))
+            if reason is None:
+                applied = np.array(effort)
+            else:
+                self.dropped.drop('applied', reason)
+        return stamp, legs if self.schedule.add_legs(stamp, legs, applied) else None
 
     def values(self) -> dict:
         return {'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps, **self.dropped.counts}

@@ -28,7 +28,7 @@ from mpmpc_common.cdr_codec import (
     JointStateWriter,
     JointTrajectoryWriter,
     read_imu_orientation,
-    read_joint_positions,
+    read_leg_state,
     read_path_orientations,
 )
 from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
@@ -110,11 +110,12 @@ class ControllerNode(Node):
             self.try_step(stamp)
 
     def on_legs(self, data: bytes) -> None:
-        """A serialized ``sensor_msgs/JointState``: the six leg lengths [m]."""
-        decoded = self.diagnostics.read(read_joint_positions, data)
+        """A serialized ``sensor_msgs/JointState``: the six leg lengths [m] and the commands applied."""
+        decoded = self.diagnostics.read(read_leg_state, data)
         if decoded is None:
             return
-        stamp, first_legs = self.inputs.legs(*decoded, self.now_ns())
+        stamp, frame, names, position, effort = decoded
+        stamp, first_legs = self.inputs.legs(stamp, frame, names, position, self.now_ns(), effort)
         if stamp is None:
             return
         if first_legs is not None:

@@ -122,6 +122,23 @@ def leg_commands(u: np.ndarray, extension: float, retraction: float, gain_e: np.
         delivered[i] = passed / extension if passed > 0.0 else passed / retraction
 
 
+def model_inputs(valve: np.ndarray, extension: float, retraction: float, gain_e: np.ndarray, gain_r: np.ndarray,
+                 overlap_units: np.ndarray, band: float) -> tuple[np.ndarray, np.ndarray]:
+    """The model inputs whose :func:`leg_commands` are the valve commands ``valve`` (6,), and the model inputs
+    the valves pass by the controller's beliefs (``delivered``); (6,), (6,).
+
+    The inverse of the deadband compensation (v = c -+ o U outside the band, c / (1 + o U / w) inside) and
+    of the scaling by direction and gain; a command the valve limit clipped comes back as the clipped one.
+    """
+    c = np.asarray(valve, dtype=float)
+    outside = np.abs(c) >= band + overlap_units
+    v = np.where(overlap_units == 0.0, c, np.where(outside, c - np.sign(c) * overlap_units,
+                                                   c / (1.0 + overlap_units / band)))
+    u = np.where(v > 0.0, v * gain_e / extension, v * gain_r / retraction)
+    passed = np.sign(c) * np.maximum(np.abs(c) - overlap_units, 0.0)
+    return u, np.where(passed > 0.0, passed / extension, passed / retraction)
+
+
 def leak_free(model: DiscreteHdu) -> tuple[np.ndarray, np.ndarray]:
     """(A_0, B_0): ``model`` (ZOH of eq. 10) without its a_0 y term, at the same sample time.
 
@@ -273,6 +290,12 @@ class GainAdaptation:
         """The model input m(k) (6,) the valves got at sample k (:func:`leg_commands`' ``delivered``)."""
         self._head = (self._head + 1) % self._inputs.shape[1]
         self._inputs[:, self._head] = delivered
+
+    def replace_last(self, delivered: np.ndarray, legs: np.ndarray) -> None:
+        """m of the latest sample was ``delivered`` (6,) on the legs of the mask ``legs`` (the plant applied
+        another command than the one pushed)."""
+        legs = np.asarray(legs, dtype=bool)
+        self._inputs[legs, self._head] = np.asarray(delivered, dtype=float)[legs]
 
     def last_input(self) -> np.ndarray:
         """m of the latest sample (6,): what a held sample repeats."""

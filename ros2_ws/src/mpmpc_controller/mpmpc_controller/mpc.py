@@ -28,6 +28,10 @@ from mpmpc_common.linear_hdu import DiscreteHdu
 
 CONSTRAINT_MODES = ('none', 'clip', 'qp')
 
+RAMP_SPEED_FRACTION = 0.9
+"""The ramp after a restart bounds the model's leg speed to this fraction of the limit: the plant's gain is the
+model's only to some % (direction, load, per leg); at 1.0 a 1 s stall under a 0.15 m/s limit gave 0.1504 m/s."""
+
 
 def delay_augmented(model: DiscreteHdu, delay_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Plant plus an input delay line: z = (x_p, u(k-d), ..., u(k-1)).
@@ -113,6 +117,32 @@ def first_move_gain(F: np.ndarray, Phi: np.ndarray, weight: float) -> tuple[np.n
     """
     K_y = sequence_gain(Phi, weight)[0]
     return K_y, K_y @ F
+
+
+def velocity_gain_mm_s(model: DiscreteHdu) -> float:
+    """The model's steady leg speed per unit input without its leak [mm/s per input unit] (eq. 10: b_0 / a_1).
+
+    The leak-free model (``leg_models.leak_free``) driven by a unit step until its displacement
+    increments settle (its poles are well damped within 10 s).
+    """
+    from mpmpc_controller.leg_models import leak_free  # leg_models needs nothing of this module
+    a_0, b_0 = leak_free(model)
+    x, y = np.zeros(a_0.shape[0]), 0.0
+    increment = 0.0
+    for _ in range(int(round(10.0 / model.sample_time_s))):
+        x = a_0 @ x + b_0
+        increment, y = float(model.C @ x) - y, float(model.C @ x)
+    return increment / model.sample_time_s
+
+
+def ramp_samples(model: DiscreteHdu) -> int:
+    """Samples of the ramp of a restart: the damped period of the model's oscillatory poles, at least 1.
+
+    A command ramped over exactly one damped period excites no residual oscillation of the leg speed
+    (the ramp's spectrum is zero there), so the speed approaches its bound without overshoot.
+    """
+    angle = float(np.max(np.abs(np.angle(np.linalg.eigvals(model.A)))))
+    return max(1, int(round(2.0 * np.pi / angle))) if angle > 1e-9 else 1
 
 
 def observer_gain(A: np.ndarray, C: np.ndarray, poles: Sequence[float]) -> np.ndarray:
@@ -211,7 +241,11 @@ class DelayAwareMpc:
     speed_limit_mm_s : float
         ``qp``: soft bound on the predicted leg speed [mm/s], taken per sample as
         |y(k+j) - y(k+j-1)| / dt (the incremental state carries displacement
-        increments, not the absolute velocity).
+        increments, not the absolute velocity). In every mode, after a restart
+        (:meth:`reset`, or :meth:`follow` of a command the plant applied instead of
+        u(k-1)) the command is ramped: |u| <= ``RAMP_SPEED_FRACTION`` speed limit / the
+        model's velocity gain (:func:`velocity_gain_mm_s`), changed by at most that over :func:`ramp_samples`
+        a sample, until the first move that keeps within both unlimited.
     """
 
     def __init__(self, model: DiscreteHdu, prediction_horizon: int, control_horizon: int, weight: float,
@@ -255,6 +289,11 @@ class DelayAwareMpc:
         self._observer_a_transposed = A4.T.copy()
         self._observer_b = B4[:, 0].copy()
         self.n_legs = n_legs
+        # The ramp after a restart: the leg speed bound as a model input, reached over one damped period.
+        self.recovery_limit = RAMP_SPEED_FRACTION * float(speed_limit_mm_s) / velocity_gain_mm_s(model)
+        self.recovery_step = self.recovery_limit / ramp_samples(model)
+        self.recovering = False
+        self.ramped_steps = 0                   # steps whose move the ramp limited
         # Load (or compile) the kernels now, not inside the first step (in real time, a late command).
         self.reset(np.zeros(n_legs))
         self.step(np.zeros(n_legs), np.zeros((n_legs, prediction_horizon)))
@@ -267,6 +306,7 @@ class DelayAwareMpc:
         self._xhat[:, 3] = y0
         self._du_line = np.zeros((self.n_legs, self.delay_steps))
         self._u = np.array(self.model.holding_input(y0), dtype=float)       # updated in place
+        self.recovering = True          # the next moves ramp, if they would leave the ramp's bounds
 
     @property
     def last_input(self) -> np.ndarray:
@@ -297,8 +337,38 @@ class DelayAwareMpc:
             du = self._mapped[:, 0]
         else:
             du = self.move.step_mapped(self._mapped, reference_mm, self._state, self._u)[:, 0]
+        if self.recovering:
+            du = self._ramp(du)
         self._advance(displacement_mm, du, clip=self.constraints != 'none')
         return self._u.copy()
+
+    def _ramp(self, du: np.ndarray) -> np.ndarray:
+        """The move ``du`` (n_legs,) within the ramp's bounds; the ramp ends at the first move inside them
+        (returned as it is: a run without a restart is not changed by a bit)."""
+        proposed = self._u + du
+        limit, step = self.recovery_limit, self.recovery_step
+        if np.abs(proposed).max() <= limit and np.abs(du).max() <= step:
+            self.recovering = False
+            return du
+        self.ramped_steps += 1
+        return np.clip(np.clip(proposed, -limit, limit), self._u - step, self._u + step) - self._u
+
+    def follow(self, applied_input: np.ndarray, legs: np.ndarray) -> None:
+        """The plant applied ``applied_input`` (n_legs,) over the last sample on the legs of the mask ``legs``
+        (n_legs,) bool, not u(k-1): the model restarts from it, and the next moves ramp.
+
+        Its increment over u(k-2) replaces the one in the delay line (delay 0: the observer, which took it
+        already, is corrected by the difference), and u(k-1) becomes it; a leg sent the same is not touched.
+        """
+        applied_input = np.asarray(applied_input, dtype=float)
+        legs = np.asarray(legs, dtype=bool)
+        error = applied_input[legs] - self._u[legs]
+        if self.delay_steps:
+            self._du_line[legs, -1] += error
+        else:
+            self._xhat[legs] += error[:, None] * self._observer_b[None, :]
+        self._u[legs] = applied_input[legs]
+        self.recovering = True
 
     def hold(self, displacement_mm: np.ndarray) -> None:
         """A sample without a step: the plant held the last command, so the model advances with du = 0.

@@ -22,7 +22,9 @@ has passed when it would be answered is skipped: after a stall only the present
 samples are answered, never a burst of late ones. Over every sample period
 without a step the plant held its last command, so the loops' model advances
 over each with a zero input increment (or restarts from rest once the plant has
-closed its valves) before the next step.
+closed its valves) before the next step; then it takes the command the plant
+says it applied over the sample before (its leg state's efforts), which may be
+another than the one it sent (held, timed out, another controller's, guarded).
 """
 from __future__ import annotations
 
@@ -79,7 +81,9 @@ class SampleSchedule:
         self.imu: dict[int, np.ndarray | None] = {}   # stamp -> measured roll, pitch (lockstep: None if invalid)
         self.forecasts: dict[int, np.ndarray | None] = {}   # stamp -> (H, 2) attitudes, None: none
         self.legs: dict[int, np.ndarray] = {}          # lockstep: stamp -> leg lengths [m]
+        self.applied: dict[int, np.ndarray | None] = {}      # lockstep: stamp -> the commands applied before it
         self.latest_legs: np.ndarray | None = None
+        self.latest_applied: tuple[int, np.ndarray | None] = (-1, None)     # real time: (stamp, applied)
         self.last_attitude: np.ndarray | None = None   # of the newest valid IMU sample forgotten
         self.last_imu_stamp = -1
         self.last_forecast_arrival: int | None = None  # [ns] on the node's clock
@@ -161,13 +165,25 @@ class SampleSchedule:
                 newest, attitude = s, measured
         return attitude
 
-    def add_legs(self, stamp: int, legs: np.ndarray) -> bool:
-        """A leg state; True if it is the first (the loops start from it)."""
+    def add_legs(self, stamp: int, legs: np.ndarray, applied: np.ndarray | None = None) -> bool:
+        """A leg state, with the valve commands (6,) the plant applied over the sample before ``stamp`` if it
+        told them; True if it is the first (the loops start from it)."""
         first = self.latest_legs is None
         self.latest_legs = legs
         if self.lockstep:                      # real time steps on the latest leg state
             self.legs[stamp] = legs
+            self.applied[stamp] = applied
+        else:
+            self.latest_applied = stamp, applied
         return first
+
+    def applied_for(self, stamp: int) -> np.ndarray | None:
+        """The commands the plant applied over the sample before ``stamp``, if the leg state a step of
+        ``stamp`` runs on is that of ``stamp`` and told them; else None (nothing to follow)."""
+        if self.lockstep:
+            return self.applied.get(stamp)
+        legs_stamp, applied = self.latest_applied
+        return applied if legs_stamp == stamp else None
 
     # -- steps ----------------------------------------------------------------
     def due(self, stamp: int) -> tuple[np.ndarray, list[DueSample]] | None:
@@ -217,7 +233,7 @@ class SampleSchedule:
     def forget_through(self, stamp: int) -> None:
         """Drop every input stamped ``stamp`` or older (called once its step has run)."""
         self.last_attitude = self.attitude_for(stamp)
-        for inputs in (self.imu, self.forecasts, self.legs):
+        for inputs in (self.imu, self.forecasts, self.legs, self.applied):
             for old in [s for s in inputs if s <= stamp]:
                 del inputs[old]
 
@@ -263,6 +279,10 @@ class ScheduledSteps:
     def __init__(self, controller, schedule: SampleSchedule):
         self.controller, self.schedule = controller, schedule
         self.steps = self.fallback_steps = self.stale_samples = self.held_samples = self.imu_late_steps = 0
+        # MPMPC steps run as traditional MPC before the first step on a forecast: the predictor's warm-up
+        # (counted in fallback_steps too, which counts every such step).
+        self.warm_up_steps = 0
+        self._forecast_used = False
         self.step_ns: deque[int] = deque(maxlen=1000)     # how long the recent controller steps took
         # Stamps of the MPMPC steps run as traditional MPC since the last report: the record of a real-time
         # run cannot tell them (a late forecast is recorded all the same).
@@ -286,6 +306,9 @@ class ScheduledSteps:
             else:
                 for _ in range(held):
                     self.controller.hold(legs)
+            # What the valves got over the sample before this one, if the leg state says (a hand-over, a
+            # held or timed-out command, the guard): the loops go on from it, not from what they sent.
+            self.controller.follow(self.schedule.applied_for(sample.stamp_ns))
             self.held_samples += held
             self.imu_late_steps += not sample.imu_in
             attitude = sample.attitude if sample.attitude is not None else np.zeros(2)
@@ -296,7 +319,10 @@ class ScheduledSteps:
             self.steps += 1
             if self.falls_back(out):
                 self.fallback_steps += 1
+                self.warm_up_steps += not self._forecast_used
                 self.fallback_stamps.append(sample.stamp_ns)
+            elif self.controller.mode == 'mpmpc':
+                self._forecast_used = True
             emit(sample.stamp_ns, out, legs)
         self.schedule.forget_through(stamp)
         return True
@@ -306,7 +332,7 @@ class ScheduledSteps:
         return self.controller.mode == 'mpmpc' and not out.used_forecast
 
     def values(self) -> dict:
-        return {'steps': self.steps, 'fallback_steps': self.fallback_steps,
+        return {'steps': self.steps, 'fallback_steps': self.fallback_steps, 'warm_up_steps': self.warm_up_steps,
                 'late_forecasts': self.schedule.late_forecasts, 'reused_forecasts': self.schedule.reused_forecasts,
                 'imu_late_steps': self.imu_late_steps,
                 'stale_samples': self.stale_samples, 'held_samples': self.held_samples}

@@ -34,6 +34,7 @@ from mpmpc_controller.leg_models import (
     is_neutral,
     leg_commands,
     model_input_limit,
+    model_inputs,
 )
 from mpmpc_controller.mpc import DelayAwareMpc
 
@@ -148,6 +149,8 @@ class StabilizerController:
         self.adaptation = None if adaptation is None else GainAdaptation(
             model, self.leg_delays, self._gain_e, self._gain_r, adaptation[0], adaptation[1])
         self._valve, self._delivered = np.empty(6), np.empty(6)
+        self._sent: np.ndarray | None = None        # the valve commands the loops believe applied last (6,)
+        self.followed_samples = 0                   # samples whose applied commands were not those believed
         self._no_forecast = np.empty((0, 2))
         # Loads (or compiles) the kernels now, not inside the first step.
         self._inputs(np.zeros((horizon, 2)), np.zeros(2), np.full(6, self._home))
@@ -194,6 +197,31 @@ class StabilizerController:
                 mpc.reset(y_mm[legs])
         if self.adaptation is not None:
             self.adaptation.reset(y_mm)
+        self._sent = None                           # the holding input: no command sent
+
+    def follow(self, applied: np.ndarray | None) -> None:
+        """The valve commands (6,) the plant applied over the last sample (its leg state's efforts; None:
+        not told). Where one is not the command the loops believe applied (the last sent or held: the
+        plant held or closed its valves, took another controller's command, or its guard changed it),
+        that leg's model restarts from its model input (:meth:`DelayAwareMpc.follow`) and ramps.
+        """
+        if applied is None:
+            return
+        applied = np.asarray(applied, dtype=float)
+        differs = np.ones(6, dtype=bool) if self._sent is None else applied != self._sent
+        if not differs.any():
+            return
+        self.followed_samples += 1
+        gain_e, gain_r = self.gain_scales
+        overlap = self._overlap_units if self._per_leg else np.zeros(6)
+        u, delivered = model_inputs(applied, self.direction_scale[0], self.direction_scale[1], gain_e, gain_r,
+                                    overlap, DEADBAND_BAND)
+        for legs, mpc in self.groups:
+            if differs[legs].any():
+                mpc.follow(u[legs], differs[legs])
+        if self.adaptation is not None:
+            self.adaptation.replace_last(delivered, differs)
+        self._sent = applied.copy()
 
     def hold(self, leg_lengths_m: np.ndarray) -> None:
         """A sample skipped (its command would be late): the loops advance with a zero increment.
@@ -267,12 +295,15 @@ class StabilizerController:
             for legs, mpc in self.groups:
                 u[legs] = mpc.step(y_mm[legs], reference_mm[legs])
         if not self._per_leg:
-            return ControlOutput(valve_command(u, self.direction_scale), trajectory, on_forecast, limited)
+            valve = valve_command(u, self.direction_scale)
+            self._sent = valve.copy()
+            return ControlOutput(valve, trajectory, on_forecast, limited)
         if self.adaptation is not None:             # the gains of sample k from the legs measured at k
             self.adaptation.update(y_mm)
         valve = self._leg_commands(u)
         if self.adaptation is not None:
             self.adaptation.push(self._delivered)
+        self._sent = valve.copy()
         return ControlOutput(valve, trajectory, on_forecast, limited)
 
 

@@ -37,9 +37,11 @@ FLOWING = 'commands flowing'
 class PlantCore:
     """The plant, its command gate, the slew-limited base and the step rules.
 
-    Outputs go out through ``emit_legs(stamp_ns, lengths_and_rates)`` (12 values: lengths [m] then
-    rates [m/s]) and ``emit_pose(stamp_ns, pose)`` (x, y, z [m], quaternion x, y, z, w of the upper
-    platform in {g}), in the order they happen.
+    Outputs go out through ``emit_legs(stamp_ns, leg_state)`` (lengths [m], rates [m/s], then the valve
+    command the plant applied over the sample that ended at ``stamp_ns``, after its guard (of a zero input
+    where it held): 18 values; 12 for the first leg state, before any step) and
+    ``emit_pose(stamp_ns, pose)`` (x, y, z [m], quaternion x, y, z, w of the upper platform in {g}), in the
+    order they happen.
 
     Parameters
     ----------
@@ -179,8 +181,9 @@ class PlantCore:
         self.publish_platform(stamp_ns)
 
     def publish_legs(self, stamp_ns: int) -> None:
-        lengths = self.plant.lengths_m
-        self.emit_legs(stamp_ns, np.concatenate((lengths, self.plant.leg_velocities_mps)))
+        lengths, applied = self.plant.lengths_m, self.plant.applied
+        self.emit_legs(stamp_ns, np.concatenate((lengths, self.plant.leg_velocities_mps) +
+                                                (() if applied is None else (applied,))))
         if self.pairing is not None:
             self.pairing.add_leg_lengths(stamp_ns, lengths)
             self.gate.stepped_to(stamp_ns)

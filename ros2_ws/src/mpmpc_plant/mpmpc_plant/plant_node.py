@@ -59,7 +59,10 @@ class PlantNode(Node):
         self.diagnostics = Diagnostics(self, [self.legs_pub, self.pose_pub], self.diagnostic_values,
                                        params['timing.sample_time_s'])
         # Every message as bytes, without rclpy's message objects (3-5x faster, see cdr_codec).
-        self.legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity'))
+        # The leg state carries the valve command applied over its sample as efforts; the first, before any
+        # step, none (the controller's observer follows what the valves got: mpmpc_controller.stabilizer).
+        self.legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity', 'effort'))
+        self.first_legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity'))
         self.pose_writer = PoseStampedWriter(WORLD_FRAME)
         self.core = PlantCore(params, self.lockstep, key, [name.encode() for name in LEG_NAMES], WORLD_FRAME.encode(),
                               self.publish_legs, self.publish_pose)
@@ -112,8 +115,9 @@ class PlantNode(Node):
                               for publisher in publishers))
             self.diagnostics.set(WARN, f'{len(publishers)} publishers on {VALVE_COMMAND}: {nodes}')
 
-    def publish_legs(self, stamp_ns: int, lengths_and_rates: np.ndarray) -> None:
-        self.legs_pub.publish(self.legs_writer.encode(stamp_ns, lengths_and_rates))
+    def publish_legs(self, stamp_ns: int, leg_state: np.ndarray) -> None:
+        writer = self.legs_writer if leg_state.size == self.legs_writer.size else self.first_legs_writer
+        self.legs_pub.publish(writer.encode(stamp_ns, leg_state))
 
     def publish_pose(self, stamp_ns: int, pose: tuple) -> None:
         self.pose_pub.publish(self.pose_writer.encode(stamp_ns, pose))

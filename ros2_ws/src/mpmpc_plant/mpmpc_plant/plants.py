@@ -90,6 +90,8 @@ class GuardedPlant:
         self.plant = plant
         self.guard = guard
         guard.reset(np.zeros(6))
+        # The command the valves got over the last step, after the guard (6,); None before the first step.
+        self.applied: np.ndarray | None = None
 
     @property
     def lengths_m(self) -> np.ndarray:
@@ -104,7 +106,9 @@ class GuardedPlant:
         return self.plant.leg_velocities_mps
 
     def step(self, valve_input: np.ndarray, ship_attitude: tuple[float, float]) -> np.ndarray:
-        return self.plant.step(self.guard.apply(valve_input, self.plant.lengths_m), ship_attitude)
+        """The guarded ``valve_input`` (6,) over one sample (kept as :attr:`applied`); returns y(k+1) [m]."""
+        self.applied = self.guard.apply(valve_input, self.plant.lengths_m)
+        return self.plant.step(self.applied, ship_attitude)
 
 
 def make_plant(params: Mapping, initial_attitude: tuple[float, float]) -> GuardedPlant:
