@@ -17,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +30,7 @@ from mpmpc_analysis import offline_sim
 from mpmpc_analysis.metrics import summarize
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_common.node_runtime import make_executor
+from mpmpc_common.parameters import load_parameters
 from mpmpc_common.ros_interface import DATA_QOS, DIAGNOSTICS, IMU, SHIP_FRAME, VALVE_COMMAND, stamp_ns
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
@@ -94,6 +96,22 @@ def test_lockstep_graph_with_the_constrained_qp_is_the_offline_simulation(ros_do
     binding = {'sea.hs_m': 4.0, 'sea.mean_period_s': 7.0, 'controller.constraints': 'qp',
                'controller.valve_limit': 1.0, 'controller.leg_speed_limit_mps': 0.08}
     check_lockstep_run(dict(params, **binding), 'mpmpc', 10.0, True)
+
+
+def test_lockstep_graph_on_the_rig_is_the_offline_simulation(ros_domain, params):
+    """config/examples/rig.yaml (valve, spread, late leg, payload, shared supply, IMU and leg sensors, sea tail)
+    under a compensated controller (per-leg gains and delays, overlap inverse, adaptation, the IMU's latency
+    told): every new state -- hysteresis, dead-time lines of two lengths, supply pressure, Gauss-Markov
+    noise, the latency line, the RLS -- lives in the objects the nodes hold, so the graph is still the
+    offline simulation."""
+    rig = load_parameters(Path(__file__).resolve().parents[1] / 'config' / 'examples' / 'rig.yaml', overrides={
+        'controller.legs.extension_gain_scale': [1.1, 0.98, 1.06, 0.95, 1.0, 1.04],
+        'controller.legs.retraction_gain_scale': [1.1, 0.98, 1.05, 0.93, 1.0, 1.05],
+        'controller.legs.extra_delay_steps': [0, 1, 0, 0, 0, 0],
+        'controller.legs.overlap': [0.019] * 6,
+        'controller.adaptation.enabled': True,
+        'predictor.imu_latency_samples': 1})
+    check_lockstep_run(rig, 'mpmpc', 10.0, True)
 
 
 # A foreign process on the domain (the tests below add what it sends): it prints "ready" once its node
@@ -364,7 +382,7 @@ def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_pat
     assert launcher.returncode == 1, err
     assert 'mpmpc_plant.plant_node' in err and 'SIGKILL' in err and 'Traceback' not in err, err
     doc = json.loads(out.read_text())
-    assert doc['status'] == 'node_failed' and 'SIGKILL' in doc['error'] and doc['runs_completed'] == []
+    assert doc['status'] == 'failed:node_failed' and 'SIGKILL' in doc['error'] and doc['runs_completed'] == []
 
 
 def test_two_launches_at_once_run_on_domains_of_their_own(tmp_path):
@@ -451,7 +469,8 @@ def test_a_launch_scores_its_run_despite_foreign_imu_messages(ros_domain, tmp_pa
     from sensor_msgs.msg import Imu
     out = tmp_path / 'launch.json'
     launcher = subprocess.Popen([sys.executable, '-m', 'mpmpc_bringup.launch_cli', '--in-process', '--clock',
-                                 'realtime', '--controller', 'mpmpc', '--duration', '8', '--json', str(out)],
+                                 'realtime', '--controller', 'mpmpc', '--duration', '8', '--json', str(out),
+                                 '--foreign-graph', 'report'],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     context = Context()
     rclpy.init(args=[], context=context)
@@ -477,9 +496,10 @@ def test_a_launch_scores_its_run_despite_foreign_imu_messages(ros_domain, tmp_pa
         if launcher.poll() is None:
             launcher.kill()
     _, err = launcher.communicate(timeout=30.0)
-    assert launcher.returncode == 0 and 'Traceback' not in err, err
+    assert launcher.returncode == 3 and 'Traceback' not in err, err
     doc = json.loads(out.read_text())
-    assert doc['status'] == 'ok' and sent > 500
+    # Scored, and not ok: a second publisher on /imu (issue 27: honest status).
+    assert doc['status'].startswith('degraded:') and 'foreign_publishers' in doc['status'] and sent > 500
     # Its own run scored: the IMU is not signed, so well-formed foreign samples do reach the predictor
     # (they cost accuracy, README: what does not protect a venv graph), but none is numbered a sample.
     assert math.isfinite(doc['controllers']['mpmpc']['error_max_mm']) and doc['graph']['rate_hz'] > 99.0

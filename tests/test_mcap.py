@@ -71,7 +71,8 @@ def recorded(tmp_path_factory):
            '--json', str(out / 'launch.json')]
     with reserved_domain() as domain:       # module-scoped: before any test's ros_domain exists
         done = subprocess.run(cmd, env=_env(str(domain)), capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
+    # MPC leaves the operability limits (status degraded:operability, exit 3), MPMPC does not.
+    assert done.returncode in (0, 3) and 'Traceback' not in done.stderr, done.stderr[-3000:]
     return {'mpc': out / 'run_mpc.mcap', 'mpmpc': out / 'run_mpmpc.mcap',
             'json': json.loads((out / 'launch.json').read_text()), 'dir': out}
 

@@ -50,7 +50,8 @@ def test_mpmpc_sim_on_the_table_scores_the_same_ship(params, table_file, tmp_pat
         path = tmp_path / f'{name}.yaml'
         path.write_text(yaml.safe_dump({'/**': {'ros__parameters': extra or {'sim': {'settle_s': 5.0}}}}))
         out = tmp_path / f'{name}.json'
-        assert sim_cli.main(['--params', str(path), '--controller', 'mpc', '--duration', '8', '--json', str(out)]) == 0
+        assert sim_cli.main(['--params', str(path), '--controller', 'mpc', '--duration', '8',
+                             '--json', str(out)]) in (0, 3)          # 3: outside the operability limits
         runs[name] = json.loads(out.read_text())['ship']
     for key, value in runs['parametric'].items():
         assert runs['table'][key] == pytest.approx(value, rel=2e-3), key

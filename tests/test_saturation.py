@@ -79,8 +79,9 @@ def test_rough_sea_warns_and_the_default_sea_does_not(tmp_path, capsys):
     rough.write_text(ROUGH_SEA)
     for params, saturates in ((['--params', str(rough)], True), ([], False)):
         out = tmp_path / 'run.json'
-        assert sim_cli.main([*params, '--duration', '20', '--json', str(out)]) == 0
+        code = sim_cli.main([*params, '--duration', '20', '--json', str(out)])
         doc = json.loads(out.read_text())
+        assert code == (0 if doc['status'] == 'ok' else 3)       # MPC leaves the operability limits: degraded
         err = capsys.readouterr().err
         for mode in ('mpc', 'mpmpc'):
             counts = doc['controllers'][mode]['saturation']

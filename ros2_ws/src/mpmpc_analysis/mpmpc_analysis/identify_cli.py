@@ -311,6 +311,11 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.0 < args.amplitude <= 1e3:
         print(f'{PROG}: --amplitude {args.amplitude:g} must be in (0, 1e3] input units', file=sys.stderr)
         return 2
+    from mpmpc_common.output_paths import output_problem
+    problem = output_problem([('--json', args.json), ('--plot', args.plot), ('--write-params', args.write_params)])
+    if problem:                     # before the experiment, not after it
+        print(f'{PROG}: {problem}', file=sys.stderr)
+        return 2
     try:
         return _run(args)
     except KeyboardInterrupt:

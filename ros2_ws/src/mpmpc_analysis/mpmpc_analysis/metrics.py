@@ -14,8 +14,9 @@ import numpy as np
 from mpmpc_analysis.offline_sim import BLOCK_SAMPLES, RunLog, log_block
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
+from mpmpc_common.parameters import forecast_horizon
 from mpmpc_controller.saturation import SATURATION_KINDS, saturation_flags
-from mpmpc_predictor.motion_predictor import filter_lag_samples
+from mpmpc_predictor.motion_predictor import MotionPredictor, filter_lag_samples
 
 RESIDUAL_KEYS = ('surge_mm', 'sway_mm', 'heave_mm', 'roll_deg', 'pitch_deg', 'yaw_deg')
 _RESIDUAL_SCALE = np.array([1e3, 1e3, 1e3, *np.degrees([1.0, 1.0, 1.0])])
@@ -296,13 +297,18 @@ class RunScorer:
         self._params = params
         self._geometry = PlatformGeometry.from_params(params)
         self._depth = params['ship.rotation_centre_depth_m']
-        horizon = params['controller.model.delay_steps'] + params['controller.prediction_horizon']
+        horizon = forecast_horizon(params)
         self.ship = ShipScorer() if prediction else None
         self.prediction = PredictionScorer(self.first, lag_samples, horizon) if prediction else None
         self.controller = ControllerScorer(self._geometry, self._depth, self.first, dt)
         self.vs_sensed = LegErrorScorer(self.first)       # legs against the legs for the sensed attitude
         self.tilt = SensorTiltScorer(self.first)
         self._fallback = 0
+        self._warm_up = 0
+        # The predictor's warm-up: the samples before its first forecast can be (MotionPredictor), while
+        # none ran on a forecast; what runs as MPC after that is a fallback.
+        self._warm_limit = max(MotionPredictor.from_params(params).first_forecast_sample - 1, 0)
+        self._warming = mode == 'mpmpc'
         self._start = 0
         self._saturation = {kind: np.zeros(6, dtype=np.int64) for kind in SATURATION_KINDS}
 
@@ -320,9 +326,17 @@ class RunScorer:
             self.vs_sensed.add(log.legs, stabilizing_leg_lengths(self._geometry, sensed[:, 0], sensed[:, 1],
                                                                  self._depth))
         skip = max(self.first - self._start, 0)
-        self._start += len(log.t)
         if self.mode == 'mpmpc':
-            self._fallback += int((~log.used_forecast[skip:]).sum())
+            # The samples before the first on a forecast are the predictor's warm-up, apart from the fallbacks.
+            used = log.used_forecast
+            warm = 0
+            if self._warming:
+                limit = min(max(self._warm_limit - self._start, 0), len(used))
+                warm = int(np.argmax(used[:limit])) if used[:limit].any() else limit
+                self._warming = warm == len(used)
+                self._warm_up += warm
+            self._fallback += int((~used[max(skip, warm):]).sum())
+        self._start += len(log.t)
         flags = saturation_flags(self._params, log.measured, log.forecast, log.used_forecast, log.legs, log.valve)
         for kind in SATURATION_KINDS:
             self._saturation[kind] += flags[kind].sum(axis=0)
@@ -332,7 +346,7 @@ class RunScorer:
         ran as MPC (``fallback_steps``), every limit the run met (``saturation``) and the leg errors against the
         legs for the sensed attitude (``vs_sensed``: truth + IMU bias + coloured noise, what a perfect controller
         with this sensor would hold; the same as against the truth when the sensor has neither)."""
-        return {**self.controller.scores(), 'fallback_steps': self._fallback,
+        return {**self.controller.scores(), 'fallback_steps': self._fallback, 'warm_up_samples': self._warm_up,
                 'saturation': {kind: [int(c) for c in counts] for kind, counts in self._saturation.items()},
                 'vs_sensed': self.vs_sensed.scores()}
 
@@ -452,6 +466,9 @@ def format_table(doc: dict) -> str:
         if c['fallback_steps']:
             lines.append(f"warning: {m}: {c['fallback_steps']} of {c['samples_after_settle']} samples ran as "
                          "traditional MPC (no forecast in time)")
+        if c.get('warm_up_samples'):
+            lines.append(f"{m}: predictor warm-up: the first {c['warm_up_samples']} samples ran as traditional MPC "
+                         "(no forecast yet; not counted as fallbacks)")
     p, s, t = doc['prediction'], doc['ship'], doc['timing']
     if not p['forecasts_scored']:
         lines.append('warning: no forecast after the settling time: the prediction is not scored')

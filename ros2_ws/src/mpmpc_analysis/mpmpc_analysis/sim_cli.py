@@ -11,7 +11,9 @@ from typing import Mapping
 from mpmpc_analysis import metrics
 from mpmpc_analysis.metrics import SATURATION_LABELS, document, format_table, logs_timing
 from mpmpc_analysis.offline_sim import STAGES, run
+from mpmpc_analysis.run_status import EXIT_REFUSED, exit_code, operability_reasons, status_lines, status_word
 from mpmpc_common import cli_args
+from mpmpc_common.output_paths import output_problem
 from mpmpc_common.parameters import ParameterError, forecast_horizon, load_parameters
 from mpmpc_controller.saturation import saturated
 from mpmpc_predictor.motion_predictor import filter_lag_samples
@@ -104,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     params = run_parameters(args, 'mpmpc-sim', whole_record=False)
     if params is None:
         return 2
+    problem = output_problem([('--json', args.json)])
+    if problem:
+        print(f'mpmpc-sim: {problem}', file=sys.stderr)
+        return EXIT_REFUSED
     modes = ('mpc', 'mpmpc') if args.controller == 'both' else (args.controller,)
     pipeline = len(os.sched_getaffinity(0)) >= 2 if args.pipeline is None else args.pipeline
     seed = params['sea.seed']
@@ -119,6 +125,10 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     doc = document(params, scorers, args.duration, seed, logs_timing(logs, args.duration))
     print(format_table(doc))
+    reasons = {'operability': operability_reasons(doc, params)}
+    doc['status'] = status_word(None, reasons)
+    doc['status_reasons'] = reasons['operability']
+    print('\n'.join(status_lines(doc['status'], doc['status_reasons'])))
     for line in saturation_warnings(doc):
         print(f'mpmpc-sim: {line}', file=sys.stderr)
     if args.json:
@@ -127,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as exc:
             print(f'mpmpc-sim: cannot write {args.json}: {exc}', file=sys.stderr)
             return 2
-    return 0
+    return exit_code(doc['status'])
 
 
 if __name__ == '__main__':

@@ -134,7 +134,8 @@ def case_key(params: Mapping[str, Any], controller: str, duration_s: float, vers
 def flatten_doc(doc: Mapping[str, Any], controller: str) -> dict[str, Any]:
     """One controller's row of an ``mpmpc-sim --json`` document: dotted names, lists numbered from 1."""
     row: dict[str, Any] = {'controller': controller}
-    sections = {k: v for k, v in doc.items() if k != 'controllers'}
+    # The status is the whole run's (every controller), not one row's: the row has its metrics.
+    sections = {k: v for k, v in doc.items() if k not in ('controllers', 'status', 'status_reasons')}
     sections['metrics'] = doc['controllers'][controller]
 
     def walk(prefix: str, value: Any) -> None:

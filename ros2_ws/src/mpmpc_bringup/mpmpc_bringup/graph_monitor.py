@@ -18,12 +18,14 @@ from typing import Mapping
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
 from mpmpc_analysis.offline_sim import RunLog
-from mpmpc_bringup.node_reports import NodeReports
+from mpmpc_bringup.node_reports import NODE_PUBLISHES, GraphWatch, NodeReports
 from mpmpc_bringup.run_recorder import RunRecorder
 from mpmpc_common.cdr_codec import read_joint_command
 from mpmpc_common.command_auth import load_command_key
@@ -79,6 +81,24 @@ class GraphMonitor(Node):
         for topic in SCORED_TOPICS:
             self.create_subscription(TOPIC_TYPES[topic], topic, partial(self.on_message, topic), DATA_QOS, raw=True)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS, self.on_diagnostics, DIAGNOSTICS_QOS)
+        self.died: dict[str, str] = {}             # node -> its last report's 'died: ...' message
+        self.watch: GraphWatch | None = None        # set by watch_graph
+        self.owners = {topic: node for node, topics in NODE_PUBLISHES.items() for topic in topics}
+        if lockstep:
+            self.owners[CLOCK] = self.get_name()
+
+    def watch_graph(self, own_nodes) -> None:
+        """From now on, once a second (steady clock): who publishes on the chain's topics."""
+        self.watch = GraphWatch(own_nodes, self.owners)
+        self.create_timer(1.0, self.look_at_graph, clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+    def look_at_graph(self) -> None:
+        self.watch.look({topic: [info.node_name for info in self.get_publishers_info_by_topic(topic)]
+                         for topic in self.owners})
+
+    def foreign_nodes(self) -> list[str]:
+        """The graph's nodes that are not the run's (another graph on the domain)."""
+        return self.watch.foreign_nodes(self.get_node_names_and_namespaces())
 
     def ready(self) -> bool:
         """True once every node reported all its publishers matched (and /clock is matched)."""
@@ -105,6 +125,8 @@ class GraphMonitor(Node):
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
+            if status.message.startswith('died: '):
+                self.died[status.name.rsplit('/', 1)[-1]] = status.message
             self.reports.add(status.name.rsplit('/', 1)[-1], {kv.key: kv.value for kv in status.values},
                              stamp_ns(msg.header.stamp), bool(self.recorder.end_wall))
 

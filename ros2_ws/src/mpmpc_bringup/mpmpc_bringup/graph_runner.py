@@ -15,7 +15,7 @@ import tempfile
 import threading
 import time
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import rclpy
@@ -31,7 +31,13 @@ from mpmpc_bringup.node_reports import STEADY_WAIT_S
 from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.blas import single_threaded_blas
 from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
-from mpmpc_common.node_runtime import DIAGNOSTICS_PERIOD_S, freeze_startup_heap, make_executor
+from mpmpc_common.node_runtime import (
+    DIAGNOSTICS_PERIOD_S,
+    died_text,
+    freeze_startup_heap,
+    make_executor,
+    node_of_exception,
+)
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
@@ -55,7 +61,11 @@ class GraphError(RuntimeError):
 
 
 class NodeFailed(GraphError):
-    """A node process ended during the run."""
+    """A node process ended during the run, or a node's callback raised."""
+
+
+class ForeignGraph(GraphError):
+    """Another graph's nodes or publishers were on the run's ROS domain at start (``foreign_graph='refuse'``)."""
 
 
 _PR_SET_PDEATHSIG = 1
@@ -81,6 +91,8 @@ class GraphRun:
     log: RunLog
     graph: dict
     node_values: dict
+    foreign_nodes: list[str] = field(default_factory=list)     # on the domain at start, not the run's
+    foreign_publishers: list[str] = field(default_factory=list)    # a line per chain topic with another publisher
 
 
 def nested(flat: Mapping[str, Any]) -> dict:
@@ -108,7 +120,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
               extra_nodes: Callable[[Context], list[Node]] | None = None,
               extra_subscribers: int = 0, stop: threading.Event | None = None,
               node_command: Sequence[str] = (sys.executable,), node_args: Sequence[str] = (),
-              report_progress: Callable[[float], None] | None = None) -> GraphRun:
+              report_progress: Callable[[float], None] | None = None, foreign_graph: str = 'report') -> GraphRun:
     """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
 
     Setting ``stop`` (a signal handler does) ends the run between callbacks with
@@ -126,7 +138,16 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     (mode 0600) in the run's private temporary directory; the parameter file
     names it in ``safety.command_key_file`` (whatever ``params`` said), and it
     is gone with the directory when the run ends.
+
+    Once the graph is up (before the first sample) the monitor lists the domain's nodes and the chain
+    topics' publishers: nodes that are not the run's, or a second publisher on a chain topic, are another
+    graph on the domain. ``foreign_graph='refuse'`` then ends with :class:`ForeignGraph`; ``'report'``
+    runs and lists them in ``GraphRun.foreign_nodes``. The publishers are looked at once a second
+    throughout (``GraphRun.foreign_publishers``). A node process that ends, or a node of this process
+    whose callback raises, ends the run with :class:`NodeFailed` naming it in one line.
     """
+    if foreign_graph not in ('refuse', 'report'):
+        raise ValueError(f'foreign_graph must be refuse or report, not {foreign_graph!r}')
     if in_process and enclave_args('launcher'):
         raise GraphError('SROS2 (ROS_SECURITY_ENABLE=true) gives each node process its own enclave: '
                          'run without --in-process')
@@ -153,15 +174,33 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         for node in nodes:
             executor.add_node(node)
             stack.callback(node.destroy_node)
+        monitor.watch_graph([n.get_name() for n in nodes] + ([] if in_process else [n for n in NODE_NAMES]))
         freeze_startup_heap()                # before the first sample: it collects once, ~60 ms
         stack.callback(gc.unfreeze)
-        spinner = _Spinner(executor, processes, stop)
+        spinner = _Spinner(executor, processes, stop, monitor)
         _come_up(spinner, monitor, startup_timeout_s)
+        foreign = _foreign_at_start(monitor, domain, foreign_graph)
         _run_samples(spinner, monitor, n_steps, stall_timeout_s, report_progress)
         _collect_accounts(spinner, monitor)
         log = monitor.run_log()
         graph = monitor.graph_scores(log, 'EventsExecutor', 1 if in_process else 1 + len(NODES))
-        return GraphRun(log, dict(graph, ros_domain_id=domain), monitor.reports.node_values)
+        monitor.look_at_graph()
+        return GraphRun(log, dict(graph, ros_domain_id=domain), monitor.reports.node_values, foreign,
+                        monitor.watch.lines())
+
+
+NODE_NAMES = ('ship_sim', 'predictor', 'stabilizer_controller', 'hdu_plant')
+
+
+def _foreign_at_start(monitor: GraphMonitor, domain, policy: str) -> list[str]:
+    """The nodes and chain publishers on the domain that are not the run's; ForeignGraph under 'refuse'."""
+    monitor.look_at_graph()
+    foreign = monitor.foreign_nodes()
+    found = foreign + [line for line in monitor.watch.lines() if not foreign]
+    if found and policy == 'refuse':
+        raise ForeignGraph(f'another graph is on ROS domain {domain} ({"; ".join(found)[:300]}): refused; '
+                           'stop it, or pick another ROS_DOMAIN_ID (unset, each run takes a free one)')
+    return foreign
 
 
 def _run_domain(stack: ExitStack) -> int | str:
@@ -205,19 +244,30 @@ class _Spinner:
     """Spins the launcher's executor, ending with KeyboardInterrupt when ``stop`` is set and with NodeFailed
     when a node process ends."""
 
-    def __init__(self, executor, processes: Sequence[subprocess.Popen], stop: threading.Event | None):
+    def __init__(self, executor, processes: Sequence[subprocess.Popen], stop: threading.Event | None,
+                 monitor: GraphMonitor | None = None):
         self.executor, self.processes, self.stop = executor, processes, stop
+        self.monitor = monitor              # whose reports name a node process's exception
         self.next_poll = 0.0
         self._never = Future()                 # spin_for's: a slice ends by its timeout
 
     def spin_once(self) -> None:
-        self.executor.spin_once(timeout_sec=0.05)
+        self._spin(self.executor.spin_once, timeout_sec=0.05)
         self._check()
+
+    def _spin(self, spin, *args, **kwargs) -> None:
+        """A node of this process whose callback raises ends the run, named in one line."""
+        try:
+            spin(*args, **kwargs)
+        except (KeyboardInterrupt, GraphError):
+            raise
+        except Exception as exc:
+            raise NodeFailed(f'node {node_of_exception(exc) or "of the launcher"} died: {died_text(exc)}') from None
 
     def spin_for(self, seconds: float) -> None:
         """Every event for ``seconds`` in the executor's own loop (spin_once returns to Python after each
         callback, 17 a lockstep sample: the loop around it took ~12 % of the lockstep speed here)."""
-        self.executor.spin_until_future_complete(self._never, timeout_sec=seconds)
+        self._spin(self.executor.spin_until_future_complete, self._never, timeout_sec=seconds)
         self._check()
 
     def _check(self) -> None:
@@ -229,7 +279,19 @@ class _Spinner:
             self.next_poll = now + _NODE_POLL_S
             ended = ended_node(self.processes)
             if ended:
-                raise NodeFailed(f'{ended} during the run')
+                raise NodeFailed(f'{ended} during the run{self._died()}')
+
+    def _died(self) -> str:
+        """': <its last report's died: ...>' of a node process that reported its exception (0.3 s to come)."""
+        if self.monitor is None:
+            return ''
+        deadline = time.monotonic() + 0.3
+        while not self.monitor.died and time.monotonic() < deadline:
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:        # the run is over anyway
+                break
+        return ''.join(f'; {node} {text}' for node, text in sorted(self.monitor.died.items()))
 
     def until(self, condition: Callable[[], bool], timeout_s: float, what: str | None) -> bool:
         """Spin until ``condition``; past ``timeout_s``, GraphError(what), or False if ``what`` is None."""

@@ -10,9 +10,19 @@ import numpy as np
 
 from mpmpc_analysis.metrics import format_table, summarize
 from mpmpc_analysis.offline_sim import STAGES
+from mpmpc_analysis.run_status import (
+    EXIT_REFUSED,
+    deadline_reasons,
+    drop_reasons,
+    exit_code,
+    operability_reasons,
+    status_lines,
+    status_word,
+)
 from mpmpc_analysis.sim_cli import progress_bar, run_parameters, saturation_warnings, write_json
-from mpmpc_bringup.graph_runner import GraphError, NodeFailed, run_graph
+from mpmpc_bringup.graph_runner import ForeignGraph, GraphError, GraphRun, NodeFailed, run_graph
 from mpmpc_common import cli_args
+from mpmpc_common.output_paths import output_problem
 from mpmpc_common.realtime import apply_realtime, check_realtime_arguments, realtime_argv
 from mpmpc_recording.recorder import record_paths, writable
 from mpmpc_recording.recorder_node import launch_recorder
@@ -62,7 +72,8 @@ def node_counters(node_values: dict) -> dict:
 
 # What the console says of each node's account (the JSON has every counter).
 ACCOUNT = {'hdu_plant': ('deadline_misses', 'late_ticks', 'hold_steps', 'accepted_commands'),
-           'stabilizer_controller': ('steps', 'fallback_steps', 'late_forecasts', 'reused_forecasts', 'imu_late_steps',
+           'stabilizer_controller': ('steps', 'warm_up_steps', 'fallback_steps', 'late_forecasts', 'reused_forecasts',
+                                     'imu_late_steps',
                                      'stale_samples'),
            'predictor': ('forecasts', 'restarts'), 'ship_sim': ('samples', 'late_samples', 'skipped_samples')}
 
@@ -76,9 +87,22 @@ def format_account(mode: str, counters: dict) -> str:
             lines.append(f'  {node:22s} no report')
             continue
         dropped = sum(v for k, v in values.items() if k.startswith('dropped_')) + values.get('bad_messages', 0)
+        if 'warm_up_steps' in values:       # the node's fallback_steps include its warm-up: shown apart
+            values = dict(values, fallback_steps=values['fallback_steps'] - values['warm_up_steps'])
         lines.append(f'  {node:22s} ' + ', '.join(f'{k} {values[k]}' for k in keys if k in values)
                      + f', dropped or unreadable messages {dropped}')
     return '\n'.join(lines)
+
+
+def run_reasons(doc: dict, runs: list[GraphRun], params) -> dict[str, list[str]]:
+    """What makes completed runs not ``ok``, by kind (``mpmpc_analysis.run_status``): one line each."""
+    samples = int(round(doc['scenario']['duration_s'] / params['timing.sample_time_s']))
+    return {'operability': operability_reasons(doc, params),
+            'foreign_graph': [f'{r.log.mode}: on the domain at start, foreign nodes: ' + ', '.join(r.foreign_nodes)
+                              for r in runs if r.foreign_nodes],
+            'foreign_publishers': [f'{r.log.mode}: {line}' for r in runs for line in r.foreign_publishers],
+            'dropped_messages': drop_reasons(doc['graph']['nodes'], samples),
+            'deadline_misses': deadline_reasons(doc['graph'])}
 
 
 def launch_visualizer(params):
@@ -105,12 +129,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.record and not writable(args.record):
         print(f'mpmpc-launch: cannot write {args.record}: not in a writable directory', file=sys.stderr)
         return 2
+    problem = output_problem([('--json', args.json), *(('--record', path) for path in records.values())])
+    if problem:
+        print(f'mpmpc-launch: {problem}', file=sys.stderr)
+        return EXIT_REFUSED
     # Ctrl-C and SIGTERM end a run between callbacks (nodes destroyed, a recording finished).
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     runs = []
-    status, error = 'ok', None
+    failure, error = None, None
     try:
         for mode in modes:
             print(f'mpmpc-launch: {mode}, {args.clock}, {"one process" if args.in_process else "5 processes"}, '
@@ -125,25 +153,30 @@ def main(argv: list[str] | None = None) -> int:
             runs.append(run_graph(params, mode, args.duration, lockstep, args.in_process, stop=stop,
                                   report_progress=progress_bar(mode), extra_nodes=extra_nodes,
                                   extra_subscribers=int(mode in records),
-                                  node_args=realtime_argv(args.rt_priority, args.cpus)))
+                                  node_args=realtime_argv(args.rt_priority, args.cpus),
+                                  foreign_graph=args.foreign_graph))
             if mode in records:
                 print(f'mpmpc-launch: recorded {records[mode]} ({os.path.getsize(records[mode]) / 1e6:.2f} MB)',
                       file=sys.stderr)
     except GraphError as exc:
-        status, error = ('node_failed' if isinstance(exc, NodeFailed) else 'graph_failed'), str(exc)
+        failure = ('node_failed' if isinstance(exc, NodeFailed) else
+                   'foreign_graph' if isinstance(exc, ForeignGraph) else 'graph_failed')
+        error = str(exc)
         print(f'mpmpc-launch: {exc}', file=sys.stderr)
     except KeyboardInterrupt:
-        status, error = 'interrupted', 'interrupted'
+        failure, error = 'interrupted', 'interrupted'
         print('mpmpc-launch: interrupted', file=sys.stderr)
     # The JSON holds what was measured (the runs that completed) and how the launch ended.
     doc = {}
+    reasons: dict[str, list[str]] = {}
     if runs:
         logs = {r.log.mode: r.log for r in runs}
         doc = summarize(params, logs, args.duration, params['sea.seed'],
                         graph_timing(runs, args.duration * len(runs)))
         doc['graph'] = pooled_graph(runs)
         doc['graph']['nodes'] = {r.log.mode: node_counters(r.node_values) for r in runs}
-        if status == 'ok':
+        reasons = run_reasons(doc, runs, params)
+        if failure != 'interrupted':        # what completed, beside the status that says how it ended
             print(format_table(doc))
             for mode, counters in doc['graph']['nodes'].items():
                 print(format_account(mode, counters))
@@ -157,7 +190,11 @@ def main(argv: list[str] | None = None) -> int:
             print(line)
         for line in saturation_warnings(doc):
             print(f'mpmpc-launch: {line}', file=sys.stderr)
+    status = status_word(failure, reasons)
+    lines = [error] if failure else [line for kind in reasons.values() for line in kind]
+    print('\n'.join(status_lines(status, lines)))
     doc['status'] = status
+    doc['status_reasons'] = lines
     doc['runs_completed'] = [r.log.mode for r in runs]
     if error:
         doc['error'] = error
@@ -167,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         except OSError as exc:
             print(f'mpmpc-launch: cannot write {args.json}: {exc}', file=sys.stderr)
             return 2
-    return {'ok': 0, 'interrupted': 130}.get(status, 1)
+    return exit_code(status)
 
 
 if __name__ == '__main__':

@@ -117,3 +117,54 @@ class NodeReports:
         if lockstep:
             return all(self.reports_after_end.get(node, 0) >= 2 for node in NODE_PUBLISHES)
         return all(self.report_ns.get(node, 0) > end_ns for node in NODE_PUBLISHES)
+
+
+class GraphWatch:
+    """Foreign nodes and publishers on the run's graph, from what the graph API lists (no rclpy here).
+
+    Every chain topic has one publisher, the node of ``NODE_PUBLISHES`` (``/clock`` in lockstep: the
+    launcher's monitor), and the graph holds only the run's nodes, each once. Anything else is foreign:
+    :meth:`foreign_nodes` at start (another graph on the domain), :meth:`look` once a second during the
+    run (the most publishers seen per topic, and who they were).
+
+    Parameters
+    ----------
+    own_nodes : iterable of str
+        Names of the run's nodes (the four, the monitor, a recorder or visualizer of the launcher).
+    owners : mapping topic -> node name
+        The publisher each chain topic has.
+    """
+
+    def __init__(self, own_nodes, owners: dict[str, str]):
+        self.own = sorted(own_nodes)
+        self.owners = dict(owners)
+        self.extra: dict[str, set[str]] = {}       # topic -> foreign publishers seen (node names)
+        self.max_publishers: dict[str, int] = {}
+
+    def foreign_nodes(self, nodes: list[tuple[str, str]]) -> list[str]:
+        """Nodes (name, namespace) of the graph beyond the run's own, each once (rclpy's hidden ``_`` ones aside)."""
+        left = list(self.own)
+        foreign = []
+        for name, namespace in nodes:
+            if name.startswith('_'):
+                continue
+            if name in left:
+                left.remove(name)
+            else:
+                foreign.append(f'{namespace.rstrip("/")}/{name}')
+        return sorted(foreign)
+
+    def look(self, publishers: dict[str, list[str]]) -> None:
+        """One look: topic -> the node names of its publishers now."""
+        for topic, names in publishers.items():
+            self.max_publishers[topic] = max(self.max_publishers.get(topic, 0), len(names))
+            others = list(names)
+            if self.owners[topic] in others:
+                others.remove(self.owners[topic])
+            if others:
+                self.extra.setdefault(topic, set()).update(others)
+
+    def lines(self) -> list[str]:
+        """One line per chain topic that had a foreign publisher."""
+        return [f'{topic}: {self.max_publishers[topic]} publishers at once, foreign: {", ".join(sorted(names))}'
+                for topic, names in sorted(self.extra.items())]

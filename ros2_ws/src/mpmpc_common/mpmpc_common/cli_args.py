@@ -66,6 +66,10 @@ equals mpmpc-sim of the same seed; realtime runs on the wall clock.""")
     parser.add_argument('--visualize', action='store_true',
                         help='run mpmpc-visualizer in the launcher: 3-D markers on /visualization/markers, about '
                              '30 Hz, recorded with --record (default: off)')
+    parser.add_argument('--foreign-graph', choices=('refuse', 'report'), default='refuse',
+                        help='other nodes or chain publishers on the ROS domain when the graph is up: refuse to '
+                             'run (exit 1, status failed:foreign_graph) or run and report them (status '
+                             'degraded:foreign_graph) (default refuse)')
     add_realtime_arguments(parser)
     return parser
 

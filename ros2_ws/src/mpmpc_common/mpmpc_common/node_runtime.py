@@ -193,6 +193,51 @@ def start_line(node: Node) -> str:
     return f"started ({clock}): publishes {', '.join(topics) or 'nothing'}{rate}"
 
 
+EXIT_DIED = 70           # a node's exit code when a callback raised (EX_SOFTWARE)
+_DIED_TEXT_CHARS = 200   # of an exception's message in the one line that names it
+_SPINNERS = ('node_runtime.py', 'graph_runner.py')    # where a spin loop catches it: no place to name
+
+
+def died_text(exc: BaseException) -> str:
+    """An unexpected exception as one line: its type, message (bounded) and where in mpmpc it was raised."""
+    where = ''
+    tb = exc.__traceback__
+    while tb is not None:
+        code = tb.tb_frame.f_code
+        if 'mpmpc_' in code.co_filename and os.path.basename(code.co_filename) not in _SPINNERS:
+            where = f' (in {code.co_name}, {os.path.basename(code.co_filename)}:{tb.tb_lineno})'
+        tb = tb.tb_next
+    message = ' '.join(str(exc).split())
+    if len(message) > _DIED_TEXT_CHARS:
+        message = message[:_DIED_TEXT_CHARS] + '...'
+    return f'{type(exc).__name__}: {message}{where}'
+
+
+def node_of_exception(exc: BaseException) -> str | None:
+    """The name of the innermost rclpy Node whose method the exception passed through, if any."""
+    name = None
+    tb = exc.__traceback__
+    while tb is not None:
+        owner = tb.tb_frame.f_locals.get('self')
+        if isinstance(owner, Node):
+            try:
+                name = owner.get_name()
+            except Exception:       # a node half destroyed
+                pass
+        tb = tb.tb_next
+    return name
+
+
+def report_death(node: Node, text: str) -> None:
+    """A last ``/diagnostics`` report (ERROR, 'died: <text>') for the launcher, before the node ends."""
+    diagnostics = getattr(node, 'diagnostics', None)
+    if isinstance(diagnostics, Diagnostics):
+        try:
+            diagnostics.set(ERROR, f'died: {text}')
+        except Exception:           # the report is a courtesy: the exit code says it anyway
+            pass
+
+
 _STOP_GRACE_S = 8        # a node process still running this long after SIGINT / SIGTERM is ended
 
 
@@ -260,6 +305,12 @@ def run_node(factory: Callable[..., Node], argv: list[str] | None = None,
                 executor.spin_until_future_complete(never, timeout_sec=0.1)
         except ExternalShutdownException:
             pass
+        except Exception as exc:        # a callback raised: one named line, no traceback, exit EXIT_DIED
+            text = died_text(exc)
+            print(f'{node.get_name()}: died: {text}', file=sys.stderr)
+            report_death(node, text)
+            stop.wait(0.2)              # the last report on its way
+            return EXIT_DIED
         finally:
             executor.shutdown()
             if not getattr(node, 'logs_start_and_stop', False):

@@ -182,6 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 < args.rate <= 1e4 or args.wait < 0:
         print('mpmpc-replay: --rate must be in (0, 1e4] and --wait >= 0', file=sys.stderr)
         return 2
+    from mpmpc_common.output_paths import output_problem
+    problem = output_problem([('--json', args.json), ('--record', args.record)])
+    if problem:                     # before the rerun, not after it
+        print(f'mpmpc-replay: {problem}', file=sys.stderr)
+        return 2
     try:
         if args.rerun:
             return rerun(args.file, args.rerun, args.json, args.plant, args.record)

@@ -368,6 +368,11 @@ def report(runs: list[RecordedRun], out: str, animate: str | None = None) -> dic
 def main(argv: list[str] | None = None) -> int:
     parser = cli_args.report_parser()
     args = parser.parse_args(argv)
+    from mpmpc_common.output_paths import output_problem
+    problem = output_problem([('--animate', args.animate)], [('--out', args.out)])
+    if problem:                     # before the recordings are read and scored
+        print(f'mpmpc-report: {problem}', file=sys.stderr)
+        return 2
     partial = []
     try:
         runs = [load_run(path) for path in args.files]
