@@ -59,15 +59,22 @@ lock-py%:
 # The lockstep graph, both controllers on the default sea, on the hydraulic plant and on the linear
 # reference, each recorded to MCAP; the report of all four; the identification of the hydraulic HDU.
 LINEAR_REFERENCE := ros2_ws/src/mpmpc_common/mpmpc_common/config/linear_reference.yaml
+# The traditional-MPC baseline leaves the operability limits on the default sea (max leg error 5.4 mm >
+# 2 mm), so a launch of both controllers ends degraded:operability, exit 3 (docs/graph.md, "Status"): the
+# demo takes exactly that, and nothing else short of ok.
+ONLY_MPC_INOPERABLE = $(PY) -c 'import json, sys; d = json.load(open(sys.argv[1])); r = d["status_reasons"]; \
+	sys.exit(0 if d["status"] == "ok" or d["status"] == "degraded:operability" and all(x.startswith("mpc: ") for x in r) \
+	else sys.argv[1] + ": status " + d["status"])'
 demo: venv
 	@mkdir -p out/report
 	@echo "== the graph on the hydraulic plant (lockstep, both controllers, 200 s)"
 	@ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/mpmpc-launch --in-process --clock lockstep \
-		--controller both --duration 200 --seed 0 --record out/hydraulic.mcap --json out/launch_hydraulic.json
+		--controller both --duration 200 --seed 0 --record out/hydraulic.mcap --json out/launch_hydraulic.json \
+		|| $(ONLY_MPC_INOPERABLE) out/launch_hydraulic.json
 	@echo "== the graph on the linear reference plant"
 	@ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/mpmpc-launch --in-process --clock lockstep \
 		--controller both --duration 200 --seed 0 --params $(LINEAR_REFERENCE) --record out/linear.mcap \
-		--json out/launch_linear.json
+		--json out/launch_linear.json || $(ONLY_MPC_INOPERABLE) out/launch_linear.json
 	@echo "== the report of the four recordings"
 	@$(VENV)/bin/mpmpc-report out/hydraulic_mpc.mcap out/hydraulic_mpmpc.mcap out/linear_mpc.mcap \
 		out/linear_mpmpc.mcap --out out/report
