@@ -15,6 +15,7 @@ printed (and written with ``--json``), not asserted.
 
     python tests/benchmarks/bench_rig.py [--rows rig valve_overlap ...] [--duration 200] [--json out/rig.json]
     python tests/benchmarks/bench_rig.py --pump-demand     # the rig's pump flow (rough_sea's rms demand)
+    python tests/benchmarks/bench_rig.py --supply-budget   # can the rig's supply feed perfect tracking?
 """
 from __future__ import annotations
 
@@ -149,6 +150,40 @@ def pump_demand(duration_s: float) -> None:
               f'peak {demand.max() * 6e4:.2f} L/min')
 
 
+def supply_budget(duration_s: float, seeds: tuple[int, ...] = RIG_SEEDS) -> None:
+    """Whether the rig's pump and accumulator can feed the legs of perfect tracking (the IK of the true
+    attitude, no controller) on the rig's sea: the accumulator's oil volume integrated over the run with
+    the pump, its relief and the polytropic law (``mpmpc_plant.hydraulics``), and its lowest value; below
+    zero the accumulator is empty (supply at precharge) and no controller can keep up."""
+    rig = rig_values()
+    for pump in (rig['plant.supply.pump_flow_m3_s'], LARGER_PUMP_M3_S):
+        for seed in seeds:
+            params = load_parameters(overrides={**world('sea_tail'), 'sea.seed': seed})
+            dt = params['timing.sample_time_s']
+            a1 = math.pi / 4 * params['plant.hydraulic.bore_diameter_m'] ** 2
+            a2 = a1 - math.pi / 4 * params['plant.hydraulic.rod_diameter_m'] ** 2
+            rate = np.diff(run(params, 'mpc', duration_s, seed).reference, axis=0) / dt
+            demand = np.where(rate > 0.0, a1 * rate, -a2 * rate).sum(axis=1)
+            crack = params['plant.hydraulic.supply_pressure_pa']
+            override = params['plant.supply.relief_override_pa']
+            v0 = rig['plant.supply.accumulator_volume_m3']
+            p0 = rig['plant.supply.precharge_ratio'] * crack
+            n = params['plant.supply.polytropic_exponent']
+            oil_of = lambda p: v0 * (1.0 - (p0 / p) ** (1.0 / n))  # noqa: E731  oil held at pressure p
+            oil = full = oil_of(crack + override)
+            lowest, when = oil, 0
+            for k, q in enumerate(demand):
+                pressure = p0 * (v0 / (v0 - oil)) ** n if oil > 0.0 else p0
+                relief = pump * min(max((pressure - crack) / override, 0.0), 1.0)
+                oil = min(oil + (pump - relief - q) * dt, full)
+                if oil < lowest:
+                    lowest, when = oil, k
+            print(f'pump {pump * 6e4:5.2f} L/min, sea seed {seed}: perfect tracking draws rms '
+                  f'{np.sqrt(np.mean(demand ** 2)) * 6e4:.2f} L/min (peak {demand.max() * 6e4:.2f}); the accumulator '
+                  f'holds {full * 1e3:.3f} L at the relief, its lowest {lowest * 1e3:+.3f} L at t = {when * dt:.1f} s'
+                  + ('  (empty: starved)' if lowest < 0.0 else ''))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--rows', nargs='+', choices=ROWS, default=list(ROWS))
@@ -156,9 +191,13 @@ def main() -> None:
     parser.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument('--json')
     parser.add_argument('--pump-demand', action='store_true')
+    parser.add_argument('--supply-budget', action='store_true')
     args = parser.parse_args()
     if args.pump_demand:
         pump_demand(args.duration)
+        return
+    if args.supply_budget:
+        supply_budget(args.duration)
         return
     cases = [(row, seed, comp) for row in args.rows for seed in (RIG_SEEDS if row in RIG_ROWS else (0,))
              for comp in (False, True) if not (comp and row == 'ideal')]
