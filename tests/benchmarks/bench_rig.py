@@ -1,9 +1,11 @@
 """The scenario table of the realistic rig (issue 26): each rig effect alone, then all of them.
 
-Rows: the ideal world (the defaults), each effect of ``config/examples/rig.yaml`` alone, and the whole
-rig (rig seeds 0-2). Each row runs MPC and MPMPC (the default predictor) offline for ``--duration``
-seconds on sea seed 0, twice: with the controller as shipped (compensation off: eq. 10 for every leg,
-the predictor not told the IMU's latency) and compensated the way a commissioning engineer would:
+Rows: the ideal world (the defaults), each effect of ``config/examples/rig.yaml`` alone, the whole
+rig (rig seeds 0-2), the rig with a 12 L/min pump (rig seeds 0-2) and the rig on sea seeds 1 and 2
+(the ``seed`` column: the rig's seed, in ``rig_other_seas`` the sea's). Each row runs MPC and MPMPC
+(the default predictor) offline for ``--duration`` seconds on sea seed 0 (but ``rig_other_seas``),
+twice: with the controller as shipped (compensation off: eq. 10 for every leg, the predictor not told
+the IMU's latency) and compensated the way a commissioning engineer would:
 ``mpmpc-identify --legs all`` on that world gives each leg's gains, delay and valve overlap
 (deadband inverse), and the predictor is told the IMU's datasheet latency.
 
@@ -59,9 +61,11 @@ EFFECTS = {
 # 1 L accumulator cannot feed even the legs of perfect tracking on sea seed 0 (docs/plant.md, "The rig");
 # this row shows the controller on every other effect of the rig.
 LARGER_PUMP_M3_S = 2.0e-4
-ROWS = ('ideal', *EFFECTS, 'rig', 'rig_pump_12_lpm')
+ROWS = ('ideal', *EFFECTS, 'rig', 'rig_pump_12_lpm', 'rig_other_seas')
 RIG_ROWS = ('rig', 'rig_pump_12_lpm')
 RIG_SEEDS = (0, 1, 2)
+# The rig (rig seed 0) on sea seeds 1 and 2, where its own supply can feed perfect tracking.
+OTHER_SEA_SEEDS = (1, 2)
 
 
 def rig_values() -> dict:
@@ -70,12 +74,14 @@ def rig_values() -> dict:
 
 
 def world(row: str, rig_seed: int = 0) -> dict:
-    """The overrides of one row's world."""
+    """The overrides of one row's world; ``rig_seed`` is the sea's seed in ``rig_other_seas``."""
     rig = rig_values()
     if row == 'ideal':
         return {}
     if row == 'rig':
         return {**rig, 'rig.seed': rig_seed}
+    if row == 'rig_other_seas':
+        return {**rig, 'sea.seed': rig_seed}
     if row == 'rig_pump_12_lpm':
         return {**rig, 'rig.seed': rig_seed, 'plant.supply.pump_flow_m3_s': LARGER_PUMP_M3_S}
     return {name: value for name, value in rig.items() if name.startswith(EFFECTS[row])}
@@ -199,7 +205,8 @@ def main() -> None:
     if args.supply_budget:
         supply_budget(args.duration)
         return
-    cases = [(row, seed, comp) for row in args.rows for seed in (RIG_SEEDS if row in RIG_ROWS else (0,))
+    seeds = {row: RIG_SEEDS for row in RIG_ROWS} | {'rig_other_seas': OTHER_SEA_SEEDS}
+    cases = [(row, seed, comp) for row in args.rows for seed in seeds.get(row, (0,))
              for comp in (False, True) if not (comp and row == 'ideal')]
     with ProcessPoolExecutor(args.workers) as pool:
         results = list(pool.map(case, *zip(*cases), [args.duration] * len(cases)))
