@@ -18,7 +18,7 @@ TESTS ?= tests
 export AMENT_PREFIX_PATH := $(CURDIR)/$(VENV)
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 
-.PHONY: venv lock lint demo test test-py312 bench bench-record soak clean
+.PHONY: venv lock lint demo test test-quick test-py312 bench bench-record soak clean
 
 venv: $(STAMP)
 
@@ -90,6 +90,10 @@ lint: venv
 test: venv lint
 	$(PY) -m pytest -q $(TESTS)
 
+# The quick subset: no ROS graph, nothing slow (markers in tests/conftest.py); goal < 90 s on 2 cores.
+test-quick: venv lint
+	$(PY) -m pytest -q -m "not graph and not slow" $(TESTS)
+
 # The suite on a second Python in a venv of its own (CI: .ci/run runs a fast part of it).
 PYTHON_312 ?= python3.12
 test-py312:
@@ -108,6 +112,8 @@ bench: venv
 	$(PY) tests/benchmarks/bench_callbacks.py --cpu
 	$(PY) tests/benchmarks/bench_sweep.py
 	$(PY) tests/benchmarks/bench_help.py
+	$(PY) tests/benchmarks/bench_bad_input.py
+	$(PY) tests/benchmarks/bench_command_auth.py
 
 # Ten minutes of the real-time graph recorded: messages published vs recorded, and RSS growth.
 bench-record: venv

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import secrets
-import time
 
 import numpy as np
 import pytest
@@ -178,17 +177,11 @@ def test_key_files_are_owner_only_and_refused_otherwise(tmp_path):
         load_command_key({KEY_PARAMETER: str(bad)})
 
 
-def test_signing_and_verifying_cost_a_few_microseconds(key):
-    """The added time per command: the controller's tag, the plant's check (the README quotes it)."""
-    signer, n = CommandSigner(key), 20000
-    effort = np.zeros(6).tobytes()
-    start = time.perf_counter()
-    for i in range(n):
-        tag = signer(i, effort)
-    sign_us = (time.perf_counter() - start) / n * 1e6
-    start = time.perf_counter()
-    for i in range(n):
-        key.verify(tag, i, effort)
-    verify_us = (time.perf_counter() - start) / n * 1e6
-    print(f'sign {sign_us:.2f} us, verify {verify_us:.2f} us')
-    assert sign_us + verify_us < 50.0                      # a generous bound on a loaded 2-core machine
+def test_each_of_many_signed_commands_verifies_with_its_own_sequence_number(key):
+    """The tags of a run's commands, each checked by the plant: its own sequence, never another stamp's
+    (the cost per command is tests/benchmarks/bench_command_auth.py's figure, a few microseconds)."""
+    signer, effort = CommandSigner(key), np.zeros(6).tobytes()
+    tags = [signer(i, effort) for i in range(2000)]
+    sequences = [key.verify(tag, i, effort)[1] for i, tag in enumerate(tags)]
+    assert sequences == sorted(set(sequences)) and len(sequences) == len(tags)
+    assert all(key.verify(tag, i + 1, effort) is None for i, tag in enumerate(tags[:100]))

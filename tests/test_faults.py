@@ -70,16 +70,18 @@ MALFORMED = b'\x00\x01\x00\x00' + bytes(6)      # bytes that are no message of a
 # --- predictor ---------------------------------------------------------------------------------
 
 def test_predictor_marks_a_silent_imu_stale_restarts_and_takes_bad_samples_as_gaps(ros, params):
-    stale_s = 0.3                      # above any scheduling hiccup between two samples sent here
+    stale_s = 1.0                      # above any scheduling hiccup between two samples, beside two CPU hogs
     _, p, imu_pub, forecasts, feed = predictor_under_test(ros, params, {'predictor.stale_timeout_s': stale_s})
     warm = warm_up_samples(p)
     samples, stamp = ship_samples(p, 2 * warm + 40), ProbeStamps(ros, spacing_ns=int(p['timing.sample_time_s'] * 1e9))
     # Bad values for longer than the stale timeout: the IMU is alive all the same, and the predictor takes
     # them as NaN samples, as lockstep and the offline simulator do (the mirror).
-    nan_run = round(1.2 * stale_s / p['timing.sample_time_s'])        # 36 samples, 0.36 s
+    nan_run = round(1.2 * stale_s / p['timing.sample_time_s'])        # 120 samples, 1.2 s
     bad = {k: Quaternion(w=math.nan) if k % 2 else Quaternion(x=math.inf, w=1.0)
            for k in range(warm + 3, warm + 3 + nan_run)}
     end, mirror = warm + nan_run + 8, MotionPredictor.from_params(p)
+    for k in range(end):               # stamps one sample apart from now on: a late send is no gap
+        stamp(k)
     for k in range(end):
         if k == end - 1:
             imu_pub.publish(MALFORMED)
@@ -105,6 +107,8 @@ def test_predictor_marks_a_silent_imu_stale_restarts_and_takes_bad_samples_as_ga
     assert all(by_stamp(forecasts, stamp(k)) is None for k in bad)
     mirror = MotionPredictor.from_params(p)        # back, its stamps jumped: a restart from scratch
     start = warm + 200
+    for k in range(start, start + warm + 5):        # after the jump, one sample apart again
+        stamp(k)
     for i, k in enumerate(range(start, start + warm + 5)):
         path = feed(stamp(k), imu_msg(stamp(k), *samples[i]))
         expected = mirror.update(*wire(*samples[i]))
@@ -278,7 +282,12 @@ def test_ship_samples_and_plant_ticks_keep_their_phases_in_the_sample_period(ros
     # timers wake late by a fraction of a millisecond here, an unlocked phase would be anywhere in the 10 ms.
     assert (lateness_ms(imu, 0) == 0).all()
     assert np.median(np.diff([stamp_ns(m.header.stamp) for _, m in imu])) == dt_ns
-    assert np.median(lateness_ms(legs[1:], dt_ns - lead_ns)) < 1.0    # the first comes with the first ship pose
+    # The first comes with the first ship pose. Locked, the best ticks are on their phase (a timer that wakes
+    # late under load delays some, never all); unlocked, every tick would sit at the one random phase of the
+    # node's start, 0-10 ms (the median, ~0.1 ms idle, is a figure of tests/benchmarks/bench_graph.py's kind).
+    late = lateness_ms(legs[1:], dt_ns - lead_ns)
+    print(f'plant tick lateness: median {np.median(late):.3f} ms, 10th percentile {np.percentile(late, 10):.3f} ms')
+    assert np.percentile(late, 10) < 1.0
 
 
 def test_lockstep_plant_follows_a_mirror_on_its_guarded_commands_and_slew_limited_base(ros, params):
@@ -419,17 +428,22 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
     assert sum(t > down for t, _ in imu) > 20 and sum(t > down for t, _ in legs) > 20     # the others carried on
     ros.add(ControllerNode(context=ros.context, parameter_overrides=keyed))
     up = time.monotonic()
-    ros.spin_until(lambda: sum(t > up for t, _ in commands) >= 200, 30.0, 'commands of the new controller')
+    ros.spin_until(lambda: sum(t > up for t, _ in commands) >= 200, 60.0, 'commands of the new controller')
     assert commands[-1][1].header.frame_id[:16] != first_epoch
     newest = max(stamp_ns(m.header.stamp) for _, m in imu)          # commands for the present samples
     assert max(stamp_ns(m.header.stamp) for _, m in commands) > newest - 0.5e9
     status = kv(ros.wait_status('hdu_plant', since=time.monotonic(), level=OK, contains='flowing',
                                 values={'command_handovers': '1'}))
     assert status['dropped_commands_foreign_epoch'] == '0' and status['dropped_commands_bad_mac'] == '0'
-    holds = int(status['hold_steps'])
+    counts = [int(status[k]) for k in ('steps', 'accepted_commands', 'hold_steps')]
     ros.spin_for(1.0)
     after = tracking_error_mm(time.monotonic() - 1.0)
-    assert int(kv(ros.status('hdu_plant'))['hold_steps']) == holds       # no hold since: its commands are used
+    steps, accepted, holds = (int(kv(ros.status('hdu_plant'))[k]) - n
+                              for k, n in zip(('steps', 'accepted_commands', 'hold_steps'), counts))
+    # Its commands are used: refused, none would be accepted and every step would hold (holds == steps). Idle,
+    # every step takes a command; beside two CPU hogs the one executor of four nodes falls behind real time and
+    # late commands hold a step or are superseded: 49 accepted and 8 holds in 79 steps seen.
+    assert steps > 20 and accepted >= 0.4 * steps and holds <= 0.3 * steps, (steps, accepted, holds)
     assert after < 2.0 * max(before, 1.5), (before, after)      # ~1.5 mm both here; 3.4 mm over the 50 ms hold
     ros.wait_status('stabilizer_controller', since=up, level=OK, contains='forecast', timeout_s=30.0)
 

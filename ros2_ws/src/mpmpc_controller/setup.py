@@ -18,7 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpmpc-controller = mpmpc_controller.controller_node:main',
+            'mpmpc-controller = mpmpc_common.node_entry:controller',
         ],
     },
 )

@@ -19,7 +19,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpmpc-plant = mpmpc_plant.plant_node:main',
+            'mpmpc-plant = mpmpc_common.node_entry:plant',
         ],
     },
 )

@@ -18,7 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpmpc-predictor = mpmpc_predictor.predictor_node:main',
+            'mpmpc-predictor = mpmpc_common.node_entry:predictor',
         ],
     },
 )

@@ -18,7 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'mpmpc-ship-sim = mpmpc_ship_sim.ship_sim_node:main',
+            'mpmpc-ship-sim = mpmpc_common.node_entry:ship_sim',
         ],
     },
 )

@@ -96,7 +96,7 @@ def read_scatter(path: str) -> tuple[list[ScatterEntry], str]:
     reader = csv.reader(lines)
     header = [h.strip() for h in next(reader, [])]
     if header not in (list(SCATTER_COLUMNS), [*SCATTER_COLUMNS, 'heading_deg']):
-        raise SweepError(f'--scatter {path}: columns {",".join(header) or "(none)"}; expected '
+        raise SweepError(f'--scatter {path}: columns {",".join(header)[:80] or "(none)"}; expected '
                          f'{",".join(SCATTER_COLUMNS)}[,heading_deg]')
     entries = []
     for number, cells in enumerate(reader, start=2):

@@ -1,11 +1,13 @@
-"""Console-script entry points: the command line is parsed (argparse alone) before the program's
-modules load, so --help and a bad option answer in a fraction of a second."""
+"""Console-script entry points: the command line is parsed (argparse alone) and the files it names get
+their first, bounded check (mpmpc_common.input_files) before the program's modules load, so --help, a
+bad option and a bad file answer in a fraction of a second."""
 from __future__ import annotations
 
 import importlib
 import sys
 
 from mpmpc_common.cli_args import PARSERS
+from mpmpc_common.input_files import InputFileError, check_params_file, check_program_inputs, ros_params_files
 
 # program -> module whose main(argv) runs it
 MODULES = {'mpmpc-sim': 'mpmpc_analysis.sim_cli', 'mpmpc-launch': 'mpmpc_bringup.launch_cli',
@@ -22,7 +24,14 @@ def run(prog: str, argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     own = args[:args.index('--ros-args')] if '--ros-args' in args else args
     parser = PARSERS[prog]()
-    parser.parse_known_args(own) if prog in _ROS else parser.parse_args(own)      # exits on --help / errors
+    parsed = parser.parse_known_args(own)[0] if prog in _ROS else parser.parse_args(own)   # exits on --help / errors
+    try:
+        check_program_inputs(prog, parsed)
+        for path in ros_params_files(args) if prog in _ROS else ():
+            check_params_file(path)
+    except InputFileError as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return 2
     try:
         main = importlib.import_module(MODULES[prog]).main      # seconds: numpy, scipy, rclpy, numba
     except KeyboardInterrupt:                                    # Ctrl-C before the program started

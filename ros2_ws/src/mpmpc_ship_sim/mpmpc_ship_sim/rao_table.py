@@ -67,7 +67,7 @@ class RaoTable:
         reader = csv.reader(lines)
         header = [h.strip() for h in next(reader, [])]
         if header != list(COLUMNS):
-            raise RaoTableError(f'{name}: columns {",".join(header) or "(none)"}; expected {",".join(COLUMNS)}')
+            raise RaoTableError(f'{name}: columns {",".join(header)[:80] or "(none)"}; expected {",".join(COLUMNS)}')
         by_heading: dict[float, list[list[float]]] = {}
         for number, cells in enumerate(reader, start=1):
             try:
