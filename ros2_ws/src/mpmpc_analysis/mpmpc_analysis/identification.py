@@ -1020,3 +1020,145 @@ def common_model(legs: list[LegIdentification]) -> CommonModel:
                        tuple(round(leg.gains.retraction_mm_s / retract, 4) for leg in legs),
                        tuple(leg.delay_steps - model.delay_steps for leg in legs),
                        tuple(round(min(max(leg.band.overlap, 0.0), 0.2), 5) for leg in legs))
+
+
+# -- the six legs at once: the loop's margin on the coupled platform ----------------
+#: Gain margin the MPC must keep on every mode of the platform beyond the model's pole pair: the loop gain
+#: |T| rho(G) there at most 1 / LOOP_GAIN_MARGIN (6 dB). A mode the third-order model does not carry (a tall,
+#: heavy payload rocking on the legs' oil columns) is lightly and amplitude-dependently damped, so its
+#: white-noise peak understates it; the classical 6 dB leaves room for that.
+LOOP_GAIN_MARGIN = 2.0
+
+#: du_weight candidates: the configured weight times these, the first that keeps the margin.
+WEIGHT_LADDER = (1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+
+_FRF_SEGMENT = 512      # Welch segment of the six-leg frequency response [samples] (0.2 Hz at 10 ms)
+
+
+@dataclass(frozen=True)
+class AllLegsRecord:
+    """Six legs driven at once by independent seeded white noise (:func:`all_legs_experiment`).
+
+    Attributes
+    ----------
+    excitation, applied : (N, 6) ndarray
+        The noise and the commands the valves got (noise plus the weak position feedback) [input units].
+    displacement_mm : (N, 6) ndarray
+        y(k), measured before u(k) is applied [mm].
+    sample_time_s : float
+    seed : int
+    """
+
+    excitation: np.ndarray
+    applied: np.ndarray
+    displacement_mm: np.ndarray
+    sample_time_s: float
+    seed: int
+
+
+def all_legs_experiment(plant: Plant, sample_time_s: float, duration_s: float = 40.0, amplitude: float = 2.0,
+                        seed: int = 0, position_gain_per_mm: float = 0.02, settle_s: float = 2.0) -> AllLegsRecord:
+    """Every leg of ``plant`` (ship still) gets its own white noise, the six at once, under the weak
+    position feedback of :func:`run_experiment`: the platform moves in all its modes together, as it
+    does under the controller, so the record carries the legs' coupling through the upper plate and
+    its load (which a one-leg experiment, the other legs soft, sees only on its diagonal).
+
+    The noise of leg i is column i of ``default_rng(seed).uniform(-amplitude, amplitude, (N, 6))``.
+    """
+    n_settle, n = int(round(settle_s / sample_time_s)), int(round(duration_s / sample_time_s))
+    excitation = np.random.default_rng(seed).uniform(-amplitude, amplitude, (n, 6))
+    start = np.array(plant.lengths_m, dtype=float)
+    lengths = start.copy()
+    applied, displacement = np.empty((n, 6)), np.empty((n, 6))
+    for k in range(n_settle + n):
+        if not np.all(np.isfinite(lengths)):
+            raise IdentificationError(f'the plant reported leg lengths {lengths} at sample {k}')
+        y = (lengths - start) * MM_PER_M
+        u = -position_gain_per_mm * y
+        if k >= n_settle:
+            u = u + excitation[k - n_settle]
+            applied[k - n_settle], displacement[k - n_settle] = u, y
+        lengths = plant.step(u, (0.0, 0.0))
+    return AllLegsRecord(excitation, applied, displacement - displacement[0], float(sample_time_s), int(seed))
+
+
+def frequency_response_matrix(record: AllLegsRecord,
+                              segment: int = _FRF_SEGMENT) -> tuple[np.ndarray, np.ndarray]:
+    """The 6 x 6 frequency response G from the commands to the legs, y = G u (u(k) -> y(k)).
+
+    Welch averages (Hann window, half overlap) of the cross spectra with the excitation r, which the
+    position feedback does not correlate with anything: G = S_yr S_ur^-1 (the indirect closed-loop
+    estimate; the feedback's own correlation of u with y drops out).
+
+    Returns
+    -------
+    frequencies_hz : (F,) ndarray
+        0 < f <= Nyquist [Hz].
+    G : (F, 6, 6) complex ndarray
+        [mm per input unit].
+    """
+    window = np.hanning(segment)[:, None]
+    s_yr = s_ur = 0.0
+    for first in range(0, record.excitation.shape[0] - segment + 1, segment // 2):
+        part = slice(first, first + segment)
+        r = np.fft.rfft(window * record.excitation[part], axis=0).conj()
+        s_yr = s_yr + np.einsum('fi,fj->fij', np.fft.rfft(window * record.displacement_mm[part], axis=0), r)
+        s_ur = s_ur + np.einsum('fi,fj->fij', np.fft.rfft(window * record.applied[part], axis=0), r)
+    frequencies = np.fft.rfftfreq(segment, record.sample_time_s)
+    return frequencies[1:], (s_yr @ np.linalg.inv(s_ur))[1:]
+
+
+@dataclass(frozen=True)
+class LoopCheck:
+    """The MPC's gain margin on the measured platform, and the du_weight that keeps it.
+
+    Attributes
+    ----------
+    du_weight : float
+        The first of ``WEIGHT_LADDER`` times the configured weight whose loop gain is within the margin
+        (the last one tried if none is).
+    loop_gain : float
+        max |T| rho(G) beyond ``from_hz`` at that weight [-].
+    configured_loop_gain : float
+        The same at the configured weight [-].
+    peak_hz : float
+        Where the configured weight's loop gain peaks [Hz].
+    from_hz : float
+        The band's lower edge: the model's pole pair w_n / 2 pi [Hz].
+    """
+
+    du_weight: float
+    loop_gain: float
+    configured_loop_gain: float
+    peak_hz: float
+    from_hz: float
+
+
+def loop_check(params: Mapping, model: HduModel, record: AllLegsRecord) -> LoopCheck:
+    """Choose ``controller.du_weight`` for ``model`` (the common model) from the six-leg record.
+
+    The measured G (:func:`frequency_response_matrix`) closed by the MPC's feedback T on every leg
+    (:meth:`mpmpc_controller.mpc.DelayAwareMpc.feedback_response`; the direction scaling's mean gain is
+    1) returns -T G, whose eigenvalues are T times G's: the loop gain of the platform's worst mode is
+    |T| rho(G). Beyond the model's pole pair nothing is designed in, so there it must keep
+    ``LOOP_GAIN_MARGIN``; the weight on the input increments is raised until it does (it lowers T's
+    gain at high frequency, and barely moves the tracking band).
+    """
+    from mpmpc_common.linear_hdu import discretize
+    from mpmpc_controller.mpc import DelayAwareMpc
+    frequencies, g = frequency_response_matrix(record)
+    rho = np.abs(np.linalg.eigvals(g)).max(axis=1)
+    from_hz = model.characteristics()['natural_frequency_rad_s'] / (2.0 * math.pi)
+    band = frequencies >= from_hz
+    discrete = discretize([model.numerator], list(model.denominator), model.sample_time_s, model.delay_steps)
+    configured = float(params['controller.du_weight'])
+    gains = []
+    for factor in WEIGHT_LADDER:
+        mpc = DelayAwareMpc(discrete, params['controller.prediction_horizon'], params['controller.control_horizon'],
+                            configured * factor, params['controller.observer_poles'], np.inf, n_legs=1)
+        loop = np.abs(mpc.feedback_response(frequencies[band])) * rho[band]
+        gains.append((configured * factor, float(loop.max()), float(frequencies[band][np.argmax(loop)])))
+        if loop.max() <= 1.0 / LOOP_GAIN_MARGIN:
+            break
+    weight, gain, _ = gains[-1]
+    return LoopCheck(_significant(weight), gain, gains[0][1], gains[0][2], float(from_hz))

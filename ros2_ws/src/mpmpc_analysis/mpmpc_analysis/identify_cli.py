@@ -22,17 +22,22 @@ import yaml  # noqa: E402
 
 from mpmpc_analysis.identification import (  # noqa: E402
     EQ10,
+    LOOP_GAIN_MARGIN,
     CommonModel,
     HduModel,
     IdentificationError,
     IdentificationResult,
     LegIdentification,
+    LoopCheck,
+    all_legs_experiment,
     common_model,
     identify_leg,
     identify_plant,
+    loop_check,
 )
 from mpmpc_common import cli_args  # noqa: E402
 from mpmpc_common.parameters import ParameterError, load_parameters, read_ros_yaml  # noqa: E402
+from mpmpc_plant.plants import make_plant  # noqa: E402
 
 PROG = 'mpmpc-identify'
 
@@ -57,13 +62,17 @@ def parameter_yaml(model: HduModel, extension_gain_ratio: float) -> str:
     return _ros_yaml({'controller': {'model': _model_section(model, extension_gain_ratio)}})
 
 
-def legs_section(common: CommonModel) -> dict:
-    """``controller.model`` and ``controller.legs`` of a common model of all six legs, nested."""
-    return {'controller': {'model': _model_section(common.model, common.extension_gain_ratio),
-                           'legs': {'extension_gain_scale': list(common.extension_gain_scale),
-                                    'retraction_gain_scale': list(common.retraction_gain_scale),
-                                    'extra_delay_steps': list(common.extra_delay_steps),
-                                    'overlap': list(common.overlap)}}}
+def legs_section(common: CommonModel, loop: LoopCheck | None = None) -> dict:
+    """``controller.model`` and ``controller.legs`` of a common model of all six legs, nested; with ``loop``
+    (the six-leg experiment's :func:`loop_check`) also ``controller.du_weight``."""
+    section = {'controller': {'model': _model_section(common.model, common.extension_gain_ratio),
+                              'legs': {'extension_gain_scale': list(common.extension_gain_scale),
+                                       'retraction_gain_scale': list(common.retraction_gain_scale),
+                                       'extra_delay_steps': list(common.extra_delay_steps),
+                                       'overlap': list(common.overlap)}}}
+    if loop is not None:
+        section['controller']['du_weight'] = loop.du_weight
+    return section
 
 
 def _nested(flat: Mapping[str, Any]) -> dict:
@@ -166,6 +175,12 @@ def format_table(doc: dict) -> str:
                  f"eq. 11 error on validation {f['validation_eq11_error_percent']:.3f} %")
     lines.append(f"extension / retraction speed at the same valve opening: {doc['extension_gain_ratio']:.4f} "
                  '(eq. 10: one model for both directions, 1)')
+    if 'loop' in doc:
+        lp = doc['loop']
+        lines.append(f"six legs at once (seed {e['estimation_seed']}): MPC loop gain |T| rho(G) above "
+                     f"{lp['from_hz']:.1f} Hz {lp['configured_loop_gain']:.3f} (peak {lp['peak_hz']:.1f} Hz) at the "
+                     f"configured du_weight; du_weight {lp['du_weight']:g} gives {lp['loop_gain']:.3f} "
+                     f"(at most {1.0 / lp['required_gain_margin']:g})")
     lines.append(f"identified in {doc['wall_s']:.2f} s")
     lines.append('controller model as a --params file:')
     lines.append(doc['parameters_yaml'].rstrip('\n'))
@@ -196,7 +211,8 @@ def _leg_doc(leg: LegIdentification) -> dict:
             'ramp_displacement_max_mm': float(np.abs(b.displacement_mm).max())}
 
 
-def summarize_legs(legs: list[LegIdentification], common: CommonModel, plant_model: str, wall_s: float) -> dict:
+def summarize_legs(legs: list[LegIdentification], common: CommonModel, plant_model: str, wall_s: float,
+                   loop: LoopCheck | None = None) -> dict:
     """The ``--json`` document of ``--legs``: each leg, the common model and, for all six legs, controller.legs."""
     est = legs[0].result.estimation
     doc = {'plant_model': plant_model,
@@ -215,8 +231,12 @@ def summarize_legs(legs: list[LegIdentification], common: CommonModel, plant_mod
                            'extra_delay_steps': list(common.extra_delay_steps),
                            'overlap': list(common.overlap)},
            'wall_s': wall_s}
+    if loop is not None:
+        doc['loop'] = {'du_weight': loop.du_weight, 'loop_gain': loop.loop_gain,
+                       'configured_loop_gain': loop.configured_loop_gain, 'peak_hz': loop.peak_hz,
+                       'from_hz': loop.from_hz, 'required_gain_margin': LOOP_GAIN_MARGIN}
     if [leg.leg for leg in legs] == list(range(6)):
-        doc['parameters_yaml'] = _ros_yaml(legs_section(common))
+        doc['parameters_yaml'] = _ros_yaml(legs_section(common, loop))
     else:
         doc['parameters_yaml'] = parameter_yaml(common.model, common.extension_gain_ratio)
     return doc
@@ -251,6 +271,12 @@ def format_legs_table(doc: dict) -> str:
     k = doc['corrections']
     for name in ('extension_gain_scale', 'retraction_gain_scale', 'extra_delay_steps', 'overlap'):
         lines.append(f"  controller.legs.{name}: {k[name]}")
+    if 'loop' in doc:
+        lp = doc['loop']
+        lines.append(f"six legs at once (seed {e['estimation_seed']}): MPC loop gain |T| rho(G) above "
+                     f"{lp['from_hz']:.1f} Hz {lp['configured_loop_gain']:.3f} (peak {lp['peak_hz']:.1f} Hz) at the "
+                     f"configured du_weight; du_weight {lp['du_weight']:g} gives {lp['loop_gain']:.3f} "
+                     f"(at most {1.0 / lp['required_gain_margin']:g})")
     lines.append(f"identified in {doc['wall_s']:.2f} s")
     lines.append('controller model and legs as a --params file:')
     lines.append(doc['parameters_yaml'].rstrip('\n'))
@@ -338,6 +364,11 @@ def _run(args: argparse.Namespace) -> int:
             identified = [identify_leg(params, leg, args.duration, args.amplitude, args.seed) for leg in legs]
             common = common_model(identified)
             result = identified[0].result
+            loop = None
+            if legs == list(range(6)):         # the six legs at once: the margin on the coupled platform
+                record = all_legs_experiment(make_plant(params, (0.0, 0.0)), params['timing.sample_time_s'],
+                                             amplitude=args.amplitude, seed=args.seed)
+                loop = loop_check(params, common.model, record)
     except (ParameterError, ValueError) as exc:     # make_plant refuses a plant.model it cannot build
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
@@ -350,9 +381,9 @@ def _run(args: argparse.Namespace) -> int:
         print(format_table(doc))
         section = {'controller': {'model': _model_section(result.model, result.extension_gain_ratio)}}
     else:
-        doc = summarize_legs(identified, common, params['plant.model'], wall_s)
+        doc = summarize_legs(identified, common, params['plant.model'], wall_s, loop)
         print(format_legs_table(doc))
-        section = legs_section(common)
+        section = legs_section(common, loop)
     try:
         if args.json:
             with open(args.json, 'w') as f:

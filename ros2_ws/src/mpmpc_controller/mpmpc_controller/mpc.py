@@ -380,6 +380,50 @@ class DelayAwareMpc:
         """
         self._advance(displacement_mm, np.zeros(self.n_legs), clip=False)
 
+    def feedback_state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The loop's feedback u = T(z) y of one leg, unconstrained and off the ramp, as (a, b, c).
+
+        The exact linear map of :meth:`step` with the reference at zero: the state s = (observer estimate
+        (4), du(k-d) .. du(k-1), u(k-1)) advances s(k+1) = a s(k) + b y(k), and u(k) = c s(k) (u(k) does not
+        depend on y(k) itself: the estimate it uses is the one made from y(k-1)). T alone may be unstable;
+        only the loop with the plant is designed to be stable.
+
+        Returns
+        -------
+        a : (5+d, 5+d) ndarray
+        b, c : (5+d,) ndarray
+            [-], [input units per mm].
+        """
+        d = self.delay_steps
+        n = 4 + d + 1
+        k = self.K_mpc                                  # on (dx_p (3), delay line (d), y)
+        gain = np.zeros(n)
+        gain[:3], gain[4:4 + d], gain[3] = k[:3], k[3:3 + d], k[3 + d]
+        a = np.zeros((n, n))
+        b = np.zeros(n)
+        a[:4, :4] = self._observer_a_transposed.T
+        a[:4, 3] -= self.K_ob
+        b[:4] = self.K_ob
+        if d:
+            a[:4, 4] += self._observer_b                # du(k - d) reaches the cylinder now
+            a[4 + np.arange(d - 1), 5 + np.arange(d - 1)] = 1.0
+            a[4 + d - 1] = -gain
+        else:
+            a[:4] -= np.outer(self._observer_b, gain)
+        a[n - 1] = -gain
+        a[n - 1, n - 1] += 1.0
+        c = -gain
+        c[n - 1] += 1.0
+        return a, b, c
+
+    def feedback_response(self, frequencies_hz: np.ndarray) -> np.ndarray:
+        """T(e^{j 2 pi f T_s}) of :meth:`feedback_state_space` at ``frequencies_hz`` (F,) > 0 [Hz] (T has the
+        integrator's pole at 0 Hz): (F,) complex [input units per mm]; the loop with a plant G (u -> y)
+        returns -T G."""
+        a, b, c = self.feedback_state_space()
+        z = np.exp(2j * np.pi * np.asarray(frequencies_hz, dtype=float) * self.model.sample_time_s)
+        return np.array([c @ np.linalg.solve(zk * np.eye(a.shape[0]) - a, b) for zk in z])
+
     def _advance(self, displacement_mm: np.ndarray, du: np.ndarray, clip: bool) -> None:
         """u(k) = u(k-1) + ``du`` (clipped if ``clip``), observer and delay line from k to k+1.
 
