@@ -110,6 +110,8 @@ def compensation(world_values: dict, workdir: Path) -> dict:
     latency = world_values.get('imu.latency_samples', 0)
     if latency:
         values['predictor.imu_latency_samples'] = latency
+    if world_values.get('imu.markov_sigma_deg', 0.0) > 0.0:    # the datasheet names a coloured (Gauss-Markov)
+        values['predictor.wiener.recent_blocks'] = 4             # error: read it from the newest samples too
     return values
 
 

@@ -168,6 +168,10 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     ParamSpec('predictor.wiener.cross_channel', 'bool', "wiener: both channels' blocks predict each channel"),
     _i('predictor.wiener.cross_channel_rows', 1, 100000,
        'wiener: rows in the window from which the cross-channel forecast is used [samples]'),
+    _i('predictor.wiener.recent_blocks', 0, 12,
+       'wiener: short blocks of 1, 2, 4, .. samples before the blocks, for the newest samples (0: none) [-]'),
+    _i('predictor.wiener.long_blocks', 0, 200, 'wiener: blocks of long_block_samples after the blocks (0: none) [-]'),
+    _i('predictor.wiener.long_block_samples', 1, 1000, 'wiener: samples averaged by each long block [samples]'),
     _f('predictor.stale_timeout_s', 0.0, 10.0, 'IMU silence that marks the forecast stale [s]', open_low=True),
     _i('predictor.imu_latency_samples', 0, 100, 'IMU output latency the predictor is told (datasheet): it '
                                                 'forecasts this much further ahead [samples]'),
@@ -549,11 +553,13 @@ def _check_consistency(p: Mapping[str, Any]) -> list[ParameterError]:
              f'at predictor.lag_spacing = {spacing} (it counts samples {spacing} apart); '
              f'allowed: an integer >= 2 * max_order + 2 = {min_data_window(max_order)}')
     blocks, cross = p['predictor.wiener.blocks'], p['predictor.wiener.cross_channel']
+    blocks += p['predictor.wiener.recent_blocks'] + p['predictor.wiener.long_blocks']
     regressors = blocks * (2 if cross else 1)
     if p['predictor.wiener.window_samples'] <= regressors:
         fail('predictor.wiener.window_samples',
              f"{p['predictor.wiener.window_samples']} rows cannot fit {regressors} regressors "
-             f'(predictor.wiener.blocks = {blocks}, predictor.wiener.cross_channel = {cross}); '
+             f'({blocks} blocks: predictor.wiener.blocks + recent_blocks + long_blocks, '
+             f'predictor.wiener.cross_channel = {cross}); '
              f'allowed: an integer > {regressors}')
     if regressors / p['predictor.wiener.ridge'] > p['predictor.covariance_limit']:
         fail('predictor.wiener.ridge',

@@ -17,7 +17,7 @@ from mpmpc_common.parameters import ar_lag_spacing, forecast_horizon, measuremen
 from mpmpc_predictor.ar_model import SlidingWindowRls, select_order_bic
 from mpmpc_predictor.kalman_filter import KinematicKalmanFilter
 from mpmpc_predictor.moving_average import MovingAverageFilter
-from mpmpc_predictor.wiener import WienerPredictor
+from mpmpc_predictor.wiener import WienerPredictor, block_layout
 
 METHODS = ('ar', 'kalman', 'wiener')
 
@@ -157,11 +157,15 @@ class MotionPredictor:
                                              params['predictor.kalman.process_density'],
                                              measurement_variance(params), params['timing.sample_time_s'])
         elif method == 'wiener':
+            layout = block_layout(params['predictor.wiener.blocks'], params['predictor.wiener.block_samples'],
+                                  params['predictor.wiener.recent_blocks'], params['predictor.wiener.long_blocks'],
+                                  params['predictor.wiener.long_block_samples'])
             wiener = WienerPredictor(latency + horizon, params['predictor.wiener.blocks'],
                                      params['predictor.wiener.block_samples'],
                                      params['predictor.wiener.window_samples'],
                                      params['predictor.wiener.cross_channel'], params['predictor.covariance_limit'],
-                                     params['predictor.wiener.ridge'], params['predictor.wiener.cross_channel_rows'])
+                                     params['predictor.wiener.ridge'], params['predictor.wiener.cross_channel_rows'],
+                                     layout)
         return cls(filter_window=params['predictor.filter_window'],
                    data_window=params['predictor.data_window'],
                    max_order=params['predictor.max_order'],

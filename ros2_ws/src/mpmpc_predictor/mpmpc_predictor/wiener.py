@@ -12,7 +12,12 @@ compensate either).
 
 Regressors: the means of ``blocks`` consecutive blocks of ``block_samples`` measurements
 reaching back ``blocks * block_samples`` samples (the most recent block first), of both channels
-when ``cross_channel`` (roll and pitch answer the same waves). Targets: the row's own measurement
+when ``cross_channel`` (roll and pitch answer the same waves). Optionally (:func:`block_layout`, off by
+default) ``recent_blocks`` short blocks of 1, 2, 4, ... samples come before them, for the newest
+samples, and ``long_blocks`` blocks of ``long_block_samples`` after them, for an older past: a
+multi-scale layout for a measurement whose error is coloured (an AHRS's Gauss-Markov error is part of
+what the sensor reports, so it is part of what must be forecast, and its last value is best read from
+the newest samples, not from a 10-sample mean centred 5 samples back). Targets: the row's own measurement
 (for the estimate of the present attitude) and the H after it. Row t is complete H samples later;
 the window holds the last ``capacity`` complete rows.
 """
@@ -159,9 +164,34 @@ def _predict(z: np.ndarray, state: np.ndarray, out: np.ndarray, first_column: in
             out[j, first_column + c] = acc
 
 
+def block_layout(blocks: int, block_samples: int, recent_blocks: int = 0, long_blocks: int = 0,
+                 long_block_samples: int = 1) -> np.ndarray:
+    """The samples of each block mean, newest block first.
+
+    Parameters
+    ----------
+    blocks, block_samples : int
+        The main blocks: ``blocks`` of ``block_samples`` samples each.
+    recent_blocks : int
+        Short blocks before them (newest): of 1, 2, 4, ..., 2^(recent_blocks - 1) samples.
+    long_blocks, long_block_samples : int
+        Blocks after them (oldest): ``long_blocks`` of ``long_block_samples`` samples each.
+
+    Returns
+    -------
+    np.ndarray, shape (recent_blocks + blocks + long_blocks,), int64
+        Samples per block [samples], newest first.
+    """
+    if min(blocks, block_samples, long_block_samples) < 1 or min(recent_blocks, long_blocks) < 0:
+        raise ValueError(f'need blocks, block_samples, long_block_samples >= 1 and recent_blocks, long_blocks >= 0, '
+                         f'got {blocks}, {block_samples}, {long_block_samples}, {recent_blocks}, {long_blocks}')
+    return np.array([2 ** i for i in range(recent_blocks)] + [block_samples] * blocks
+                    + [long_block_samples] * long_blocks, dtype=np.int64)
+
+
 @njit(cache=True)
-def _take_sample(samples: np.ndarray, slot: int, roll: float, pitch: float, block: int, whole: bool,
-                 means: np.ndarray, targets: np.ndarray) -> bool:
+def _take_sample(samples: np.ndarray, slot: int, roll: float, pitch: float, lengths: np.ndarray,
+                 offsets: np.ndarray, whole: bool, means: np.ndarray, targets: np.ndarray) -> bool:
     """Store a sample and compute the block means and the targets of the row it completes.
 
     Parameters
@@ -172,10 +202,12 @@ def _take_sample(samples: np.ndarray, slot: int, roll: float, pitch: float, bloc
         Its index i, 0 .. span - 1.
     roll, pitch : float
         The measurement [rad] (NaN: missing).
-    block : int
-        Samples per block mean.
+    lengths : np.ndarray, shape (blocks,), int64
+        Samples of each block mean, newest block first.
+    offsets : np.ndarray, shape (blocks,), int64
+        Each block's first sample after the oldest sample of all blocks (the sum of the older blocks' lengths).
     whole : bool
-        No sample of the blocks is missing (the means are plain: sum / block).
+        No sample of the blocks is missing (the means are plain: sum / length).
     means : np.ndarray, shape (2, blocks)
         Output: each channel's block means [rad], newest block first; a block's mean is that of its
         samples there are (NaN if none).
@@ -191,14 +223,14 @@ def _take_sample(samples: np.ndarray, slot: int, roll: float, pitch: float, bloc
     samples[slot, 0] = samples[slot + span, 0] = roll
     samples[slot, 1] = samples[slot + span, 1] = pitch
     blocks = means.shape[1]
-    first = slot + 1 + span - blocks * block          # the oldest sample of the blocks
+    first = slot + 1 + span - (offsets[0] + lengths[0])   # the oldest sample of the blocks
     finite = True
     for c in range(2):
         for b in range(blocks):
-            start = first + (blocks - 1 - b) * block
+            start = first + offsets[b]
             total = 0.0
             seen = 0
-            for j in range(start, start + block):
+            for j in range(start, start + lengths[b]):
                 value = samples[j, c]
                 if whole or math.isfinite(value):
                     total += value
@@ -372,17 +404,27 @@ class WienerPredictor:
         Diagonal loading of Z^T Z [rad^2].
     cross_channel_rows : int
         See ``cross_channel``.
+    layout : np.ndarray or None, shape (n,)
+        Samples of each block mean, newest first (:func:`block_layout`), in place of ``blocks`` equal blocks
+        of ``block_samples``; None: those.
     """
 
     def __init__(self, horizon: int, blocks: int, block_samples: int, window_rows: int, cross_channel: bool,
-                 covariance_limit: float, ridge: float, cross_channel_rows: int = 1) -> None:
+                 covariance_limit: float, ridge: float, cross_channel_rows: int = 1,
+                 layout: np.ndarray | None = None) -> None:
         if horizon < 1 or blocks < 1 or block_samples < 1:
             raise ValueError(f'horizon, blocks and block_samples must be >= 1, got {horizon}, {blocks}, '
                              f'{block_samples}')
+        lengths = block_layout(blocks, block_samples) if layout is None else np.asarray(layout, dtype=np.int64)
+        if lengths.ndim != 1 or lengths.size < 1 or lengths.min() < 1:
+            raise ValueError(f'layout must be a non-empty list of block lengths >= 1, got {layout}')
         self._horizon = int(horizon)
-        self._blocks = int(blocks)
-        self._block = int(block_samples)
-        self._span = max(self._blocks * self._block, self._horizon + 1)
+        self._lengths = np.ascontiguousarray(lengths)
+        # offsets[b]: samples from the oldest sample of all blocks to block b's first (the older blocks' lengths)
+        self._offsets = np.ascontiguousarray(np.cumsum(lengths[::-1])[::-1] - lengths)
+        self._blocks = int(lengths.size)
+        self._reach = int(lengths.sum())
+        self._span = max(self._reach, self._horizon + 1)
         regressors = 2 * self._blocks if cross_channel else self._blocks
         if window_rows <= regressors:
             raise ValueError(f'window_rows {window_rows} must exceed the {regressors} regressors')
@@ -402,14 +444,14 @@ class WienerPredictor:
         self._count = 0
         self._last_missing = -1                 # the samples before the first count as missing (no rows)
         # Load (or compile) the sample's kernel now, with the types of a run (the models load theirs).
-        _take_sample(self._samples.copy(), 0, 0.0, 0.0, self._block, True, self._features[0].copy(),
-                     self._targets.copy())
+        _take_sample(self._samples.copy(), 0, 0.0, 0.0, self._lengths, self._offsets, True,
+                     self._features[0].copy(), self._targets.copy())
 
     @property
     def first_forecast_sample(self) -> int:
         """Samples up to and including the first one with a forecast: the first fitted row, then as many
         rows as a channel has regressors."""
-        return self._blocks * self._block + self._horizon + self._blocks - 1
+        return self._reach + self._horizon + self._blocks - 1
 
     @property
     def regressors(self) -> int:
@@ -447,11 +489,12 @@ class WienerPredictor:
         roll, pitch = float(sample[0]), float(sample[1])
         if not (math.isfinite(roll) and math.isfinite(pitch)):
             self._last_missing = k
-        reach = self._blocks * self._block
+        reach = self._reach
         whole = k - self._last_missing >= reach                         # no missing sample in the blocks
         steps = self._horizon + 1
         means = self._features[k % steps]                               # (2, blocks), newest block first
-        finite = _take_sample(self._samples, k % self._span, roll, pitch, self._block, whole, means, self._targets)
+        finite = _take_sample(self._samples, k % self._span, roll, pitch, self._lengths, self._offsets, whole, means,
+                              self._targets)
         self._finite[k % steps] = finite
         # Row t = k - H is complete: its regressors and y(t) .. y(t + H). It is fitted unless a target is
         # missing or a whole block of its regressors is (a block mean is that of the samples there are).

@@ -54,6 +54,9 @@
         ridge: 1.0e-7              # diagonal loading of the Gram matrix [rad^2]: carries the first rows (the RLS start P = I / ridge), ~the noise level of its weakest directions in a full window; by measurement, docs/predictor.md
         cross_channel: true        # roll and pitch answer the same waves: both channels' blocks predict each
         cross_channel_rows: 1000   # ... once the window holds 10 s of rows (twice the regressors need more); before, each channel predicts itself; by measurement, docs/predictor.md
+        recent_blocks: 0           # short blocks of 1, 2, 4, .. samples before the blocks (the newest samples): for an IMU with coloured (Gauss-Markov) error, docs/predictor.md "Rig-grade IMU"; 0 = the 16 x 10 layout alone
+        long_blocks: 0             # blocks of long_block_samples after the blocks (an older past); 0 = none
+        long_block_samples: 40     # samples per long block (0.4 s); used only with long_blocks > 0
       stale_timeout_s: 0.05        # no IMU sample for this long: the forecast is marked stale
       imu_latency_samples: 0       # the IMU's output latency as its datasheet gives it (a fact the user knows, not the sea): the forecast reaches this much further so it still covers k+1 .. k+H of the true attitude; 0: none
     controller:
