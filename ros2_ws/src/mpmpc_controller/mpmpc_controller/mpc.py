@@ -246,12 +246,16 @@ class DelayAwareMpc:
         u(k-1)) the command is ramped: |u| <= ``RAMP_SPEED_FRACTION`` speed limit / the
         model's velocity gain (:func:`velocity_gain_mm_s`), changed by at most that over :func:`ramp_samples`
         a sample, until the first move that keeps within both unlimited.
+    weight_ladder : sequence of float, optional
+        Further weights whose gains (and ``qp`` moves) are precomputed: :meth:`set_weight_level` switches to
+        one at no cost in the step (the online ringing guard, ``mpmpc_controller.ringing``). Empty: none.
     """
 
     def __init__(self, model: DiscreteHdu, prediction_horizon: int, control_horizon: int, weight: float,
                  observer_poles: Sequence[float], valve_limit: float, n_legs: int = 6,
                  model_delay_steps: int | None = None, constraints: str = 'clip',
-                 stroke_mm: tuple[float, float] = (-np.inf, np.inf), speed_limit_mm_s: float = np.inf):
+                 stroke_mm: tuple[float, float] = (-np.inf, np.inf), speed_limit_mm_s: float = np.inf,
+                 weight_ladder: Sequence[float] = ()):
         if constraints not in CONSTRAINT_MODES:
             raise ValueError(f"controller.constraints: {constraints!r} is not one of {', '.join(CONSTRAINT_MODES)}")
         d = model.delay_steps if model_delay_steps is None else int(model_delay_steps)
@@ -264,22 +268,18 @@ class DelayAwareMpc:
         self.A, self.B, self.C = A, B, C
         F, Phi = prediction_matrices(A, B, C, d, prediction_horizon, control_horizon)
         self.F, self.Phi = F, Phi
-        self.K_y, self.K_mpc = first_move_gain(F, Phi, weight)
-        self.move = None
+        F_inc = Phi_inc = None
         if constraints == 'qp':
-            # Imported here: the QP kernel's compilation is paid by ``qp`` alone.
-            from mpmpc_controller.constrained_mpc import ConstrainedMove
             # The incremental state's first element is the displacement increment of the last sample.
             increment = np.zeros((1, A.shape[0]))
             increment[0, 0] = 1.0
             F_inc, Phi_inc = prediction_matrices(A, B, increment, d, prediction_horizon, control_horizon)
-            self.move = ConstrainedMove(F, Phi, F_inc, Phi_inc, weight, valve_limit, stroke_mm,
-                                        speed_limit_mm_s * model.sample_time_s, n_legs)
-        if self.move is None:      # du = K_y R - K_mpc x: one column of the map, no limits
-            self._z_map_t = np.ascontiguousarray(np.concatenate([self.K_y, -self.K_mpc, [0.0]])[:, None])
-            self._limits = np.zeros(0)
-        else:
-            self._z_map_t, self._limits = self.move.free_move_map
+        # One set of gains per weight: the configured one, then each of ``weight_ladder`` (set_weight_level).
+        self.weights = (float(weight),) + tuple(float(w) for w in weight_ladder)
+        self._variants = [self._gains(w, F_inc, Phi_inc, valve_limit, stroke_mm,
+                                      speed_limit_mm_s * model.sample_time_s, n_legs) for w in self.weights]
+        self.weight_level = 0
+        self.K_y, self.K_mpc, self.move, self._z_map_t, self._limits = self._variants[0]
         self._mapped = np.empty((n_legs, self._z_map_t.shape[1]))
         self._state = np.empty((n_legs, A.shape[0]))
         # Observer on the cylinder's incremental model (dx_p, y); its input is du(k - d).
@@ -298,6 +298,35 @@ class DelayAwareMpc:
         self.reset(np.zeros(n_legs))
         self.step(np.zeros(n_legs), np.zeros((n_legs, prediction_horizon)))
         self.reset(np.zeros(n_legs))
+
+    def _gains(self, weight: float, F_inc: np.ndarray | None, Phi_inc: np.ndarray | None, valve_limit: float,
+               stroke_mm: tuple[float, float], step_limit_mm: float, n_legs: int) -> tuple:
+        """(K_y, K_mpc, the constrained move or None, the free move's map Z', its limits) at ``weight``."""
+        K_y, K_mpc = first_move_gain(self.F, self.Phi, weight)
+        if self.constraints != 'qp':      # du = K_y R - K_mpc x: one column of the map, no limits
+            return (K_y, K_mpc, None, np.ascontiguousarray(np.concatenate([K_y, -K_mpc, [0.0]])[:, None]),
+                    np.zeros(0))
+        # Imported here: the QP kernel's compilation is paid by ``qp`` alone.
+        from mpmpc_controller.constrained_mpc import ConstrainedMove
+        move = ConstrainedMove(self.F, self.Phi, F_inc, Phi_inc, weight, valve_limit, stroke_mm, step_limit_mm,
+                               n_legs)
+        return (K_y, K_mpc, move) + move.free_move_map
+
+    @property
+    def weight(self) -> float:
+        """The weight on the input increments in use [-]."""
+        return self.weights[self.weight_level]
+
+    def set_weight_level(self, level: int) -> None:
+        """Use ``weights[level]`` from the next step on: gains precomputed at construction, so a switch costs
+        nothing in the step. The loop's state (estimate, delay line, u(k-1)) is kept; the QP starts cold."""
+        if not 0 <= level < len(self.weights):
+            raise ValueError(f'weight level {level}: not in 0 .. {len(self.weights) - 1}')
+        if level != self.weight_level:
+            self.weight_level = int(level)
+            self.K_y, self.K_mpc, self.move, self._z_map_t, self._limits = self._variants[level]
+            if self.move is not None:
+                self.move.took_free_move()
 
     def reset(self, displacement_mm: np.ndarray) -> None:
         """Start at rest at ``displacement_mm`` (n_legs,), held by the holding input."""

@@ -11,7 +11,8 @@ Per leg (``mpmpc_controller.leg_models``): a leg i with its own delay N_d + e_i
 (``controller.legs.extra_delay_steps``) tracks samples N_d+e_i+1 ... N_d+e_i+N_p
 of a forecast of N_d + max(e) + N_p; the legs of one delay share one vectorised
 MPC. Its command is divided by its gain scales, compensated for its valve's
-overlap and, with ``controller.adaptation.enabled``, its gains are estimated online.
+overlap and, with ``controller.adaptation.enabled``, its gains are estimated online and a ring of the
+loop above the model's band raises the MPC's input weight (``mpmpc_controller.ringing``).
 """
 from __future__ import annotations
 
@@ -37,6 +38,7 @@ from mpmpc_controller.leg_models import (
     model_inputs,
 )
 from mpmpc_controller.mpc import DelayAwareMpc
+from mpmpc_controller.ringing import WEIGHT_FACTORS, RingingMonitor
 
 MODES = ('mpc', 'mpmpc')
 
@@ -99,8 +101,10 @@ class StabilizerController:
         Each leg's valve overlap as a fraction of the full opening, compensated in the command
         (:func:`mpmpc_controller.leg_models.deadband_inverse`).
     adaptation : (forgetting, (low, high)) or None
-        Online RLS of each leg's gain corrections (:class:`mpmpc_controller.leg_models.GainAdaptation`);
-        None: the gains are fixed.
+        Online RLS of each leg's gain corrections (:class:`mpmpc_controller.leg_models.GainAdaptation`),
+        frozen while the loop rings above the model's band, and the ringing guard
+        (:class:`mpmpc_controller.ringing.RingingMonitor`: the weight times ``WEIGHT_FACTORS`` rung by rung);
+        None: the gains and the weight are fixed.
     """
 
     def __init__(self, geometry: PlatformGeometry, model: DiscreteHdu, mode: str, prediction_horizon: int,
@@ -136,6 +140,7 @@ class StabilizerController:
         self._per_leg = adaptation is not None or not is_neutral(self._gain_e, self._gain_r, self._overlap_units)
         # The MPC's input is the model's; its limit is the one whose scaled command stays in the valve's.
         self.groups: list[tuple[np.ndarray, DelayAwareMpc]] = []
+        ladder = () if adaptation is None else tuple(weight * f for f in WEIGHT_FACTORS[1:])
         for delay in sorted(set(self.leg_delays.tolist())):
             legs = np.flatnonzero(self.leg_delays == delay)
             limit = model_input_limit(valve_limit, self.direction_scale, self._gain_e[legs], self._gain_r[legs],
@@ -144,10 +149,12 @@ class StabilizerController:
                                                     observer_poles, limit, n_legs=legs.size,
                                                     model_delay_steps=int(delay), constraints=constraints,
                                                     stroke_mm=stroke_mm,
-                                                    speed_limit_mm_s=leg_speed_limit_mps * self._mm)))
+                                                    speed_limit_mm_s=leg_speed_limit_mps * self._mm,
+                                                    weight_ladder=ladder)))
         self._all_legs = len(self.groups) == 1
         self.adaptation = None if adaptation is None else GainAdaptation(
             model, self.leg_delays, self._gain_e, self._gain_r, adaptation[0], adaptation[1])
+        self.ringing = None if adaptation is None else RingingMonitor(model, 6, len(ladder) + 1)
         self._valve, self._delivered = np.empty(6), np.empty(6)
         self._sent: np.ndarray | None = None        # the valve commands the loops believe applied last (6,)
         self.followed_samples = 0                   # samples whose applied commands were not those believed
@@ -197,6 +204,7 @@ class StabilizerController:
                 mpc.reset(y_mm[legs])
         if self.adaptation is not None:
             self.adaptation.reset(y_mm)
+            self.ringing.reset(y_mm)
         self._sent = None                           # the holding input: no command sent
 
     def follow(self, applied: np.ndarray | None) -> None:
@@ -288,6 +296,9 @@ class StabilizerController:
         # The kernel tests finiteness itself: uses()'s numpy test would cost as much as the kernel.
         on_forecast, trajectory, reference_mm, y_mm, limited = self._inputs(
             forecast if self._takes(forecast) else self._no_forecast, measured_attitude, leg_lengths_m)
+        if self.ringing is not None and self.ringing.update(y_mm):      # the next weight from this sample on
+            for _, mpc in self.groups:
+                mpc.set_weight_level(self.ringing.level)
         if self._all_legs:
             u = self.groups[0][1].step(y_mm, reference_mm)
         else:
@@ -299,7 +310,7 @@ class StabilizerController:
             self._sent = valve.copy()
             return ControlOutput(valve, trajectory, on_forecast, limited)
         if self.adaptation is not None:             # the gains of sample k from the legs measured at k
-            self.adaptation.update(y_mm)
+            self.adaptation.update(y_mm, learn=not self.ringing.ringing)      # a ring is no gain to learn
         valve = self._leg_commands(u)
         if self.adaptation is not None:
             self.adaptation.push(self._delivered)
