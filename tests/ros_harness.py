@@ -18,10 +18,11 @@ from nav_msgs.msg import Path
 from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Imu, JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from mpmpc_common.command_auth import write_key_file
+from mpmpc_common.command_auth import KEY_PARAMETER, MessageSigner, load_command_key, signed_frame, write_key_file
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.input_checks import held_periods, valves_closed
 from mpmpc_common.kinematics import stabilizing_leg_lengths
@@ -333,6 +334,12 @@ def varying_forecast(k: int, horizon: int) -> np.ndarray:
     return np.column_stack([0.02 * np.sin(t), 0.01 * np.cos(2 * t)]) + 0.005
 
 
+def signed_message(msg, topic: str, key_file: str) -> bytes:
+    """``msg`` serialized and signed as the chain's own publisher of ``topic`` signs it (its frame id kept)."""
+    msg.header.frame_id = signed_frame(msg.header.frame_id)
+    return MessageSigner(load_command_key({KEY_PARAMETER: key_file}), topic)(serialize_message(msg))
+
+
 def plant_under_test(ros: Harness, values: dict | None = None, attitude=(0.0, 0.0)):
     """A PlantNode started on a first ship pose: publishers of ship poses and commands, its leg states."""
     ros.add(PlantNode(context=ros.context, parameter_overrides=overrides(values or {})))
@@ -340,7 +347,9 @@ def plant_under_test(ros: Harness, values: dict | None = None, attitude=(0.0, 0.
     legs = ros.record(JointState, LEG_STATE)
     ros.matched([pose_pub, command_pub], ros.probe.subscriptions)
     lockstep = (values or {}).get('use_sim_time', False)      # the sim clock starts at 0, the system clock is now
-    pose_pub.publish(ship_pose(0 if lockstep else ros.probe.get_clock().now().nanoseconds, *attitude))
+    pose = ship_pose(0 if lockstep else ros.probe.get_clock().now().nanoseconds, *attitude)
+    key_file = (values or {}).get(KEY_PARAMETER)
+    pose_pub.publish(signed_message(pose, SHIP_TRUE_POSE, key_file) if key_file else pose)
     ros.spin_until(lambda: legs, 10.0, 'the first leg state')
     return pose_pub, command_pub, legs
 

@@ -89,7 +89,7 @@ def test_only_the_accepted_epoch_with_rising_sequence_numbers_is_used(key):
     assert admit(gate, command(None, now + 3 * DT), now + 5 * MS) == 'bad_mac'            # unsigned
     wrong_names = JointStateWriter(['leg_1'] * 6, ('effort',), TAG_BYTES).encode(now + 3 * DT, np.zeros(6), first)
     assert admit(gate, wrong_names, now + 6 * MS) == 'wrong_names'
-    assert gate.counts == {ACCEPTED: 2, 'wrong_names': 1, 'bad_mac': 1, 'foreign_epoch': 1, 'replayed': 2,
+    assert gate.counts == {ACCEPTED: 2, 'wrong_names': 1, 'bad_mac': 1, 'foreign_epoch': 1, 'replayed': 2, 'jump': 0,
                            'stale': 0}
     assert gate.handovers == 0
 

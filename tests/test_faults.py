@@ -400,7 +400,7 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
     the old one has been silent for plant.command_timeout_s, and the legs follow it."""
     keyed = overrides({KEY_PARAMETER: key_file})
     nodes = {cls.__name__: ros.add(cls(context=ros.context, **({'parameter_overrides': keyed} if keyed_node else {})))
-             for cls, keyed_node in ((ShipSimNode, False), (PredictorNode, False), (ControllerNode, True),
+             for cls, keyed_node in ((ShipSimNode, True), (PredictorNode, True), (ControllerNode, True),
                                      (PlantNode, True))}
     commands, legs = ros.record(JointState, VALVE_COMMAND), ros.record(JointState, LEG_STATE)
     imu, truth = ros.record(Imu, IMU), ros.record(PoseStamped, SHIP_TRUE_POSE)

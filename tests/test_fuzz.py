@@ -3,10 +3,9 @@
 Two floods, each beside the graph's own messages in real time. In the first, every message has a
 defect (a stamp out of its window or older than the last used, a wrong frame, names or count, a value
 not finite, not unit or out of its range): the checks drop them all, so the graph runs on as if they
-were not there. In the second, the messages are plausible (the right frame, a stamp in time, values
-in range): without a publisher's identity in a message (rclpy's message info carries none) no check
-can tell them from the graph's own, so they are taken; what must hold then is that nothing raises,
-the legs stay inside the stroke, and the graph is whole again once they stop.
+were not there. In the second, the messages are forged but well formed (the right frame, a stamp in
+time, values in range) beside a graph that runs with a key: none carries the run's MAC, so every
+receiver drops each as ``unauthenticated`` and the graph runs as if they were not there.
 """
 from __future__ import annotations
 
@@ -184,7 +183,7 @@ class Graph(NamedTuple):
 def start_graph(ros, key_file: str | None = None) -> Graph:
     """The four nodes in the harness's executor, commanding (with ``key_file``: signed commands only)."""
     keyed = {'parameter_overrides': overrides({KEY_PARAMETER: key_file})} if key_file else {}
-    nodes = [cls(context=ros.context, **(keyed if cls in (ControllerNode, PlantNode) else {}))
+    nodes = [cls(context=ros.context, **keyed)
              for cls in (ShipSimNode, PredictorNode, ControllerNode, PlantNode)]
     for node in nodes:
         ros.add(node)
@@ -269,20 +268,17 @@ def test_defective_inputs_are_all_dropped_and_the_graph_runs_on(ros, params):
 
 
 def test_plausible_foreign_inputs_keep_the_legs_in_the_stroke(ros, params, key_file):
-    """Real time, the four nodes in one executor, commands signed: 3000 plausible foreign messages (the
-    right frames, stamps in time, values in range, unsigned valve commands up to three times the valve
-    limit). Nothing raises, no foreign command reaches the valves, the legs stay inside the stroke but for
-    the end stops' deflection, and once they stop the graph is whole again: a forecast for every sample,
-    a step for every sample, mostly on the forecast.
-
-    Foreign leg states in the stroke are the controller's measurements, and it drives the legs into the
-    end stops after them: struck at speed, the stops (0.13 mm at the full cylinder force) deflect by over
-    a millimetre. The bound is the plausibility margin, beyond which a leg state reads as a broken sensor:
-    the plant's own legs never do. Only authenticated sensor topics would keep such messages out (DDS
-    security, which the Fast DDS of the PyPI wheels is built without).
+    """Real time, the four nodes in one executor, every chain message signed: 3000 forged but well-formed
+    foreign messages (the right frames, stamps in time, values in range, unsigned valve commands up to
+    three times the valve limit). Nothing raises, no foreign message is taken (each receiver counts every
+    one it got as ``unauthenticated``, the plant the commands as ``bad_mac``), the legs stay inside the
+    stroke, and the graph answers every sample, mostly on the forecast.
     """
     graph = start_graph(ros, key_file)
     messages = make_flood(ros, Fuzzer(11, params), defective=False, count=3000)
+    gates = {IMU: (graph.controller.gate, graph.predictor.gate), FORECAST: (graph.controller.gate,),
+             LEG_STATE: (graph.controller.gate,), SHIP_TRUE_POSE: (graph.plant.gate,)}
+    names = {IMU: 'imu', FORECAST: 'forecast', LEG_STATE: 'leg_state', SHIP_TRUE_POSE: 'ship_pose'}
     on_forecasts(ros, graph.controller)
     flood(ros, messages)
     on_forecasts(ros, graph.controller)                   # the foreign samples in the predictor's window age
@@ -299,3 +295,9 @@ def test_plausible_foreign_inputs_keep_the_legs_in_the_stroke(ros, params, key_f
     gate = graph.plant.core.gate.counts
     assert gate[ACCEPTED] <= graph.controller.steps.values()['steps'], gate
     assert foreign > 100 and gate['bad_mac'] >= 0.9 * foreign, (foreign, gate)
+    for topic, receivers in gates.items():         # each forged message dropped by each receiver (a few lost)
+        sent = sum(t == topic for t, _, _ in messages)
+        for receiver in receivers:
+            counts = receiver.counts
+            assert counts[f'dropped_{names[topic]}_unauthenticated'] >= 0.9 * sent, (topic, sent, counts)
+            assert counts[f'dropped_{names[topic]}_replayed'] == counts[f'dropped_{names[topic]}_jump'] == 0

@@ -31,7 +31,16 @@ from mpmpc_analysis.metrics import summarize
 from mpmpc_bringup.graph_runner import run_graph
 from mpmpc_common.node_runtime import make_executor
 from mpmpc_common.parameters import load_parameters
-from mpmpc_common.ros_interface import DATA_QOS, DIAGNOSTICS, IMU, SHIP_FRAME, VALVE_COMMAND, stamp_ns
+from mpmpc_common.ros_interface import (
+    DATA_QOS,
+    DIAGNOSTICS,
+    FORECAST,
+    IMU,
+    LEG_STATE,
+    SHIP_FRAME,
+    VALVE_COMMAND,
+    stamp_ns,
+)
 from mpmpc_ship_sim.ship_motion import ShipMotion, ship_rngs
 
 
@@ -159,6 +168,114 @@ def run_beside(script: str, params, duration_s: float, in_process: bool):
         out, err = intruder.communicate(timeout=30)
     assert out.split(), err
     return run, int(out.split()[-1])
+
+
+# A foreign process that holds the run's key (on a pipe, KEY_FD_ENV) forges on every chain topic, ahead of
+# the genuine message where lockstep would take the first: extra IMU samples 6 ms after each genuine one
+# claiming 3 deg roll (unsigned, and with the genuine tag), a /forecast of each sample 1.5 deg off sent as
+# the IMU sample comes, the next leg state +-5 mm sent as each one comes, and with the key, the genuine
+# epochs' next IMU sample and command 1e9 ahead in sequence (a lock-out, were it taken).
+_FORGER = _INTRUDER + """
+import math
+from nav_msgs.msg import Path
+from sensor_msgs.msg import Imu, JointState
+from mpmpc_common.cdr_codec import (ImuWriter, JointStateWriter, PathWriter, read_imu_orientation, read_joint_command,
+                                    read_leg_state, read_path_orientations)
+from mpmpc_common.command_auth import CommandSigner, MessageSigner, inherited_key, signed_frame
+from mpmpc_common.quaternion import quaternion_from_rpy
+from mpmpc_common.ros_interface import FORECAST
+key = inherited_key()
+cov = [0.0] * 9
+plain_imu, tagged_imu = ImuWriter(SHIP_FRAME, cov, cov, cov), ImuWriter(signed_frame(SHIP_FRAME), cov, cov, cov)
+legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity', 'effort'))
+command_writer = JointStateWriter(LEG_NAMES, ('effort',), 66)
+pubs = {topic: node.create_publisher(kind, topic, DATA_QOS) for topic, kind in
+        ((IMU, Imu), (FORECAST, Path), (LEG_STATE, JointState), (VALVE_COMMAND, JointState))}
+sent, horizon, counts = [0], [0], {}
+def send(topic, data):
+    pubs[topic].publish(data)
+    sent[0] += 1
+    counts[topic] = counts.get(topic, 0) + 1
+def ahead(frame):
+    return bytes.fromhex(frame[-66:-50].decode()), int(frame[-49:-33], 16) + 10**9
+def on_imu(data):
+    stamp, frame, q = read_imu_orientation(data)
+    if b'#' not in frame or stamp % 10_000_000:         # its own
+        return
+    rolled = quaternion_from_rpy(math.radians(3.0), 0.0)
+    send(IMU, plain_imu.encode(stamp + 6_000_000, rolled))
+    forged = bytearray(tagged_imu.encode(stamp + 6_000_000, rolled))
+    forged[16:16 + len(frame)] = frame                   # the genuine tag on other numbers
+    send(IMU, bytes(forged))
+    epoch, sequence = ahead(frame)
+    jump = MessageSigner(key, IMU, epoch)
+    jump._commands.sequence = sequence - 1
+    send(IMU, jump(tagged_imu.encode(stamp + 6_000_000, rolled)))
+    if horizon[0]:
+        poses = np.tile(quaternion_from_rpy(math.radians(1.5), 0.0), (horizon[0], 1))
+        stamps = stamp + 10_000_000 * np.arange(1, horizon[0] + 1)
+        send(FORECAST, PathWriter(horizon[0], WORLD_FRAME).encode(stamp, stamps, poses))
+def on_forecast(data):
+    stamp, frame, poses = read_path_orientations(data)
+    if b'#' in frame:
+        horizon[0] = max(horizon[0], len(poses))
+def on_legs(data):
+    stamp, frame, names, position, effort = read_leg_state(data)
+    if b'#' not in frame:
+        return
+    shifted = np.array(position) + 0.005 * np.array([1, -1, 1, -1, 1, -1])
+    send(LEG_STATE, legs_writer.encode(stamp + 10_000_000, np.concatenate([shifted, np.zeros(6), np.zeros(6)])))
+def on_command(data):
+    stamp, tag, names, effort = read_joint_command(data)
+    if len(tag) != 66 or counts.get(VALVE_COMMAND):      # one packet is the attack
+        return
+    signer = CommandSigner(key, bytes.fromhex(tag[:16].decode()))
+    signer.sequence = int(tag[17:33], 16) + 10**9 - 1
+    send(VALVE_COMMAND, command_writer.encode(stamp, np.full(6, 0.5), signer))
+node.create_subscription(Imu, IMU, on_imu, DATA_QOS, raw=True)
+node.create_subscription(Path, FORECAST, on_forecast, DATA_QOS, raw=True)
+node.create_subscription(JointState, LEG_STATE, on_legs, DATA_QOS, raw=True)
+node.create_subscription(JointState, VALVE_COMMAND, on_command, DATA_QOS, raw=True)
+""" + _INTRUDER_SPIN
+
+
+def test_forged_messages_on_every_chain_topic_change_nothing_of_a_lockstep_run(ros_domain, params):
+    """Lockstep, in one process, beside a forger holding the run's key (_FORGER): every forged message is
+    dropped where it arrives and counted by reason (unauthenticated, or a jump for the ones it signed 1e9
+    ahead), none reaches the record, the legs are the offline run's bit for bit (well within 0.5 mm of the
+    run without the attack), and the graph watch names the second publisher on each topic."""
+    from mpmpc_common.command_auth import KEY_FD_ENV, key_pipe, new_key
+    key = new_key()
+    fd = key_pipe(key)
+    duration_s = 5.0
+    intruder = subprocess.Popen([sys.executable, '-c', _FORGER], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, pass_fds=(fd,), env=dict(os.environ, **{KEY_FD_ENV: str(fd)}))
+    os.close(fd)
+    try:
+        assert intruder.stdout.readline().strip() == 'ready'
+        run = run_graph(params, 'mpmpc', duration_s, lockstep=True, in_process=True, extra_subscribers=1,
+                        command_key=key)
+    finally:
+        intruder.terminate()
+        out, err = intruder.communicate(timeout=30)
+    assert out.split(), err
+    n = int(round(duration_s / params['timing.sample_time_s']))
+    assert int(out.split()[-1]) > 4 * n
+    offline = offline_sim.run(dict(params, **{'controller.mode': 'mpmpc'}), 'mpmpc', duration_s, params['sea.seed'])
+    np.testing.assert_array_equal(run.log.legs, offline.legs)
+    np.testing.assert_array_equal(run.log.valve, offline.valve)
+    np.testing.assert_array_equal(run.log.measured, offline.measured)
+    values = run.node_values
+    controller, predictor, plant = values['stabilizer_controller'], values['predictor'], values['hdu_plant']
+    for counters, name in ((controller, 'imu'), (predictor, 'imu')):
+        assert int(counters[f'dropped_{name}_unauthenticated']) >= 2 * (n - 100), counters
+        assert int(counters[f'dropped_{name}_jump']) >= n - 100, counters
+    assert int(controller['dropped_forecast_unauthenticated']) >= n - 400, controller      # after the warm-up
+    assert int(controller['dropped_leg_state_unauthenticated']) >= n - 100, controller
+    assert int(plant['dropped_commands_jump']) == 1 and int(plant['accepted_commands']) > 0, plant
+    watched = ' '.join(run.foreign_publishers)
+    for topic in (IMU, FORECAST, LEG_STATE, VALVE_COMMAND):
+        assert topic in watched, run.foreign_publishers
 
 
 # A foreign process on the domain: on each leg state it sends an unsigned command of that stamp (the
@@ -355,16 +472,34 @@ def _alive(pids: list[int], within_s: float) -> list[int]:
         time.sleep(0.1)
 
 
+def _run_files(pid: int) -> tuple[str, list[str]]:
+    """A node process's command line (its parameter file's path on it) and the files beside that file."""
+    with open(f'/proc/{pid}/cmdline', 'rb') as f:
+        argv = f.read().decode().split('\0')
+    params_file = argv[argv.index('--params-file') + 1]
+    return ' '.join(argv), [params_file] + [os.path.join(os.path.dirname(params_file), name)
+                                            for name in os.listdir(os.path.dirname(params_file))]
+
+
 def test_sigkill_of_the_launcher_leaves_no_node_process(ros_domain):
-    """The nodes die with their launcher even when it cannot clean up (a parent-death signal)."""
+    """The nodes die with their launcher even when it cannot clean up (a parent-death signal), and no key
+    is left on disk: the run's key never was in a file (the nodes got it on pipes), their command lines
+    and parameter file name none."""
     launcher, nodes = _launch_until_commands()
     try:
+        files_of = [_run_files(pid) for pid in nodes]
+        for cmdline, files in files_of:
+            assert 'key' not in cmdline, cmdline
+            assert [os.path.basename(f) for f in files[1:]] == ['params.yaml'], files     # no key file at all
+            with open(files[0]) as f:
+                assert "command_key_file: ''" in f.read()
         launcher.kill()
         launcher.wait(timeout=10.0)
         alive = _alive(nodes, 10.0)
     finally:
         _reap(nodes)
     assert not alive, f'node processes {alive} outlived a SIGKILLed launcher'
+    assert not [f for _, files in files_of for f in files if f.endswith('.key') and os.path.exists(f)]
 
 
 def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_path):
@@ -385,6 +520,7 @@ def test_a_node_killed_mid_run_is_named_and_the_json_says_so(ros_domain, tmp_pat
     assert doc['status'] == 'failed:node_failed' and 'SIGKILL' in doc['error'] and doc['runs_completed'] == []
 
 
+@pytest.mark.graph
 def test_two_launches_at_once_run_on_domains_of_their_own(tmp_path):
     """Without a ROS_DOMAIN_ID of the user's, each launch takes a domain no other run holds: two lockstep
     runs of the same seed at the same time neither stall nor hear each other, so both give the one
@@ -403,6 +539,7 @@ def test_two_launches_at_once_run_on_domains_of_their_own(tmp_path):
     assert docs[0]['controllers'] == docs[1]['controllers']
 
 
+@pytest.mark.slow
 def test_ctrl_c_ends_mpmpc_sim_with_130_and_no_partial_json(tmp_path):
     out = tmp_path / 'sim.json'
     # As the console script runs it; a Ctrl-C while it still imports (a loaded machine) ends it as cleanly.
@@ -535,8 +672,8 @@ def stamped(msg, stamp_ns, frame):
     msg.header.frame_id = frame
     return msg
 def on_imu(msg):
-    if msg.header.frame_id != SHIP_FRAME or msg.header.stamp.nanosec % 10_000_000:
-        return                                   # its own
+    if not msg.header.frame_id.startswith(SHIP_FRAME + '#') or msg.header.stamp.nanosec % 10_000_000:
+        return                                   # its own (the genuine ones are signed: the tag after '#')
     stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
     if stamp in seen:                            # its own copy of the previous sample, or a repeat
         return
@@ -566,8 +703,9 @@ def test_lockstep_ignores_samples_stamped_off_its_grid(ros_domain, params):
     np.testing.assert_array_equal(run.log.measured, offline.measured)      # the record is the chain's too
     controller, plant = run.node_values['stabilizer_controller'], run.node_values['hdu_plant']
     predictor = run.node_values['predictor']
+    # With the run's key none carries a MAC: dropped before the stamp checks (which stop them without a key).
     for values, topic in ((controller, 'imu'), (predictor, 'imu'), (plant, 'ship_pose')):
-        assert int(values[f'dropped_{topic}_out_of_sequence']) > 0, values
+        assert int(values[f'dropped_{topic}_unauthenticated']) > 0, values
 
 
 def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):

@@ -7,9 +7,9 @@ reads the nodes' ``/diagnostics`` into
 :class:`~mpmpc_bringup.node_reports.NodeReports` (the handshake and the nodes'
 account of the run). In lockstep it owns ``/clock`` (the ship publishes every
 sample up to it): once every message of the oldest open sample k has arrived
-here and k is at the clock, the clock moves to k + ``timing.lockstep_lead_samples``. With the run's command key it
-files only valve commands whose MAC holds: what another publisher sends on the
-topic is neither the run's record nor a sample's completion.
+here and k is at the clock, the clock moves to k + ``timing.lockstep_lead_samples``. With the run's key it
+files only valve commands and chain messages whose MAC holds: what another publisher sends on a
+topic is neither the run's record nor a sample's completion (``rejected_messages`` counts them).
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from mpmpc_analysis.offline_sim import RunLog
 from mpmpc_bringup.node_reports import NODE_PUBLISHES, GraphWatch, NodeReports
 from mpmpc_bringup.run_recorder import RunRecorder
 from mpmpc_common.cdr_codec import read_joint_command
-from mpmpc_common.command_auth import load_command_key
+from mpmpc_common.command_auth import CommandKey, verify_message
 from mpmpc_common.input_checks import command_deadline_ns
 from mpmpc_common.parameters import forecast_horizon
 from mpmpc_common.ros_interface import (
@@ -37,6 +37,10 @@ from mpmpc_common.ros_interface import (
     DATA_QOS,
     DIAGNOSTICS,
     DIAGNOSTICS_QOS,
+    FORECAST,
+    IMU,
+    LEG_STATE,
+    SHIP_TRUE_POSE,
     VALVE_COMMAND,
     stamp_ns,
     time_from_step,
@@ -58,10 +62,14 @@ class GraphMonitor(Node):
     lockstep : bool
     extra_subscribers : int
         Subscribers besides the graph's own on every topic (a recorder).
+    command_key : CommandKey, optional
+        The run's key; None: every message is filed.
     """
 
+    SIGNED = (IMU, SHIP_TRUE_POSE, FORECAST, LEG_STATE)       # besides the valve commands
+
     def __init__(self, params: Mapping, mode: str, n_steps: int, lockstep: bool, extra_subscribers: int = 0,
-                 **kwargs):
+                 command_key: CommandKey | None = None, **kwargs):
         # The clock's owner keeps wall time: with sim time its own /clock subscription would cost a
         # callback per step and count towards the handshake's /clock subscribers.
         super().__init__('graph_monitor', parameter_overrides=[Parameter('use_sim_time', value=False)], **kwargs)
@@ -70,7 +78,8 @@ class GraphMonitor(Node):
         self.lockstep = lockstep
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
-        self.command_key = load_command_key(params)
+        self.command_key = command_key
+        self.rejected_messages = 0
         # A command is due at the plant's tick that applies it (input_checks.command_deadline_ns).
         deadline_ns = command_deadline_ns(0, self.dt_ns, int(round(params['plant.tick_lead_s'] * 1e9)))
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if lockstep else None
@@ -111,12 +120,17 @@ class GraphMonitor(Node):
 
     def on_message(self, topic: str, data: bytes) -> None:
         """A serialized graph message; a valve command without the run's MAC is not the chain's."""
-        if topic == VALVE_COMMAND and self.command_key is not None and not self.authentic(data):
+        if self.command_key is not None and not self.authentic(topic, data):
+            self.rejected_messages += 1
             return
         self.recorder.add(topic, data)
 
-    def authentic(self, data: bytes) -> bool:
-        """Whether a serialized valve command carries a MAC of the run's key."""
+    def authentic(self, topic: str, data: bytes) -> bool:
+        """Whether a serialized message of a signed topic carries a MAC of the run's key (others: True)."""
+        if topic in self.SIGNED:
+            return verify_message(self.command_key, topic, data) is not None
+        if topic != VALVE_COMMAND:
+            return True
         try:
             stamp, tag, _, effort = read_joint_command(data)
         except ValueError:

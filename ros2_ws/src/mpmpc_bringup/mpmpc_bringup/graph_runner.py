@@ -30,7 +30,7 @@ from mpmpc_bringup.graph_monitor import GraphMonitor
 from mpmpc_bringup.node_reports import STEADY_WAIT_S
 from mpmpc_bringup.ros_domains import reserved_domain
 from mpmpc_common.blas import single_threaded_blas
-from mpmpc_common.command_auth import KEY_PARAMETER, write_key_file
+from mpmpc_common.command_auth import KEY_FD_ENV, KEY_PARAMETER, CommandKey, key_pipe, new_key
 from mpmpc_common.node_runtime import (
     DIAGNOSTICS_PERIOD_S,
     died_text,
@@ -120,7 +120,8 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
               extra_nodes: Callable[[Context], list[Node]] | None = None,
               extra_subscribers: int = 0, stop: threading.Event | None = None,
               node_command: Sequence[str] = (sys.executable,), node_args: Sequence[str] = (),
-              report_progress: Callable[[float], None] | None = None, foreign_graph: str = 'report') -> GraphRun:
+              report_progress: Callable[[float], None] | None = None, foreign_graph: str = 'report',
+              command_key: CommandKey | None = None) -> GraphRun:
     """Run the graph for ``duration_s`` simulated seconds with controller ``mode``.
 
     Setting ``stop`` (a signal handler does) ends the run between callbacks with
@@ -134,10 +135,12 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     puts a wrapper there, the launcher its real-time options); a run in one
     process has none.
 
-    Each run has a new random key that signs the valve commands, in a file
-    (mode 0600) in the run's private temporary directory; the parameter file
-    names it in ``safety.command_key_file`` (whatever ``params`` said), and it
-    is gone with the directory when the run ends.
+    Each run has a new random key that signs the valve commands and every chain message. It is never
+    written to a file, a command line or a parameter (``safety.command_key_file`` is emptied): the nodes
+    of this process get it as an argument, a node process on a pipe of its own whose read end it
+    inherits (its number in ``MPMPC_KEY_FD``), reads to the end and closes at start; nothing of it is
+    left when the launcher ends, however it ends. ``command_key`` gives the key instead (a test that
+    plays an intruder holding it).
 
     Once the graph is up (before the first sample) the monitor lists the domain's nodes and the chain
     topics' publishers: nodes that are not the run's, or a second publisher on a chain topic, are another
@@ -156,6 +159,7 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
     with ExitStack() as stack:
         domain = _run_domain(stack)
         stack.enter_context(single_threaded_blas())    # for the nodes composed here (see node_runtime)
+        key = new_key() if command_key is None else command_key
         params_file = _write_run_files(stack, params, lockstep)
         context = Context()
         rclpy.init(args=['--ros-args', *enclave_args('launcher'), '--params-file', params_file], context=context,
@@ -163,14 +167,14 @@ def run_graph(params: Mapping[str, Any], mode: str, duration_s: float, lockstep:
         stack.callback(lambda: context.ok() and rclpy.shutdown(context=context))
         executor = make_executor(context)
         stack.callback(executor.shutdown)
-        monitor = GraphMonitor(params, mode, n_steps, lockstep, extra_subscribers, context=context)
+        monitor = GraphMonitor(params, mode, n_steps, lockstep, extra_subscribers, command_key=key, context=context)
         nodes = [monitor] + (extra_nodes(context) if extra_nodes else [])
         processes: list[subprocess.Popen] = []
         stack.callback(_stop, processes)
         if in_process:
-            nodes += [cls(context=context) for cls, _ in NODES]
+            nodes += [cls(context=context, command_key=key) for cls, _ in NODES]
         else:
-            processes += _start_node_processes(params_file, node_command, node_args)
+            processes += _start_node_processes(params_file, node_command, node_args, key)
         for node in nodes:
             executor.add_node(node)
             stack.callback(node.destroy_node)
@@ -216,24 +220,29 @@ def _run_domain(stack: ExitStack) -> int | str:
 
 
 def _write_run_files(stack: ExitStack, params: dict[str, Any], lockstep: bool) -> str:
-    """The run's command key and parameter file in a private temporary directory (gone with ``stack``);
-    names the key in ``params``; returns the parameter file's path."""
+    """The run's parameter file in a private temporary directory (gone with ``stack``), naming no key
+    file; returns its path."""
     tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix='mpmpc-'))    # mode 0700
-    key_file = os.path.join(tmp, 'command.key')
-    write_key_file(key_file)
-    params[KEY_PARAMETER] = key_file
+    params[KEY_PARAMETER] = ''            # the run's key goes to the nodes, never into a file or parameter
     params_file = os.path.join(tmp, 'params.yaml')
     write_params_file(params, params_file, lockstep)
     return params_file
 
 
-def _start_node_processes(params_file: str, node_command: Sequence[str],
-                          node_args: Sequence[str]) -> list[subprocess.Popen]:
-    """One process per node of ``NODES``, each dying with the launcher."""
-    return [subprocess.Popen([*node_command, '-m', module, *node_args, '--ros-args', *enclave_args(module),
-                              '--params-file', params_file],
-                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_die_with_parent)
-            for _, module in NODES]
+def _start_node_processes(params_file: str, node_command: Sequence[str], node_args: Sequence[str],
+                          key: CommandKey) -> list[subprocess.Popen]:
+    """One process per node of ``NODES``, each dying with the launcher, each handed ``key`` on a pipe."""
+    processes = []
+    for _, module in NODES:
+        fd = key_pipe(key)
+        try:
+            processes.append(subprocess.Popen(
+                [*node_command, '-m', module, *node_args, '--ros-args', *enclave_args(module),
+                 '--params-file', params_file], stdin=subprocess.DEVNULL, start_new_session=True,
+                preexec_fn=_die_with_parent, pass_fds=(fd,), env=dict(os.environ, **{KEY_FD_ENV: str(fd)})))
+        finally:
+            os.close(fd)
+    return processes
 
 
 _NODE_POLL_S = 0.05      # how often the spinner looks for a node process that ended

@@ -205,19 +205,20 @@ class JointStateWriter(StampedWriter):
         Which of 'position', 'velocity', 'effort' are filled, in that order;
         the others are sent empty.
     frame_id_width : int
-        0: an empty frame id. Otherwise every message's frame id has this many
+        0: the frame id ``frame_id``. Otherwise every message's frame id has this many
         ASCII bytes, which ``encode`` takes from its ``tag`` (a command's
         signature: :mod:`mpmpc_common.command_auth`), written in place.
     """
 
     FIELDS = ('position', 'velocity', 'effort')
 
-    def __init__(self, joint_names: Sequence[str], fields: Sequence[str], frame_id_width: int = 0):
+    def __init__(self, joint_names: Sequence[str], fields: Sequence[str], frame_id_width: int = 0,
+                 frame_id: str = ''):
         unknown = set(fields) - set(self.FIELDS)
         if unknown or list(fields) != [f for f in self.FIELDS if f in fields]:
             raise ValueError(f'fields are some of {self.FIELDS} in that order, got {tuple(fields)}')
         t = _Template()
-        header = t.header('0' * frame_id_width)
+        header = t.header('0' * frame_id_width if frame_id_width else frame_id)
         self._frame = slice(4 + header + 12, 4 + header + 12 + frame_id_width)   # after sec, nanosec, length
         t.strings(joint_names)
         slots = []
@@ -293,11 +294,13 @@ class PathWriter(StampedWriter):
     ----------
     n_poses : int
     frame_id : str
+    header_frame_id : str, optional
+        The path's own frame id, if not ``frame_id`` (a signed path's: :mod:`mpmpc_common.command_auth`).
     """
 
-    def __init__(self, n_poses: int, frame_id: str):
+    def __init__(self, n_poses: int, frame_id: str, header_frame_id: str | None = None):
         t = _Template()
-        header = t.header(frame_id)
+        header = t.header(frame_id if header_frame_id is None else header_frame_id)
         t.u32(n_poses)
         stamps, quaternions = [], []
         for _ in range(n_poses):

@@ -3,11 +3,14 @@
 Any process on the ROS domain can publish ``/stabilizer/valve_command``, and
 rclpy (Jazzy) gives a subscriber no publisher identity it could check (its
 message info has no publisher GID, and the EventsExecutor fails on a callback
-that takes one). So the controller signs each command and the plant checks it.
-``mpmpc-launch`` writes a random key per run to a file only its user can read
-and names the file in ``safety.command_key_file``; the key itself never goes
-on the wire nor into a parameter (parameters are readable over the parameter
-services).
+that takes one). So the controller signs each command and the plant checks it,
+and every other chain message is signed by its publisher and checked by its
+receivers the same way (:class:`MessageSigner`, :class:`MessageGate`: the tag
+at the end of the frame id). ``mpmpc-launch`` makes a random key per run in
+memory and hands it to each node process on a pipe of its own (``KEY_FD_ENV``,
+:func:`inherited_key`); it never goes on the wire, into a file, a command line
+or a parameter (parameters are readable over the parameter services). A node
+run by hand may name a key file of the user's in ``safety.command_key_file``.
 
 A command carries its tag in ``header.frame_id``, at a fixed width so the
 byte-template writer fills it in place::
@@ -45,7 +48,11 @@ _STAMP = struct.Struct('>q')
 
 ACCEPTED = 'accepted'
 # Reasons a command is dropped, in the order they are checked; the plant counts each.
-DROP_REASONS = ('wrong_names', 'bad_mac', 'foreign_epoch', 'replayed', 'stale')
+DROP_REASONS = ('wrong_names', 'bad_mac', 'foreign_epoch', 'replayed', 'jump', 'stale')
+# How far ahead of the last accepted sequence number of its epoch a message may be: a genuine gap of up to
+# this many lost messages passes; one packet signed with the key cannot lock the genuine sender out.
+SEQUENCE_WINDOW = 1000
+KEY_FD_ENV = 'MPMPC_KEY_FD'     # the launcher's node processes: the fd of a pipe that holds the run's key
 
 
 class CommandKey:
@@ -61,6 +68,16 @@ class CommandKey:
         if len(key) != KEY_BYTES:
             raise ValueError(f'a command key has {KEY_BYTES} bytes, got {len(key)}')
         self._hmac = hmac.new(key, digestmod=hashlib.sha256)
+        self.hex = key.hex().encode()            # for the hand-over pipe (key_pipe) only
+        self._topics: dict[str, object] = {}
+
+    def topic_state(self, topic: str):
+        """The keyed state after a chain message's domain separation (``topic``, NUL), computed once."""
+        state = self._topics.get(topic)
+        if state is None:
+            state = self._topics[topic] = self._hmac.copy()
+            state.update(topic.encode() + b'\x00')
+        return state
 
     def mac_hex(self, prefix: bytes, stamp_ns: int, effort: bytes | memoryview) -> bytes:
         """The tag's MAC field: 32 lower-case hex digits over ``prefix``, the stamp and the efforts' bytes."""
@@ -205,6 +222,8 @@ class CommandGate:
             if epoch == self.epoch:
                 if sequence <= self.sequence:
                     return 'replayed'
+                if sequence > self.sequence + SEQUENCE_WINDOW:
+                    return 'jump'
                 self.sequence, self.heard_ns = sequence, now_ns
             elif self.epoch is not None and now_ns - self.heard_ns <= self.handover_ns:
                 return 'foreign_epoch'
@@ -215,6 +234,207 @@ class CommandGate:
             self.epoch, self.sequence, self.heard_ns = epoch, sequence, now_ns
         self.used_stamp_ns = stamp_ns
         return ACCEPTED
+
+
+# -- every other chain message: the tag after the frame id ------------------------------------------
+#
+# A chain message (IMU and true pose of the simulated ship, forecast, leg state, platform pose) carries
+# its tag at the end of ``header.frame_id``: ``<frame>#<epoch>:<sequence>:<MAC>`` (the frame, '#', then
+# the ``TAG_BYTES`` of a command's tag), so its type and every other field stay standard. The MAC is
+# HMAC-SHA256 (truncated like a command's) over the topic's name, a NUL, and the whole serialized
+# message but the MAC's own 32 bytes: stamp, frame, values and the epoch and sequence as sent.
+
+SIGNED_SUFFIX = 1 + TAG_BYTES                 # '#' and the tag
+CHAIN_DROP_REASONS = ('unauthenticated', 'foreign_epoch', 'replayed', 'jump')
+_LENGTH = struct.Struct('<I')
+_FRAME_AT = 16                                # CDR header (4), stamp (8), the frame id's length (4)
+
+
+def signed_frame(frame_id: str) -> str:
+    """The frame id a signed message's template carries: ``frame_id``, '#', and room for the tag."""
+    return frame_id + '#' + '0' * TAG_BYTES
+
+
+def _tag_span(data: bytes | bytearray) -> tuple[int, int] | None:
+    """(start of the tag, end of the frame id) in a serialized header-first message, or None if it has no room."""
+    if len(data) < _FRAME_AT:
+        return None
+    (length,) = _LENGTH.unpack_from(data, 12)
+    end = _FRAME_AT + length - 1                  # the NUL
+    start = end - TAG_BYTES
+    if length < SIGNED_SUFFIX + 1 or end >= len(data) or data[start - 1] != 0x23:     # '#'
+        return None
+    return start, end
+
+
+class MessageSigner:
+    """A publisher's side: signs each serialized message of one topic with its epoch and the next sequence.
+
+    Parameters
+    ----------
+    key : CommandKey
+    topic : str
+    epoch : bytes, optional
+        ``EPOCH_BYTES`` bytes; random (a new one per start) if not given.
+    """
+
+    def __init__(self, key: CommandKey, topic: str, epoch: bytes | None = None):
+        self._commands = CommandSigner(key, epoch)          # its epoch and sequence
+        self._hmac = key.topic_state(topic)
+        self.topic = topic
+
+    def __call__(self, data: bytes) -> bytes:
+        """``data`` (written with a :func:`signed_frame` frame id) with the tag filled in.
+
+        Raises
+        ------
+        ValueError
+            A message without room for the tag at the end of its frame id.
+        """
+        buf = bytearray(data)
+        span = _tag_span(buf)
+        if span is None:
+            raise ValueError(f'a message on {self.topic} needs a signed_frame() frame id')
+        start, end = span
+        signer = self._commands
+        signer.sequence += 1
+        mac_at = start + _PREFIX_LEN
+        buf[start:mac_at] = b'%s%016x:' % (signer._epoch, signer.sequence)
+        h = self._hmac.copy()
+        view = memoryview(buf)
+        h.update(view[:mac_at])
+        h.update(view[end:])
+        view.release()
+        buf[mac_at:end] = binascii.hexlify(h.digest()[:MAC_BYTES])
+        return bytes(buf)
+
+
+def verify_message(key: CommandKey, topic: str, data: bytes) -> tuple[bytes, int] | None:
+    """(epoch as its 16 hex bytes, sequence) of a serialized message of ``topic`` whose MAC holds, else None."""
+    span = _tag_span(data)
+    if span is None:
+        return None
+    start, end = span
+    mac_at = start + _PREFIX_LEN
+    h = key.topic_state(topic).copy()
+    view = memoryview(data)
+    h.update(view[:mac_at])
+    h.update(view[end:])
+    if not hmac.compare_digest(binascii.hexlify(h.digest()[:MAC_BYTES]), bytes(view[mac_at:end])):
+        return None
+    return bytes(view[start:start + 2 * EPOCH_BYTES]), int(bytes(view[start + 2 * EPOCH_BYTES + 1:mac_at - 1]), 16)
+
+
+class MessageGate:
+    """A subscriber's side: which messages of the chain's topics are the run's, once each.
+
+    A message passes when its MAC holds (else ``unauthenticated``), its epoch is its topic's accepted
+    one (the first valid one; a new one after the accepted epoch was silent for ``handover_ns``, a
+    restarted publisher; else ``foreign_epoch``) and its sequence number is above the last accepted
+    (else ``replayed``) by at most ``SEQUENCE_WINDOW`` (else ``jump``). Each drop is counted as
+    ``dropped_<name>_<reason>``. Without a key every message passes, its frame id as it came.
+
+    Parameters
+    ----------
+    key : CommandKey or None
+    topics : mapping topic -> name
+        The topics checked and the names their counters carry (``input_checks.REASONS`` keys).
+    handover_ns : int
+        Silence of an accepted epoch before another is accepted [ns].
+    """
+
+    def __init__(self, key: CommandKey | None, topics: Mapping[str, str], handover_ns: int):
+        self.key = key
+        self.names = dict(topics)
+        self.handover_ns = handover_ns
+        self.state: dict[str, list] = {topic: [None, 0, 0] for topic in topics}    # epoch, sequence, heard_ns
+        self.counts = {f'dropped_{name}_{reason}': 0 for name in self.names.values() for reason in CHAIN_DROP_REASONS}
+
+    def frame(self, topic: str, data: bytes, frame: bytes, now_ns: int) -> tuple[bytes | None, str | None]:
+        """(the frame id without its tag, None) of a message that passes, else (None, the reason it is dropped).
+
+        ``now_ns`` is a clock that runs in both modes (the monotonic clock: a hand-over is about silence).
+        """
+        if self.key is None:
+            return frame, None
+        reason = self._verdict(topic, data, now_ns)
+        if reason is None:
+            return frame[:-SIGNED_SUFFIX], None
+        self.counts[f'dropped_{self.names[topic]}_{reason}'] += 1
+        return None, reason
+
+    def _verdict(self, topic: str, data: bytes, now_ns: int) -> str | None:
+        verified = verify_message(self.key, topic, data)
+        if verified is None:
+            return 'unauthenticated'
+        epoch, sequence = verified
+        state = self.state[topic]
+        if epoch == state[0]:
+            if sequence <= state[1]:
+                return 'replayed'
+            if sequence > state[1] + SEQUENCE_WINDOW:
+                return 'jump'
+        elif state[0] is not None and now_ns - state[2] <= self.handover_ns:
+            return 'foreign_epoch'
+        state[:] = epoch, sequence, now_ns
+        return None
+
+    def warning(self, topic: str, reason: str) -> str:
+        return f'{reason} message on {topic} dropped (another publisher on the chain topic?)'
+
+
+_inherited: list = []        # the key read from KEY_FD_ENV, once per process
+
+
+def inherited_key() -> CommandKey | None:
+    """The run's key handed over by the launcher on the pipe named by ``KEY_FD_ENV``, read and closed
+    (and the variable removed) on the first call; None when there is none.
+
+    Raises
+    ------
+    ParameterError
+        The variable names no readable pipe holding a key.
+    """
+    if not _inherited:
+        value = os.environ.pop(KEY_FD_ENV, None)
+        key = None
+        if value is not None:
+            try:
+                fd = int(value)
+                chunks = []
+                while chunk := os.read(fd, 4 * KEY_BYTES):
+                    chunks.append(chunk)
+                os.close(fd)
+                key = CommandKey(bytes.fromhex(b''.join(chunks).decode()))
+            except (OSError, ValueError) as exc:
+                raise ParameterError(KEY_PARAMETER, f'no key on the launcher\'s pipe ({KEY_FD_ENV}={value[:20]}): '
+                                     f'{exc}') from None
+        _inherited.append(key)
+    return _inherited[0]
+
+
+def node_key(params: Mapping, given: CommandKey | None = None) -> CommandKey | None:
+    """A node's key: ``given`` (a launcher composing the nodes in its process), the launcher's pipe
+    (:func:`inherited_key`), or a key file of the user's (``safety.command_key_file``, a node run by hand)."""
+    if given is not None:
+        return given
+    return inherited_key() or load_command_key(params)
+
+
+def new_key() -> CommandKey:
+    """A new random run key (kept in memory: never written to a file)."""
+    key = CommandKey(secrets.token_bytes(KEY_BYTES))
+    return key
+
+
+def key_pipe(key: CommandKey) -> int:
+    """The read end of a new pipe holding ``key`` in hex (written and closed), for one node process."""
+    read, write = os.pipe()
+    try:
+        os.write(write, key.hex)
+    finally:
+        os.close(write)
+    return read
 
 
 def write_key_file(path: str) -> None:

@@ -335,8 +335,9 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('operability.residual_heave_mm', 0.0, 1e4, 'operable: largest |residual heave| at most this [mm]',
        open_low=True),
     ParamSpec('safety.command_key_file', 'text',
-              'file holding the key that signs valve commands (mpmpc-launch writes one per run); '
-              'empty: commands are not authenticated'),
+              'a node run by hand: file holding the key that signs valve commands and chain messages '
+              '(mpmpc-launch hands its run key over on a pipe and leaves this empty); '
+              'empty and no launcher: not authenticated'),
     _f('safety.stamp_future_s', 0.0, 3600.0, "inputs stamped further ahead of the receiver's clock are dropped [s]"),
     _f('safety.stamp_past_s', 0.0, 3600.0, "inputs stamped further behind the receiver's clock are dropped [s]"),
     _f('safety.quaternion_tolerance', 0.0, 0.5, 'largest | |q| - 1 | of an input orientation [-]', open_low=True),

@@ -5,8 +5,9 @@ samples step and when (its docstring has the rules), and
 :class:`mpmpc_controller.stabilizer.StabilizerController`, which computes the step. ``/diagnostics``
 says when a step runs as traditional MPC (``fallback_steps``), a sample ran without waiting longer
 for its forecast (``late_forecasts``), ahead of its IMU sample (``imu_late_steps``), was skipped as
-too late (``stale_samples``) or the loops held over a gap (``held_samples``). With a key file
-(``safety.command_key_file``) every command is signed in its frame id with this controller's epoch
+too late (``stale_samples``) or the loops held over a gap (``held_samples``). With the run's key
+(:func:`mpmpc_common.command_auth.node_key`) it takes only signed IMU samples, forecasts and leg states,
+and every command is signed in its frame id with this controller's epoch
 (random per start), a sequence number and a MAC (:mod:`mpmpc_common.command_auth`), which the plant
 checks.
 
@@ -17,6 +18,7 @@ step, so the loops step exactly once per valid sample stamp.
 from __future__ import annotations
 
 import sys
+import time
 
 import numpy as np
 from nav_msgs.msg import Path
@@ -31,7 +33,7 @@ from mpmpc_common.cdr_codec import (
     read_leg_state,
     read_path_orientations,
 )
-from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, load_command_key
+from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, MessageGate, node_key
 from mpmpc_common.input_checks import InputLimits
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_common.ros_interface import (
@@ -54,7 +56,7 @@ from mpmpc_controller.stabilizer import ControlOutput, StabilizerController
 
 class ControllerNode(Node):
 
-    def __init__(self, **kwargs):
+    def __init__(self, command_key=None, **kwargs):
         super().__init__('stabilizer_controller', **kwargs)
         params = declare_parameters(self)
         self.lockstep = self.get_parameter('use_sim_time').value
@@ -70,7 +72,10 @@ class ControllerNode(Node):
         # Every message as bytes, without rclpy's message objects (3-10x faster, see cdr_codec).
         self.trajectory_writer = JointTrajectoryWriter(
             LEG_NAMES, [j * self.sample_ns for j in range(1, self.controller.horizon + 1)])
-        key = load_command_key(params)
+        key = node_key(params, command_key)
+        # With the run's key only the chain's own signed inputs pass (command_auth.MessageGate).
+        self.gate = MessageGate(key, {IMU: 'imu', FORECAST: 'forecast', LEG_STATE: 'leg_state'},
+                                int(params['plant.command_timeout_s'] * 1e9))
         self.signer = None if key is None else CommandSigner(key)
         self.command_writer = JointStateWriter(LEG_NAMES, ('effort',), 0 if key is None else TAG_BYTES)
         self.create_subscription(Imu, IMU, self.on_imu, DATA_QOS, raw=True)
@@ -90,7 +95,11 @@ class ControllerNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data)
         if decoded is None:
             return
-        stamp, warning = self.inputs.imu(*decoded, self.now_ns())
+        stamp, frame, quaternion = decoded
+        frame = self.authentic(IMU, data, frame)
+        if frame is None:
+            return
+        stamp, warning = self.inputs.imu(stamp, frame, quaternion, self.now_ns())
         if warning is not None:
             self.diagnostics.set(WARN, warning)
         if stamp is not None:
@@ -105,7 +114,11 @@ class ControllerNode(Node):
         except ValueError as exc:
             self.diagnostics.set(WARN, self.inputs.forecast_malformed(exc))
             return
-        stamp = self.inputs.forecast(*decoded, self.now_ns())
+        stamp, frame, orientations = decoded
+        frame = self.authentic(FORECAST, data, frame)
+        if frame is None:
+            return
+        stamp = self.inputs.forecast(stamp, frame, orientations, self.now_ns())
         if stamp is not None:
             self.try_step(stamp)
 
@@ -115,6 +128,9 @@ class ControllerNode(Node):
         if decoded is None:
             return
         stamp, frame, names, position, effort = decoded
+        frame = self.authentic(LEG_STATE, data, frame)
+        if frame is None:
+            return
         stamp, first_legs = self.inputs.legs(stamp, frame, names, position, self.now_ns(), effort)
         if stamp is None:
             return
@@ -123,6 +139,13 @@ class ControllerNode(Node):
         self.try_step(stamp)
         if first_legs is not None:
             self.arm_forecast_deadline()     # samples that came before the legs wait no longer
+
+    def authentic(self, topic: str, data: bytes, frame: bytes) -> bytes | None:
+        """The frame id without its tag of a message the gate passes; None (dropped, warned) otherwise."""
+        frame, reason = self.gate.frame(topic, data, frame, time.monotonic_ns())
+        if frame is None:
+            self.diagnostics.set(WARN, self.gate.warning(topic, reason))
+        return frame
 
     # -- the steps ------------------------------------------------------------
     def arm_forecast_deadline(self) -> None:
@@ -157,7 +180,7 @@ class ControllerNode(Node):
 
     def diagnostic_values(self) -> dict:
         return {'mode': self.controller.mode, **self.steps.values(), **self.steps.fallback_values(),
-                **self.inputs.values(),
+                **self.inputs.values(), **self.gate.counts,
                 **self.saturation.diagnostic_values(), **step_time_values(self.steps.step_ns)}
 
 

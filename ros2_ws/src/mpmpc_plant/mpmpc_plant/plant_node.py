@@ -11,11 +11,15 @@ measures a run. Every command passes the plant's own guard (``plant.guard.*``: b
 stroke taper).
 
 One command source (:class:`mpmpc_common.command_auth.CommandGate`): a command is used only with the
-joint names leg_1..leg_6 and, with a key file (``safety.command_key_file``, set by ``mpmpc-launch``),
-a valid MAC of the accepted controller's epoch and a new sequence number; a restarted controller
-takes over after ``plant.command_timeout_s`` of silence of the old one. A command for a sample the
-plant has passed is stale and dropped. Every dropped command is counted by reason
-(``dropped_commands_<reason>``). Without a key file (a node run by hand) commands are not
+joint names leg_1..leg_6 and, with the run's key (handed over by ``mpmpc-launch``, or a key file
+``safety.command_key_file`` for a node run by hand), a valid MAC of the accepted controller's epoch
+and a new sequence number; a restarted controller takes over after ``plant.command_timeout_s`` of
+silence of the old one. A command for a sample the plant has passed is stale and dropped. Every
+dropped command is counted by reason
+(``dropped_commands_<reason>``). With the key the ship poses it takes and the leg states and platform
+poses it sends are signed too (:class:`mpmpc_common.command_auth.MessageGate`,
+``dropped_ship_pose_<reason>``).
+Without a key (a node run by hand) commands are not
 authenticated, which the plant says at start. Once a second, off the chain, it warns if the command
 topic has another publisher than the controller.
 """
@@ -31,7 +35,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from mpmpc_common.cdr_codec import JointStateWriter, PoseStampedWriter, read_joint_command, read_pose_stamped
-from mpmpc_common.command_auth import load_command_key
+from mpmpc_common.command_auth import MessageGate, MessageSigner, node_key, signed_frame
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, create_phase_locked_timer, run_node, step_time_values
 from mpmpc_common.ros_interface import (
     DATA_QOS,
@@ -48,11 +52,17 @@ from mpmpc_plant.plant_core import PlantCore
 
 class PlantNode(Node):
 
-    def __init__(self, **kwargs):
+    def __init__(self, command_key=None, **kwargs):
         super().__init__('hdu_plant', **kwargs)
         params = declare_parameters(self)
         self.lockstep = self.get_parameter('use_sim_time').value
-        key = load_command_key(params)
+        key = node_key(params, command_key)
+        # With the run's key: only the ship's signed poses; leg states and platform poses signed (command_auth).
+        self.gate = MessageGate(key, {SHIP_TRUE_POSE: 'ship_pose'}, int(params['plant.command_timeout_s'] * 1e9))
+        self.sign_legs = self.sign_pose = bytes
+        if key is not None:
+            self.sign_legs, self.sign_pose = MessageSigner(key, LEG_STATE), MessageSigner(key, PLATFORM_POSE)
+        legs_frame, pose_frame = ('', WORLD_FRAME) if key is None else (signed_frame(''), signed_frame(WORLD_FRAME))
         self.extra_publishers = 0
         self.legs_pub = self.create_publisher(JointState, LEG_STATE, DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, PLATFORM_POSE, DATA_QOS)
@@ -61,9 +71,9 @@ class PlantNode(Node):
         # Every message as bytes, without rclpy's message objects (3-5x faster, see cdr_codec).
         # The leg state carries the valve command applied over its sample as efforts; the first, before any
         # step, none (the controller's observer follows what the valves got: mpmpc_controller.stabilizer).
-        self.legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity', 'effort'))
-        self.first_legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity'))
-        self.pose_writer = PoseStampedWriter(WORLD_FRAME)
+        self.legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity', 'effort'), frame_id=legs_frame)
+        self.first_legs_writer = JointStateWriter(LEG_NAMES, ('position', 'velocity'), frame_id=legs_frame)
+        self.pose_writer = PoseStampedWriter(pose_frame)
         self.core = PlantCore(params, self.lockstep, key, [name.encode() for name in LEG_NAMES], WORLD_FRAME.encode(),
                               self.publish_legs, self.publish_pose)
         self.create_subscription(JointState, VALVE_COMMAND, self.on_command, DATA_QOS, raw=True)
@@ -75,7 +85,8 @@ class PlantNode(Node):
         create_phase_locked_timer(self, 1_000_000_000, 500_000_000 + sample_ns // 2, self.watch_command_publishers,
                                   Clock(clock_type=ClockType.STEADY_TIME if self.lockstep else ClockType.SYSTEM_TIME))
         if key is None:
-            message = 'valve commands not authenticated: safety.command_key_file is empty'
+            message = ('valve commands and chain messages not authenticated: no run key '
+                       '(not started by mpmpc-launch, safety.command_key_file empty)')
             self.get_logger().warning(message)
             self.diagnostics.set(WARN, message)
 
@@ -85,8 +96,14 @@ class PlantNode(Node):
     def on_ship_pose(self, data: bytes) -> None:
         """A serialized ``geometry_msgs/PoseStamped``: the ship's true pose."""
         decoded = self.diagnostics.read(read_pose_stamped, data)
-        if decoded is not None:
-            self.core.ship_pose(*decoded, self.now_ns())
+        if decoded is None:
+            return
+        stamp, frame, pose = decoded
+        frame, reason = self.gate.frame(SHIP_TRUE_POSE, data, frame, time.monotonic_ns())
+        if frame is None:
+            self.diagnostics.set(WARN, self.gate.warning(SHIP_TRUE_POSE, reason))
+            return
+        self.core.ship_pose(stamp, frame, pose, self.now_ns())
 
     def on_command(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/JointState``: valve commands u(k) as efforts, signed in the frame id."""
@@ -117,13 +134,13 @@ class PlantNode(Node):
 
     def publish_legs(self, stamp_ns: int, leg_state: np.ndarray) -> None:
         writer = self.legs_writer if leg_state.size == self.legs_writer.size else self.first_legs_writer
-        self.legs_pub.publish(writer.encode(stamp_ns, leg_state))
+        self.legs_pub.publish(self.sign_legs(writer.encode(stamp_ns, leg_state)))
 
     def publish_pose(self, stamp_ns: int, pose: tuple) -> None:
-        self.pose_pub.publish(self.pose_writer.encode(stamp_ns, pose))
+        self.pose_pub.publish(self.sign_pose(self.pose_writer.encode(stamp_ns, pose)))
 
     def diagnostic_values(self) -> dict:
-        return {**self.core.values(), 'extra_command_publishers': self.extra_publishers,
+        return {**self.core.values(), **self.gate.counts, 'extra_command_publishers': self.extra_publishers,
                 **step_time_values(self.core.step_ns)}
 
 

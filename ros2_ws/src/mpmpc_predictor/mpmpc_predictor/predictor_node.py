@@ -28,6 +28,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
+from mpmpc_common.command_auth import MessageGate, MessageSigner, node_key, signed_frame
 from mpmpc_common.input_checks import InputLimits
 from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_common.quaternion_kernel import quaternions_of
@@ -47,10 +48,15 @@ from mpmpc_predictor.predictor_inputs import PredictorInputs
 
 class PredictorNode(Node):
 
-    def __init__(self, **kwargs):
+    def __init__(self, command_key=None, **kwargs):
         super().__init__('predictor', **kwargs)
         params = declare_parameters(self)
         self.params = params
+        # With the run's key: only the ship's signed IMU samples, and the forecasts signed (command_auth).
+        key = node_key(params, command_key)
+        self.gate = MessageGate(key, {IMU: 'imu'}, int(params['plant.command_timeout_s'] * 1e9))
+        self.sign = bytes if key is None else MessageSigner(key, FORECAST)
+        header_frame = None if key is None else signed_frame(WORLD_FRAME)
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
         self.watch = ImuWatch(int(params['predictor.stale_timeout_s'] * 1e9))
@@ -58,8 +64,8 @@ class PredictorNode(Node):
         self.predictor = MotionPredictor.from_params(params)
         self.pub = self.create_publisher(Path, FORECAST, DATA_QOS)
         # Serialized directly: building and publishing the 16-pose Path through rclpy costs ~10x more.
-        self.path_writer = PathWriter(self.predictor.horizon, WORLD_FRAME)
-        self.empty_path_writer = PathWriter(0, WORLD_FRAME)
+        self.path_writer = PathWriter(self.predictor.horizon, WORLD_FRAME, header_frame)
+        self.empty_path_writer = PathWriter(0, WORLD_FRAME, header_frame)
         quaternions_of(np.zeros((1, 2)))          # the kernel loads now, not in the first forecast
         self.horizon_ns = np.arange(1, self.predictor.horizon + 1) * self.dt_ns
         self.state_writer = DiagnosticArrayWriter(
@@ -90,9 +96,13 @@ class PredictorNode(Node):
         decoded = self.diagnostics.read(read_imu_orientation, data, 'IMU message')
         if decoded is None:
             return
-        stamp = decoded[0]
+        stamp, frame, quaternion = decoded
+        frame, reason = self.gate.frame(IMU, data, frame, time.monotonic_ns())
+        if frame is None:
+            self.diagnostics.set(WARN, self.gate.warning(IMU, reason))
+            return
         now = self.clock.now().nanoseconds              # the sample's arrival, read once for both
-        verdict = self.inputs.check(*decoded, now)
+        verdict = self.inputs.check(stamp, frame, quaternion, now)
         if verdict.warning is not None:
             self.diagnostics.set(WARN, verdict.warning)
         if not verdict.alive:
@@ -122,7 +132,7 @@ class PredictorNode(Node):
         else:
             self.forecasts += 1
             path = self.path_writer.encode(stamp, stamp + self.horizon_ns, quaternions_of(forecast.horizon))
-        self.pub.publish(path)
+        self.pub.publish(self.sign(path))
         self.publish_state(stamp, forecast)
         if self.maintenance is not None and self.predictor.maintenance_due:
             self.maintenance.at(stamp + self.dt_ns // 2)
@@ -148,10 +158,11 @@ class PredictorNode(Node):
         if self.watch.went_silent(now):
             self.diagnostics.set(WARN, 'IMU silent: forecast stale')
             # An empty forecast says "none" to the controller.
-            self.pub.publish(self.empty_path_writer.encode(now, [], []))
+            self.pub.publish(self.sign(self.empty_path_writer.encode(now, [], [])))
 
     def diagnostic_values(self) -> dict:
         return {'forecasts': self.forecasts, 'missing_samples': self.missing_samples, **self.inputs.values(),
+                **self.gate.counts,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
                 'stale': self.watch.stale, **step_time_values(self.step_ns)}

@@ -18,6 +18,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 
 from mpmpc_common.cdr_codec import ImuWriter, PoseStampedWriter
+from mpmpc_common.command_auth import MessageSigner, node_key, signed_frame
 from mpmpc_common.kinematics import base_pose_in_inertial
 from mpmpc_common.node_runtime import Diagnostics, create_phase_locked_timer, run_node
 from mpmpc_common.parameters import ParameterError, measurement_variance
@@ -43,9 +44,15 @@ from mpmpc_ship_sim.ship_samples import ShipSamples
 class ShipSimNode(Node):
     """Ship motion + IMU; sample k is the ship at t = k * dt, whatever the clock."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, command_key=None, **kwargs):
         super().__init__('ship_sim', **kwargs)
         params = declare_parameters(self)
+        # With the run's key both streams are signed in their frame ids (mpmpc_common.command_auth).
+        key = node_key(params, command_key)
+        self.sign_imu = self.sign_pose = bytes
+        if key is not None:
+            self.sign_imu, self.sign_pose = MessageSigner(key, IMU), MessageSigner(key, SHIP_TRUE_POSE)
+        frame = signed_frame if key is not None else str
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
         self.depth = params['ship.rotation_centre_depth_m']
@@ -59,9 +66,9 @@ class ShipSimNode(Node):
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
         # (REP-145 style); rates and accelerations are not provided (-1).
         not_provided = [-1.0] + [0.0] * 8
-        self.imu_writer = ImuWriter(SHIP_FRAME, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
+        self.imu_writer = ImuWriter(frame(SHIP_FRAME), [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
                                     not_provided, not_provided)
-        self.pose_writer = PoseStampedWriter(WORLD_FRAME)
+        self.pose_writer = PoseStampedWriter(frame(WORLD_FRAME))
         self.imu_pub = self.create_publisher(Imu, IMU, DATA_QOS)
         self.pose_pub = self.create_publisher(PoseStamped, SHIP_TRUE_POSE, DATA_QOS)
         self.diagnostics = Diagnostics(self, [self.imu_pub, self.pose_pub], self.diagnostic_values,
@@ -91,9 +98,10 @@ class ShipSimNode(Node):
     def publish_sample(self, k: int, stamp: int) -> None:
         roll, pitch = self.ship.attitude(k)
         measured = self.imu.output_orientation(roll, pitch, k, self.ship.attitude)   # imu.latency_samples late
-        self.imu_pub.publish(self.imu_writer.encode(stamp, measured))   # first: it starts the chain
+        self.imu_pub.publish(self.sign_imu(self.imu_writer.encode(stamp, measured)))   # first: it starts the chain
         position, _ = base_pose_in_inertial(roll, pitch, self.depth)
-        self.pose_pub.publish(self.pose_writer.encode(stamp, [*position.tolist(), *quaternion_from_rpy(roll, pitch)]))
+        self.pose_pub.publish(self.sign_pose(self.pose_writer.encode(
+            stamp, [*position.tolist(), *quaternion_from_rpy(roll, pitch)])))
         self.published += 1
 
     def diagnostic_values(self) -> dict:

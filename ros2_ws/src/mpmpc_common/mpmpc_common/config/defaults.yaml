@@ -175,4 +175,4 @@
       attitude_jump_deg: 2.0       # a forecast starts one or two samples after the last IMU sample: at most 0.3 deg apart at 18 deg roll amplitude, 7.5 s period (15 deg/s)
       ship_rate_limit_deg_s: 30.0  # the plant's base follows a ship pose at most this fast: twice the fastest sea run here (18 deg at 7.5 s: 15 deg/s); whipped at 2 deg a sample the simulated legs leave the stroke with the valves shut, at 0.25 deg they stay inside
       leg_margin_m: 0.01           # the hydraulic end stops deflect 0.13 mm at full force; a leg 10 mm beyond its stroke is a broken sensor
-      command_key_file: ''         # the plant uses only valve commands signed with the key in this file (mode 0600); mpmpc-launch writes a new one per run and sets this; empty (a node run by hand): no authentication, the plant warns
+      command_key_file: ''         # a node run by hand: the key (mode 0600 file) its valve commands and chain messages are signed and checked with; mpmpc-launch never sets it (its run key goes to the nodes on pipes); empty and no launcher: no authentication, the plant warns
