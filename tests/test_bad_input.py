@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import random
-import resource
 import subprocess
 import sys
 
@@ -56,18 +55,25 @@ def command(prog: str) -> list[str]:
             f'import sys; from {module} import run; sys.exit(run({prog!r}, sys.argv[1:]))']
 
 
+_PEAK_OF_CHILD = ('import resource, subprocess, sys\n'
+                  'code = subprocess.run(sys.argv[1:]).returncode\n'
+                  'print("peak_rss_kb", resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n'
+                  'sys.exit(code)')
+
+
 def refuses(prog: str, args: list[str], expected: str) -> None:
     """``prog args`` exits 2 with one line naming ``expected`` on stderr, no traceback, under MAX_RSS_KB."""
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    result = subprocess.run([*command(prog), *args], capture_output=True, text=True, timeout=120,
-                            env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
-    peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    # Started by a small Python that reports the peak RSS of its one child: a child of this large test process
+    # would inherit its high-water mark (vfork/fork, kept over exec) and read as large as pytest itself.
+    result = subprocess.run([sys.executable, '-c', _PEAK_OF_CHILD, *command(prog), *args], capture_output=True,
+                            text=True, timeout=120, env={**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+    *_, peak_line = result.stdout.splitlines() or ['']
+    peak_kb = int(peak_line.removeprefix('peak_rss_kb '))
     lines = result.stderr.strip().splitlines()
     assert result.returncode == 2, (prog, args, result.stderr[-2000:])
     assert len(lines) == 1 and lines[0].startswith(f'{prog}: ') and expected in lines[0], (prog, lines[:5])
     assert 'Traceback' not in result.stderr and len(lines[0]) < 400, lines[0][:400]
-    # ru_maxrss of the children is the largest child's so far: it tells only when this one set a new peak.
-    assert peak_kb < MAX_RSS_KB or peak_kb == before, (prog, peak_kb)
+    assert peak_kb < MAX_RSS_KB, (prog, peak_kb)
 
 
 @pytest.fixture(scope='module')

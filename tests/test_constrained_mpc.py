@@ -105,6 +105,7 @@ def reference_solution(Phi, Phi_inc, error, u_prev, y_free, dy_free, valve_limit
     return result.x
 
 
+@pytest.mark.slow
 def test_qp_solution_meets_the_limits_and_matches_an_independent_solve(params, model):
     rng = np.random.default_rng(7)
     valve_limit, speed = 2.0, 150.0

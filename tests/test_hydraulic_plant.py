@@ -231,6 +231,7 @@ def test_loaded_legs_at_zero_input_creep_only_by_leakage(leaky):
         assert np.abs(plant.leg_velocities_mps).max() < 1e-11
 
 
+@pytest.mark.slow
 def test_integrator_agrees_with_radau_over_a_dynamic_manoeuvre():
     params = hydraulic_params(dead_time_s=0.0)
     plant = HydraulicPlant.from_params(params, TILT)
@@ -274,6 +275,7 @@ print('returned')
 """
 
 
+@pytest.mark.slow
 def test_a_state_that_is_not_finite_ends_each_sample_at_once():
     # In a process of its own: a hang in the compiled loop could not be interrupted here.
     done = subprocess.run([sys.executable, '-c', _NOT_FINITE_STATE], capture_output=True, text=True, timeout=120)

@@ -143,6 +143,7 @@ def _cli(*args):
                           capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_prints_writes_json_and_the_figure(tmp_path):
     out_json, out_png = tmp_path / 'id.json', tmp_path / 'fig10.png'
     proc = _cli('--params', str(LINEAR_REFERENCE), '--json', str(out_json), '--plot', str(out_png),
@@ -159,12 +160,14 @@ def test_cli_prints_writes_json_and_the_figure(tmp_path):
 @pytest.mark.parametrize('args', [('--params', '/nonexistent/params.yaml'),
                                   ('--duration', '2', '--json', '/nonexistent/dir/id.json'),
                                   ('--duration', '2', '--plot', '/nonexistent/dir/fig.png')])
+@pytest.mark.slow
 def test_cli_bad_input_is_one_line_and_exit_2(args):
     proc = _cli(*args)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and 'Traceback' not in proc.stderr
 
 
+@pytest.mark.slow
 def test_cli_bad_params_content_exit_2(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('/**:\n  ros__parameters:\n    plant:\n      model: magic\n')

@@ -70,6 +70,7 @@ def hand_made(params):
     return [identify_leg(params, leg, duration_s=10.0, plant_factory=lambda: HandMadePlant(dt)) for leg in range(6)]
 
 
+@pytest.mark.slow
 def test_each_leg_gain_delay_and_band_of_a_hand_made_linear_rig(hand_made):
     for leg, (extension, retraction, delay, half_width, centre) in zip(hand_made, LEGS):
         assert leg.delay_steps == delay, leg.leg
@@ -80,6 +81,7 @@ def test_each_leg_gain_delay_and_band_of_a_hand_made_linear_rig(hand_made):
         assert leg.band.creep_mm_s < 1e-3 * extension              # no leak: only the pole pair settling
 
 
+@pytest.mark.slow
 def test_common_model_is_the_median_leg_and_the_scales_are_the_gain_ratios(hand_made):
     common = common_model(hand_made)
     means = [0.5 * (e + r) for e, r, *_ in LEGS]                   # 80, 82.5, 70, 78.5, 76, 75
@@ -139,6 +141,7 @@ def test_hydraulic_overlap_is_found_through_the_spool_and_its_hysteresis():
     assert leg.gains.retraction_mm_s == pytest.approx(ideal.gains.retraction_mm_s, rel=0.02)
 
 
+@pytest.mark.slow
 def test_written_parameters_load_and_round_trip(tmp_path, hand_made):
     common = common_model(hand_made)
     base = {'plant.model': 'linear', 'sea.hs_m': 3.0, 'controller.du_weight': 0.7}
@@ -162,6 +165,7 @@ def _cli(*args):
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_cli_legs_all_writes_json_and_parameters(tmp_path):
     out_json, out_yaml = tmp_path / 'legs.json', tmp_path / 'rig_identified.yaml'
     proc = _cli('--params', str(LINEAR_REFERENCE), '--legs', 'all', '--duration', '5', '--json', str(out_json),
@@ -178,11 +182,13 @@ def test_cli_legs_all_writes_json_and_parameters(tmp_path):
 
 
 @pytest.mark.parametrize('legs', [('0',), ('7',), ('1', '1'), ('one',)])
+@pytest.mark.slow
 def test_cli_bad_legs_exit_2(legs):
     proc = _cli('--legs', *legs)
     assert proc.returncode == 2 and 'Traceback' not in proc.stderr and '--legs' in proc.stderr
 
 
+@pytest.mark.slow
 def test_cli_write_params_needs_all_legs(tmp_path):
     proc = _cli('--legs', '1', '3', '--write-params', str(tmp_path / 'x.yaml'))
     assert proc.returncode == 2 and 'all six' in proc.stderr

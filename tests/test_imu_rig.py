@@ -172,7 +172,8 @@ def sea_like(n, dt):
     return out
 
 
-@pytest.mark.parametrize('method', ['ar', 'kalman', 'wiener'])
+@pytest.mark.parametrize('method', [pytest.param('ar', marks=pytest.mark.slow),
+                                    pytest.param('kalman', marks=pytest.mark.slow), 'wiener'])
 def test_predictor_told_the_latency_forecasts_the_true_attitude(params, method):
     # A pure delay of N samples: the measurement at k is the truth at k - N. Told N, each forecast row j still
     # predicts the truth at k + j; untold, it is about N samples late (an error ~ N T times the rate).

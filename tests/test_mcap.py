@@ -122,6 +122,7 @@ DEPENDENCIES = {
 }
 
 
+@pytest.mark.graph
 def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
     from rclpy.serialization import deserialize_message
     path = recorded['mpc']
@@ -177,6 +178,7 @@ def test_recording_decodes_with_mcap_ros2_and_rclpy(recorded):
     assert meta['mpmpc.software']['mpmpc_bringup'] and meta['mpmpc.run']['clock'] == 'lockstep'
 
 
+@pytest.mark.graph
 def test_lockstep_recording_lost_nothing(recorded):
     """Every graph topic holds each sample 0..n-1 exactly once (stamps are k * dt in lockstep), and
     /clock every move of the clock: timing.lockstep_lead_samples at a time, up to the last sample."""
@@ -192,6 +194,7 @@ def test_lockstep_recording_lost_nothing(recorded):
         assert clock == list(range(lead, n - 1, lead)) + [n - 1], mode
 
 
+@pytest.mark.graph
 def test_fast_cdr_reader_equals_rclpy(recorded):
     """The report's own CDR reading gives what rclpy's deserialization gives."""
     from geometry_msgs.msg import PoseStamped
@@ -233,6 +236,7 @@ def _close(a, b, path=''):
         assert a == b, path
 
 
+@pytest.mark.graph
 def test_report_metrics_equal_offline_simulator(recorded, params, tmp_path):
     out = tmp_path / 'report'
     assert report_cli.main([str(recorded['mpc']), str(recorded['mpmpc']), '--out', str(out)]) == 0
@@ -262,6 +266,7 @@ def test_report_metrics_equal_offline_simulator(recorded, params, tmp_path):
 
 
 # -- 3: rerun on the recorded sea ------------------------------------------------------
+@pytest.mark.graph
 def test_rerun_of_mpc_recording_equals_lockstep_mpmpc(recorded, tmp_path):
     out = tmp_path / 'rerun.json'
     assert replay_cli.main([str(recorded['mpc']), '--rerun', 'mpmpc', '--json', str(out)]) == 0
@@ -321,6 +326,7 @@ def test_the_writers_chunk_indexes_are_packed_and_the_file_is_the_same(tmp_path)
         assert sum(1 for _ in reader.iter_messages(log_time_order=False)) == 600
 
 
+@pytest.mark.graph
 def test_truncated_files_yield_every_complete_chunk(recorded, tmp_path):
     """Cut a finished file in the middle of chunks: all chunks before the cut are read, no more."""
     path = recorded['mpmpc']
@@ -401,6 +407,7 @@ def _copy_without(src: Path, dst: Path, drop) -> None:
     log.close()
 
 
+@pytest.mark.graph
 def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, capsys):
     """Leg states lost for samples 600-699 and one forecast at 1000: every other sample is scored, the gaps
     are reported, and the report exits 1 unless --allow-partial; the scores equal the complete run's
@@ -430,10 +437,16 @@ def test_a_recording_with_a_gap_is_scored_whole_around_it(recorded, tmp_path, ca
     expected = metrics.controller_scores(report_cli.PlatformGeometry.from_params(p), legs, whole.log.reference,
                                          whole.log.truth, p['ship.rotation_centre_depth_m'], 500, whole.log.valve,
                                          p['timing.sample_time_s'])
-    scored = {k: v for k, v in doc['controllers']['mpmpc'].items()
-              if k not in ('fallback_steps', 'saturation')}   # summarize's own
+    own = ('fallback_steps', 'warm_up_samples', 'saturation', 'vs_sensed')     # RunScorer's, not controller_scores'
+    scored = {k: v for k, v in doc['controllers']['mpmpc'].items() if k not in own}
     _close(expected, scored, 'controllers')
     assert doc['controllers']['mpmpc']['error_max_mm'] > 0.1       # something was scored
+    # No IMU bias or coloured noise here: against the sensed attitude = against the truth, over the same samples.
+    _close({k: expected[k] for k in ('leg_error_max_mm', 'error_max_mm', 'error_rms_mm', 'samples_scored')},
+           doc['controllers']['mpmpc']['vs_sensed'], 'vs_sensed')
+    # The predictor's warm-up lies before the gaps: the complete run's.
+    complete = recorded['json']['controllers']['mpmpc']
+    assert doc['controllers']['mpmpc']['warm_up_samples'] == complete['warm_up_samples'] > 0
 
 
 def test_graph_topics_of_another_type_are_a_clear_error(tmp_path, capsys):
@@ -455,6 +468,7 @@ def test_graph_topics_of_another_type_are_a_clear_error(tmp_path, capsys):
 
 
 # -- 5: bad input ----------------------------------------------------------------------
+@pytest.mark.graph
 def test_bad_input_is_refused_with_exit_code_2(recorded, tmp_path, capsys):
     text = tmp_path / 'notes.mcap'
     text.write_text('not an mcap file\n')

@@ -60,6 +60,7 @@ def sim_json(tmp_path, name, *args):
     return doc
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers_other_seed_other_sea(tmp_path):
     a = sim_json(tmp_path, 'a.json', '--seed', '5')
     b = sim_json(tmp_path, 'b.json', '--seed', '5')
@@ -73,6 +74,7 @@ def test_same_seed_same_numbers_other_seed_other_sea(tmp_path):
     assert all(math.isfinite(v) for v in a['controllers']['mpmpc']['residual_max'].values())
 
 
+@pytest.mark.slow
 def test_same_numbers_with_and_without_the_pipeline(tmp_path):
     assert sim_json(tmp_path, 'a.json', '--pipeline') == sim_json(tmp_path, 'b.json', '--no-pipeline')
 

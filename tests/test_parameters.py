@@ -169,6 +169,7 @@ def test_cross_parameter_errors_name_every_parameter_and_value(tmp_path, body, n
     ('foo: 1', 'foo'),
     ('imu: {noise_deg: "abc"}', 'imu.noise_deg'),
 ])
+@pytest.mark.slow
 def test_simulator_exits_2_naming_the_parameter(tmp_path, body, name):
     path = write(tmp_path, '/**:\n  ros__parameters:\n    ' + body + '\n')
     proc = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--params', str(path),
@@ -192,6 +193,7 @@ def test_unreadable_file_is_a_clear_error(tmp_path):
      'Sequence should be of same type'),                                                  # rcl refuses it
     ('#' * (2 << 20), 'allowed: at most 1048576'),                                        # 2 MiB
 ])
+@pytest.mark.graph
 def test_a_node_refuses_a_bad_parameter_file_in_one_line(tmp_path, text, reason):
     """What rcl cannot parse, or what is too large to be a parameter file, ends a node with exit 2, no traceback."""
     path = write(tmp_path, text)
@@ -202,6 +204,7 @@ def test_a_node_refuses_a_bad_parameter_file_in_one_line(tmp_path, text, reason)
     assert 'Traceback' not in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_duration_beyond_the_memory_budget_is_refused_up_front():
     # mpmpc-sim keeps only its step times (24 B a sample and controller): 2 GiB hold ~447 000 s.
     proc = subprocess.run([sys.executable, '-m', 'mpmpc_analysis.sim_cli', '--duration', '1e6'],
@@ -228,7 +231,9 @@ def test_a_file_that_is_not_utf8_is_refused_in_one_line(tmp_path):
     assert '\n' not in str(err.value)
 
 
-@pytest.mark.parametrize('value', ['x' * 500_000, list(range(60_000)), {'deep': [[[[['x' * 10_000]]]]]}])
+@pytest.mark.parametrize('value', [pytest.param('x' * 500_000, marks=pytest.mark.slow),
+                                   pytest.param(list(range(60_000)), marks=pytest.mark.slow),   # 35 s: yaml's dump
+                                   {'deep': [[[[['x' * 10_000]]]]]}])
 def test_an_error_quotes_a_bounded_prefix_of_a_huge_value(tmp_path, value):
     for name in ('controller.mode', 'sea.hs_m', 'imu.bias_deg', 'no_such.parameter'):
         path = tmp_path / 'huge.yaml'

@@ -352,6 +352,7 @@ def _forecast_errors(predictor, true, meas):
     return pred, ks[:, None] + np.arange(1, horizon + 1)
 
 
+@pytest.mark.slow
 def test_noisy_narrow_band_signal_is_predicted_and_spaced_lags_beat_the_literal_model():
     params = load_parameters(None, {'predictor.method': 'ar'})
     n = 8000
@@ -481,6 +482,7 @@ def sines_run():
 
 
 @pytest.mark.parametrize('method', list(METHOD_PARAMS))
+@pytest.mark.slow
 def test_each_method_recovers_a_sum_of_sinusoids_to_the_noise_level(sines_run, method):
     # A sum of sinusoids obeys a linear recursion: without noise every method predicts it to 0.2 % of its rms;
     # with uniform noise of half-width a (sigma = a / sqrt 3) each of the 16 steps is predicted to within
@@ -496,6 +498,7 @@ def test_each_method_recovers_a_sum_of_sinusoids_to_the_noise_level(sines_run, m
     assert 2.0 < ratio < 4.0
 
 
+@pytest.mark.slow
 def test_wiener_error_is_its_own_noise_gain(sines_run):
     # The forecast of step h is z^T theta_h over block means of b samples, each with noise variance
     # sigma^2 / b, independent: its noise has rms sigma |theta_h| / sqrt(b). The error is that, plus
@@ -511,6 +514,7 @@ def test_wiener_error_is_its_own_noise_gain(sines_run):
         assert np.all(rms > 0.5 * gain)
 
 
+@pytest.mark.slow
 def test_ar_error_is_its_own_noise_gain(sines_run):
     # Each step is a one-step prediction of its m-spaced sub-series from moving averages of W samples,
     # m >= W apart, so independent: noise rms sigma |phi| / sqrt(W); the error is that within 50 %.

@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from mpmpc_analysis.offline_sim import run
 from mpmpc_bringup.node_reports import NodeReports
@@ -71,6 +72,7 @@ def test_a_changed_prediction_horizon_reaches_predictor_controller_monitor_and_r
     np.testing.assert_array_equal(monitored.forecast, read.forecast)
 
 
+@pytest.mark.slow
 def test_the_report_loads_no_node_module(tmp_path):
     _, _, path = recorded_run(tmp_path, {})
     out = tmp_path / 'report'

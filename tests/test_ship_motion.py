@@ -162,12 +162,14 @@ def test_analytic_rms_scales_with_heading_factor(params):
     assert rms[150.0][1] / rms[165.0][1] == pytest.approx(math.cos(chi150) / math.cos(chi165), rel=1e-8)
 
 
+@pytest.mark.slow
 def test_long_record_elevation_variance_matches_band_area(params, long_record):
     _, _, eta = long_record
     m0, m_sq = band_moments(spectrum, params)
     assert np.var(eta) == pytest.approx(m0, rel=variance_tolerance(m0, m_sq, LONG_RECORD_S))
 
 
+@pytest.mark.slow
 def test_long_record_attitude_rms_matches_spectrum(params, long_record):
     motion, att, _ = long_record
     chi = math.radians(params['sea.heading_deg'])

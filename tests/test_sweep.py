@@ -62,6 +62,7 @@ def reference(tmp_path_factory) -> dict[str, dict]:
     return _by_key(rows)
 
 
+@pytest.mark.slow
 def test_sweep_rows_are_mpmpc_sim_runs(reference, tmp_path):
     """Each sea through mpmpc-sim --controller both gives the sweep's two rows, number for number."""
     rows = list(reference.values())
@@ -119,6 +120,7 @@ def dask_cluster(tmp_path_factory):
                 p.kill()
 
 
+@pytest.mark.slow
 def test_real_cluster_gives_the_same_rows(reference, dask_cluster, tmp_path):
     address, _ = dask_cluster
     result = subprocess.run(_sweep_command(tmp_path, '--scheduler', address), capture_output=True, text=True,
@@ -127,6 +129,7 @@ def test_real_cluster_gives_the_same_rows(reference, dask_cluster, tmp_path):
     assert _by_key(_rows(tmp_path)) == reference
 
 
+@pytest.mark.slow
 def test_killed_worker_still_gives_every_row_once(reference, dask_cluster, tmp_path):
     address, workers = dask_cluster
     sweep = subprocess.Popen(_sweep_command(tmp_path, '--scheduler', address), stdout=subprocess.PIPE,
@@ -142,6 +145,7 @@ def test_killed_worker_still_gives_every_row_once(reference, dask_cluster, tmp_p
     assert _by_key(rows) == reference
 
 
+@pytest.mark.slow
 def test_ctrl_c_then_rerun_runs_only_the_missing_cases(reference, tmp_path):
     sweep = subprocess.Popen(_sweep_command(tmp_path, '--workers', '2'), stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -218,6 +222,7 @@ def test_damaged_results_file_is_refused(capsys, tmp_path):
     _one_line_exit_2(['--out', str(tmp_path)], capsys, 'cannot read')
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_fails_with_one_line(tmp_path):
     """No hang (the subprocess timeout) and one line; the time it takes (~1 s idle, the goal < 10 s) is a
     printed figure, not asserted: a loaded machine stretches it."""

@@ -132,6 +132,7 @@ def _stamp(header) -> int:
     return header.stamp.sec * 10**9 + header.stamp.nanosec
 
 
+@pytest.mark.graph
 def test_recording_decodes_with_mcap_ros2_at_real_times_and_markers_match_the_kinematics(visualized, params):
     counts, markers, legs, attitude = Counter(), [], {}, {}
     log_times = []
@@ -175,6 +176,7 @@ def _top_in_base(points, base, geometry):
     return R_e.T @ (p_p - p_e), euler_from_matrix(R_e.T @ R_p)
 
 
+@pytest.mark.graph
 def test_visualizer_changes_no_control_number(visualized, params):
     p = dict(params, **{'sea.seed': SEED})
     offline = summarize(p, {'mpmpc': run(p, 'mpmpc', DURATION, SEED)}, DURATION, SEED)
@@ -214,6 +216,7 @@ def _npm_decoders() -> Path:
     return modules
 
 
+@pytest.mark.graph
 def test_recording_decodes_with_foxglove_npm_decoders(visualized):
     modules = _npm_decoders()
     done = subprocess.run(['node', str(JS_DECODER), str(visualized['mcap'])], capture_output=True, text=True,
@@ -232,6 +235,7 @@ def test_recording_decodes_with_foxglove_npm_decoders(visualized):
         ('ship', 'base_link')]
 
 
+@pytest.mark.graph
 def test_foxglove_layout_uses_topics_of_a_visualized_recording(visualized):
     layout = json.loads((Path(__file__).parents[1] / 'docs' / 'foxglove_layout.json').read_text())
     with open(visualized['mcap'], 'rb') as f:
@@ -243,6 +247,7 @@ def test_foxglove_layout_uses_topics_of_a_visualized_recording(visualized):
     assert LEG_ERROR in used
 
 
+@pytest.mark.graph
 def test_a_rerun_recording_is_reported_like_the_rerun_and_animates(visualized, tmp_path, capsys):
     from PIL import Image
 
