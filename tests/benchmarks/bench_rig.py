@@ -38,7 +38,7 @@ from mpmpc_analysis import metrics
 from mpmpc_analysis.offline_sim import run
 from mpmpc_common.geometry import PlatformGeometry
 from mpmpc_common.kinematics import residual_motion, stabilizing_leg_lengths
-from mpmpc_common.parameters import load_parameters, read_ros_yaml
+from mpmpc_common.parameters import load_parameters, nest, read_ros_yaml
 
 REPO = Path(__file__).resolve().parents[2]
 RIG = REPO / 'config' / 'examples' / 'rig.yaml'
@@ -88,14 +88,7 @@ def world(row: str, rig_seed: int = 0) -> dict:
 
 
 def _write_params(values: dict, path: Path) -> None:
-    tree: dict = {}
-    for name, value in values.items():
-        node = tree
-        *parents, leaf = name.split('.')
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
-    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': tree}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': nest(values)}}, sort_keys=False))
 
 
 def compensation(world_values: dict, workdir: Path) -> dict:

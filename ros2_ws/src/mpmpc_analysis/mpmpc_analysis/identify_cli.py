@@ -36,7 +36,7 @@ from mpmpc_analysis.identification import (  # noqa: E402
     loop_check,
 )
 from mpmpc_common import cli_args  # noqa: E402
-from mpmpc_common.parameters import ParameterError, load_parameters, read_ros_yaml  # noqa: E402
+from mpmpc_common.parameters import ParameterError, load_parameters, nest, read_ros_yaml  # noqa: E402
 from mpmpc_plant.plants import make_plant  # noqa: E402
 
 PROG = 'mpmpc-identify'
@@ -75,17 +75,6 @@ def legs_section(common: CommonModel, loop: LoopCheck | None = None) -> dict:
     return section
 
 
-def _nested(flat: Mapping[str, Any]) -> dict:
-    tree: dict = {}
-    for name, value in flat.items():
-        *path, leaf = name.split('.')
-        node = tree
-        for key in path:
-            node = node.setdefault(key, {})
-        node[leaf] = value
-    return tree
-
-
 def _merge(base: dict, top: Mapping) -> dict:
     for key, value in top.items():
         if isinstance(value, Mapping) and isinstance(base.get(key), dict):
@@ -102,7 +91,7 @@ def merged_parameter_yaml(base: Mapping[str, Any], section: Mapping, header: str
     into a copy of the file the rig was identified with rather than beside it.
     """
     comment = ''.join(f'# {line}\n' for line in header.splitlines())
-    return comment + _ros_yaml(_merge(_nested(base), section))
+    return comment + _ros_yaml(_merge(nest(base), section))
 
 
 def _model_doc(model: HduModel) -> dict:
@@ -175,16 +164,20 @@ def format_table(doc: dict) -> str:
                  f"eq. 11 error on validation {f['validation_eq11_error_percent']:.3f} %")
     lines.append(f"extension / retraction speed at the same valve opening: {doc['extension_gain_ratio']:.4f} "
                  '(eq. 10: one model for both directions, 1)')
+    return '\n'.join(lines + _closing_lines(doc, e, 'controller model'))
+
+
+def _closing_lines(doc: dict, experiment: dict, what: str) -> list[str]:
+    """The table's last lines: the loop check (six legs at once), the time taken and the --params file."""
+    lines = []
     if 'loop' in doc:
         lp = doc['loop']
-        lines.append(f"six legs at once (seed {e['estimation_seed']}): MPC loop gain |T| rho(G) above "
+        lines.append(f"six legs at once (seed {experiment['estimation_seed']}): MPC loop gain |T| rho(G) above "
                      f"{lp['from_hz']:.1f} Hz {lp['configured_loop_gain']:.3f} (peak {lp['peak_hz']:.1f} Hz) at the "
                      f"configured du_weight; du_weight {lp['du_weight']:g} gives {lp['loop_gain']:.3f} "
                      f"(at most {1.0 / lp['required_gain_margin']:g})")
-    lines.append(f"identified in {doc['wall_s']:.2f} s")
-    lines.append('controller model as a --params file:')
-    lines.append(doc['parameters_yaml'].rstrip('\n'))
-    return '\n'.join(lines)
+    return lines + [f"identified in {doc['wall_s']:.2f} s", f'{what} as a --params file:',
+                    doc['parameters_yaml'].rstrip('\n')]
 
 
 COMMON_MODEL_CHOICE = ("the leg of median mean gain (the lower middle of six): a real leg's pole pair and slow pole, "
@@ -271,16 +264,7 @@ def format_legs_table(doc: dict) -> str:
     k = doc['corrections']
     for name in ('extension_gain_scale', 'retraction_gain_scale', 'extra_delay_steps', 'overlap'):
         lines.append(f"  controller.legs.{name}: {k[name]}")
-    if 'loop' in doc:
-        lp = doc['loop']
-        lines.append(f"six legs at once (seed {e['estimation_seed']}): MPC loop gain |T| rho(G) above "
-                     f"{lp['from_hz']:.1f} Hz {lp['configured_loop_gain']:.3f} (peak {lp['peak_hz']:.1f} Hz) at the "
-                     f"configured du_weight; du_weight {lp['du_weight']:g} gives {lp['loop_gain']:.3f} "
-                     f"(at most {1.0 / lp['required_gain_margin']:g})")
-    lines.append(f"identified in {doc['wall_s']:.2f} s")
-    lines.append('controller model and legs as a --params file:')
-    lines.append(doc['parameters_yaml'].rstrip('\n'))
-    return '\n'.join(lines)
+    return '\n'.join(lines + _closing_lines(doc, e, 'controller model and legs'))
 
 
 def _parse_legs(values: list[str]) -> list[int]:

@@ -38,6 +38,7 @@ from mpmpc_common.node_runtime import (
     make_executor,
     node_of_exception,
 )
+from mpmpc_common.parameters import nest
 from mpmpc_controller.controller_node import ControllerNode
 from mpmpc_plant.plant_node import PlantNode
 from mpmpc_predictor.predictor_node import PredictorNode
@@ -95,21 +96,9 @@ class GraphRun:
     foreign_publishers: list[str] = field(default_factory=list)    # a line per chain topic with another publisher
 
 
-def nested(flat: Mapping[str, Any]) -> dict:
-    """Dotted parameter names -> the nested mapping ROS 2 YAML uses."""
-    tree: dict = {}
-    for name, value in flat.items():
-        *parents, leaf = name.split('.')
-        branch = tree
-        for part in parents:
-            branch = branch.setdefault(part, {})
-        branch[leaf] = value
-    return tree
-
-
 def write_params_file(params: Mapping[str, Any], path: str, use_sim_time: bool) -> None:
     """The run's complete parameter set as a ROS 2 parameter file for every node."""
-    tree = nested(params)
+    tree = nest(params)
     tree['use_sim_time'] = use_sim_time
     with open(path, 'w') as f:
         yaml.safe_dump({'/**': {'ros__parameters': tree}}, f, sort_keys=False)

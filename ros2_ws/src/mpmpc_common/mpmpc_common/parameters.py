@@ -349,6 +349,11 @@ SCHEMA: dict[str, ParamSpec] = {s.name: s for s in (
     _f('safety.ship_rate_limit_deg_s', 0.0, 1e3, "fastest roll or pitch rate the plant's base follows [deg/s]",
        open_low=True),
     _f('safety.leg_margin_m', 0.0, 1.0, 'leg states beyond the stroke by more than this are dropped [m]'),
+    ParamSpec('safety.imu_source', 'str', "the ship's /imu: simulated (signed by the ship sim) or driver "
+              '(a real sensor: unsigned, guarded by its cadence, a second source a latched fault) [-]',
+              choices=('simulated', 'driver')),
+    _f('safety.imu_period_tolerance', 0.0, 0.5, 'driver IMU: largest deviation of a stamp spacing from a whole '
+       'number of sample periods, as a share of the period [-]', open_low=True),
 )}
 
 
@@ -362,6 +367,18 @@ def flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
         else:
             flat[name] = value
     return flat
+
+
+def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted names into the nested mappings ROS 2 YAML uses: the inverse of :func:`flatten`."""
+    tree: dict[str, Any] = {}
+    for name, value in flat.items():
+        *parents, leaf = name.split('.')
+        branch = tree
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = value
+    return tree
 
 
 # Parameter files are a few kB; a larger one is a mistake, and parsing one of 50 MB takes minutes and GBs.
