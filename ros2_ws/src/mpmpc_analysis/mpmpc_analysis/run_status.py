@@ -6,7 +6,9 @@ Status words (``--json`` ``status``; ``status_reasons`` holds one line per reaso
   no foreign node or publisher was on the graph, the nodes dropped no more chain messages than noise,
   no deadline was missed.
 - ``degraded:<reason>[,<reason>...]`` (exit 3): it completed and is scored, but ``operability``,
-  ``foreign_graph``, ``foreign_publishers``, ``dropped_messages`` or ``deadline_misses`` happened.
+  ``foreign_graph``, ``foreign_publishers``, ``dropped_messages``, ``deadline_misses`` or ``imu_fault`` (a
+  driver's IMU, ``safety.imu_source: driver``, showed a second source: the predictor and controller latched
+  the fault and stopped using its values) happened.
 - ``failed:<reason>`` (exit 1): ``node_failed`` (a node died: its signal or exit code, or its exception as
   one named line), ``graph_failed`` (did not come up, stalled) or ``foreign_graph`` (another graph on the
   run's ROS domain at start, refused).
@@ -20,7 +22,8 @@ from __future__ import annotations
 from typing import Iterable, Mapping, Sequence
 
 EXIT_OK, EXIT_FAILED, EXIT_REFUSED, EXIT_DEGRADED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-DEGRADED_REASONS = ('operability', 'foreign_graph', 'foreign_publishers', 'dropped_messages', 'deadline_misses')
+DEGRADED_REASONS = ('operability', 'foreign_graph', 'foreign_publishers', 'dropped_messages', 'deadline_misses',
+                    'imu_fault')
 FAILED_REASONS = ('node_failed', 'graph_failed', 'foreign_graph')
 
 # metric of controllers.<mode>, its parameter, label with unit (mpmpc_analysis.workability's LIMITS)
@@ -68,6 +71,14 @@ def drop_reasons(nodes: Mapping[str, Mapping[str, Mapping[str, int]]], samples: 
                 lines.append(f'{mode}: {node} dropped {n} chain messages (noise: {noise:g}): '
                              + ', '.join(f'{k} {v}' for v, k in worst))
     return lines
+
+
+def imu_fault_reasons(nodes: Mapping[str, Mapping[str, Mapping[str, object]]]) -> list[str]:
+    """One line per run and node whose driver-IMU guard latched a fault (``imu_source_fault`` 1)."""
+    return [f'{mode}: {node} latched an IMU source fault at {int(counters.get("imu_fault_at_ns", -1)) / 1e9:.3f} s '
+            '(a second source on /imu): its values unused from then on'
+            for mode, by_node in nodes.items() for node, counters in by_node.items()
+            if int(counters.get('imu_source_fault', 0))]
 
 
 def deadline_reasons(graph: Mapping) -> list[str]:

@@ -79,6 +79,9 @@ class GraphMonitor(Node):
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
         self.command_key = command_key
+        # A real IMU driver cannot sign (safety.imu_source: driver): /imu is filed unsigned, the grid still
+        # keeps off-grid messages out of a lockstep record.
+        self.signed = tuple(t for t in self.SIGNED if t != IMU or params['safety.imu_source'] != 'driver')
         self.rejected_messages = 0
         # A command is due at the plant's tick that applies it (input_checks.command_deadline_ns).
         deadline_ns = command_deadline_ns(0, self.dt_ns, int(round(params['plant.tick_lead_s'] * 1e9)))
@@ -127,7 +130,7 @@ class GraphMonitor(Node):
 
     def authentic(self, topic: str, data: bytes) -> bool:
         """Whether a serialized message of a signed topic carries a MAC of the run's key (others: True)."""
-        if topic in self.SIGNED:
+        if topic in self.signed:
             return verify_message(self.command_key, topic, data) is not None
         if topic != VALVE_COMMAND:
             return True

@@ -15,6 +15,7 @@ from mpmpc_analysis.run_status import (
     deadline_reasons,
     drop_reasons,
     exit_code,
+    imu_fault_reasons,
     operability_reasons,
     status_lines,
     status_word,
@@ -102,7 +103,8 @@ def run_reasons(doc: dict, runs: list[GraphRun], params) -> dict[str, list[str]]
                               for r in runs if r.foreign_nodes],
             'foreign_publishers': [f'{r.log.mode}: {line}' for r in runs for line in r.foreign_publishers],
             'dropped_messages': drop_reasons(doc['graph']['nodes'], samples),
-            'deadline_misses': deadline_reasons(doc['graph'])}
+            'deadline_misses': deadline_reasons(doc['graph']),
+            'imu_fault': imu_fault_reasons(doc['graph']['nodes'])}
 
 
 def launch_visualizer(params):

@@ -241,3 +241,96 @@ class DropCounts:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+# -- a real IMU driver: it cannot sign, so it is guarded by what a sensor is -------------------------
+#
+# One sensor sends one sample per sample period, its stamps strictly increasing on its own cadence, from
+# one publisher. Anything else on /imu can only be a second source: two interleaved stamp sequences (a
+# spacing off the grid, or backwards), the same stamp with other content, more samples than the period
+# allows, or a second publisher on the graph. None of those can be told from the genuine samples, so each
+# is a fault, latched for the run: once two sources were seen, no later sample can be attributed to the
+# genuine one (the foreign one may go quiet, or fall in step with it), so a clean period proves nothing.
+
+IMU_FAULTS = ('off_cadence', 'not_monotonic', 'duplicate_content', 'rate', 'publishers')
+ARRIVAL_BURST = 4         # samples that may arrive at once (a delivery backlog) before the rate is exceeded
+
+
+class ImuSourceGuard:
+    """Whether the ``/imu`` stream is one sensor's, on stamps and arrival times [ns] (no rclpy).
+
+    Parameters
+    ----------
+    sample_ns : int
+        The sensor's sample period [ns].
+    tolerance : float
+        Largest deviation of a stamp spacing from a whole number of periods, as a share of the period [-].
+    restart_ns : int
+        A spacing longer than this is a silence (the predictor restarts, ``ImuWatch``): the cadence
+        starts anew from the next sample [ns].
+    """
+
+    def __init__(self, sample_ns: int, tolerance: float, restart_ns: int):
+        self.sample_ns, self.restart_ns = sample_ns, restart_ns
+        self.tolerance_ns = tolerance * sample_ns
+        self.last_stamp_ns: int | None = None
+        self.last_content: tuple | None = None
+        self.tokens = float(ARRIVAL_BURST)       # arrivals allowed now (one more each period, at most the burst)
+        self.last_arrival_ns: int | None = None
+        self.fault: str | None = None            # the first fault's reason (latched)
+        self.fault_stamp_ns: int | None = None   # the stamp of the message that raised it
+        self.fault_arrival_ns: int | None = None
+        self.duplicates = 0                      # exact copies of the last sample (a re-delivery): not taken
+
+    def sample(self, stamp_ns: int, content: tuple, now_ns: int) -> str | None:
+        """Checks one message of ``/imu`` (its stamp, its values as a tuple, its arrival on the node's clock).
+
+        Returns None (a sample of the sensor, to be taken), ``'duplicate'`` (an exact copy of the last
+        one, dropped) or the fault, which latches: every later message returns it too.
+        """
+        if self.fault is not None:
+            return self.fault
+        reason = self._arrival(now_ns) or self._stamp(stamp_ns, content)
+        if reason is None:
+            self.last_stamp_ns, self.last_content = stamp_ns, content
+        elif reason != 'duplicate':
+            self.raise_fault(reason, stamp_ns, now_ns)
+        return reason
+
+    def _arrival(self, now_ns: int) -> str | None:
+        if self.last_arrival_ns is not None:
+            self.tokens = min(float(ARRIVAL_BURST), self.tokens + (now_ns - self.last_arrival_ns) / self.sample_ns)
+        self.last_arrival_ns = now_ns
+        if self.tokens < 1.0 - 1e-9:
+            return 'rate'
+        self.tokens -= 1.0
+        return None
+
+    def _stamp(self, stamp_ns: int, content: tuple) -> str | None:
+        last = self.last_stamp_ns
+        if last is None:
+            return None
+        gap = stamp_ns - last
+        if gap == 0:
+            if content == self.last_content:
+                self.duplicates += 1
+                return 'duplicate'
+            return 'duplicate_content'
+        if gap < 0:
+            return 'not_monotonic'
+        if gap > self.restart_ns:
+            return None
+        periods = max(round(gap / self.sample_ns), 1)
+        return 'off_cadence' if abs(gap - periods * self.sample_ns) > self.tolerance_ns else None
+
+    def raise_fault(self, reason: str, stamp_ns: int | None, now_ns: int) -> None:
+        """Latch fault ``reason`` (one of ``IMU_FAULTS``), e.g. a second publisher seen on the graph."""
+        if self.fault is None:
+            self.fault, self.fault_stamp_ns, self.fault_arrival_ns = reason, stamp_ns, now_ns
+
+    def values(self) -> dict:
+        """``/diagnostics`` values: ``imu_source_fault`` 1 once a fault latched, and which."""
+        return {'imu_source_fault': int(self.fault is not None), 'imu_fault_reason': self.fault or '',
+                'imu_fault_stamp_ns': -1 if self.fault_stamp_ns is None else self.fault_stamp_ns,
+                'imu_fault_at_ns': -1 if self.fault_arrival_ns is None else self.fault_arrival_ns,
+                'imu_duplicates': self.duplicates}

@@ -58,9 +58,16 @@ class ControllerInputs:
         self.dropped = DropCounts(['imu', 'forecast', 'leg_state', 'applied'])
         self.last_forecast_stamp = self.last_legs_stamp = -1    # of the last used
         self.bad_forecasts = self.bad_stamps = 0
+        self.untrusted_samples = 0      # a driver's IMU after a source fault: its values never used
 
-    def imu(self, stamp: int, frame: bytes, quaternion: Sequence[float], now_ns: int) -> tuple[int | None, str | None]:
-        """An IMU sample: its stamp if taken, and a WARN if it is to run without a forecast."""
+    def imu(self, stamp: int, frame: bytes, quaternion: Sequence[float], now_ns: int,
+            trusted: bool = True) -> tuple[int | None, str | None]:
+        """An IMU sample: its stamp if taken, and a WARN if it is to run without a forecast.
+
+        ``trusted`` False (a driver's IMU after a second source was seen, ``ImuSourceGuard``): its values
+        are not used, as invalid ones are not: lockstep answers it on the last valid attitude (the
+        reference held), real time drops it (the plant holds the last command, then closes the valves).
+        """
         if not stamp_is_valid(stamp):        # its command could not be stamped
             self.bad_stamps += 1
             return None, 'IMU sample with an invalid stamp dropped'
@@ -69,6 +76,12 @@ class ControllerInputs:
         if reason is not None:
             self.dropped.drop('imu', reason)
             return None, None
+        if not trusted:
+            self.untrusted_samples += 1
+            if not self.schedule.lockstep:
+                return None, None
+            self.schedule.add_imu(stamp, None, now_ns)
+            return stamp, None
         reason, roll, pitch = check_orientation(self.limits, quaternion)
         measured = np.array([roll, pitch]) if reason is None else None
         if reason is not None:
@@ -125,4 +138,5 @@ class ControllerInputs:
         return stamp, legs if self.schedule.add_legs(stamp, legs, applied) else None
 
     def values(self) -> dict:
-        return {'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps, **self.dropped.counts}
+        return {'bad_forecasts': self.bad_forecasts, 'bad_stamps': self.bad_stamps,
+                'untrusted_imu_samples': self.untrusted_samples, **self.dropped.counts}

@@ -34,8 +34,8 @@ from mpmpc_common.cdr_codec import (
     read_path_orientations,
 )
 from mpmpc_common.command_auth import TAG_BYTES, CommandSigner, MessageGate, node_key
-from mpmpc_common.input_checks import InputLimits
-from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_common.input_checks import ImuSourceGuard, InputLimits
+from mpmpc_common.node_runtime import ERROR, OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_common.ros_interface import (
     DATA_QOS,
     FORECAST,
@@ -74,8 +74,13 @@ class ControllerNode(Node):
             LEG_NAMES, [j * self.sample_ns for j in range(1, self.controller.horizon + 1)])
         key = node_key(params, command_key)
         # With the run's key only the chain's own signed inputs pass (command_auth.MessageGate).
-        self.gate = MessageGate(key, {IMU: 'imu', FORECAST: 'forecast', LEG_STATE: 'leg_state'},
-                                int(params['plant.command_timeout_s'] * 1e9))
+        # A real IMU driver (safety.imu_source: driver) cannot sign: its cadence is guarded instead, and
+        # after a second source its samples only pace the loops (ImuSourceGuard, ControllerInputs.imu).
+        driver_imu = params['safety.imu_source'] == 'driver'
+        self.gate = MessageGate(key, {**({} if driver_imu else {IMU: 'imu'}), FORECAST: 'forecast',
+                                      LEG_STATE: 'leg_state'}, int(params['plant.command_timeout_s'] * 1e9))
+        self.guard = ImuSourceGuard(self.sample_ns, params['safety.imu_period_tolerance'],
+                                    int(params['predictor.stale_timeout_s'] * 1e9)) if driver_imu else None
         self.signer = None if key is None else CommandSigner(key)
         self.command_writer = JointStateWriter(LEG_NAMES, ('effort',), 0 if key is None else TAG_BYTES)
         self.create_subscription(Imu, IMU, self.on_imu, DATA_QOS, raw=True)
@@ -96,10 +101,19 @@ class ControllerNode(Node):
         if decoded is None:
             return
         stamp, frame, quaternion = decoded
-        frame = self.authentic(IMU, data, frame)
-        if frame is None:
-            return
-        stamp, warning = self.inputs.imu(stamp, frame, quaternion, self.now_ns())
+        now = self.now_ns()
+        if self.guard is not None:
+            if self.guard.sample(stamp, tuple(quaternion), now) == 'duplicate':
+                return
+            if self.guard.fault is not None and self.diagnostics.level < ERROR:
+                self.diagnostics.set(ERROR, f'IMU fault ({self.guard.fault}): a second source on {IMU}; '
+                                     'IMU values unused for the rest of the run')
+        else:
+            frame = self.authentic(IMU, data, frame)
+            if frame is None:
+                return
+        stamp, warning = self.inputs.imu(stamp, frame, quaternion, now,
+                                         trusted=self.guard is None or self.guard.fault is None)
         if warning is not None:
             self.diagnostics.set(WARN, warning)
         if stamp is not None:
@@ -180,7 +194,7 @@ class ControllerNode(Node):
 
     def diagnostic_values(self) -> dict:
         return {'mode': self.controller.mode, **self.steps.values(), **self.steps.fallback_values(),
-                **self.inputs.values(), **self.gate.counts,
+                **self.inputs.values(), **self.gate.counts, **({} if self.guard is None else self.guard.values()),
                 **self.saturation.diagnostic_values(), **step_time_values(self.steps.step_ns)}
 
 

@@ -24,13 +24,15 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Path
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
 from mpmpc_common.cdr_codec import DiagnosticArrayWriter, PathWriter, read_imu_orientation
 from mpmpc_common.command_auth import MessageGate, MessageSigner, node_key, signed_frame
-from mpmpc_common.input_checks import InputLimits
-from mpmpc_common.node_runtime import OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
+from mpmpc_common.input_checks import ImuSourceGuard, InputLimits
+from mpmpc_common.node_runtime import ERROR, OK, WARN, Diagnostics, OneShotTimer, run_node, step_time_values
 from mpmpc_common.quaternion_kernel import quaternions_of
 from mpmpc_common.ros_interface import (
     DATA_QOS,
@@ -53,13 +55,20 @@ class PredictorNode(Node):
         params = declare_parameters(self)
         self.params = params
         # With the run's key: only the ship's signed IMU samples, and the forecasts signed (command_auth).
+        # A real IMU driver (safety.imu_source: driver) cannot sign: its stream is guarded by its cadence
+        # instead (ImuSourceGuard), and a second source is a latched fault: no forecast from then on.
         key = node_key(params, command_key)
-        self.gate = MessageGate(key, {IMU: 'imu'}, int(params['plant.command_timeout_s'] * 1e9))
+        self.driver_imu = params['safety.imu_source'] == 'driver'
+        self.gate = MessageGate(key, {} if self.driver_imu else {IMU: 'imu'},
+                                int(params['plant.command_timeout_s'] * 1e9))
         self.sign = bytes if key is None else MessageSigner(key, FORECAST)
         header_frame = None if key is None else signed_frame(WORLD_FRAME)
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
-        self.watch = ImuWatch(int(params['predictor.stale_timeout_s'] * 1e9))
+        stale_ns = int(params['predictor.stale_timeout_s'] * 1e9)
+        self.watch = ImuWatch(stale_ns)
+        self.guard = ImuSourceGuard(self.dt_ns, params['safety.imu_period_tolerance'], stale_ns) \
+            if self.driver_imu else None
         self.clock = self.get_clock()
         self.predictor = MotionPredictor.from_params(params)
         self.pub = self.create_publisher(Path, FORECAST, DATA_QOS)
@@ -90,6 +99,8 @@ class PredictorNode(Node):
         self.inputs = PredictorInputs(InputLimits.from_params(params), SHIP_FRAME.encode(), int(self.horizon_ns[-1]),
                                       self.dt_ns, lockstep)
         self.maintenance = None if lockstep else OneShotTimer(self, self.maintain_predictor)
+        if self.guard is not None:     # once a second, on the steady clock: one publisher on /imu
+            self.create_timer(1.0, self.watch_imu_publishers, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def on_imu(self, data: bytes) -> None:
         """A serialized ``sensor_msgs/Imu``; one that cannot be read is dropped and counted."""
@@ -97,11 +108,16 @@ class PredictorNode(Node):
         if decoded is None:
             return
         stamp, frame, quaternion = decoded
-        frame, reason = self.gate.frame(IMU, data, frame, time.monotonic_ns())
-        if frame is None:
-            self.diagnostics.set(WARN, self.gate.warning(IMU, reason))
-            return
-        now = self.clock.now().nanoseconds              # the sample's arrival, read once for both
+        now = self.clock.now().nanoseconds              # the sample's arrival, read once for all checks
+        if self.guard is not None:                      # a driver's IMU: one sensor's cadence, or a fault
+            if self.guard.sample(stamp, tuple(quaternion), now) == 'duplicate':
+                return
+            self.alarm_imu_fault()
+        else:
+            frame, reason = self.gate.frame(IMU, data, frame, time.monotonic_ns())
+            if frame is None:
+                self.diagnostics.set(WARN, self.gate.warning(IMU, reason))
+                return
         verdict = self.inputs.check(stamp, frame, quaternion, now)
         if verdict.warning is not None:
             self.diagnostics.set(WARN, verdict.warning)
@@ -118,6 +134,12 @@ class PredictorNode(Node):
         if back:
             self.diagnostics.set(OK, 'IMU back; predictor restarted')
         if verdict.attitude is None:              # real time: implausible values take no sample's place
+            return
+        if self.guard is not None and self.guard.fault is not None:
+            # Two sources: no sample is the sensor's for sure, so none is forecast from (the controller
+            # answers an empty forecast as it does a stale predictor's); lockstep still gets its answer.
+            self.pub.publish(self.sign(self.empty_path_writer.encode(stamp, [], [])))
+            self.publish_state(stamp, None)
             return
         if not restart:
             for _ in range(verdict.missing):      # samples that never came: NaN, as a dropped one
@@ -136,6 +158,18 @@ class PredictorNode(Node):
         self.publish_state(stamp, forecast)
         if self.maintenance is not None and self.predictor.maintenance_due:
             self.maintenance.at(stamp + self.dt_ns // 2)
+
+    def alarm_imu_fault(self) -> None:
+        """An ERROR on /diagnostics at once, the first time the IMU guard latches a fault."""
+        if self.guard.fault is not None and self.diagnostics.level < ERROR:
+            self.diagnostics.set(ERROR, f'IMU fault ({self.guard.fault}): a second source on {IMU}; '
+                                 'no forecast for the rest of the run')
+
+    def watch_imu_publishers(self) -> None:
+        """A driver's IMU has one publisher; a second one on the graph is the fault too."""
+        if len(self.get_publishers_info_by_topic(IMU)) > 1:
+            self.guard.raise_fault('publishers', None, self.clock.now().nanoseconds)
+            self.alarm_imu_fault()
 
     def maintain_predictor(self) -> None:
         """The re-selections due after the last sample (nothing if its successor already ran them)."""
@@ -165,7 +199,8 @@ class PredictorNode(Node):
                 **self.gate.counts,
                 'rejected_samples': self.retired_rejected + self.predictor.rejected_samples,
                 'rls_resets': self.retired_resets + self.predictor.rls_resets, 'restarts': self.restarts,
-                'stale': self.watch.stale, **step_time_values(self.step_ns)}
+                'stale': self.watch.stale, **({} if self.guard is None else self.guard.values()),
+                **step_time_values(self.step_ns)}
 
 
 def main(argv=None) -> int:

@@ -50,8 +50,11 @@ class ShipSimNode(Node):
         # With the run's key both streams are signed in their frame ids (mpmpc_common.command_auth).
         key = node_key(params, command_key)
         self.sign_imu = self.sign_pose = bytes
+        # safety.imu_source driver: /imu stands for a real IMU driver's, which cannot sign (the true pose still is).
+        driver_imu = params['safety.imu_source'] == 'driver'
         if key is not None:
-            self.sign_imu, self.sign_pose = MessageSigner(key, IMU), MessageSigner(key, SHIP_TRUE_POSE)
+            self.sign_pose = MessageSigner(key, SHIP_TRUE_POSE)
+            self.sign_imu = bytes if driver_imu else MessageSigner(key, IMU)
         frame = signed_frame if key is not None else str
         self.dt = params['timing.sample_time_s']
         self.dt_ns = int(round(self.dt * 1e9))
@@ -66,7 +69,8 @@ class ShipSimNode(Node):
         # Serialized directly (see cdr_codec). Yaw is not measured: a huge variance says so
         # (REP-145 style); rates and accelerations are not provided (-1).
         not_provided = [-1.0] + [0.0] * 8
-        self.imu_writer = ImuWriter(frame(SHIP_FRAME), [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
+        imu_frame = SHIP_FRAME if driver_imu else frame(SHIP_FRAME)
+        self.imu_writer = ImuWriter(imu_frame, [variance, 0.0, 0.0, 0.0, variance, 0.0, 0.0, 0.0, 1e6],
                                     not_provided, not_provided)
         self.pose_writer = PoseStampedWriter(frame(WORLD_FRAME))
         self.imu_pub = self.create_publisher(Imu, IMU, DATA_QOS)
