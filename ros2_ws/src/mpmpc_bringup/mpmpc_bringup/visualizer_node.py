@@ -106,6 +106,7 @@ class VisualizerNode(Node):
     def draw(self, stamp: int, sample) -> None:
         if sample is None:
             return
+        stamp = self.pairs.sample_stamp(stamp)          # real time: the ship's stamp, not the plant tick's
         attitude, legs = sample
         try:
             markers = self.scene.markers(*attitude, legs)

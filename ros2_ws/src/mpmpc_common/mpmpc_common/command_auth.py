@@ -309,6 +309,13 @@ class MessageSigner:
         return bytes(buf)
 
 
+def claimed_epoch(data: bytes) -> bytes | None:
+    """The epoch (its 16 hex bytes) a serialized chain message's tag claims, unverified (a reader without
+    the key: a recorder tells the runs apart by it), or None if its frame id has no tag."""
+    span = _tag_span(data)
+    return None if span is None else bytes(data[span[0]:span[0] + 2 * EPOCH_BYTES])
+
+
 def verify_message(key: CommandKey, topic: str, data: bytes) -> tuple[bytes, int] | None:
     """(epoch as its 16 hex bytes, sequence) of a serialized message of ``topic`` whose MAC holds, else None."""
     span = _tag_span(data)

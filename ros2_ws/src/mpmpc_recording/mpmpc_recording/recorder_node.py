@@ -31,7 +31,15 @@ from mpmpc_common.node_runtime import run_node
 from mpmpc_common.parameters import ParameterError, load_parameters
 from mpmpc_common.ros_interface import CLOCK, CLOCK_QOS, DATA_QOS, DIAGNOSTICS, DIAGNOSTICS_QOS
 from mpmpc_recording.mcap_log import RecordingError, message_definition, type_name
-from mpmpc_recording.recorder import LEG_ERROR, MARKERS, GraphRecording, qos_dict, run_metadata, writable
+from mpmpc_recording.recorder import (
+    LEG_ERROR,
+    MARKERS,
+    GraphRecording,
+    RunFiles,
+    qos_dict,
+    run_metadata,
+    writable,
+)
 from mpmpc_recording.run_decoder import TOPIC_TYPES
 
 RECORDED_TOPICS = {**TOPIC_TYPES, DIAGNOSTICS: DiagnosticArray, CLOCK: Clock, MARKERS: MarkerArray,
@@ -60,21 +68,26 @@ class RecorderNode(Node):
         Log times from ``/clock`` (plus ``log_time_offset_ns`` of the metadata) instead of the wall clock.
     params : mapping, optional
         The run's parameters; with them the recorder writes ``/tf`` and ``/tf_static``.
+    split_runs : bool
+        One file per run of the graph (:class:`mpmpc_recording.recorder.RunFiles`: ``mpmpc-record``
+        beside ``mpmpc-launch --controller both``); the launcher's own recorder sees one run.
     """
 
     def __init__(self, path: str, metadata: Mapping[str, Mapping[str, str]] | None = None, sim_time: bool = False,
-                 topics: Mapping[str, type] | None = None, params: Mapping | None = None, **kwargs):
+                 topics: Mapping[str, type] | None = None, params: Mapping | None = None, split_runs: bool = False,
+                 **kwargs):
         # The node's own clock stays on wall time: with sim time it would add a second /clock subscription.
         super().__init__('mcap_recorder', parameter_overrides=[Parameter('use_sim_time', value=False)], **kwargs)
         topics = RECORDED_TOPICS if topics is None else topics
         self.path = path
-        self.recording = GraphRecording(
+        kind = RunFiles if split_runs else GraphRecording
+        self.recording = kind(
             path, {t: (type_name(m), message_definition(type_name(m))) for t, m in topics.items()},
             self.offered_qos, metadata, sim_time, params)
         for topic, msg_type in topics.items():
             self.create_subscription(msg_type, topic, partial(self.on_message, topic),
                                      _QOS.get(topic, DATA_QOS), raw=True)
-        self.create_timer(0.1, self.recording.log.flush_if_old, clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(0.1, self.recording.flush_if_old, clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     @property
     def counts(self) -> dict[str, int]:
@@ -115,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     state = {}
 
     def mpmpc_record(context):
-        state['node'] = RecorderNode(args.file, meta, args.sim_time, params=params, context=context)
+        state['node'] = RecorderNode(args.file, meta, args.sim_time, params=params, split_runs=True, context=context)
         print(f'mpmpc-record: recording {len(RECORDED_TOPICS)} topics to {args.file} (Ctrl-C to finish)',
               file=sys.stderr)
         return state['node']
@@ -126,8 +139,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     node = state.get('node')
     if node is not None:
-        print(f'mpmpc-record: wrote {args.file} ({sum(node.counts.values())} messages, '
-              f'{os.path.getsize(args.file) / 1e6:.2f} MB)', file=sys.stderr)
+        files = node.recording
+        for path, run in zip(files.paths, files.runs):
+            print(f'mpmpc-record: wrote {path} ({sum(run.counts.values())} messages, '
+                  f'{os.path.getsize(path) / 1e6:.2f} MB)', file=sys.stderr)
+        for problem in files.problems:
+            print(f'mpmpc-record: {problem}', file=sys.stderr)
     return code
 
 

@@ -179,10 +179,45 @@ def _samples_of(stamps: np.ndarray, position: dict[int, int] | None, dt_ns: int)
     return np.array([position.get(int(s), -1) for s in stamps.tolist()], dtype=np.int64)
 
 
-def _mode(rec: Recording, node_values: dict, params: dict) -> str:
-    """The run's controller mode: the metadata's, else what the controller reported, else the parameters'."""
-    return (rec.metadata.get(RUN, {}).get('controller_mode')
-            or node_values.get('stabilizer_controller', {}).get('mode') or params['controller.mode'])
+def _reported_modes(rec: Recording) -> list[str]:
+    """The modes the controller named in its ``/diagnostics`` reports, in the order first named."""
+    modes: list[str] = []
+    log = rec.topics.get(DIAGNOSTICS)
+    for data in (log.data if log else ()):
+        for status in deserialize_message(data, DiagnosticArray).status:
+            if status.name.rsplit('/', 1)[-1] == 'stabilizer_controller':
+                mode = next((kv.value for kv in status.values if kv.key == 'mode'), None)
+                if mode is not None and mode not in modes:
+                    modes.append(mode)
+    return modes
+
+
+def _mode(rec: Recording, notes: list[str] | None = None, required: bool = True) -> str | None:
+    """The run's controller mode, read from the recording: what the controller reported on ``/diagnostics``,
+    else the metadata's; never assumed.
+
+    Raises
+    ------
+    RecordingError
+        The controller reported two modes (the file holds two runs), or (``required``, with ``notes``)
+        neither the controller nor the metadata names one; else None is returned then.
+    """
+    reported = _reported_modes(rec)
+    meta = rec.metadata.get(RUN, {}).get('controller_mode')
+    if len(reported) > 1:
+        raise RecordingError(f'{rec.path}: the controller reported {" and ".join(reported)}: the file holds more '
+                             'than one run (record each run to a file of its own: mpmpc-record splits them)')
+    if reported:
+        if meta and meta != reported[0] and notes is not None:
+            notes.append(f'the metadata says controller {meta}, the controller reported {reported[0]}: '
+                         f'scored as {reported[0]}')
+        return reported[0]
+    if meta:
+        return meta
+    if notes is None or not required:
+        return None
+    raise RecordingError(f'{rec.path}: no controller mode recorded (no mpmpc.run controller_mode and no report '
+                         'of the controller on /diagnostics): give it to mpmpc-record with --controller')
 
 
 def _sample_index(rec: Recording, lockstep: bool,
@@ -235,7 +270,7 @@ def load_run(path: str) -> RecordedRun:
     params = _params(rec, notes)
     run_meta = rec.metadata.get(RUN, {})
     node_values, fell_back = _diagnostics(rec)
-    mode = _mode(rec, node_values, params)
+    mode = _mode(rec, notes, required=False)      # unknown: refused once the messages are known to be readable
     params = dict(params, **{'controller.mode': mode})
     clock = run_meta.get('clock', 'realtime')
     lockstep = clock == 'lockstep'
@@ -255,6 +290,8 @@ def load_run(path: str) -> RecordedRun:
         samples = decode_samples(messages, n, forecast_horizon(params))
     except UnreadableMessage as exc:
         raise RecordingError(f'{path}: {exc}') from None
+    if mode is None:
+        _mode(rec, notes)                             # raises: no mode recorded
 
     complete = samples.received.all(axis=0)
     if not complete.any():
@@ -334,4 +371,4 @@ def recorded_sea(path: str) -> tuple[dict, str, np.ndarray, np.ndarray]:
         truth.append(_decoded(path, SHIP_TRUE_POSE, pose_roll_pitch, pose))
     if not truth:
         raise RecordingError(f'{path}: no IMU sample with its true ship pose: no sea to rerun')
-    return params, _mode(rec, _diagnostics(rec)[0], params), np.array(truth), np.array(measured)
+    return params, _mode(rec) or 'unknown', np.array(truth), np.array(measured)

@@ -105,13 +105,45 @@ class Player:
         return True
 
 
+def installed(type_name: str) -> bool:
+    """Whether the message type 'pkg/msg/Name' can be published here."""
+    try:
+        message_class(type_name)
+    except RecordingError:
+        return False
+    return True
+
+
+def playable(rec, topics: list[str] | None) -> tuple[list[str], str]:
+    """The topics of ``rec`` to play (``topics``, or all it holds, but ``/clock``) that hold messages of an
+    installed type, and one line saying what is not played and why ('' if all is)."""
+    from mpmpc_recording.recorder_node import RECORDED_TOPICS  # what mpmpc-record records
+    asked = [t for t in (topics or rec.topics) if t != CLOCK]
+    absent = [t for t in asked if t not in rec.topics or not rec.topics[t].data]
+    present = [t for t in asked if t not in absent]
+    kinds = [(t, rec.topics[t].type_name) for t in present]
+    foreign = [(t, name) for t, name in kinds if not installed(name)]
+    chosen = [t for t in present if t not in {t for t, _ in foreign}]
+    if topics is None:          # all the graph's topics asked: those it did not record are missing too
+        absent += sorted(t for t in RECORDED_TOPICS if t != CLOCK and t not in rec.topics)
+    parts = []
+    if absent:
+        parts.append(f'nothing recorded on {", ".join(absent)}'
+                     + (' (recorded without --visualize)' if any(t.startswith('/visualization/') for t in absent)
+                        else ''))
+    if foreign:
+        parts.append('not installed here: ' + ', '.join(f'{t} ({name})' for t, name in foreign))
+    return chosen, '; '.join(parts)
+
+
 def replay(path: str, rate: float, topics: list[str] | None, loop: bool, clock: bool, wait_s: float) -> int:
     rec = read_recording(path, topics)
-    chosen = [t for t in (topics or rec.topics) if t != CLOCK]
-    unknown = [t for t in chosen if t not in rec.topics or not rec.topics[t].data]
-    if unknown or not chosen:
-        raise RecordingError(f'{path}: nothing recorded on {", ".join(unknown) or "the chosen topics"}; '
-                             f'recorded: {", ".join(sorted(t for t, n in rec.counts.items() if n))}')
+    chosen, missing = playable(rec, topics)
+    if not chosen:
+        raise RecordingError(f'{path}: nothing to play: {missing or "no topic chosen"}; '
+                             f'recorded: {", ".join(sorted(t for t, n in rec.counts.items() if n)) or "nothing"}')
+    if missing:
+        print(f'mpmpc-replay: not played: {missing}', file=sys.stderr)
     if not rec.complete:
         print(f'mpmpc-replay: {path} is truncated ({rec.stop_reason}); playing its {rec.chunks} complete chunks',
               file=sys.stderr)

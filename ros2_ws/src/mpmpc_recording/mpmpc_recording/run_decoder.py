@@ -21,6 +21,7 @@ from mpmpc_common.cdr_codec import (
     read_diagnostic_values,
     read_imu_orientation,
     read_joint_state,
+    read_leg_state,
     read_path_orientations,
     read_pose_stamped,
 )
@@ -83,6 +84,12 @@ def joint_efforts(data: bytes) -> tuple:
     return read_joint_state(data)[3]
 
 
+def leg_state(data: bytes) -> tuple[tuple, tuple]:
+    """The plant's sensor_msgs/JointState -> lengths [m], and the valve commands it applied over the sample
+    that ended at its stamp (efforts; none in its first)."""
+    return read_leg_state(data)[3:]
+
+
 def predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
     """The predictor's per-sample diagnostic_msgs/DiagnosticArray -> filtered (roll, pitch) [rad], AR orders."""
     values = read_diagnostic_values(data)
@@ -91,7 +98,7 @@ def predictor_state(data: bytes) -> tuple[tuple[float, float], tuple[int, int]]:
 
 
 _READERS = {IMU: imu_roll_pitch, SHIP_TRUE_POSE: pose_roll_pitch, FORECAST: path_roll_pitch,
-            PREDICTOR_STATE: predictor_state, VALVE_COMMAND: joint_efforts, LEG_STATE: joint_positions}
+            PREDICTOR_STATE: predictor_state, VALVE_COMMAND: joint_efforts, LEG_STATE: leg_state}
 
 
 @dataclass
@@ -108,8 +115,9 @@ class SampleArrays:
     orders: np.ndarray       # (n, 2) int
     forecast: np.ndarray     # (n, H, 2) [rad]
     legs: np.ndarray         # (n, 6) [m]
-    valve: np.ndarray        # (n, 6)
+    valve: np.ndarray        # (n, 6) the valve commands recorded
     received: np.ndarray     # (len(SCORED_TOPICS), n) bool
+    applied: np.ndarray      # (n, 6) the commands the plant applied from sample k-1 to k (its leg state of k)
 
 
 def empty_samples(n: int, horizon: int) -> SampleArrays:
@@ -117,7 +125,7 @@ def empty_samples(n: int, horizon: int) -> SampleArrays:
     return SampleArrays(np.full((n, 2), np.nan), np.full((n, 2), np.nan), np.full((n, 2), np.nan),
                         np.zeros((n, 2), dtype=int), np.full((n, horizon, 2), np.nan),
                         np.full((n, 6), np.nan), np.full((n, 6), np.nan),
-                        np.zeros((len(SCORED_TOPICS), n), dtype=bool))
+                        np.zeros((len(SCORED_TOPICS), n), dtype=bool), np.full((n, 6), np.nan))
 
 
 def store_message(out: SampleArrays, topic: str, k: int, data: bytes) -> None:
@@ -142,7 +150,9 @@ def store_message(out: SampleArrays, topic: str, k: int, data: bytes) -> None:
     elif topic == VALVE_COMMAND:
         out.valve[k] = value
     else:
-        out.legs[k] = value
+        out.legs[k] = value[0]
+        if len(value[1]) == 6:
+            out.applied[k] = value[1]
 
 
 def decode_samples(messages: Mapping[str, Iterable[tuple[int, bytes]]], n: int, horizon: int) -> SampleArrays:
@@ -165,12 +175,17 @@ def run_log(params: Mapping, mode: str, samples: SampleArrays, window: slice, wa
     alone)."""
     dt = params['timing.sample_time_s']
     truth, forecast = samples.truth[window], samples.forecast[window]
+    # The valve command of sample k is the one the plant applied from k to k+1 (its leg state of k+1 says;
+    # a rejected or replaced command on the topic is not it), the recorded one where that is not known.
+    applied = np.full_like(samples.applied, np.nan)
+    applied[:-1] = samples.applied[1:]
+    valve = np.where(np.isfinite(applied).all(axis=1, keepdims=True), applied, samples.valve)[window]
     reference = stabilizing_leg_lengths(PlatformGeometry.from_params(params), truth[:, 0], truth[:, 1],
                                         params['ship.rotation_centre_depth_m'])
     first = window.start or 0
     return RunLog(mode, (first + np.arange(truth.shape[0])) * dt, truth, samples.measured[window],
                   samples.filtered[window], forecast, samples.orders[window], samples.legs[window], reference,
-                  samples.valve[window], (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s,
+                  valve, (mode == 'mpmpc') & np.isfinite(forecast[:, 0, 0]), {}, wall_s,
                   sensed=sensed_attitudes(params, truth, first))
 
 

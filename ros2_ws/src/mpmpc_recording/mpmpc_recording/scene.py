@@ -173,8 +173,20 @@ def matrix_from_quaternion(q) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
+def sample_stamp(stamp_ns: int, sample_time_ns: int) -> int:
+    """The stamp of the sample a message stamped ``stamp_ns`` belongs to: the first grid point (a whole
+    number of sample periods) at or after it.
+
+    The ship stamps its samples on the grid; in real time the plant stamps the leg state and the platform
+    pose of the tick that brings the legs to sample k at the tick's time, ``plant.tick_lead_s`` before k's
+    grid point (lockstep: at k's own stamp), as the report files them (:mod:`mpmpc_recording.recording`).
+    """
+    return -(-int(stamp_ns) // sample_time_ns) * sample_time_ns
+
+
 class StampPairs:
-    """Pairs the messages of two streams by stamp, whichever comes first; off the display grid dropped.
+    """Pairs the messages of two streams by sample (:func:`sample_stamp`), whichever comes first; off the
+    display grid dropped.
 
     At most ``limit`` unpaired values are kept per stream (a partner that never comes).
     """
@@ -182,11 +194,17 @@ class StampPairs:
     def __init__(self, first: str, second: str, sample_time_s: float, limit: int = 100):
         self.names = (first, second)
         self.sample_time_s = sample_time_s
+        self.sample_ns = int(round(sample_time_s * 1e9))
         self.limit = limit
         self.pending: dict[str, dict[int, object]] = {first: {}, second: {}}
 
+    def sample_stamp(self, stamp_ns: int) -> int:
+        """The stamp of the sample of a message stamped ``stamp_ns`` (:func:`sample_stamp`)."""
+        return sample_stamp(stamp_ns, self.sample_ns)
+
     def add(self, which: str, stamp_ns: int, value) -> tuple | None:
-        """The (first, second) values of ``stamp_ns`` once both are in, else None."""
+        """The (first, second) values of the sample of ``stamp_ns`` once both are in, else None."""
+        stamp_ns = self.sample_stamp(stamp_ns)
         if not on_display_grid(stamp_ns, self.sample_time_s):
             return None
         first, second = self.names
@@ -207,6 +225,10 @@ class PoseFrames:
     def __init__(self, depth_m: float, sample_time_s: float):
         self.depth_m = depth_m
         self.pairs = StampPairs(SHIP, PLATFORM, sample_time_s)
+
+    def sample_stamp(self, stamp_ns: int) -> int:
+        """The stamp of the sample (a ship stamp) a pose stamped ``stamp_ns`` belongs to."""
+        return self.pairs.sample_stamp(stamp_ns)
 
     def add(self, which: str, stamp_ns: int, pose) -> list[Transform] | None:
         """``which`` is SHIP or PLATFORM; returns the sample's transforms once both poses are in."""
