@@ -109,8 +109,17 @@ class GraphMonitor(Node):
                          for topic in self.owners})
 
     def foreign_nodes(self) -> list[str]:
-        """The graph's nodes that are not the run's (another graph on the domain)."""
-        return self.watch.foreign_nodes(self.get_node_names_and_namespaces())
+        """The graph's nodes that are not the run's and publish on a chain topic (another graph on the
+        domain); a node that only listens (``mpmpc-record``, a viewer) steers nothing and is left out."""
+        return self.watch.foreign_nodes([(name, namespace) for name, namespace in self.get_node_names_and_namespaces()
+                                         if self._publishes_on_the_chain(name, namespace)])
+
+    def _publishes_on_the_chain(self, name: str, namespace: str) -> bool:
+        try:
+            topics = self.get_publisher_names_and_types_by_node(name, namespace)
+        except Exception:           # rclpy's NodeNameNonExistentError: gone since it was listed
+            return False
+        return any(topic in self.owners for topic, _ in topics)
 
     def ready(self) -> bool:
         """True once every node reported all its publishers matched (and /clock is matched)."""
