@@ -436,10 +436,13 @@ def test_a_restarted_controller_with_the_same_key_takes_over_after_the_hand_over
                                 values={'command_handovers': '1'}))
     assert status['dropped_commands_foreign_epoch'] == '0' and status['dropped_commands_bad_mac'] == '0'
     counts = [int(status[k]) for k in ('steps', 'accepted_commands', 'hold_steps')]
+    mark = time.monotonic()
     ros.spin_for(1.0)
-    after = tracking_error_mm(time.monotonic() - 1.0)
-    steps, accepted, holds = (int(kv(ros.status('hdu_plant'))[k]) - n
-                              for k, n in zip(('steps', 'accepted_commands', 'hold_steps'), counts))
+    after = tracking_error_mm(mark)
+    # The plant's next report after the second: under load a report can come late, and the newest one at
+    # the end of the spin may still be the one counted from.
+    later = kv(ros.wait_status('hdu_plant', since=mark + 1.0, timeout_s=30.0))
+    steps, accepted, holds = (int(later[k]) - n for k, n in zip(('steps', 'accepted_commands', 'hold_steps'), counts))
     # Its commands are used: refused, none would be accepted and every step would hold (holds == steps). Idle,
     # every step takes a command; beside two CPU hogs the one executor of four nodes falls behind real time and
     # late commands hold a step or are superseded: 49 accepted and 8 holds in 79 steps seen.

@@ -731,8 +731,13 @@ def test_the_launchers_account_is_the_nodes_own(ros_domain, tmp_path):
     finally:
         if launcher.poll() is None:
             launcher.kill()
-    assert launcher.returncode == 0, err
-    counters = json.loads(out.read_text())['graph']['nodes']['mpmpc']
+    doc = json.loads(out.read_text())
+    # The stall (and, on a loaded machine, real time itself) may miss deadlines or drop late messages: the
+    # status says so (exit 3); nothing else may be wrong with the run.
+    degraded = set(doc['status'].removeprefix('degraded:').split(',')) if doc['status'] != 'ok' else set()
+    assert (launcher.returncode, degraded <= {'deadline_misses', 'dropped_messages'}) in ((0, True), (3, True)), err
+    assert (launcher.returncode == 0) == (doc['status'] == 'ok'), doc['status']
+    counters = doc['graph']['nodes']['mpmpc']
     last = {}
     for m in read_ros2_messages(str(mcap), topics=[DIAGNOSTICS]):
         for status in m.ros_msg.status:
