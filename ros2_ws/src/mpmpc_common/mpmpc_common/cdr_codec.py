@@ -677,13 +677,7 @@ def read_joint_positions(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tu
     ValueError
         Bytes that are not a complete little-endian serialized JointState.
     """
-    def read(cdr: CdrReader):
-        stamp, frame = cdr.header_frame()
-        names, position = cdr.strings(), cdr.double_sequence()
-        cdr.double_sequence()
-        cdr.double_sequence()
-        return stamp, frame, names, position
-    return _decode(data, 'JointState', read)
+    return read_leg_state(data)[:4]
 
 
 def read_leg_state(data: bytes) -> tuple[int, bytes, tuple[bytes, ...], tuple[float, ...], tuple[float, ...]]:
